@@ -1,0 +1,40 @@
+//! The `oneshot` command line: the daemon and the tools around the pipeline.
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+mod cli;
+
+/// oneshot: tells a robot where it is in a prior map from a single LiDAR scan.
+#[derive(Parser, Debug)]
+#[command(name = "oneshot", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Simulate worlds, sensors and drives into KITTI-layout datasets, or print statistics.
+    Sim(cli::sim::SimArgs),
+    /// Evaluate localization or segmentation output against ground truth.
+    #[command(subcommand)]
+    Eval(cli::eval::EvalCommand),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Sim(args) => cli::sim::run(args),
+        Command::Eval(cmd) => cli::eval::run(cmd),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            // Every failure the tools report is a problem with their input or output
+            // (unknown preset, malformed file, unwritable folder): exit code 2.
+            ExitCode::from(2)
+        }
+    }
+}
