@@ -1,1 +1,431 @@
-//! Work in progress.
+//! The simulator: generated worlds (streets, buildings, vegetation, cars), spinning
+//! LiDARs, a camera and drives with revisits, written as KITTI odometry datasets.
+//!
+//! ```text
+//! presets  -> layout (roads, drive pieces) -> drive paths and poses
+//! objects  -> world (primitives over a 2-D grid, ground height field)
+//! lidar / camera -> scans, labels, images -> output (KITTI layout) ; stats reads them
+//! ```
+//!
+//! Everything is deterministic in the seed: random numbers come from `ChaCha8Rng`
+//! streams, one per purpose, and porous volumes are decided by a hash of the ray.
+
+pub mod camera;
+pub mod drive;
+pub mod geometry;
+pub mod lidar;
+pub mod objects;
+pub mod output;
+pub mod presets;
+pub mod stats;
+pub mod world;
+
+use crate::io::AtomicDir;
+use crate::sensor::SensorModel;
+use nalgebra::Matrix4;
+use std::path::{Path, PathBuf};
+
+/// Version written to `sim.json`.
+pub const SIM_VERSION: &str = "1";
+
+/// Errors of the simulator and of its statistics.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The preset name is unknown.
+    #[error("unknown preset '{0}' (known: urban-loop, suburb, campus-season)")]
+    UnknownPreset(String),
+    /// Bad sensor.
+    #[error(transparent)]
+    Sensor(#[from] crate::sensor::SensorError),
+    /// A bad parameter.
+    #[error("invalid parameter: {0}")]
+    Param(String),
+    /// The layout cannot be built.
+    #[error("cannot build the world: {0}")]
+    Layout(String),
+    /// I/O on a path failed.
+    #[error("'{path}': {source}")]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// Atomic output failed.
+    #[error(transparent)]
+    Output(#[from] crate::io::OutputError),
+    /// A malformed input file.
+    #[error("{path}: {what}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong and where (line, byte offset).
+        what: String,
+    },
+    /// PNG encoding failed.
+    #[error("cannot write image '{path}': {why}")]
+    Image {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        why: String,
+    },
+}
+
+/// What to simulate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimConfig {
+    /// Preset name.
+    pub preset: String,
+    /// Seed.
+    pub seed: u64,
+    /// Sensor name.
+    pub sensor: String,
+    /// Size of the drives relative to the preset.
+    pub scale: f32,
+    /// Render camera images.
+    pub camera: bool,
+    /// Drive along this xy trajectory instead of the preset's loop.
+    pub trajectory: Option<Vec<[f32; 2]>>,
+}
+
+impl SimConfig {
+    /// A configuration with the default sensor and no camera.
+    pub fn new(preset: &str, seed: u64, scale: f32) -> SimConfig {
+        SimConfig {
+            preset: preset.to_string(),
+            seed,
+            sensor: "vlp16".to_string(),
+            scale,
+            camera: false,
+            trajectory: None,
+        }
+    }
+}
+
+/// One drive: LiDAR poses in the simulation frame, times, and moving actors.
+#[derive(Debug, Clone)]
+pub struct Drive {
+    /// `T_sim_lidar` per frame.
+    pub poses_sim: Vec<Matrix4<f64>>,
+    /// Seconds since the start of the drive.
+    pub times_s: Vec<f64>,
+    /// Start of the drive on the common clock.
+    pub start_s: f64,
+    /// Moving cars and pedestrians.
+    pub actors: Vec<objects::Actor>,
+}
+
+/// A prepared simulation: world, sensor and both drives.
+#[derive(Debug, Clone)]
+pub struct Sim {
+    /// Configuration.
+    pub config: SimConfig,
+    /// Preset parameters.
+    pub preset: presets::Preset,
+    /// The static world.
+    pub world: world::World,
+    /// Number of static objects (instance ids 1..=n).
+    pub static_objects: u32,
+    /// The LiDAR.
+    pub lidar: lidar::Lidar,
+    /// Mapping (0) and query (1) drive.
+    pub drives: [Drive; 2],
+    /// `T_world_sim`: the world frame is the LiDAR at frame 0 of the mapping drive.
+    pub t_world_sim: Matrix4<f64>,
+}
+
+/// Counts of a written dataset.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Summary {
+    /// Scans per sequence.
+    pub scans: [usize; 2],
+    /// Points per sequence.
+    pub points: [u64; 2],
+    /// Static objects.
+    pub static_objects: u32,
+    /// Static primitives.
+    pub primitives: usize,
+}
+
+fn mix(a: u64, b: u64) -> u64 {
+    let mut z = a ^ b.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+impl Sim {
+    /// Builds the world and the drives.
+    pub fn new(config: SimConfig) -> Result<Sim, SimError> {
+        let preset = presets::Preset::by_name(&config.preset)
+            .ok_or_else(|| SimError::UnknownPreset(config.preset.clone()))?;
+        let sensor = SensorModel::by_name(&config.sensor)?;
+        if !(config.scale.is_finite() && config.scale > 0.0 && config.scale <= 20.0) {
+            return Err(SimError::Param(format!(
+                "--scale must be in (0, 20], got {}",
+                config.scale
+            )));
+        }
+        let layout = match &config.trajectory {
+            Some(xy) => {
+                if xy.len() < 2 {
+                    return Err(SimError::Param(
+                        "the trajectory has fewer than 2 poses".into(),
+                    ));
+                }
+                presets::trajectory_layout(&preset, xy, config.scale)
+            }
+            None => presets::grid_layout(&preset, config.scale),
+        };
+        let centre = drive::sampled_centreline(&layout.centreline, layout.closed);
+        let paths = [
+            drive::drive_path(&centre, layout.closed, &layout.map_pieces),
+            drive::drive_path(&centre, layout.closed, &layout.query_pieces),
+        ];
+        // Keep the roads within reach of the sensor from either drive.
+        let reach = sensor.max_range_m + 40.0;
+        let samples: Vec<[f32; 2]> = paths
+            .iter()
+            .flat_map(|p| p.pts.iter().step_by(10).copied())
+            .collect();
+        let roads: Vec<world::Road> = layout
+            .roads
+            .into_iter()
+            .filter(|r| samples.iter().any(|q| r.distance(q[0], q[1]).0 < reach))
+            .collect();
+        let (world, static_objects) = objects::generate(&preset, config.seed, roads)?;
+        let dt = 1.0 / sensor.rate_hz;
+        let mut drives = Vec::with_capacity(2);
+        let mut next_id = static_objects + 1;
+        for (d, path) in paths.iter().enumerate() {
+            let poses_sim = drive::drive_poses(&world.ground, path, preset.cruise_mps, dt, None);
+            let times_s = (0..poses_sim.len()).map(|i| i as f64 * dt as f64).collect();
+            let actors = objects::actors(&preset, config.seed, &world.roads, d, next_id);
+            next_id += actors.len() as u32;
+            drives.push(Drive {
+                poses_sim,
+                times_s,
+                start_s: if d == 0 { 0.0 } else { preset.query_delay_s },
+                actors,
+            });
+        }
+        if next_id > objects::MAX_INSTANCE {
+            return Err(SimError::Layout(format!(
+                "{next_id} instances do not fit 16-bit instance ids (reduce --scale)"
+            )));
+        }
+        let [d0, d1]: [Drive; 2] = drives
+            .try_into()
+            .map_err(|_| SimError::Layout("expected two drives".into()))?;
+        let t_world_sim = d0
+            .poses_sim
+            .first()
+            .map(output::rigid_inverse)
+            .unwrap_or_else(Matrix4::identity);
+        Ok(Sim {
+            config,
+            preset,
+            world,
+            static_objects,
+            lidar: lidar::Lidar::new(sensor),
+            drives: [d0, d1],
+            t_world_sim,
+        })
+    }
+
+    /// Number of frames of a drive.
+    pub fn frames(&self, drive: usize) -> usize {
+        self.drives[drive].poses_sim.len()
+    }
+
+    /// `T_world_lidar` of a frame (world = LiDAR at mapping frame 0).
+    pub fn t_world_lidar(&self, drive: usize, frame: usize) -> Matrix4<f64> {
+        self.t_world_sim * self.drives[drive].poses_sim[frame]
+    }
+
+    /// Dynamic objects near the sensor at a frame.
+    pub fn dynamic_at(&self, drive: usize, frame: usize) -> Vec<world::DynObject> {
+        let dr = &self.drives[drive];
+        let t = dr.start_s + dr.times_s[frame];
+        let p = &dr.poses_sim[frame];
+        let (px, py) = (p[(0, 3)] as f32, p[(1, 3)] as f32);
+        let reach = self.lidar.sensor.max_range_m + 5.0;
+        dr.actors
+            .iter()
+            .map(|a| a.at(&self.world.ground, t))
+            .filter(|o| {
+                let d = (o.centre.x - px).hypot(o.centre.y - py);
+                d < reach && d > o.radius + 1.5
+            })
+            .collect()
+    }
+
+    fn scan_key(&self, drive: usize, frame: usize) -> u64 {
+        mix(
+            mix(self.config.seed, 0x5CA7 + drive as u64),
+            frame as u64 + 1,
+        )
+    }
+
+    /// Simulates one scan of a drive.
+    pub fn scan(&self, drive: usize, frame: usize, scratch: &mut world::Scratch) -> lidar::Scan {
+        let dynamic = self.dynamic_at(drive, frame);
+        let prims: Vec<&world::Prim> = dynamic.iter().flat_map(|o| o.prims.iter()).collect();
+        self.lidar.scan(
+            &self.world,
+            drive,
+            &self.drives[drive].poses_sim[frame],
+            &prims,
+            self.scan_key(drive, frame),
+            scratch,
+        )
+    }
+
+    /// Renders the camera-2 image of a frame.
+    pub fn render(
+        &self,
+        drive: usize,
+        frame: usize,
+        cam: &camera::Camera,
+        scratch: &mut world::Scratch,
+    ) -> camera::Render {
+        let dynamic = self.dynamic_at(drive, frame);
+        let prims: Vec<&world::Prim> = dynamic.iter().flat_map(|o| o.prims.iter()).collect();
+        cam.render(
+            &self.world,
+            drive,
+            &self.drives[drive].poses_sim[frame],
+            &prims,
+            self.scan_key(drive, frame) ^ 0xCA3E_4A00,
+            scratch,
+        )
+    }
+
+    /// Writes the dataset to `out` atomically; `progress` shows a bar on stderr.
+    pub fn write(&self, out: &Path, progress: bool) -> Result<Summary, SimError> {
+        let dir = AtomicDir::new(out)?;
+        let root = dir.path().to_path_buf();
+        let total: usize = self.frames(0) + self.frames(1);
+        let bar = if progress {
+            indicatif::ProgressBar::new(total as u64)
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{msg} [{bar:40}] {pos}/{len} scans ({per_sec}, eta {eta})",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        bar.set_message("sim");
+        let cam = camera::Camera::kitti_left_colour();
+        let mut scratch = world::Scratch::default();
+        let mut points = [0u64; 2];
+        for (drive, n_points) in points.iter_mut().enumerate() {
+            let seq = root.join("sequences").join(format!("{drive:02}"));
+            output::mkdir(&seq.join("velodyne"))?;
+            output::mkdir(&seq.join("labels"))?;
+            if self.config.camera {
+                output::mkdir(&seq.join("image_2"))?;
+            }
+            output::write_text(&seq.join("calib.txt"), &output::calib_text())?;
+            let mut poses = String::new();
+            let mut times = String::new();
+            for frame in 0..self.frames(drive) {
+                let scan = self.scan(drive, frame, &mut scratch);
+                *n_points += scan.points.len() as u64;
+                output::write_scan(&seq, frame, &scan)?;
+                if self.config.camera {
+                    let r = self.render(drive, frame, &cam, &mut scratch);
+                    let path = seq.join("image_2").join(format!("{frame:06}.png"));
+                    r.image.save(&path).map_err(|e| SimError::Image {
+                        path: path.clone(),
+                        why: e.to_string(),
+                    })?;
+                }
+                let p = output::camera_pose(&self.t_world_lidar(drive, frame));
+                poses.push_str(&output::pose_line(&p));
+                poses.push('\n');
+                times.push_str(&output::fmt_e(self.drives[drive].times_s[frame], 6));
+                times.push('\n');
+                bar.inc(1);
+            }
+            output::write_text(&seq.join("poses.txt"), &poses)?;
+            output::write_text(&seq.join("times.txt"), &times)?;
+        }
+        bar.finish_and_clear();
+        let counts = [self.frames(0), self.frames(1)];
+        output::write_text(
+            &root.join("README.md"),
+            &output::readme(
+                &self.config.preset,
+                self.config.seed,
+                &self.config.sensor,
+                self.config.scale,
+                &counts,
+            ),
+        )?;
+        let json = serde_json::json!({
+            "preset": self.config.preset,
+            "seed": self.config.seed,
+            "sensor": self.config.sensor,
+            "scale": self.config.scale,
+            "camera": self.config.camera,
+            "trajectory": self.config.trajectory.is_some(),
+            "version": SIM_VERSION,
+            "scans": counts,
+            "points": points,
+            "static_objects": self.static_objects,
+            "primitives": self.world.prims.len(),
+        });
+        output::write_text(
+            &root.join("sim.json"),
+            &format!(
+                "{}\n",
+                serde_json::to_string_pretty(&json).unwrap_or_default()
+            ),
+        )?;
+        dir.commit()?;
+        Ok(Summary {
+            scans: counts,
+            points,
+            static_objects: self.static_objects,
+            primitives: self.world.prims.len(),
+        })
+    }
+}
+
+/// Reads the xy trajectory of the LiDAR from a KITTI `poses.txt` (camera-0 poses,
+/// converted with the KITTI 00 `Tr`).
+pub fn read_trajectory(path: &Path) -> Result<Vec<[f32; 2]>, SimError> {
+    let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let vals: Result<Vec<f64>, _> = line.split_whitespace().map(str::parse::<f64>).collect();
+        let vals = vals.map_err(|e| SimError::Format {
+            path: path.to_path_buf(),
+            what: format!("line {}: {e}", i + 1),
+        })?;
+        let arr: [f64; 12] = vals.as_slice().try_into().map_err(|_| SimError::Format {
+            path: path.to_path_buf(),
+            what: format!("line {}: expected 12 numbers, found {}", i + 1, vals.len()),
+        })?;
+        if arr.iter().any(|v| !v.is_finite()) {
+            return Err(SimError::Format {
+                path: path.to_path_buf(),
+                what: format!("line {}: non-finite number", i + 1),
+            });
+        }
+        let t = output::lidar_pose_from_camera(&output::mat4_from_3x4(&arr));
+        out.push([t[(0, 3)] as f32, t[(1, 3)] as f32]);
+    }
+    Ok(out)
+}
