@@ -42,6 +42,20 @@ impl Camera {
         }
     }
 
+    /// The same camera with the image scaled by `f` (intrinsics scaled with it).
+    pub fn scaled(&self, f: f64) -> Camera {
+        let mut p = self.p;
+        for v in p.iter_mut().take(8) {
+            *v *= f;
+        }
+        Camera {
+            width: ((self.width as f64) * f).round().max(1.0) as u32,
+            height: ((self.height as f64) * f).round().max(1.0) as u32,
+            p,
+            t_cam0_lidar: self.t_cam0_lidar,
+        }
+    }
+
     /// Projects a LiDAR-frame point to pixel coordinates `(u, v)`, if in front.
     pub fn project(&self, x: f32, y: f32, z: f32) -> Option<(f64, f64)> {
         let t = &self.t_cam0_lidar;

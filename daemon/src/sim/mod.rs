@@ -429,3 +429,199 @@ pub fn read_trajectory(path: &Path) -> Result<Vec<[f32; 2]>, SimError> {
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::BTreeMap;
+
+    fn small() -> Sim {
+        Sim::new(SimConfig::new("urban-loop", 3, 0.02)).expect("sim")
+    }
+
+    #[test]
+    fn world_frame_is_mapping_frame_zero() {
+        let s = small();
+        assert!(
+            s.frames(0) >= 10 && s.frames(1) >= 5,
+            "{} {}",
+            s.frames(0),
+            s.frames(1)
+        );
+        let t0 = s.t_world_lidar(0, 0);
+        assert!((t0 - Matrix4::identity()).norm() < 1e-9);
+        let p0 = output::camera_pose(&t0);
+        assert!((p0 - Matrix4::identity()).norm() < 1e-9);
+        // Round trip through the camera-0 convention for both drives.
+        for d in 0..2 {
+            for f in [0, s.frames(d) - 1] {
+                let t = s.t_world_lidar(d, f);
+                let back = output::lidar_pose_from_camera(&output::camera_pose(&t));
+                assert!((back - t).norm() < 1e-9);
+                // The sensor stays 1.73 m above the ground (world z differs by the slope).
+                let sim = s.drives[d].poses_sim[f];
+                let g = s
+                    .world
+                    .ground
+                    .height(sim[(0, 3)] as f32, sim[(1, 3)] as f32) as f64;
+                assert!((sim[(2, 3)] - g - 1.73).abs() < 0.01);
+            }
+        }
+        // The mapping drive moves forward (+x of the first LiDAR frame) first.
+        let t5 = s.t_world_lidar(0, 5);
+        assert!(t5[(0, 3)] > 0.5 && t5[(1, 3)].abs() < 0.5, "{t5}");
+    }
+
+    #[test]
+    fn query_drive_revisits_in_other_lane_and_opposite_direction() {
+        let s = Sim::new(SimConfig::new("urban-loop", 3, 0.1)).expect("sim");
+        let map: Vec<Matrix4<f64>> = (0..s.frames(0)).map(|f| s.t_world_lidar(0, f)).collect();
+        let mut same_lane = 0;
+        let mut other_lane = 0;
+        let mut opposite = 0;
+        for f in 0..s.frames(1) {
+            let q = s.t_world_lidar(1, f);
+            let (best, d) = map
+                .iter()
+                .map(|m| {
+                    let dx = m[(0, 3)] - q[(0, 3)];
+                    let dy = m[(1, 3)] - q[(1, 3)];
+                    (m, dx.hypot(dy))
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .expect("map poses");
+            let cos_heading = best[(0, 0)] * q[(0, 0)] + best[(1, 0)] * q[(1, 0)];
+            if cos_heading > 0.9 && d < 1.0 {
+                same_lane += 1;
+            } else if cos_heading > 0.9 && (2.0..=4.0).contains(&d) {
+                other_lane += 1;
+            } else if cos_heading < -0.9 && d < 10.0 {
+                opposite += 1;
+            }
+        }
+        assert!(same_lane > 10, "same lane {same_lane}");
+        assert!(other_lane > 10, "other lane {other_lane}");
+        assert!(opposite > 10, "opposite {opposite}");
+    }
+
+    #[test]
+    fn scans_have_plausible_statistics_and_stable_ids() {
+        let s = small();
+        let mut scratch = world::Scratch::default();
+        let mut class_of: BTreeMap<u32, u32> = BTreeMap::new();
+        let mut seen = [
+            std::collections::BTreeSet::new(),
+            std::collections::BTreeSet::new(),
+        ];
+        for d in 0..2 {
+            for f in (0..s.frames(d)).step_by(4) {
+                let scan = s.scan(d, f, &mut scratch);
+                let st = stats::scan_stats(f, &scan.points, Some(&scan.labels), None);
+                let gf = st.ground_fraction.expect("labels");
+                assert!(
+                    scan.points.len() > 15_000 && scan.points.len() < 28_800,
+                    "{}",
+                    scan.points.len()
+                );
+                assert!((0.2..0.7).contains(&gf), "ground fraction {gf}");
+                assert!(st.objects.expect("labels") >= 5);
+                // Ring order: rings never decrease; within a ring columns never decrease.
+                assert!(scan.rings.windows(2).all(|w| w[0] <= w[1]));
+                for (p, l) in scan.points.iter().zip(&scan.labels) {
+                    assert!(p.is_finite() && p.range_m() <= 100.0 + 0.2);
+                    assert!((0.0..=1.0).contains(&p.intensity));
+                    let inst = l >> 16;
+                    if inst != 0 && inst <= s.static_objects {
+                        // One static object has one class (trunk and crown of a tree
+                        // share an id): record the first, check class families.
+                        let fam = |c: u32| {
+                            if c == 71 {
+                                70
+                            } else if c == 81 {
+                                80
+                            } else {
+                                c
+                            }
+                        };
+                        let c = *class_of.entry(inst).or_insert(fam(l & 0xFFFF));
+                        assert_eq!(c, fam(l & 0xFFFF), "instance {inst}");
+                        seen[d].insert(inst);
+                    }
+                }
+            }
+        }
+        let both = seen[0].intersection(&seen[1]).count();
+        assert!(both >= 10, "objects seen in both drives: {both}");
+    }
+
+    #[test]
+    fn another_seed_gives_another_world() {
+        let a = Sim::new(SimConfig::new("suburb", 1, 0.02)).expect("a");
+        let b = Sim::new(SimConfig::new("suburb", 2, 0.02)).expect("b");
+        let a2 = Sim::new(SimConfig::new("suburb", 1, 0.02)).expect("a2");
+        assert_eq!(a.world.prims, a2.world.prims);
+        assert_ne!(a.world.prims, b.world.prims);
+        assert!(Sim::new(SimConfig::new("nowhere", 1, 0.02)).is_err());
+        let mut c = SimConfig::new("suburb", 1, 0.02);
+        c.sensor = "hdl128".into();
+        assert!(Sim::new(c).is_err());
+        assert!(Sim::new(SimConfig::new("suburb", 1, -1.0)).is_err());
+    }
+
+    #[test]
+    fn campus_season_changes_cars_and_foliage() {
+        let s = Sim::new(SimConfig::new("campus-season", 1, 0.02)).expect("sim");
+        let only0 = s
+            .world
+            .prims
+            .iter()
+            .filter(|p| p.class == world::class::CAR && p.drives == 0b01)
+            .count();
+        let only1 = s
+            .world
+            .prims
+            .iter()
+            .filter(|p| p.class == world::class::CAR && p.drives == 0b10)
+            .count();
+        assert!(only0 > 0 && only1 > 0, "{only0} {only1}");
+        let crowns: Vec<&world::Prim> = s
+            .world
+            .prims
+            .iter()
+            .filter(|p| p.class == world::class::VEGETATION && p.hit_prob[0] < 1.0)
+            .collect();
+        assert!(!crowns.is_empty());
+        assert!(crowns.iter().all(|p| p.hit_prob[1] < p.hit_prob[0]));
+    }
+
+    #[test]
+    fn camera_pixels_agree_with_projected_lidar_points() {
+        let s = small();
+        let cam = camera::Camera::kitti_left_colour().scaled(0.5);
+        let mut scratch = world::Scratch::default();
+        let f = s.frames(0) / 2;
+        let scan = s.scan(0, f, &mut scratch);
+        let r = s.render(0, f, &cam, &mut scratch);
+        let (mut n, mut agree) = (0usize, 0usize);
+        for (p, l) in scan.points.iter().zip(&scan.labels) {
+            if l >> 16 == 0 {
+                continue;
+            }
+            let Some((u, v)) = cam.project(p.x, p.y, p.z) else {
+                continue;
+            };
+            if u < 0.0 || v < 0.0 || u >= cam.width as f64 || v >= cam.height as f64 {
+                continue;
+            }
+            n += 1;
+            let px = r.labels[v as usize * cam.width as usize + u as usize];
+            if px >> 16 == l >> 16 {
+                agree += 1;
+            }
+        }
+        assert!(n > 300, "object points in view: {n}");
+        let frac = agree as f64 / n as f64;
+        eprintln!("camera agreement {agree}/{n} = {frac:.3}");
+        assert!(frac >= 0.95, "agreement {frac}");
+    }
+}

@@ -527,7 +527,7 @@ impl Gen<'_> {
     /// A building whose street facade starts `o` out from the centreline, spanning
     /// `s0..s0+w` along the road.
     fn building(&mut self, side: &Side, s0: f32, o: f32, w: f32, d: f32, h: f32) -> bool {
-        if !self.claim(side, s0, s0 + w, o, o + d + 0.4, &[0]) {
+        if !self.claim(side, s0, s0 + w, o + 1.0, o + d + 0.4, &[0]) {
             return false;
         }
         let id = self.id();
@@ -676,7 +676,7 @@ impl Gen<'_> {
                     .lookup
                     .nearest_road(p[0], p[1])
                     .is_some_and(|(_, d, _)| d > road.half_width_m - 0.1);
-                if centre_ok && self.claim(side, s, s + l, o - 0.9, o + 0.9, &[1]) {
+                if centre_ok && self.claim(side, s, s + l, o - 0.8, o + 0.8, &[1, 2]) {
                     let z = self.z(p);
                     let id = self.id();
                     let refl = self.rng.random_range(0.08..0.8f32);
@@ -696,7 +696,7 @@ impl Gen<'_> {
                         self.prims.extend(prims);
                     }
                 }
-            } else if moved && self.claim(side, s, s + l, o - 0.9, o + 0.9, &[1]) {
+            } else if moved && self.claim(side, s, s + l, o - 0.8, o + 0.8, &[1, 2]) {
                 // Empty during mapping, a car parked here later.
                 let z = self.z(p);
                 let id = self.id();
@@ -1153,4 +1153,56 @@ pub fn actors(
         });
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::presets::grid_layout;
+    use std::collections::{BTreeMap, BTreeSet};
+
+    #[test]
+    fn urban_world_has_objects_of_every_kind() {
+        let p = Preset::by_name("urban-loop").expect("preset");
+        let layout = grid_layout(&p, 0.1);
+        let roads: Vec<Road> = layout.roads.into_iter().take(6).collect();
+        let road_len: f32 = roads.iter().map(|r| r.length_m()).sum();
+        let (w, n) = generate(&p, 1, roads).expect("world");
+        let mut per_class: BTreeMap<u16, BTreeSet<u32>> = BTreeMap::new();
+        for pr in &w.prims {
+            per_class.entry(pr.class).or_default().insert(pr.instance);
+        }
+        let count = |c: u16| per_class.get(&c).map_or(0, |s| s.len());
+        eprintln!(
+            "{road_len} m: {n} objects; {:?}",
+            per_class
+                .iter()
+                .map(|(k, v)| (*k, v.len()))
+                .collect::<Vec<_>>()
+        );
+        // Parked cars: about 0.7 per 6 m of each side of a street.
+        assert!(
+            count(class::CAR) as f32 > road_len / 100.0 * 10.0,
+            "cars {}",
+            count(class::CAR)
+        );
+        for c in [
+            class::BUILDING,
+            class::VEGETATION,
+            class::TRUNK,
+            class::POLE,
+            class::TRAFFIC_SIGN,
+        ] {
+            assert!(count(c) > 0, "class {c}");
+        }
+        // Ids are 1..=n without gaps.
+        let all: BTreeSet<u32> = w
+            .prims
+            .iter()
+            .map(|p| p.instance)
+            .filter(|i| *i > 0)
+            .collect();
+        assert_eq!(all.len() as u32, n);
+        assert_eq!(all.iter().next_back().copied(), Some(n));
+    }
 }
