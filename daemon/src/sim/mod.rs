@@ -513,7 +513,7 @@ mod tests {
             std::collections::BTreeSet::new(),
             std::collections::BTreeSet::new(),
         ];
-        for d in 0..2 {
+        for (d, seen_d) in seen.iter_mut().enumerate() {
             for f in (0..s.frames(d)).step_by(4) {
                 let scan = s.scan(d, f, &mut scratch);
                 let st = stats::scan_stats(f, &scan.points, Some(&scan.labels), None);
@@ -545,7 +545,7 @@ mod tests {
                         };
                         let c = *class_of.entry(inst).or_insert(fam(l & 0xFFFF));
                         assert_eq!(c, fam(l & 0xFFFF), "instance {inst}");
-                        seen[d].insert(inst);
+                        seen_d.insert(inst);
                     }
                 }
             }
