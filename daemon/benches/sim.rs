@@ -33,7 +33,9 @@ fn main() {
         s.frames(1)
     );
     let (r, p) = scans_per_s("vlp16", 100);
-    println!("BENCH\tsim_scans_vlp16\t{r:.1}\tscans/s\tone thread, urban-loop, {p:.0} points/scan (target >= 20)");
+    println!(
+        "BENCH\tsim_scans_vlp16\t{r:.1}\tscans/s\tone thread, urban-loop, {p:.0} points/scan (target >= 20)"
+    );
     let (r, p) = scans_per_s("hdl64", 20);
     println!("BENCH\tsim_scans_hdl64\t{r:.1}\tscans/s\tone thread, urban-loop, {p:.0} points/scan");
     let s = Sim::new(SimConfig::new("urban-loop", 1, 0.1)).expect("sim");

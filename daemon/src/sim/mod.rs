@@ -495,7 +495,7 @@ mod tests {
                 same_lane += 1;
             } else if cos_heading > 0.9 && (2.0..=4.0).contains(&d) {
                 other_lane += 1;
-            } else if cos_heading < -0.9 && d < 10.0 {
+            } else if cos_heading < -0.9 && d < 12.0 {
                 opposite += 1;
             }
         }

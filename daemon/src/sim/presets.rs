@@ -207,27 +207,11 @@ pub fn grid_layout(p: &Preset, scale: f32) -> Layout {
         s1: start + map_len,
         offset_m: lane,
     }];
-    // Query: a third in the same lane, a third in the other lane, then a U-turn and a
+    // Query: a third in the other lane, a third in the same lane, then a U-turn and a
     // third back over the same street in the opposite direction.
     let q = p.query_len_m * scale / 3.0;
     let qs = start + map_len * 0.25;
-    let query_pieces = vec![
-        Piece {
-            s0: qs,
-            s1: qs + q,
-            offset_m: lane,
-        },
-        Piece {
-            s0: qs + q,
-            s1: qs + 2.0 * q,
-            offset_m: alt,
-        },
-        Piece {
-            s0: qs + 2.0 * q,
-            s1: qs + q,
-            offset_m: alt,
-        },
-    ];
+    let query_pieces = query_pieces(qs, q, lane, alt);
     Layout {
         roads,
         centreline,
@@ -275,22 +259,28 @@ pub fn trajectory_layout(p: &Preset, xy: &[[f32; 2]], scale: f32) -> Layout {
             s1: map_len,
             offset_m: lane,
         }],
-        query_pieces: vec![
-            Piece {
-                s0: s,
-                s1: s + q,
-                offset_m: lane,
-            },
-            Piece {
-                s0: s + q,
-                s1: s + 2.0 * q,
-                offset_m: alt,
-            },
-            Piece {
-                s0: s + 2.0 * q,
-                s1: s + q,
-                offset_m: alt,
-            },
-        ],
+        query_pieces: query_pieces(s, q, lane, alt),
     }
+}
+
+/// The query drive from arc length `s`: `q` metres in the other lane, `q` in the mapping
+/// lane, a U-turn, and back over that stretch in the opposite direction.
+fn query_pieces(s: f32, q: f32, lane: f32, alt: f32) -> Vec<Piece> {
+    vec![
+        Piece {
+            s0: s,
+            s1: s + q,
+            offset_m: alt,
+        },
+        Piece {
+            s0: s + q,
+            s1: s + 2.0 * q,
+            offset_m: lane,
+        },
+        Piece {
+            s0: s + 2.0 * q,
+            s1: s + q,
+            offset_m: lane,
+        },
+    ]
 }
