@@ -194,7 +194,8 @@ impl Sim {
             .into_iter()
             .filter(|r| samples.iter().any(|q| r.distance(q[0], q[1]).0 < reach))
             .collect();
-        let (world, static_objects) = objects::generate(&preset, config.seed, roads)?;
+        let corridors: Vec<&[[f32; 2]]> = paths.iter().map(|p| p.pts.as_slice()).collect();
+        let (world, static_objects) = objects::generate(&preset, config.seed, roads, &corridors)?;
         let dt = 1.0 / sensor.rate_hz;
         let mut drives = Vec::with_capacity(2);
         let mut next_id = static_objects + 1;
@@ -241,6 +242,9 @@ impl Sim {
 
     /// `T_world_lidar` of a frame (world = LiDAR at mapping frame 0).
     pub fn t_world_lidar(&self, drive: usize, frame: usize) -> Matrix4<f64> {
+        if drive == 0 && frame == 0 {
+            return Matrix4::identity();
+        }
         self.t_world_sim * self.drives[drive].poses_sim[frame]
     }
 

@@ -11,7 +11,11 @@ use rand_chacha::ChaCha8Rng;
 /// Instance ids are stored in 16 bits of a SemanticKITTI label.
 pub const MAX_INSTANCE: u32 = 0xFFFF;
 
-/// Occupancy raster (1 m cells): 0 free, 1 carriageway/parking, 2 sidewalk, 3 taken.
+/// Occupancy value of a drive corridor.
+const CORRIDOR: u8 = 4;
+
+/// Occupancy raster (1 m cells): 0 free, 1 carriageway/parking, 2 sidewalk, 3 taken,
+/// 4 drive corridor.
 struct Occupancy {
     x0: f32,
     y0: f32,
@@ -726,7 +730,10 @@ impl Gen<'_> {
                 side.at(s0, total),
                 side.at(s1, total),
             ];
-            if !corners.iter().all(|&c| self.off_road(c)) {
+            if !corners
+                .iter()
+                .all(|&c| self.off_road(c) && self.occ.get(c[0], c[1]) != CORRIDOR)
+            {
                 continue;
             }
             let c = side.at((s0 + s1) * 0.5, (paved + total) * 0.5);
@@ -942,7 +949,14 @@ pub fn random_ground(rng: &mut ChaCha8Rng, style: Style) -> Ground {
 }
 
 /// Generates the static world around `roads`.
-pub fn generate(preset: &Preset, seed: u64, roads: Vec<Road>) -> Result<(World, u32), SimError> {
+/// Generates the static world around `roads`, keeping the corridors of the drive
+/// paths (`paths`, xy polylines) free of objects.
+pub fn generate(
+    preset: &Preset,
+    seed: u64,
+    roads: Vec<Road>,
+    paths: &[&[[f32; 2]]],
+) -> Result<(World, u32), SimError> {
     let mut rng = rng_for(seed, preset.name, 1);
     let ground = random_ground(&mut rng, preset.style);
     let lookup = World::new(Vec::new(), ground.clone(), roads.clone());
@@ -977,6 +991,26 @@ pub fn generate(preset: &Preset, seed: u64, roads: Vec<Road>) -> Result<(World, 
                     cells[iy * nx + ix] = 1;
                 } else if d < r.total_half_m() + 0.5 {
                     cells[iy * nx + ix] = 2;
+                }
+            }
+        }
+    }
+    // Drive corridors (where smoothed corners leave the lanes): nothing is placed there.
+    let corridor_m = 2.5f32;
+    for path in paths {
+        for q in path.iter() {
+            let r = corridor_m.ceil() as i64;
+            let (cx, cy) = ((q[0] - x0).floor() as i64, (q[1] - y0).floor() as i64);
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    let (ix, iy) = (cx + dx, cy + dy);
+                    if ix < 0 || iy < 0 || ix >= nx as i64 || iy >= ny as i64 {
+                        continue;
+                    }
+                    let (px, py) = (x0 + ix as f32 + 0.5, y0 + iy as f32 + 0.5);
+                    if (px - q[0]).hypot(py - q[1]) <= corridor_m + 0.71 {
+                        cells[iy as usize * nx + ix as usize] = CORRIDOR;
+                    }
                 }
             }
         }
@@ -1167,7 +1201,7 @@ mod tests {
         let layout = grid_layout(&p, 0.1);
         let roads: Vec<Road> = layout.roads.into_iter().take(6).collect();
         let road_len: f32 = roads.iter().map(|r| r.length_m()).sum();
-        let (w, n) = generate(&p, 1, roads).expect("world");
+        let (w, n) = generate(&p, 1, roads, &[]).expect("world");
         let mut per_class: BTreeMap<u16, BTreeSet<u32>> = BTreeMap::new();
         for pr in &w.prims {
             per_class.entry(pr.class).or_default().insert(pr.instance);

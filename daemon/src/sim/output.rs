@@ -124,7 +124,16 @@ pub fn pose_line(p: &Matrix4<f64>) -> String {
             if !s.is_empty() {
                 s.push(' ');
             }
-            s.push_str(&fmt_e(p[(r, c)], 6));
+            // Rounding noise of Tr · I · Tr⁻¹ is written as the exact value.
+            let v = p[(r, c)];
+            let v = if v.abs() < 1e-12 {
+                0.0
+            } else if (v - 1.0).abs() < 1e-12 {
+                1.0
+            } else {
+                v
+            };
+            s.push_str(&fmt_e(v, 6));
         }
     }
     s
