@@ -14,3 +14,4 @@ pub mod io;
 pub mod segment;
 pub mod sensor;
 pub mod sim;
+pub mod verify;
