@@ -360,6 +360,14 @@ pub fn render_histogram(hist: &Histogram) -> Result<Vec<u8>, PlotError> {
             .configure_mesh()
             .x_desc(hist.x_label.as_str())
             .y_desc(hist.y_label.as_str())
+            .y_label_formatter(&|v: &f64| {
+                // Counts are whole numbers: label only the whole ticks.
+                if (v - v.round()).abs() < 1e-9 {
+                    format!("{v:.0}")
+                } else {
+                    String::new()
+                }
+            })
             .label_style((FONT, 15))
             .axis_desc_style((FONT, 17))
             .draw()
