@@ -179,3 +179,67 @@ fn bad_input_exits_2_naming_the_problem() {
     );
     assert!(!tmp.path().join("out/report.json").exists());
 }
+
+/// On the real KITTI sequence 00 (skipped where ../shared/data is absent): frames 0–8
+/// not localized and frame 9 localized at its ground-truth pose. The wake-up distance
+/// from frame 0 is the distance driven over 9 frames, about 0.7 m each (data README).
+#[test]
+fn real_kitti_sequence_wakeup_distance() {
+    use oneshot::eval::results::{LocalizationResult, Status, write_results};
+    let Some(data) = oneshot::dataset::shared_data_dir() else {
+        eprintln!("skipped: ../shared/data not found");
+        return;
+    };
+    let seq_dir = data.join("kitti/sequences/00");
+    let seq = oneshot::dataset::Sequence::open(&seq_dir).expect("open sequence 00");
+    let tmp = tempfile::tempdir().expect("tmp");
+    let results: Vec<LocalizationResult> = (0..10u64)
+        .map(|f| LocalizationResult {
+            frame: f,
+            stamp_s: seq.time_s(f as usize).unwrap_or(0.0),
+            status: if f == 9 {
+                Status::Localized
+            } else {
+                Status::NotLocalized
+            },
+            t_map_sensor: (f == 9).then(|| seq.t_world_lidar(9).expect("pose 9")),
+            confidence: if f == 9 { 0.99 } else { 0.0 },
+            stage_ms: None,
+            covariance: None,
+        })
+        .collect();
+    let r = tmp.path().join("r.jsonl");
+    write_results(&r, &results).expect("write results");
+    let out = tmp.path().join("report");
+    let run = oneshot()
+        .args(["eval", "localization", "--gt"])
+        .arg(&seq_dir)
+        .arg("--results")
+        .arg(&r)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("run oneshot");
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(out.join("report.json")).expect("report"))
+            .expect("json");
+    assert_eq!(report["recall_at_full_precision"], 0.1);
+    assert_eq!(report["wakeup_first_scan_fraction"], 0.1);
+    let driven = report["wakeup"]["max_finite_m"]
+        .as_f64()
+        .unwrap_or(f64::NAN);
+    assert!(
+        (driven - 9.0 * 0.7).abs() < 0.1 * 9.0 * 0.7,
+        "driven {driven} m"
+    );
+    // The pose round-trips through the file exactly enough to have no error.
+    let t = report["translation_error_m"]["max"]
+        .as_f64()
+        .unwrap_or(f64::NAN);
+    assert!(t < 1e-9, "{t}");
+}

@@ -430,13 +430,14 @@ pub fn wakeup_distances(
 /// 10 m), censored starts counting as larger than every d.
 pub fn wakeup_curve(distances: &[Option<f64>], step_m: f64) -> Vec<WakeupPoint> {
     let n = distances.len();
-    let max_finite = distances.iter().flatten().copied().fold(0.0, f64::max);
-    let end = max_finite.max(10.0);
+    let finite = sorted(distances.iter().flatten().copied());
+    let censored = n - finite.len();
+    let end = finite.last().copied().unwrap_or(0.0).max(10.0);
     let steps = (end / step_m).ceil() as usize;
     (0..=steps)
         .map(|k| {
             let d = k as f64 * step_m;
-            let above = distances.iter().filter(|x| x.is_none_or(|x| x > d)).count();
+            let above = censored + finite.len() - finite.partition_point(|&x| x <= d);
             WakeupPoint {
                 distance_m: d,
                 probability: if n == 0 { 0.0 } else { above as f64 / n as f64 },
