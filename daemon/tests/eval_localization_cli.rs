@@ -237,6 +237,34 @@ fn real_kitti_sequence_wakeup_distance() {
         (driven - 9.0 * 0.7).abs() < 0.1 * 9.0 * 0.7,
         "driven {driven} m"
     );
+    // Independently: the camera's path length straight from poses.txt (the LiDAR sits
+    // rigidly beside the camera on a nearly straight path, so they drive about as far).
+    let text = fs::read_to_string(seq_dir.join("poses.txt")).expect("poses");
+    let cam: Vec<[f64; 3]> = text
+        .lines()
+        .take(10)
+        .map(|l| {
+            let v: Vec<f64> = l
+                .split_whitespace()
+                .map(|t| t.parse().expect("number"))
+                .collect();
+            [v[3], v[7], v[11]]
+        })
+        .collect();
+    let cam_arc: f64 = cam
+        .windows(2)
+        .map(|w| {
+            (0..3)
+                .map(|k| (w[1][k] - w[0][k]).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .sum();
+    eprintln!("LiDAR path {driven:.4} m, camera path {cam_arc:.4} m");
+    assert!(
+        (driven - cam_arc).abs() < 0.02 * cam_arc,
+        "{driven} vs {cam_arc}"
+    );
     // The pose round-trips through the file exactly enough to have no error.
     let t = report["translation_error_m"]["max"]
         .as_f64()
