@@ -18,7 +18,7 @@ fn sim(out: &Path, seed: u64, extra: &[&str]) -> std::process::Output {
             "--seed",
             &seed.to_string(),
             "--scale",
-            "0.01",
+            "0.003",
         ])
         .arg("--out")
         .arg(out)
@@ -102,6 +102,27 @@ fn same_seed_same_bytes_and_kitti_layout() {
     let eye = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0];
     for (v, e) in p0.iter().zip(eye) {
         assert!((v - e).abs() < 1e-6, "{p0:?}");
+    }
+    // The KITTI reader reads it back: poses in the LiDAR frame equal the simulator's,
+    // and a scan equals the library's scan of that frame.
+    let s =
+        oneshot::sim::Sim::new(oneshot::sim::SimConfig::new("urban-loop", 5, 0.003)).expect("sim");
+    let mut scratch = oneshot::sim::world::Scratch::default();
+    for (d, seq) in ["00", "01"].iter().enumerate() {
+        let rd = oneshot::dataset::kitti::Sequence::open(&a.join("sequences").join(seq))
+            .expect("reader opens the simulator output");
+        assert_eq!(rd.frames().len(), s.frames(d));
+        for f in 0..s.frames(d) {
+            let t = rd.t_world_lidar(f).expect("pose").to_homogeneous();
+            let e = s.t_world_lidar(d, f);
+            assert!((t - e).norm() < 1e-4, "seq {seq} frame {f}: {t} vs {e}");
+        }
+        let f = s.frames(d) / 2;
+        let pts = rd.read_scan(f).expect("scan");
+        let labels = rd.read_labels(f).expect("labels").expect("present");
+        let sim_scan = s.scan(d, f, &mut scratch);
+        assert_eq!(pts, sim_scan.points);
+        assert_eq!(labels, sim_scan.labels);
     }
     assert!(a.join("README.md").exists());
     let json: serde_json::Value =

@@ -603,24 +603,31 @@ mod tests {
         let s = small();
         let cam = camera::Camera::kitti_left_colour().scaled(0.5);
         let mut scratch = world::Scratch::default();
-        let f = s.frames(0) / 2;
-        let scan = s.scan(0, f, &mut scratch);
-        let r = s.render(0, f, &cam, &mut scratch);
         let (mut n, mut agree) = (0usize, 0usize);
-        for (p, l) in scan.points.iter().zip(&scan.labels) {
-            if l >> 16 == 0 {
-                continue;
-            }
-            let Some((u, v)) = cam.project(p.x, p.y, p.z) else {
-                continue;
-            };
-            if u < 0.0 || v < 0.0 || u >= cam.width as f64 || v >= cam.height as f64 {
-                continue;
-            }
-            n += 1;
-            let px = r.labels[v as usize * cam.width as usize + u as usize];
-            if px >> 16 == l >> 16 {
-                agree += 1;
+        for (d, f) in [
+            (0, s.frames(0) / 4),
+            (0, s.frames(0) / 2),
+            (1, s.frames(1) / 2),
+        ] {
+            let scan = s.scan(d, f, &mut scratch);
+            let r = s.render(d, f, &cam, &mut scratch);
+            // Porous volumes (foliage, class 70) are decided per ray, so a camera ray and a
+            // LiDAR ray through one crown may differ: count the solid objects.
+            for (p, l) in scan.points.iter().zip(&scan.labels) {
+                if l >> 16 == 0 || l & 0xFFFF == world::class::VEGETATION as u32 {
+                    continue;
+                }
+                let Some((u, v)) = cam.project(p.x, p.y, p.z) else {
+                    continue;
+                };
+                if u < 0.0 || v < 0.0 || u >= cam.width as f64 || v >= cam.height as f64 {
+                    continue;
+                }
+                n += 1;
+                let px = r.labels[v as usize * cam.width as usize + u as usize];
+                if px >> 16 == l >> 16 {
+                    agree += 1;
+                }
             }
         }
         assert!(n > 300, "object points in view: {n}");
