@@ -62,6 +62,9 @@ pub enum SimError {
         /// What is wrong and where (line, byte offset).
         what: String,
     },
+    /// Reading a dataset failed.
+    #[error(transparent)]
+    Dataset(#[from] crate::dataset::kitti::DatasetError),
     /// PNG encoding failed.
     #[error("cannot write image '{path}': {why}")]
     Image {
@@ -634,5 +637,74 @@ mod tests {
         let frac = agree as f64 / n as f64;
         eprintln!("camera agreement {agree}/{n} = {frac:.3}");
         assert!(frac >= 0.95, "agreement {frac}");
+    }
+
+    #[test]
+    fn drives_follow_a_given_trajectory() {
+        // An L: 120 m along +x, then 80 m along +y, as LiDAR positions written in the
+        // camera-0 convention.
+        let mut lidar_xy = Vec::new();
+        for k in 0..=120 {
+            lidar_xy.push([k as f64, 0.0]);
+        }
+        for k in 1..=80 {
+            lidar_xy.push([120.0, k as f64]);
+        }
+        let mut text = String::new();
+        for q in &lidar_xy {
+            let mut t = Matrix4::identity();
+            t[(0, 3)] = q[0];
+            t[(1, 3)] = q[1];
+            text.push_str(&output::pose_line(&output::camera_pose(&t)));
+            text.push('\n');
+        }
+        let dir = tempfile::tempdir().expect("tmp");
+        let path = dir.path().join("poses.txt");
+        std::fs::write(&path, text).expect("write");
+        let xy = read_trajectory(&path).expect("read");
+        assert_eq!(xy.len(), lidar_xy.len());
+        assert!((xy[130][0] - 120.0).abs() < 1e-3 && (xy[130][1] - 10.0).abs() < 1e-3);
+        let mut c = SimConfig::new("urban-loop", 1, 1.0);
+        c.trajectory = Some(xy);
+        let s = Sim::new(c).expect("sim");
+        // Every mapping pose lies within a lane or two of the L (world = first pose,
+        // which is itself offset into the right-hand lane).
+        let first = s.drives[0].poses_sim[0];
+        assert!((first[(1, 3)] + 5.25).abs() < 0.5, "{first}");
+        let dist_to_l = |x: f64, y: f64| {
+            let a = if x <= 120.0 {
+                y.abs()
+            } else {
+                ((x - 120.0).powi(2) + y * y).sqrt()
+            };
+            let b = if y >= 0.0 {
+                (x - 120.0).abs()
+            } else {
+                ((x - 120.0).powi(2) + y * y).sqrt()
+            };
+            a.min(b)
+        };
+        let mut travelled = 0.0;
+        for (f, m) in s.drives[0].poses_sim.iter().enumerate() {
+            assert!(dist_to_l(m[(0, 3)], m[(1, 3)]) < 8.0, "frame {f}: {m}");
+            if f > 0 {
+                let p = s.drives[0].poses_sim[f - 1];
+                travelled += (m[(0, 3)] - p[(0, 3)]).hypot(m[(1, 3)] - p[(1, 3)]);
+            }
+        }
+        assert!(travelled > 170.0 && travelled < 205.0, "{travelled}");
+        assert!(s.frames(1) > 10);
+        // A real KITTI trajectory reads where present.
+        let kitti = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../shared/data/kitti/sequences/00/poses.txt");
+        if kitti.exists() {
+            let xy = read_trajectory(&kitti).expect("kitti poses");
+            assert_eq!(xy.len(), 4541);
+            assert!(xy[0][0].abs() < 1e-3 && xy[0][1].abs() < 1e-3);
+            // KITTI 00 frames 0..9 move forward about 0.7 m per frame (+x of the LiDAR).
+            assert!(xy[9][0] > 4.0 && xy[9][1].abs() < 1.0, "{:?}", xy[9]);
+        } else {
+            eprintln!("skipping the KITTI part: {} not present", kitti.display());
+        }
     }
 }

@@ -5,6 +5,7 @@
 use super::SimError;
 use super::world::GROUND_CLASSES;
 use crate::cloud::Point;
+use crate::dataset::kitti::Sequence;
 use crate::sensor::SensorModel;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -50,65 +51,6 @@ pub struct SequenceStats {
     pub scans: Vec<ScanStats>,
     /// Summaries by column name.
     pub summary: BTreeMap<String, Summary>,
-}
-
-/// Reads a KITTI `.bin` scan.
-pub fn read_bin(path: &Path) -> Result<Vec<Point>, SimError> {
-    let bytes = std::fs::read(path).map_err(|source| SimError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    if bytes.len() % 16 != 0 {
-        return Err(SimError::Format {
-            path: path.to_path_buf(),
-            what: format!(
-                "{} bytes is not a multiple of 16 (truncated record at byte offset {})",
-                bytes.len(),
-                bytes.len() / 16 * 16
-            ),
-        });
-    }
-    let mut out = Vec::with_capacity(bytes.len() / 16);
-    for (i, rec) in bytes.chunks_exact(16).enumerate() {
-        let f = |k: usize| f32::from_le_bytes([rec[k], rec[k + 1], rec[k + 2], rec[k + 3]]);
-        let p = Point {
-            x: f(0),
-            y: f(4),
-            z: f(8),
-            intensity: f(12),
-        };
-        if !p.is_finite() {
-            return Err(SimError::Format {
-                path: path.to_path_buf(),
-                what: format!("non-finite point {i} at byte offset {}", i * 16),
-            });
-        }
-        out.push(p);
-    }
-    Ok(out)
-}
-
-/// Reads a SemanticKITTI `.label` file, if it exists.
-pub fn read_labels(path: &Path) -> Result<Option<Vec<u32>>, SimError> {
-    if !path.exists() {
-        return Ok(None);
-    }
-    let bytes = std::fs::read(path).map_err(|source| SimError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    if bytes.len() % 4 != 0 {
-        return Err(SimError::Format {
-            path: path.to_path_buf(),
-            what: format!("{} bytes is not a multiple of 4", bytes.len()),
-        });
-    }
-    Ok(Some(
-        bytes
-            .chunks_exact(4)
-            .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect(),
-    ))
 }
 
 /// Sequence folders under `dir`: `dir` itself when it has `velodyne/`, else
@@ -243,39 +185,25 @@ fn summarise(v: &[f64]) -> Option<Summary> {
     })
 }
 
-/// Statistics of every scan of a sequence folder.
+/// Statistics of every scan of a sequence folder (read with
+/// [`crate::dataset::kitti::Sequence`]).
 pub fn sequence_stats(seq: &Path, filter: Option<&RingFilter>) -> Result<SequenceStats, SimError> {
-    let vdir = seq.join("velodyne");
-    let rd = std::fs::read_dir(&vdir).map_err(|source| SimError::Io {
-        path: vdir.clone(),
-        source,
-    })?;
-    let mut frames: Vec<(usize, PathBuf)> = rd
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "bin"))
-        .filter_map(|p| {
-            let n = p.file_stem()?.to_str()?.parse::<usize>().ok()?;
-            Some((n, p))
-        })
-        .collect();
-    frames.sort();
-    let mut scans = Vec::with_capacity(frames.len());
-    let mut labelled = !frames.is_empty();
-    for (n, p) in &frames {
-        let pts = read_bin(p)?;
-        let lpath = seq.join("labels").join(format!("{n:06}.label"));
-        let labels = read_labels(&lpath)?;
+    let rd = Sequence::open(seq)?;
+    let mut scans = Vec::with_capacity(rd.frames().len());
+    let mut labelled = !rd.frames().is_empty();
+    for &n in rd.frames() {
+        let pts = rd.read_scan(n)?;
+        let labels = rd.read_labels(n)?;
         if let Some(l) = &labels
             && l.len() != pts.len()
         {
             return Err(SimError::Format {
-                path: lpath,
+                path: rd.labels_path(n),
                 what: format!("{} labels for {} points", l.len(), pts.len()),
             });
         }
         labelled &= labels.is_some();
-        scans.push(scan_stats(*n, &pts, labels.as_deref(), filter));
+        scans.push(scan_stats(n, &pts, labels.as_deref(), filter));
     }
     let mut summary = BTreeMap::new();
     let col = |f: &dyn Fn(&ScanStats) -> Option<f64>| -> Vec<f64> {
@@ -376,20 +304,5 @@ mod tests {
             .collect();
         assert_eq!(kept.iter().filter(|k| **k).count(), 16);
         assert!(kept[0] && !kept[1] && kept[4]);
-    }
-
-    #[test]
-    fn truncated_bin_is_an_error_with_offset() {
-        let dir = tempfile::tempdir().expect("tmp");
-        let p = dir.path().join("x.bin");
-        std::fs::write(&p, [0u8; 20]).expect("write");
-        let e = read_bin(&p).expect_err("truncated");
-        assert!(e.to_string().contains("offset 16"), "{e}");
-        let mut b = Vec::new();
-        for v in [1.0f32, f32::NAN, 0.0, 0.0] {
-            b.extend_from_slice(&v.to_le_bytes());
-        }
-        std::fs::write(&p, &b).expect("write");
-        assert!(read_bin(&p).is_err());
     }
 }
