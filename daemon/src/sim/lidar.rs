@@ -2,7 +2,7 @@
 //! by material and incidence, points in the LiDAR frame ordered ring by ring.
 
 use super::geometry::{Ray, V3};
-use super::world::{Prim, Scratch, World, hash01};
+use super::world::{Prim, Scratch, World};
 use crate::cloud::Point;
 use crate::sensor::SensorModel;
 use nalgebra::Matrix4;
@@ -140,7 +140,6 @@ impl Lidar {
             out.labels.push((surf.instance << 16) | surf.class as u32);
             out.rings.push((i / s.columns) as u16);
         }
-        let _ = hash01;
         out
     }
 }

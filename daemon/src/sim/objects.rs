@@ -199,9 +199,6 @@ impl Gen<'_> {
         self.next_id += 1;
         self.next_id
     }
-    fn ground(&self) -> &Ground {
-        &self.lookup.ground
-    }
     fn z(&self, p: [f32; 2]) -> f32 {
         self.lookup.ground.height(p[0], p[1])
     }
@@ -1053,7 +1050,6 @@ pub fn generate(
             )));
         }
     }
-    let _ = g.ground();
     let n = g.next_id;
     Ok((World::new(g.prims, ground, roads), n))
 }

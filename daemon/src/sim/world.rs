@@ -1,7 +1,7 @@
 //! The simulated world: primitives with classes, instance ids and materials, the road
 //! network, the ground, and ray casting over a uniform 2-D grid.
 
-use super::geometry::{Ground, Ray, Shape, T_EPS, V3};
+use super::geometry::{Ground, Ray, Shape, V3};
 
 /// SemanticKITTI class ids used by the simulator.
 pub mod class {
@@ -573,7 +573,6 @@ impl World {
                 break;
             }
         }
-        let _ = T_EPS;
         best.map(|kind| Hit { t: best_t, kind })
     }
 }
