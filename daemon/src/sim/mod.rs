@@ -43,8 +43,8 @@ pub enum SimError {
     /// The layout cannot be built.
     #[error("cannot build the world: {0}")]
     Layout(String),
-    /// I/O on a path failed.
-    #[error("'{path}': {source}")]
+    /// I/O on a path failed (the cause is the error's source).
+    #[error("cannot read or write '{path}'")]
     Io {
         /// The file or folder.
         path: PathBuf,
@@ -378,7 +378,8 @@ impl Sim {
             "preset": self.config.preset,
             "seed": self.config.seed,
             "sensor": self.config.sensor,
-            "scale": self.config.scale,
+            // The f32 scale as the decimal the user gave (0.1, not 0.10000000149).
+            "scale": format!("{}", self.config.scale).parse::<f64>().unwrap_or(self.config.scale as f64),
             "camera": self.config.camera,
             "trajectory": self.config.trajectory.is_some(),
             "version": SIM_VERSION,
