@@ -45,8 +45,8 @@ pub struct Summary {
 pub struct SequenceStats {
     /// The sequence folder.
     pub path: PathBuf,
-    /// Whether labels were present.
-    pub labelled: bool,
+    /// Scans without a label file (their ground fraction and objects are not counted).
+    pub unlabelled_scans: usize,
     /// Per scan.
     pub scans: Vec<ScanStats>,
     /// Summaries by column name.
@@ -190,7 +190,7 @@ fn summarise(v: &[f64]) -> Option<Summary> {
 pub fn sequence_stats(seq: &Path, filter: Option<&RingFilter>) -> Result<SequenceStats, SimError> {
     let rd = Sequence::open(seq)?;
     let mut scans = Vec::with_capacity(rd.frames().len());
-    let mut labelled = !rd.frames().is_empty();
+    let mut unlabelled_scans = 0;
     for &n in rd.frames() {
         let pts = rd.read_scan(n)?;
         let labels = rd.read_labels(n)?;
@@ -202,7 +202,7 @@ pub fn sequence_stats(seq: &Path, filter: Option<&RingFilter>) -> Result<Sequenc
                 what: format!("{} labels for {} points", l.len(), pts.len()),
             });
         }
-        labelled &= labels.is_some();
+        unlabelled_scans += usize::from(labels.is_none());
         scans.push(scan_stats(n, &pts, labels.as_deref(), filter));
     }
     let mut summary = BTreeMap::new();
@@ -224,7 +224,7 @@ pub fn sequence_stats(seq: &Path, filter: Option<&RingFilter>) -> Result<Sequenc
     }
     Ok(SequenceStats {
         path: seq.to_path_buf(),
-        labelled,
+        unlabelled_scans,
         scans,
         summary,
     })
@@ -238,9 +238,11 @@ pub fn table(stats: &[SequenceStats]) -> String {
     );
     for st in stats {
         let name = st.path.display().to_string();
-        if !st.labelled {
+        if st.unlabelled_scans > 0 {
             s.push_str(&format!(
-                "{name:<40} (no labels: ground fraction and objects not available)\n"
+                "{name:<40} ({} of {} scans have no labels: ground fraction and objects are over the labelled ones)\n",
+                st.unlabelled_scans,
+                st.scans.len()
             ));
         }
         for (k, v) in &st.summary {
