@@ -250,7 +250,8 @@ impl Gen<'_> {
         let z = self.z(p);
         let r = &mut self.rng;
         let trunk_r = r.random_range(0.12..0.3f32);
-        let trunk_h = r.random_range(1.8..3.5f32);
+        // Crowns start above 2 m (street trees are pruned for clearance over the road).
+        let trunk_h = r.random_range(2.5..3.8f32);
         let rxy = r.random_range(1.5..3.5f32);
         let rz = r.random_range(1.5..3.5f32);
         let jitter = r.random_range(-0.1..0.1f32);
@@ -272,7 +273,7 @@ impl Gen<'_> {
         );
         let mut crown = Prim::solid(
             Shape::Ellipsoid {
-                c: V3::new(p[0], p[1], z + trunk_h + rz * 0.8),
+                c: V3::new(p[0], p[1], z + trunk_h + rz * 0.9),
                 r: V3::new(rxy, rxy, rz),
             },
             class::VEGETATION,
