@@ -604,10 +604,22 @@ mod tests {
 
     #[test]
     fn camera_pixels_agree_with_projected_lidar_points() {
-        let s = small();
+        let mut s = small();
+        // Porous volumes (foliage, fence mesh, glass) are decided per ray, so a camera
+        // ray and a LiDAR ray through one may differ: take them out to compare geometry.
+        for p in s.world.prims.iter_mut() {
+            if p.hit_prob[0] < 1.0 || p.hit_prob[1] < 1.0 {
+                p.drives = 0;
+            }
+        }
         let cam = camera::Camera::kitti_left_colour().scaled(0.5);
         let mut scratch = world::Scratch::default();
-        let (mut n, mut agree) = (0usize, 0usize);
+        // A camera whose extrinsics are off by 5 degrees of yaw must disagree.
+        let mut bad = cam.clone();
+        let yaw = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), 0.087);
+        bad.t_cam0_lidar = cam.t_cam0_lidar * yaw.to_homogeneous();
+        let (mut n, mut agree, mut agree_bad) = (0usize, 0usize, 0usize);
+        let mut wrong: BTreeMap<u32, usize> = BTreeMap::new();
         for (d, f) in [
             (0, s.frames(0) / 4),
             (0, s.frames(0) / 2),
@@ -615,10 +627,8 @@ mod tests {
         ] {
             let scan = s.scan(d, f, &mut scratch);
             let r = s.render(d, f, &cam, &mut scratch);
-            // Porous volumes (foliage, class 70) are decided per ray, so a camera ray and a
-            // LiDAR ray through one crown may differ: count the solid objects.
             for (p, l) in scan.points.iter().zip(&scan.labels) {
-                if l >> 16 == 0 || l & 0xFFFF == world::class::VEGETATION as u32 {
+                if l >> 16 == 0 {
                     continue;
                 }
                 let Some((u, v)) = cam.project(p.x, p.y, p.z) else {
@@ -629,15 +639,32 @@ mod tests {
                 }
                 n += 1;
                 let px = r.labels[v as usize * cam.width as usize + u as usize];
+                if let Some((ub, vb)) = bad.project(p.x, p.y, p.z)
+                    && ub >= 0.0
+                    && vb >= 0.0
+                    && ub < cam.width as f64
+                    && vb < cam.height as f64
+                    && r.labels[vb as usize * cam.width as usize + ub as usize] >> 16 == l >> 16
+                {
+                    agree_bad += 1;
+                }
                 if px >> 16 == l >> 16 {
                     agree += 1;
+                } else {
+                    *wrong.entry(l & 0xFFFF).or_default() += 1;
                 }
             }
         }
         assert!(n > 300, "object points in view: {n}");
         let frac = agree as f64 / n as f64;
-        eprintln!("camera agreement {agree}/{n} = {frac:.3}");
+        eprintln!("camera agreement {agree}/{n} = {frac:.3}; misses by class {wrong:?}");
         assert!(frac >= 0.95, "agreement {frac}");
+        let frac_bad = agree_bad as f64 / n as f64;
+        eprintln!("with a 5 degree extrinsic error: {frac_bad:.3}");
+        assert!(
+            frac_bad < 0.8,
+            "a wrong calibration still agrees: {frac_bad}"
+        );
     }
 
     #[test]
@@ -671,7 +698,10 @@ mod tests {
         // Every mapping pose lies within a lane or two of the L (world = first pose,
         // which is itself offset into the right-hand lane).
         let first = s.drives[0].poses_sim[0];
-        assert!((first[(1, 3)] + 5.25).abs() < 0.5, "{first}");
+        assert!(
+            (first[(1, 3)] + s.preset.map_lane_m() as f64).abs() < 0.5,
+            "{first}"
+        );
         let dist_to_l = |x: f64, y: f64| {
             let a = if x <= 120.0 {
                 y.abs()
