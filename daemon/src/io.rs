@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
     /// An I/O operation on `path` failed.
-    #[error("{what} '{path}': {source}")]
+    #[error("{what} '{path}'")]
     Io {
         /// What was being done.
         what: &'static str,

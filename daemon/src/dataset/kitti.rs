@@ -29,7 +29,7 @@ const ROTATION_TOLERANCE: f64 = 1e-3;
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
     /// The file or folder could not be read.
-    #[error("cannot read '{path}': {source}")]
+    #[error("cannot read '{path}'")]
     Io {
         /// The path.
         path: PathBuf,
@@ -109,7 +109,7 @@ pub enum DatasetError {
         frame: usize,
     },
     /// An image could not be decoded.
-    #[error("cannot decode image '{path}': {source}")]
+    #[error("cannot decode image '{path}'")]
     Image {
         /// The image file.
         path: PathBuf,

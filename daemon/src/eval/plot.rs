@@ -36,7 +36,7 @@ pub enum PlotError {
         message: String,
     },
     /// PNG encoding failed.
-    #[error("cannot encode plot '{title}' as PNG: {source}")]
+    #[error("cannot encode plot '{title}' as PNG")]
     Encode {
         /// The plot's title.
         title: String,

@@ -124,7 +124,7 @@ struct RawRecord {
 #[derive(Debug, thiserror::Error)]
 pub enum ResultsError {
     /// The file could not be opened or read.
-    #[error("cannot read results '{path}': {source}")]
+    #[error("cannot read results '{path}'")]
     Read {
         /// The results file.
         path: PathBuf,
@@ -132,7 +132,7 @@ pub enum ResultsError {
         source: std::io::Error,
     },
     /// The stream could not be written.
-    #[error("cannot write results '{path}': {source}")]
+    #[error("cannot write results '{path}'")]
     Write {
         /// The results file.
         path: PathBuf,
@@ -143,14 +143,14 @@ pub enum ResultsError {
     #[error(transparent)]
     Output(#[from] crate::io::OutputError),
     /// A line is not a valid JSON record of the schema.
-    #[error("{path}:{line}: malformed results record: {source}")]
+    #[error("{path}:{line}: malformed results record: {cause}")]
     Malformed {
         /// The results file.
         path: PathBuf,
         /// 1-based line number.
         line: usize,
-        /// The parser's message.
-        source: serde_json::Error,
+        /// The parser's message (part of this error's text, so not a `source`).
+        cause: serde_json::Error,
     },
     /// A record is well-formed JSON but its values are invalid.
     #[error("{path}:{line}: invalid results record: {reason}")]
@@ -313,10 +313,10 @@ pub fn parse_record(
     path: &Path,
     line: usize,
 ) -> Result<LocalizationResult, ResultsError> {
-    let raw: RawRecord = serde_json::from_str(text).map_err(|source| ResultsError::Malformed {
+    let raw: RawRecord = serde_json::from_str(text).map_err(|cause| ResultsError::Malformed {
         path: path.to_path_buf(),
         line,
-        source,
+        cause,
     })?;
     raw.validate(path, line)
 }
