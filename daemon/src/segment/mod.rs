@@ -1,1 +1,799 @@
-//! Work in progress.
+//! Single-scan segmentation on the range image (depth clustering, Bogoslavskyi &
+//! Stachniss), allocation-free per frame.
+//!
+//! A [`Segmenter`] is built once from a [`SensorModel`] and a [`SegmentationConfig`] and
+//! owns every buffer: the range image (`rings × columns` cells), cell labels, the BFS
+//! queue, per-point bookkeeping for up to `max_points_per_frame` points and the segment
+//! arena (`max_segments` segments, `max_segment_points` points in all). A frame that would
+//! exceed them is truncated and counted in [`FrameCounters`], never reallocated.
+//!
+//! Per frame: (1) each point goes to a cell — its ring from the driver's
+//! [`RingColumn`] or, for an unordered cloud, from its elevation with the beam table
+//! ([`SensorModel::nearest_ring`]); its column from its azimuth; when two points share a
+//! cell the nearer is kept. (2) Ground cells are removed ([`ground`]). (3) Remaining
+//! cells are labelled by a 4-neighbour breadth-first search that wraps in azimuth;
+//! neighbours with ranges d₁ ≥ d₂ separated by the beam angle α join when
+//! β = atan2(d₂ sin α, d₁ − d₂ cos α) > θ. (4) Clusters outside the point-count and
+//! extent limits are dropped; every input point whose cell belongs to a kept cluster
+//! (and whose range is within `cell_join_m` of the cell's return) becomes a point of
+//! that segment.
+
+pub mod euclidean;
+pub mod features;
+pub(crate) mod ground;
+pub mod synth;
+
+use crate::cloud::Point;
+use crate::sensor::SensorModel;
+pub use features::EigenFeatures;
+use nalgebra::Matrix3;
+use serde::{Deserialize, Serialize};
+
+/// A point's place in the range image, as a driver reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RingColumn {
+    /// Row, 0 = highest beam.
+    pub ring: u16,
+    /// Azimuth column, 0 at azimuth +180°, clockwise seen from above.
+    pub column: u16,
+}
+
+/// Ground-removal parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GroundConfig {
+    /// Remove ground at all.
+    pub enabled: bool,
+    /// Savitzky–Golay window over a column's angles (1, 5, 7, 9 or 11 rows).
+    pub savgol_window: usize,
+    /// A return is ground when its smoothed inclination is below this.
+    pub max_angle_deg: f32,
+    /// The lowest return of a column starts a ground chain only below this height
+    /// (sensor frame).
+    pub max_start_z_m: f32,
+    /// A return continues a ground chain when within this height of the last ground one.
+    pub max_step_m: f32,
+}
+
+impl Default for GroundConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            savgol_window: 5,
+            max_angle_deg: 10.0,
+            max_start_z_m: -1.0,
+            max_step_m: 0.3,
+        }
+    }
+}
+
+/// Segmentation parameters; every buffer is sized from these and the sensor table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SegmentationConfig {
+    /// Depth-clustering threshold θ: neighbours join when β exceeds it.
+    pub theta_deg: f32,
+    /// Tolerance beyond the outermost beams for ring recovery from elevation.
+    pub ring_tolerance_deg: f32,
+    /// At the first frame, more than this share of valid points outside the beam table
+    /// is an error (the cloud does not fit the table); later frames count them.
+    pub max_outside_table_share: f32,
+    /// Ground removal.
+    pub ground: GroundConfig,
+    /// A point that lost its cell to a nearer return joins that cell's segment when
+    /// its range is within this of the cell's.
+    pub cell_join_m: f32,
+    /// Look this many empty cells further along a row or column for a neighbour (0 =
+    /// strict 4-neighbourhood). Unordered clouds leave holes in the image.
+    pub max_gap_cells: usize,
+    /// Clusters with fewer range-image cells are dropped.
+    pub min_points: usize,
+    /// Clusters with more range-image cells are dropped.
+    pub max_points: usize,
+    /// Clusters whose largest axis-aligned extent is below this are dropped.
+    pub min_extent_m: f32,
+    /// Clusters whose largest horizontal extent is above this are dropped.
+    pub max_extent_m: f32,
+    /// Segments kept per frame at most.
+    pub max_segments: usize,
+    /// Points in all segments of a frame at most (the arena).
+    pub max_segment_points: usize,
+    /// Input points handled per frame at most.
+    pub max_points_per_frame: usize,
+}
+
+impl Default for SegmentationConfig {
+    fn default() -> Self {
+        Self {
+            theta_deg: 10.0,
+            ring_tolerance_deg: 1.0,
+            max_outside_table_share: 0.05,
+            ground: GroundConfig::default(),
+            cell_join_m: 0.5,
+            max_gap_cells: 1,
+            min_points: 30,
+            max_points: 50_000,
+            min_extent_m: 0.2,
+            max_extent_m: 30.0,
+            max_segments: 1024,
+            max_segment_points: 200_000,
+            max_points_per_frame: 200_000,
+        }
+    }
+}
+
+/// Errors from segmentation.
+#[derive(Debug, thiserror::Error)]
+pub enum SegmentError {
+    /// The configuration is unusable.
+    #[error("invalid segmentation config: {0}")]
+    Config(String),
+    /// The layout slice does not match the points.
+    #[error("layout has {layout} entries for {points} points")]
+    LayoutLength {
+        /// Entries in the layout.
+        layout: usize,
+        /// Points given.
+        points: usize,
+    },
+    /// The cloud does not fit the beam table (first frame only).
+    #[error(
+        "cloud does not fit sensor table '{sensor}': {outside} of {valid} valid points \
+         have elevations outside {lo_deg:.2}..{hi_deg:.2} deg (first outside: point {first} \
+         at {first_deg:.2} deg)"
+    )]
+    OutsideTable {
+        /// Sensor table name.
+        sensor: String,
+        /// Points outside.
+        outside: usize,
+        /// Valid points.
+        valid: usize,
+        /// Lowest accepted elevation.
+        lo_deg: f32,
+        /// Highest accepted elevation.
+        hi_deg: f32,
+        /// Index of the first point outside.
+        first: usize,
+        /// Its elevation.
+        first_deg: f32,
+    },
+}
+
+/// What happened to the points of one frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct FrameCounters {
+    /// Points given.
+    pub input_points: usize,
+    /// Skipped: a coordinate NaN or infinite.
+    pub skipped_non_finite: usize,
+    /// Skipped: range zero (or below 1 mm).
+    pub skipped_zero_range: usize,
+    /// Skipped: elevation outside the beam table, or ring/column outside the image.
+    pub skipped_outside_table: usize,
+    /// Skipped: on a ring the sensor table drops (e.g. `hdl64-16` from 64 beams).
+    pub skipped_dropped_ring: usize,
+    /// Points that lost their cell to a nearer return.
+    pub cell_collisions: usize,
+    /// Cells labelled ground.
+    pub ground_cells: usize,
+    /// Clusters found before filtering.
+    pub clusters: usize,
+    /// Points beyond `max_points_per_frame`, ignored.
+    pub truncated_points: usize,
+    /// Segments beyond `max_segments`, dropped.
+    pub truncated_segments: usize,
+    /// Segment points beyond the arena, dropped.
+    pub truncated_segment_points: usize,
+}
+
+/// One segment, borrowed from the segmenter.
+#[derive(Debug, Clone, Copy)]
+pub struct Segment<'a> {
+    /// Its points.
+    pub points: &'a [Point],
+    /// Their indices into the input slice.
+    pub indices: &'a [u32],
+    /// Summary.
+    pub info: &'a SegmentInfo,
+}
+
+/// Per-segment summary.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct SegmentInfo {
+    /// Mean of its points, sensor frame.
+    pub centroid: [f32; 3],
+    /// Axis-aligned (sensor frame) bounding box minimum.
+    pub min: [f32; 3],
+    /// Axis-aligned (sensor frame) bounding box maximum.
+    pub max: [f32; 3],
+    /// Eigenvalue features of its covariance.
+    pub features: EigenFeatures,
+    /// Range-image cells of the cluster.
+    pub cells: u32,
+    offset: u32,
+    len: u32,
+}
+
+impl SegmentInfo {
+    /// Axis-aligned extent (max − min) in x, y, z.
+    pub fn extent_m(&self) -> [f32; 3] {
+        [
+            self.max[0] - self.min[0],
+            self.max[1] - self.min[1],
+            self.max[2] - self.min[2],
+        ]
+    }
+}
+
+/// The segments of one frame, borrowed from the [`Segmenter`].
+#[derive(Debug, Clone, Copy)]
+pub struct SegmentsView<'a> {
+    infos: &'a [SegmentInfo],
+    points: &'a [Point],
+    indices: &'a [u32],
+    point_segment: &'a [u32],
+    /// Counters of the frame.
+    pub counters: FrameCounters,
+}
+
+impl<'a> SegmentsView<'a> {
+    /// Number of segments.
+    pub fn len(&self) -> usize {
+        self.infos.len()
+    }
+
+    /// True when there are none.
+    pub fn is_empty(&self) -> bool {
+        self.infos.is_empty()
+    }
+
+    /// Segment `i`.
+    pub fn get(&self, i: usize) -> Option<Segment<'a>> {
+        let info = self.infos.get(i)?;
+        let r = info.offset as usize..(info.offset + info.len) as usize;
+        Some(Segment {
+            points: self.points.get(r.clone())?,
+            indices: self.indices.get(r)?,
+            info,
+        })
+    }
+
+    /// All segments.
+    pub fn iter(&self) -> impl Iterator<Item = Segment<'a>> + '_ {
+        (0..self.infos.len()).filter_map(|i| self.get(i))
+    }
+
+    /// Per input point: its segment index, [`POINT_GROUND`], or [`POINT_NONE`].
+    pub fn point_segments(&self) -> &'a [u32] {
+        self.point_segment
+    }
+}
+
+/// Label of a point in no segment.
+pub const POINT_NONE: u32 = u32::MAX;
+/// Label of a point on ground.
+pub const POINT_GROUND: u32 = u32::MAX - 1;
+
+const EMPTY: u32 = u32::MAX;
+const LABEL_NONE: u32 = 0;
+const LABEL_GROUND: u32 = u32::MAX;
+
+/// The range-image segmenter; see the module documentation.
+pub struct Segmenter {
+    sensor: SensorModel,
+    cfg: SegmentationConfig,
+    rows: usize,
+    cols: usize,
+    /// sin/cos of the vertical angle between row r and row r+k (k = 1..=gap+1).
+    row_sin: Vec<f32>,
+    row_cos: Vec<f32>,
+    col_sin: Vec<f32>,
+    col_cos: Vec<f32>,
+    tan_theta: f32,
+    /// The table the cloud was recorded with, when it differs from ours (e.g. `hdl64`
+    /// for an `hdl64-16` segmenter), and the map from its rings to our rows.
+    source: Option<(SensorModel, Vec<Option<u16>>)>,
+    cell_point: Vec<u32>,
+    cell_range: Vec<f32>,
+    cell_label: Vec<u32>,
+    is_ground: Vec<bool>,
+    queue: Vec<u32>,
+    cluster_start: Vec<u32>,
+    cluster_keep: Vec<u32>,
+    point_cell: Vec<u32>,
+    point_range: Vec<f32>,
+    point_segment: Vec<u32>,
+    seg_count: Vec<u32>,
+    infos: Vec<SegmentInfo>,
+    arena_points: Vec<Point>,
+    arena_indices: Vec<u32>,
+    ground_scratch: ground::GroundScratch,
+    frames: u64,
+}
+
+impl Segmenter {
+    /// Builds a segmenter, allocating every buffer.
+    pub fn new(sensor: &SensorModel, cfg: SegmentationConfig) -> Result<Self, SegmentError> {
+        let bad = |s: &str| Err(SegmentError::Config(s.to_string()));
+        let rows = sensor.rings();
+        let cols = sensor.columns;
+        if rows == 0 || cols == 0 || rows > u16::MAX as usize || cols > u16::MAX as usize {
+            return bad("sensor table must have 1..65535 rings and columns");
+        }
+        if !(cfg.theta_deg > 0.0 && cfg.theta_deg < 90.0) {
+            return bad("theta_deg must be in (0, 90)");
+        }
+        if ground::savgol_weights(cfg.ground.savgol_window).is_none() {
+            return bad("ground.savgol_window must be 1, 5, 7, 9 or 11");
+        }
+        if cfg.max_segments == 0 || cfg.max_points_per_frame == 0 {
+            return bad("max_segments and max_points_per_frame must be > 0");
+        }
+        if cfg.min_points > cfg.max_points {
+            return bad("min_points must be <= max_points");
+        }
+        if cfg.max_points_per_frame >= u32::MAX as usize - 2 || rows * cols >= u32::MAX as usize - 2
+        {
+            return bad("too many points or cells");
+        }
+        let g = cfg.max_gap_cells + 1;
+        let mut row_sin = vec![0.0; rows * g];
+        let mut row_cos = vec![1.0; rows * g];
+        for r in 0..rows {
+            for k in 1..=g {
+                if r + k < rows {
+                    let a = (sensor.elevations_deg[r] - sensor.elevations_deg[r + k])
+                        .abs()
+                        .to_radians();
+                    row_sin[r * g + k - 1] = a.sin();
+                    row_cos[r * g + k - 1] = a.cos();
+                }
+            }
+        }
+        let step = sensor.azimuth_step_rad();
+        let col_sin = (1..=g).map(|k| (step * k as f32).sin()).collect();
+        let col_cos = (1..=g).map(|k| (step * k as f32).cos()).collect();
+        let cells = rows * cols;
+        Ok(Self {
+            sensor: sensor.clone(),
+            rows,
+            cols,
+            row_sin,
+            row_cos,
+            col_sin,
+            col_cos,
+            tan_theta: cfg.theta_deg.to_radians().tan(),
+            source: None,
+            cell_point: vec![EMPTY; cells],
+            cell_range: vec![0.0; cells],
+            cell_label: vec![LABEL_NONE; cells],
+            is_ground: vec![false; cells],
+            queue: vec![0; cells],
+            cluster_start: Vec::with_capacity(cells + 1),
+            cluster_keep: Vec::with_capacity(cells + 1),
+            point_cell: vec![EMPTY; cfg.max_points_per_frame],
+            point_range: vec![0.0; cfg.max_points_per_frame],
+            point_segment: vec![POINT_NONE; cfg.max_points_per_frame],
+            seg_count: vec![0; cfg.max_segments],
+            infos: Vec::with_capacity(cfg.max_segments),
+            arena_points: vec![Point::default(); cfg.max_segment_points],
+            arena_indices: vec![0; cfg.max_segment_points],
+            ground_scratch: ground::GroundScratch::new(rows),
+            frames: 0,
+            cfg,
+        })
+    }
+
+    /// The sensor table.
+    pub fn sensor(&self) -> &SensorModel {
+        &self.sensor
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SegmentationConfig {
+        &self.cfg
+    }
+
+    /// Declares the table the clouds come from when it differs from the segmenter's
+    /// (e.g. 64-beam `hdl64` clouds for an `hdl64-16` segmenter): rings are recovered
+    /// on (or, with a layout, numbered by) `source`, and points on rings that our table
+    /// lacks ([`SensorModel::ring_map_to`]) are discarded and counted. Errors when no ring
+    /// of `source` is in our table.
+    pub fn set_source_sensor(&mut self, source: Option<&SensorModel>) -> Result<(), SegmentError> {
+        self.source = match source {
+            None => None,
+            Some(src) => {
+                let map: Vec<Option<u16>> = src
+                    .ring_map_to(&self.sensor)
+                    .into_iter()
+                    .map(|r| r.and_then(|r| u16::try_from(r).ok()))
+                    .collect();
+                if map.iter().all(Option::is_none) {
+                    return Err(SegmentError::Config(format!(
+                        "no ring of source table '{}' is in table '{}'",
+                        src.name, self.sensor.name
+                    )));
+                }
+                Some((src.clone(), map))
+            }
+        };
+        self.frames = 0;
+        Ok(())
+    }
+
+    /// Per cell: true when the last frame marked it ground (row-major `rings × columns`).
+    pub fn ground_cells(&self) -> &[bool] {
+        &self.is_ground
+    }
+
+    /// Column of an azimuth (radians, atan2(y, x)) in the sensor convention.
+    fn column_of(&self, azimuth: f32) -> usize {
+        let c = ((std::f32::consts::PI - azimuth) / self.sensor.azimuth_step_rad()) as isize;
+        c.rem_euclid(self.cols as isize) as usize
+    }
+
+    /// Segments one scan. `layout`, when given, holds each point's ring and column.
+    pub fn segment(
+        &mut self,
+        points: &[Point],
+        layout: Option<&[RingColumn]>,
+    ) -> Result<SegmentsView<'_>, SegmentError> {
+        if let Some(l) = layout
+            && l.len() != points.len()
+        {
+            return Err(SegmentError::LayoutLength {
+                layout: l.len(),
+                points: points.len(),
+            });
+        }
+        let mut c = FrameCounters {
+            input_points: points.len(),
+            ..Default::default()
+        };
+        let n = points.len().min(self.cfg.max_points_per_frame);
+        c.truncated_points = points.len() - n;
+        let points = &points[..n];
+        self.cell_point.fill(EMPTY);
+        self.cell_label.fill(LABEL_NONE);
+        self.point_cell[..n].fill(EMPTY);
+        self.point_segment[..n].fill(POINT_NONE);
+        self.infos.clear();
+
+        // (1) Projection.
+        let table = self.source.as_ref().map_or(&self.sensor, |s| &s.0);
+        let e = &table.elevations_deg;
+        let lo_deg = e[e.len() - 1]
+            - if e.len() > 1 {
+                (e[e.len() - 2] - e[e.len() - 1]) * 0.5
+            } else {
+                1.0
+            }
+            - self.cfg.ring_tolerance_deg;
+        let hi_deg =
+            e[0] + if e.len() > 1 {
+                (e[0] - e[1]) * 0.5
+            } else {
+                1.0
+            } + self.cfg.ring_tolerance_deg;
+        let mut first_outside: Option<(usize, f32)> = None;
+        for (i, p) in points.iter().enumerate() {
+            if !p.is_finite() {
+                c.skipped_non_finite += 1;
+                continue;
+            }
+            let r = p.range_m();
+            if !(r > 1e-3) || !r.is_finite() {
+                c.skipped_zero_range += 1;
+                continue;
+            }
+            let (src_ring, col) = match layout {
+                Some(l) => (l[i].ring as usize, l[i].column as usize),
+                None => {
+                    let elev = (p.z / r).clamp(-1.0, 1.0).asin().to_degrees();
+                    let Some(ring) = table.nearest_ring(elev, self.cfg.ring_tolerance_deg) else {
+                        c.skipped_outside_table += 1;
+                        if first_outside.is_none() {
+                            first_outside = Some((i, elev));
+                        }
+                        continue;
+                    };
+                    (ring, self.column_of(p.y.atan2(p.x)))
+                }
+            };
+            let row = match &self.source {
+                Some((_, map)) => match map.get(src_ring) {
+                    Some(Some(r)) => *r as usize,
+                    Some(None) => {
+                        c.skipped_dropped_ring += 1;
+                        continue;
+                    }
+                    None => usize::MAX,
+                },
+                None => src_ring,
+            };
+            if row >= self.rows || col >= self.cols {
+                c.skipped_outside_table += 1;
+                continue;
+            }
+            let cell = row * self.cols + col;
+            self.point_cell[i] = cell as u32;
+            self.point_range[i] = r;
+            let cur = self.cell_point[cell];
+            if cur == EMPTY {
+                self.cell_point[cell] = i as u32;
+                self.cell_range[cell] = r;
+            } else {
+                c.cell_collisions += 1;
+                if r < self.cell_range[cell] {
+                    self.cell_point[cell] = i as u32;
+                    self.cell_range[cell] = r;
+                }
+            }
+        }
+        let valid = n - c.skipped_non_finite - c.skipped_zero_range;
+        if self.frames == 0
+            && let Some((first, first_deg)) = first_outside
+            && c.skipped_outside_table as f32 > self.cfg.max_outside_table_share * valid as f32
+        {
+            return Err(SegmentError::OutsideTable {
+                sensor: table.name.clone(),
+                outside: c.skipped_outside_table,
+                valid,
+                lo_deg,
+                hi_deg,
+                first,
+                first_deg,
+            });
+        }
+        self.frames += 1;
+
+        // (2) Ground.
+        ground::mark_ground(
+            &self.cfg.ground,
+            self.rows,
+            self.cols,
+            &self.cell_point,
+            points,
+            &mut self.ground_scratch,
+            &mut self.is_ground,
+        );
+        for (cell, g) in self.is_ground.iter().enumerate() {
+            if *g {
+                self.cell_label[cell] = LABEL_GROUND;
+                c.ground_cells += 1;
+            }
+        }
+
+        // (3) BFS labelling; the queue keeps each cluster's cells contiguous.
+        self.cluster_start.clear();
+        let mut tail = 0usize;
+        let mut label = 0u32;
+        for start in 0..self.rows * self.cols {
+            if self.cell_point[start] == EMPTY || self.cell_label[start] != LABEL_NONE {
+                continue;
+            }
+            if self.cluster_start.len() == self.cluster_start.capacity() {
+                break;
+            }
+            label += 1;
+            self.cluster_start.push(tail as u32);
+            self.cell_label[start] = label;
+            self.queue[tail] = start as u32;
+            let mut head = tail;
+            tail += 1;
+            while head < tail {
+                let cell = self.queue[head] as usize;
+                head += 1;
+                let row = cell / self.cols;
+                let col = cell % self.cols;
+                let d = self.cell_range[cell];
+                // Four directions: up, down, left, right (wrapping).
+                for dir in 0..4 {
+                    for k in 1..=self.cfg.max_gap_cells + 1 {
+                        let (nb, sin_a, cos_a) = match dir {
+                            0 => {
+                                if row < k {
+                                    break;
+                                }
+                                let g = (row - k) * (self.cfg.max_gap_cells + 1) + k - 1;
+                                (
+                                    (row - k) * self.cols + col,
+                                    self.row_sin[g],
+                                    self.row_cos[g],
+                                )
+                            }
+                            1 => {
+                                if row + k >= self.rows {
+                                    break;
+                                }
+                                let g = row * (self.cfg.max_gap_cells + 1) + k - 1;
+                                (
+                                    (row + k) * self.cols + col,
+                                    self.row_sin[g],
+                                    self.row_cos[g],
+                                )
+                            }
+                            2 => (
+                                row * self.cols + (col + self.cols - k % self.cols) % self.cols,
+                                self.col_sin[k - 1],
+                                self.col_cos[k - 1],
+                            ),
+                            _ => (
+                                row * self.cols + (col + k) % self.cols,
+                                self.col_sin[k - 1],
+                                self.col_cos[k - 1],
+                            ),
+                        };
+                        if self.cell_point[nb] == EMPTY {
+                            continue; // look one further across the hole
+                        }
+                        if self.cell_label[nb] == LABEL_NONE {
+                            let dn = self.cell_range[nb];
+                            let (d1, d2) = if d > dn { (d, dn) } else { (dn, d) };
+                            // β > θ  ⇔  d₂ sin α > tan θ · (d₁ − d₂ cos α), for β in (0, π).
+                            let lhs = d2 * sin_a;
+                            let rhs = d1 - d2 * cos_a;
+                            if lhs > self.tan_theta * rhs || rhs <= 0.0 && lhs > 0.0 {
+                                self.cell_label[nb] = label;
+                                self.queue[tail] = nb as u32;
+                                tail += 1;
+                            }
+                        }
+                        break;
+                    }
+                }
+            }
+        }
+        c.clusters = self.cluster_start.len();
+        let clusters_end = tail;
+
+        // (4) Filter clusters by cell count and extent; assign segment ids.
+        self.cluster_keep.clear();
+        for k in 0..self.cluster_start.len() {
+            let s = self.cluster_start[k] as usize;
+            let e = self
+                .cluster_start
+                .get(k + 1)
+                .map_or(clusters_end, |&v| v as usize);
+            let cells = e - s;
+            let mut keep = cells >= self.cfg.min_points && cells <= self.cfg.max_points;
+            if keep {
+                let mut lo = [f32::INFINITY; 3];
+                let mut hi = [f32::NEG_INFINITY; 3];
+                for &cell in &self.queue[s..e] {
+                    let p = &points[self.cell_point[cell as usize] as usize];
+                    for (a, v) in [p.x, p.y, p.z].into_iter().enumerate() {
+                        lo[a] = lo[a].min(v);
+                        hi[a] = hi[a].max(v);
+                    }
+                }
+                let ext = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+                let largest = ext[0].max(ext[1]).max(ext[2]);
+                let horizontal = ext[0].max(ext[1]);
+                keep = largest >= self.cfg.min_extent_m && horizontal <= self.cfg.max_extent_m;
+            }
+            if keep && self.infos.len() >= self.cfg.max_segments {
+                c.truncated_segments += 1;
+                keep = false;
+            }
+            if keep {
+                self.cluster_keep.push(self.infos.len() as u32);
+                self.infos.push(SegmentInfo {
+                    cells: cells as u32,
+                    ..Default::default()
+                });
+            } else {
+                self.cluster_keep.push(u32::MAX);
+            }
+        }
+
+        // (5) Points → segments (counting sort into the arena).
+        let nseg = self.infos.len();
+        self.seg_count[..nseg].fill(0);
+        for i in 0..n {
+            let cell = self.point_cell[i];
+            if cell == EMPTY {
+                continue;
+            }
+            let cell = cell as usize;
+            let lab = self.cell_label[cell];
+            if lab == LABEL_GROUND {
+                self.point_segment[i] = POINT_GROUND;
+                continue;
+            }
+            if lab == LABEL_NONE {
+                continue;
+            }
+            if self.cell_point[cell] as usize != i
+                && (self.point_range[i] - self.cell_range[cell]).abs() > self.cfg.cell_join_m
+            {
+                continue;
+            }
+            let seg = self.cluster_keep[lab as usize - 1];
+            if seg != u32::MAX {
+                self.point_segment[i] = seg;
+                self.seg_count[seg as usize] += 1;
+            }
+        }
+        let mut offset = 0usize;
+        let cap = self.arena_points.len();
+        for s in 0..nseg {
+            let want = self.seg_count[s] as usize;
+            let got = want.min(cap - offset);
+            c.truncated_segment_points += want - got;
+            self.infos[s].offset = offset as u32;
+            self.infos[s].len = 0;
+            self.seg_count[s] = got as u32;
+            offset += got;
+        }
+        for i in 0..n {
+            let seg = self.point_segment[i];
+            if seg >= POINT_GROUND {
+                continue;
+            }
+            let info = &mut self.infos[seg as usize];
+            if info.len < self.seg_count[seg as usize] {
+                let at = (info.offset + info.len) as usize;
+                self.arena_points[at] = points[i];
+                self.arena_indices[at] = i as u32;
+                info.len += 1;
+            } else {
+                self.point_segment[i] = POINT_NONE;
+            }
+        }
+        // (6) Centroid, box and features.
+        for info in self.infos.iter_mut() {
+            let pts = &self.arena_points[info.offset as usize..(info.offset + info.len) as usize];
+            summarise(pts, info);
+        }
+        Ok(SegmentsView {
+            infos: &self.infos,
+            points: &self.arena_points[..offset],
+            indices: &self.arena_indices[..offset],
+            point_segment: &self.point_segment[..n],
+            counters: c,
+        })
+    }
+}
+
+/// Centroid, axis-aligned box and eigen features of `pts`.
+fn summarise(pts: &[Point], info: &mut SegmentInfo) {
+    if pts.is_empty() {
+        return;
+    }
+    let mut sum = [0f64; 3];
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for p in pts {
+        for (a, v) in [p.x, p.y, p.z].into_iter().enumerate() {
+            sum[a] += v as f64;
+            lo[a] = lo[a].min(v);
+            hi[a] = hi[a].max(v);
+        }
+    }
+    let nf = pts.len() as f64;
+    let m = [sum[0] / nf, sum[1] / nf, sum[2] / nf];
+    let mut cov = Matrix3::<f64>::zeros();
+    for p in pts {
+        let d = [p.x as f64 - m[0], p.y as f64 - m[1], p.z as f64 - m[2]];
+        for r in 0..3 {
+            for c in r..3 {
+                cov[(r, c)] += d[r] * d[c];
+            }
+        }
+    }
+    for r in 0..3 {
+        for c in r..3 {
+            cov[(r, c)] /= nf;
+            cov[(c, r)] = cov[(r, c)];
+        }
+    }
+    info.centroid = [m[0] as f32, m[1] as f32, m[2] as f32];
+    info.min = lo;
+    info.max = hi;
+    info.features = EigenFeatures::from_covariance(&cov);
+}
+
+#[cfg(test)]
+mod tests;

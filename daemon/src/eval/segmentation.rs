@@ -1,0 +1,1 @@
+//! Segmentation quality against instance labels (placeholder, filled below).

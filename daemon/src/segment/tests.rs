@@ -1,0 +1,265 @@
+use super::synth::{Aabb, scan};
+use super::*;
+
+fn vlp16() -> SensorModel {
+    SensorModel::by_name("vlp16").expect("vlp16")
+}
+
+fn two_boxes() -> [Aabb; 2] {
+    [
+        // A car-sized box ahead, another to the left.
+        Aabb {
+            min: [8.0, -1.0, -1.73],
+            max: [12.0, 1.0, 0.5],
+        },
+        Aabb {
+            min: [-1.0, 6.0, -1.73],
+            max: [1.0, 8.0, 0.5],
+        },
+    ]
+}
+
+fn centroid_of_hits(points: &[Point], b: &Aabb) -> [f32; 3] {
+    let inside = |p: &&Point| {
+        (0..3).all(|a| {
+            let v = [p.x, p.y, p.z][a];
+            v >= b.min[a] - 1e-3 && v <= b.max[a] + 1e-3
+        }) && p.z > b.min[2] + 0.05
+    };
+    let hits: Vec<&Point> = points.iter().filter(inside).collect();
+    let n = hits.len() as f32;
+    [
+        hits.iter().map(|p| p.x).sum::<f32>() / n,
+        hits.iter().map(|p| p.y).sum::<f32>() / n,
+        hits.iter().map(|p| p.z).sum::<f32>() / n,
+    ]
+}
+
+fn check_two_boxes(layout: bool) {
+    let s = vlp16();
+    let boxes = two_boxes();
+    let (pts, lay) = scan(&s, Some(-1.73), &boxes);
+    let mut seg = Segmenter::new(&s, SegmentationConfig::default()).expect("segmenter");
+    let view = seg
+        .segment(&pts, layout.then_some(&lay[..]))
+        .expect("segment");
+    assert_eq!(view.len(), 2, "counters {:?}", view.counters);
+    assert!(view.counters.ground_cells > 1000, "{:?}", view.counters);
+    for b in &boxes {
+        let want = centroid_of_hits(&pts, b);
+        let found = view.iter().find(|sg| {
+            let c = sg.info.centroid;
+            (c[0] - want[0]).hypot(c[1] - want[1]) < 0.1
+        });
+        let sg = found.expect("segment at the box");
+        assert!((sg.info.centroid[2] - want[2]).abs() < 0.1);
+        // All its points are on the box.
+        for p in sg.points {
+            assert!(p.x >= b.min[0] - 0.01 && p.x <= b.max[0] + 0.01);
+            assert!(p.y >= b.min[1] - 0.01 && p.y <= b.max[1] + 0.01);
+        }
+        let ext = sg.info.extent_m();
+        assert!(ext[0] <= b.max[0] - b.min[0] + 0.01 && ext[1] <= b.max[1] - b.min[1] + 0.01);
+        assert_eq!(sg.points.len(), sg.indices.len());
+        for (p, &i) in sg.points.iter().zip(sg.indices) {
+            assert_eq!(*p, pts[i as usize]);
+        }
+    }
+    // Ground points are labelled ground.
+    let labels = view.point_segments();
+    let ground = pts
+        .iter()
+        .zip(labels)
+        .filter(|(p, _)| p.z < -1.72)
+        .filter(|(_, l)| **l == POINT_GROUND)
+        .count();
+    let on_plane = pts.iter().filter(|p| p.z < -1.72).count();
+    assert!(
+        ground as f32 > 0.95 * on_plane as f32,
+        "{ground}/{on_plane}"
+    );
+}
+
+#[test]
+fn ground_and_two_boxes_give_two_segments_with_layout() {
+    check_two_boxes(true);
+}
+
+#[test]
+fn ground_and_two_boxes_give_two_segments_from_elevations() {
+    check_two_boxes(false);
+}
+
+#[test]
+fn wall_at_an_oblique_angle_stays_one_segment() {
+    let s = vlp16();
+    // A wall along x at y = 5 m from x = 2 to 14 m: seen at 20..70 degrees incidence.
+    let wall = Aabb {
+        min: [2.0, 5.0, -1.73],
+        max: [14.0, 5.3, 2.0],
+    };
+    let (pts, lay) = scan(&s, Some(-1.73), &[wall]);
+    let mut seg = Segmenter::new(&s, SegmentationConfig::default()).expect("segmenter");
+    let view = seg.segment(&pts, Some(&lay)).expect("segment");
+    assert_eq!(view.len(), 1, "{:?}", view.counters);
+    let wall_pts = pts.iter().filter(|p| p.y > 4.99 && p.z > -1.6).count();
+    let got = view.get(0).expect("one").points.len();
+    assert!(got as f32 > 0.95 * wall_pts as f32, "{got} of {wall_pts}");
+    let f = view.get(0).expect("one").info.features;
+    // 12 m long, 3.7 m tall, flat: no scatter, horizontal principal axis.
+    assert!(
+        f.scattering < 0.01 && f.linearity + f.planarity > 0.99,
+        "{f:?}"
+    );
+    assert!(f.pointing_up < 0.1, "{f:?}");
+}
+
+#[test]
+fn box_behind_the_sensor_joins_across_the_azimuth_wrap() {
+    let s = vlp16();
+    let b = Aabb {
+        min: [-9.0, -1.5, -1.73],
+        max: [-7.0, 1.5, 0.5],
+    };
+    let (pts, lay) = scan(&s, Some(-1.73), &[b]);
+    let mut seg = Segmenter::new(&s, SegmentationConfig::default()).expect("segmenter");
+    let view = seg.segment(&pts, Some(&lay)).expect("segment");
+    assert_eq!(view.len(), 1, "{:?}", view.counters);
+    let sg = view.get(0).expect("one");
+    let cols: Vec<u16> = sg.indices.iter().map(|&i| lay[i as usize].column).collect();
+    assert!(cols.contains(&0) && cols.contains(&(s.columns as u16 - 1)));
+    assert!(sg.info.min[1] < -1.0 && sg.info.max[1] > 1.0);
+    // With the threshold at 89 degrees nothing joins (every pair has beta < 89 here).
+    let cfg = SegmentationConfig {
+        theta_deg: 89.0,
+        ..Default::default()
+    };
+    let mut strict = Segmenter::new(&s, cfg).expect("segmenter");
+    assert_eq!(strict.segment(&pts, Some(&lay)).expect("segment").len(), 0);
+}
+
+#[test]
+fn bad_points_are_skipped_and_counted_and_empty_gives_nothing() {
+    let s = vlp16();
+    let (mut pts, _) = scan(&s, Some(-1.73), &two_boxes());
+    let n = pts.len();
+    pts.push(Point {
+        x: f32::NAN,
+        ..Default::default()
+    });
+    pts.push(Point {
+        x: f32::INFINITY,
+        y: 1.0,
+        z: 0.0,
+        intensity: 0.0,
+    });
+    pts.push(Point::default());
+    let mut seg = Segmenter::new(&s, SegmentationConfig::default()).expect("segmenter");
+    let view = seg.segment(&pts, None).expect("segment");
+    assert_eq!(view.counters.skipped_non_finite, 2);
+    assert_eq!(view.counters.skipped_zero_range, 1);
+    assert_eq!(view.counters.input_points, n + 3);
+    assert_eq!(view.len(), 2);
+    let view = seg.segment(&[], None).expect("empty");
+    assert!(view.is_empty());
+    assert_eq!(view.counters, FrameCounters::default());
+    let nan_only = [Point {
+        x: f32::NAN,
+        ..Default::default()
+    }; 4];
+    let view = seg.segment(&nan_only, None).expect("nan");
+    assert!(view.is_empty());
+    assert_eq!(view.counters.skipped_non_finite, 4);
+}
+
+#[test]
+fn cloud_outside_the_table_is_an_error_at_the_first_frame() {
+    let s = vlp16();
+    let os = SensorModel::by_name("os0-32").expect("os0");
+    // OS0 beams reach +-45 degrees; a VLP-16 table ends near +-16.
+    let (pts, _) = scan(&os, Some(-1.73), &[]);
+    let mut seg = Segmenter::new(&s, SegmentationConfig::default()).expect("segmenter");
+    let err = seg.segment(&pts, None).expect_err("does not fit");
+    let msg = err.to_string();
+    assert!(msg.contains("vlp16") && msg.contains("outside"), "{msg}");
+    // A fitting cloud is fine, and later frames only count outside points.
+    let (good, _) = scan(&s, Some(-1.73), &two_boxes());
+    assert_eq!(seg.segment(&good, None).expect("fits").len(), 2);
+    let view = seg.segment(&pts, None).expect("later frame");
+    assert!(view.counters.skipped_outside_table > pts.len() / 2);
+}
+
+#[test]
+fn sixteen_of_sixty_four_rings_drop_the_others() {
+    let h64 = SensorModel::by_name("hdl64").expect("hdl64");
+    let h16 = SensorModel::by_name("hdl64-16").expect("hdl64-16");
+    let (pts, lay) = scan(&h64, Some(-1.73), &two_boxes());
+    for layout in [true, false] {
+        let mut seg = Segmenter::new(&h16, SegmentationConfig::default()).expect("segmenter");
+        seg.set_source_sensor(Some(&h64)).expect("source");
+        let view = seg
+            .segment(&pts, layout.then_some(&lay[..]))
+            .expect("segment");
+        let kept_rings = lay.iter().filter(|rc| rc.ring % 4 == 0).count();
+        assert_eq!(view.counters.skipped_dropped_ring, pts.len() - kept_rings);
+        assert_eq!(view.len(), 2, "layout {layout}: {:?}", view.counters);
+        for sg in view.iter() {
+            assert!(sg.indices.iter().all(|&i| lay[i as usize].ring % 4 == 0));
+        }
+    }
+    let mut seg = Segmenter::new(&h16, SegmentationConfig::default()).expect("segmenter");
+    assert!(
+        seg.set_source_sensor(Some(&SensorModel::by_name("vlp16").expect("v")))
+            .is_err()
+    );
+}
+
+#[test]
+fn limits_truncate_and_count() {
+    let s = vlp16();
+    let (pts, lay) = scan(&s, Some(-1.73), &two_boxes());
+    let cfg = SegmentationConfig {
+        max_segments: 1,
+        max_segment_points: 50,
+        ..Default::default()
+    };
+    let mut seg = Segmenter::new(&s, cfg).expect("segmenter");
+    let view = seg.segment(&pts, Some(&lay)).expect("segment");
+    assert_eq!(view.len(), 1);
+    assert_eq!(view.counters.truncated_segments, 1);
+    assert_eq!(view.get(0).expect("one").points.len(), 50);
+    assert!(view.counters.truncated_segment_points > 0);
+    let cfg = SegmentationConfig {
+        max_points_per_frame: 100,
+        ..Default::default()
+    };
+    let mut seg = Segmenter::new(&s, cfg).expect("segmenter");
+    let view = seg.segment(&pts, None).expect("segment");
+    assert_eq!(view.counters.truncated_points, pts.len() - 100);
+    // Layout length mismatch is an error.
+    assert!(seg.segment(&pts, Some(&lay[..10])).is_err());
+    // Extent filter: a minimum extent larger than the boxes leaves nothing.
+    let cfg = SegmentationConfig {
+        min_extent_m: 10.0,
+        ..Default::default()
+    };
+    let mut seg = Segmenter::new(&s, cfg).expect("segmenter");
+    assert!(seg.segment(&pts, Some(&lay)).expect("segment").is_empty());
+}
+
+#[test]
+fn config_is_checked_and_round_trips() {
+    let s = vlp16();
+    let bad = SegmentationConfig {
+        ground: GroundConfig {
+            savgol_window: 4,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    assert!(Segmenter::new(&s, bad).is_err());
+    let cfg: SegmentationConfig = serde_json::from_str(r#"{"theta_deg": 8.0}"#).expect("json");
+    assert_eq!(cfg.theta_deg, 8.0);
+    assert_eq!(cfg.min_points, SegmentationConfig::default().min_points);
+    assert!(serde_json::from_str::<SegmentationConfig>(r#"{"theta": 8.0}"#).is_err());
+}
