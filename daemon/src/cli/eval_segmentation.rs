@@ -1,10 +1,212 @@
-//! Work in progress: replaced by the issue that delivers it.
+//! `oneshot eval segmentation`: depth clustering and the Euclidean baseline scored
+//! against SemanticKITTI instance labels on a KITTI-layout sequence.
+
+use anyhow::{Context, bail};
+use oneshot::dataset::Sequence;
+use oneshot::eval::segmentation::{NO_SEGMENT, Scores, score_scan};
+use oneshot::segment::{POINT_GROUND, POINT_NONE, SegmentationConfig, Segmenter, euclidean};
+use oneshot::sensor::SensorModel;
+use std::path::PathBuf;
+use std::time::Instant;
 
 /// Arguments.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Sequence folder (KITTI layout: velodyne/, labels/).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Sensor table of the segmenter (vlp16, hdl32, hdl64, hdl64-16, os0-32, ...).
+    #[arg(long, default_value = "hdl64")]
+    pub sensor: String,
+    /// Table the clouds were recorded with, when it differs (default: hdl64 for
+    /// hdl64-16, else the same as --sensor).
+    #[arg(long)]
+    pub source_sensor: Option<String>,
+    /// Frames A..B (B exclusive), default all.
+    #[arg(long)]
+    pub frames: Option<String>,
+    /// Segmentation config (JSON; missing keys take defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Euclidean baseline tolerance.
+    #[arg(long, default_value_t = 0.5)]
+    pub euclid_tolerance_m: f32,
+    /// Objects with fewer points (among those the segmenter sees) are not scored.
+    #[arg(long, default_value_t = 30)]
+    pub min_object_points: usize,
+    /// Report folder (report.json).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+fn parse_range(s: &str) -> anyhow::Result<(usize, usize)> {
+    let (a, b) = s
+        .split_once("..")
+        .with_context(|| format!("--frames '{s}': expected A..B"))?;
+    let a: usize = a
+        .trim()
+        .parse()
+        .with_context(|| format!("--frames '{s}'"))?;
+    let b: usize = b
+        .trim()
+        .parse()
+        .with_context(|| format!("--frames '{s}'"))?;
+    if b <= a {
+        bail!("--frames '{s}': B must be greater than A");
+    }
+    Ok((a, b))
+}
 
 /// Runs the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let sensor = SensorModel::by_name(&args.sensor)?;
+    let source = match (&args.source_sensor, args.sensor.as_str()) {
+        (Some(s), _) => Some(SensorModel::by_name(s)?),
+        (None, "hdl64-16") => Some(SensorModel::by_name("hdl64")?),
+        _ => None,
+    };
+    let cfg: SegmentationConfig = match &args.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read config '{}'", p.display()))?;
+            serde_json::from_str(&text).with_context(|| format!("config '{}'", p.display()))?
+        }
+        None => SegmentationConfig::default(),
+    };
+    let seq = Sequence::open(&args.dataset)?;
+    let range = args.frames.as_deref().map(parse_range).transpose()?;
+    let frames: Vec<usize> = seq
+        .frames()
+        .iter()
+        .copied()
+        .filter(|f| range.is_none_or(|(a, b)| *f >= a && *f < b))
+        .collect();
+    let mut seg = Segmenter::new(&sensor, cfg.clone())?;
+    seg.set_source_sensor(source.as_ref())?;
+    let mut ours = Scores::default();
+    let mut base = Scores::default();
+    let mut skipped_no_labels = 0usize;
+    let mut seg_time_s = Vec::new();
+    let mut counters_sum = serde_json::Map::new();
+    for &frame in &frames {
+        let Some(labels) = seq.read_labels(frame)? else {
+            skipped_no_labels += 1;
+            continue;
+        };
+        let points = seq.read_scan(frame)?;
+        if labels.len() != points.len() {
+            bail!(
+                "'{}': {} labels for {} points in '{}'",
+                seq.labels_path(frame).display(),
+                labels.len(),
+                points.len(),
+                seq.scan_path(frame).display()
+            );
+        }
+        let t0 = Instant::now();
+        let view = seg
+            .segment(&points, None)
+            .with_context(|| format!("segmenting '{}'", seq.scan_path(frame).display()))?;
+        seg_time_s.push(t0.elapsed().as_secs_f64());
+        let used: Vec<bool> = (0..points.len()).map(|i| view.point_used(i)).collect();
+        let labels_ours: Vec<u32> = view
+            .point_segments()
+            .iter()
+            .map(|&s| {
+                if s == POINT_NONE || s == POINT_GROUND {
+                    NO_SEGMENT
+                } else {
+                    s
+                }
+            })
+            .collect();
+        score_scan(
+            &labels,
+            &used,
+            &labels_ours,
+            view.len(),
+            args.min_object_points,
+            &mut ours,
+        );
+        if let serde_json::Value::Object(m) = serde_json::to_value(view.counters)? {
+            for (k, v) in m {
+                let add = v.as_u64().unwrap_or(0);
+                let e = counters_sum
+                    .entry(k)
+                    .or_insert(serde_json::Value::from(0u64));
+                *e = serde_json::Value::from(e.as_u64().unwrap_or(0) + add);
+            }
+        }
+        // Baseline on the same points the segmenter used, minus its ground.
+        let non_ground: Vec<bool> = (0..points.len())
+            .map(|i| used[i] && view.point_segments()[i] != POINT_GROUND)
+            .collect();
+        let (bl, nb) = euclidean::cluster(
+            &points,
+            &non_ground,
+            args.euclid_tolerance_m,
+            cfg.min_points,
+            cfg.max_points,
+        );
+        let bl: Vec<u32> = bl
+            .into_iter()
+            .map(|l| if l == euclidean::NONE { NO_SEGMENT } else { l })
+            .collect();
+        score_scan(&labels, &used, &bl, nb, args.min_object_points, &mut base);
+        let s = ours.summary();
+        eprintln!(
+            "frame {frame}: {} segments (baseline {nb}); running purity {:.3} completeness {:.3}",
+            view.len(),
+            s.purity_mean,
+            s.completeness_mean
+        );
+    }
+    if ours.scans == 0 {
+        bail!(
+            "no frame with labels in '{}' ({} frames looked at)",
+            args.dataset.display(),
+            frames.len()
+        );
+    }
+    seg_time_s.sort_by(f64::total_cmp);
+    let so = ours.summary();
+    let sb = base.summary();
+    let report = serde_json::json!({
+        "dataset": args.dataset.display().to_string(),
+        "sensor": sensor.name,
+        "source_sensor": source.as_ref().map(|s| s.name.clone()),
+        "frames_evaluated": ours.scans,
+        "frames_skipped_no_labels": skipped_no_labels,
+        "min_object_points": args.min_object_points,
+        "purity_mean": so.purity_mean,
+        "completeness_mean": so.completeness_mean,
+        "segments_per_scan": so.segments_per_scan,
+        "objects": so.objects,
+        "segments_scored": so.segments_scored,
+        "segment_time_median_s": seg_time_s[seg_time_s.len() / 2],
+        "counters_sum": counters_sum,
+        "config": cfg,
+        "baseline": {
+            "method": "euclidean clustering of the same non-ground points",
+            "tolerance_m": args.euclid_tolerance_m,
+            "purity_mean": sb.purity_mean,
+            "completeness_mean": sb.completeness_mean,
+            "segments_per_scan": sb.segments_per_scan,
+            "objects": sb.objects,
+            "segments_scored": sb.segments_scored,
+        },
+    });
+    let path = args.out.join("report.json");
+    oneshot::io::write_atomic(&path, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    println!(
+        "segmentation: purity {:.3} completeness {:.3} segments/scan {:.1} | baseline purity {:.3} completeness {:.3} segments/scan {:.1} → {}",
+        so.purity_mean,
+        so.completeness_mean,
+        so.segments_per_scan,
+        sb.purity_mean,
+        sb.completeness_mean,
+        sb.segments_per_scan,
+        path.display()
+    );
+    Ok(())
 }

@@ -233,6 +233,7 @@ pub struct SegmentsView<'a> {
     points: &'a [Point],
     indices: &'a [u32],
     point_segment: &'a [u32],
+    point_cell: &'a [u32],
     /// Counters of the frame.
     pub counters: FrameCounters,
 }
@@ -267,6 +268,12 @@ impl<'a> SegmentsView<'a> {
     /// Per input point: its segment index, [`POINT_GROUND`], or [`POINT_NONE`].
     pub fn point_segments(&self) -> &'a [u32] {
         self.point_segment
+    }
+
+    /// Per input point: true when it was placed in the range image (not skipped as
+    /// invalid, outside the table, on a dropped ring or beyond the point limit).
+    pub fn point_used(&self, i: usize) -> bool {
+        self.point_cell.get(i).is_some_and(|&c| c != EMPTY)
     }
 }
 
@@ -752,6 +759,7 @@ impl Segmenter {
             points: &self.arena_points[..offset],
             indices: &self.arena_indices[..offset],
             point_segment: &self.point_segment[..n],
+            point_cell: &self.point_cell[..n],
             counters: c,
         })
     }
