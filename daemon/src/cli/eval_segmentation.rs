@@ -28,6 +28,12 @@ pub struct Args {
     /// Segmentation config (JSON; missing keys take defaults).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Ring recovery for unordered clouds: `table` (nearest beam of the table, elevation
+    /// from the origin), `kitti-hdl64` (KITTI's HDL-64E model, see
+    /// `segment::KITTI_HDL64_RING_ORIGIN_Z_M`), or `auto`: `kitti-hdl64` when the clouds'
+    /// table is `hdl64` and the config sets no recovery model, else `table`.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "table", "kitti-hdl64"])]
+    pub ring_model: String,
     /// Euclidean baseline tolerance.
     #[arg(long, default_value_t = 0.5)]
     pub euclid_tolerance_m: f32,
@@ -72,6 +78,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             serde_json::from_str(&text).with_context(|| format!("config '{}'", p.display()))?
         }
         None => SegmentationConfig::default(),
+    };
+    let cloud_table = source.as_ref().unwrap_or(&sensor);
+    let cfg = match args.ring_model.as_str() {
+        "kitti-hdl64" => Segmenter::with_kitti_hdl64_rings(cfg),
+        "auto"
+            if cloud_table.name == "hdl64"
+                && cfg.ring_recovery_elevations_deg.is_none()
+                && cfg.ring_origin_z_m == 0.0 =>
+        {
+            Segmenter::with_kitti_hdl64_rings(cfg)
+        }
+        _ => cfg,
     };
     let seq = Sequence::open(&args.dataset)?;
     let range = args.frames.as_deref().map(parse_range).transpose()?;

@@ -11,7 +11,26 @@
 //! (so a curb breaks the chain only for the curb itself).
 
 use super::GroundConfig;
-use crate::cloud::Point;
+
+/// atan2(y, x) for y, x ≥ 0, within 2e-5 rad (a minimax polynomial; the angles only
+/// feed a smoothing filter and a threshold of several degrees).
+#[inline]
+pub(crate) fn atan2_positive(y: f32, x: f32) -> f32 {
+    let (a, b, swap) = if y > x { (x, y, true) } else { (y, x, false) };
+    if b <= 0.0 {
+        return 0.0;
+    }
+    let t = a / b;
+    let t2 = t * t;
+    let r = t
+        * (0.999_866
+            + t2 * (-0.330_299_5 + t2 * (0.180_141 + t2 * (-0.085_133 + t2 * 0.020_835_1))));
+    if swap {
+        std::f32::consts::FRAC_PI_2 - r
+    } else {
+        r
+    }
+}
 
 /// Quadratic/cubic Savitzky–Golay smoothing weights (numerators) and normaliser.
 pub(crate) fn savgol_weights(window: usize) -> Option<(&'static [f32], f32)> {
@@ -55,7 +74,7 @@ pub(crate) fn mark_ground(
     rows: usize,
     cols: usize,
     cell_point: &[u32],
-    points: &[Point],
+    cell_xyzh: &[[f32; 4]],
     scratch: &mut GroundScratch,
     is_ground: &mut [bool],
 ) {
@@ -66,12 +85,12 @@ pub(crate) fn mark_ground(
     let (weights, norm) = savgol_weights(cfg.savgol_window).unwrap_or((&[1.0], 1.0));
     let half = weights.len() / 2;
     let max_angle = cfg.max_angle_deg.to_radians();
-    let get = |row: usize, col: usize| -> Option<&Point> {
-        let i = cell_point[row * cols + col];
-        if i == u32::MAX {
+    let get = |row: usize, col: usize| -> Option<&[f32; 4]> {
+        let cell = row * cols + col;
+        if cell_point[cell] == u32::MAX {
             None
         } else {
-            points.get(i as usize)
+            cell_xyzh.get(cell)
         }
     };
     for col in 0..cols {
@@ -79,15 +98,14 @@ pub(crate) fn mark_ground(
         // valid row below it.
         let alpha = &mut scratch.alpha;
         alpha.fill(f32::NAN);
-        let mut below: Option<&Point> = None;
+        let mut below: Option<&[f32; 4]> = None;
         let mut any = false;
         for row in (0..rows).rev() {
             if let Some(p) = get(row, col) {
                 if let Some(b) = below {
-                    let dz = (p.z - b.z).abs();
-                    let dxy =
-                        ((p.x * p.x + p.y * p.y).sqrt() - (b.x * b.x + b.y * b.y).sqrt()).abs();
-                    alpha[row] = dz.atan2(dxy);
+                    let dz = (p[2] - b[2]).abs();
+                    let dxy = (p[3] - b[3]).abs();
+                    alpha[row] = atan2_positive(dz, dxy);
                     any = true;
                 }
                 below = Some(p);
@@ -146,13 +164,13 @@ pub(crate) fn mark_ground(
             let Some(p) = get(row, col) else { continue };
             let flat = smooth[row] < max_angle;
             let joins = match last_ground_z {
-                Some(z) => (p.z - z).abs() <= cfg.max_step_m,
-                None => first_point && p.z <= cfg.max_start_z_m,
+                Some(z) => (p[2] - z).abs() <= cfg.max_step_m,
+                None => first_point && p[2] <= cfg.max_start_z_m,
             };
             first_point = false;
             if flat && joins {
                 is_ground[row * cols + col] = true;
-                last_ground_z = Some(p.z);
+                last_ground_z = Some(p[2]);
             }
         }
     }
@@ -161,6 +179,17 @@ pub(crate) fn mark_ground(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fast_atan_matches_atan2() {
+        for i in 0..=200 {
+            for j in 0..=20 {
+                let (y, x) = (i as f32 * 0.05, j as f32 * 0.5);
+                let d = (atan2_positive(y, x) - y.atan2(x)).abs();
+                assert!(d < 3e-5, "{y} {x}: {d}");
+            }
+        }
+    }
 
     #[test]
     fn savgol_weights_sum_to_norm_and_keep_a_parabola() {

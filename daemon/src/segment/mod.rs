@@ -29,6 +29,27 @@ pub use features::EigenFeatures;
 use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};
 
+/// Ring recovery for KITTI's HDL-64E `.bin` clouds: elevations are taken from a virtual
+/// origin this far above the LiDAR frame's origin. The HDL-64E's lasers sit in two
+/// blocks above and below the frame origin, so the elevation seen from the origin drifts
+/// with range (by +1.2° at 3 m); from 0.2 m up it does far less. Chosen on
+/// `05/000000–000009` (storage order gives the true rings there): 0.15 m → 76 %,
+/// 0.2 m → 82 %, 0.25 m → 72 % of points on their true ring (fit on even, tested on odd
+/// frames), against 50 % for the plain `hdl64` table from the origin.
+pub const KITTI_HDL64_RING_ORIGIN_Z_M: f32 = 0.2;
+
+/// The beam elevations seen from [`KITTI_HDL64_RING_ORIGIN_Z_M`]: median per true ring
+/// over the returns beyond 3 m (horizontal) of `05/000000–000009`; top ring first, ring
+/// `k` is ring `k` of `hdl64`.
+pub const KITTI_HDL64_RECOVERY_ELEVATIONS_DEG: [f32; 64] = [
+    1.953, 1.590, 1.320, 0.885, 0.592, 0.193, -0.077, -0.441, -0.794, -1.193, -1.487, -1.827,
+    -2.202, -2.541, -2.869, -3.233, -3.538, -3.936, -4.217, -4.591, -4.918, -5.256, -5.617, -5.967,
+    -6.339, -6.687, -7.012, -7.302, -7.696, -8.077, -8.331, -8.734, -9.398, -9.969, -10.482,
+    -10.910, -11.420, -12.097, -12.635, -13.103, -13.608, -14.069, -14.666, -15.240, -15.848,
+    -16.341, -16.885, -17.281, -17.945, -18.497, -19.126, -19.614, -20.156, -20.589, -21.090,
+    -21.682, -22.205, -22.865, -23.380, -23.818, -24.293, -24.956, -25.476, -25.992,
+];
+
 /// A point's place in the range image, as a driver reports it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct RingColumn {
@@ -75,6 +96,13 @@ pub struct SegmentationConfig {
     pub theta_deg: f32,
     /// Tolerance beyond the outermost beams for ring recovery from elevation.
     pub ring_tolerance_deg: f32,
+    /// Unordered clouds: elevations are measured from `(0, 0, ring_origin_z_m)`
+    /// ([`KITTI_HDL64_RING_ORIGIN_Z_M`] for KITTI; 0 for ideal sensors).
+    pub ring_origin_z_m: f32,
+    /// Unordered clouds: the beam elevations seen from that origin, when they differ
+    /// from the table's ([`KITTI_HDL64_RECOVERY_ELEVATIONS_DEG`] for KITTI); one per ring
+    /// of the table the cloud was recorded with, descending.
+    pub ring_recovery_elevations_deg: Option<Vec<f32>>,
     /// At the first frame, more than this share of valid points outside the beam table
     /// is an error (the cloud does not fit the table); later frames count them.
     pub max_outside_table_share: f32,
@@ -107,6 +135,8 @@ impl Default for SegmentationConfig {
         Self {
             theta_deg: 10.0,
             ring_tolerance_deg: 1.0,
+            ring_origin_z_m: 0.0,
+            ring_recovery_elevations_deg: None,
             max_outside_table_share: 0.05,
             ground: GroundConfig::default(),
             cell_join_m: 0.5,
@@ -298,11 +328,17 @@ pub struct Segmenter {
     col_sin: Vec<f32>,
     col_cos: Vec<f32>,
     tan_theta: f32,
+    inv_azimuth_step: f32,
     /// The table the cloud was recorded with, when it differs from ours (e.g. `hdl64`
     /// for an `hdl64-16` segmenter), and the map from its rings to our rows.
     source: Option<(SensorModel, Vec<Option<u16>>)>,
     cell_point: Vec<u32>,
     cell_range: Vec<f32>,
+    /// x, y, z and horizontal distance of each cell's return.
+    cell_xyzh: Vec<[f32; 4]>,
+    /// Ring lookup for unordered clouds: `sin(elevation)` bins → our row,
+    /// [`LUT_DROPPED`] or [`LUT_OUTSIDE`]; see [`RingLut`].
+    lut: RingLut,
     cell_label: Vec<u32>,
     is_ground: Vec<bool>,
     queue: Vec<u32>,
@@ -320,6 +356,14 @@ pub struct Segmenter {
 }
 
 impl Segmenter {
+    /// The KITTI HDL-64E ring-recovery model ([`KITTI_HDL64_RING_ORIGIN_Z_M`],
+    /// [`KITTI_HDL64_RECOVERY_ELEVATIONS_DEG`]) set in `cfg`.
+    pub fn with_kitti_hdl64_rings(mut cfg: SegmentationConfig) -> SegmentationConfig {
+        cfg.ring_origin_z_m = KITTI_HDL64_RING_ORIGIN_Z_M;
+        cfg.ring_recovery_elevations_deg = Some(KITTI_HDL64_RECOVERY_ELEVATIONS_DEG.to_vec());
+        cfg
+    }
+
     /// Builds a segmenter, allocating every buffer.
     pub fn new(sensor: &SensorModel, cfg: SegmentationConfig) -> Result<Self, SegmentError> {
         let bad = |s: &str| Err(SegmentError::Config(s.to_string()));
@@ -371,9 +415,22 @@ impl Segmenter {
             col_sin,
             col_cos,
             tan_theta: cfg.theta_deg.to_radians().tan(),
+            inv_azimuth_step: 1.0 / step,
             source: None,
             cell_point: vec![EMPTY; cells],
             cell_range: vec![0.0; cells],
+            cell_xyzh: vec![[0.0; 4]; cells],
+            // Recovery elevations for another table (e.g. 64 for an `hdl64-16` segmenter)
+            // wait for `set_source_sensor`; until then unordered clouds are an error.
+            lut: if cfg
+                .ring_recovery_elevations_deg
+                .as_ref()
+                .is_none_or(|e| e.len() == rows)
+            {
+                RingLut::build(sensor, None, &cfg)?
+            } else {
+                RingLut::unset()
+            },
             cell_label: vec![LABEL_NONE; cells],
             is_ground: vec![false; cells],
             queue: vec![0; cells],
@@ -425,6 +482,11 @@ impl Segmenter {
                 Some((src.clone(), map))
             }
         };
+        self.lut = RingLut::build(
+            self.source.as_ref().map_or(&self.sensor, |s| &s.0),
+            self.source.as_ref().map(|s| &s.1[..]),
+            &self.cfg,
+        )?;
         self.frames = 0;
         Ok(())
     }
@@ -435,9 +497,17 @@ impl Segmenter {
     }
 
     /// Column of an azimuth (radians, atan2(y, x)) in the sensor convention.
+    #[inline]
     fn column_of(&self, azimuth: f32) -> usize {
-        let c = ((std::f32::consts::PI - azimuth) / self.sensor.azimuth_step_rad()) as isize;
-        c.rem_euclid(self.cols as isize) as usize
+        let c = ((std::f32::consts::PI - azimuth) * self.inv_azimuth_step) as isize;
+        let n = self.cols as isize;
+        (if c >= n {
+            c - n
+        } else if c < 0 {
+            c + n
+        } else {
+            c
+        }) as usize
     }
 
     /// Segments one scan. `layout`, when given, holds each point's ring and column.
@@ -453,6 +523,13 @@ impl Segmenter {
                 layout: l.len(),
                 points: points.len(),
             });
+        }
+        if layout.is_none() && self.lut.rows.is_empty() {
+            return Err(SegmentError::Config(format!(
+                "ring_recovery_elevations_deg does not match table '{}': set the source \
+                 sensor it belongs to",
+                self.sensor.name
+            )));
         }
         let mut c = FrameCounters {
             input_points: points.len(),
@@ -484,6 +561,7 @@ impl Segmenter {
                 1.0
             } + self.cfg.ring_tolerance_deg;
         let mut first_outside: Option<(usize, f32)> = None;
+        let origin_z = self.cfg.ring_origin_z_m;
         for (i, p) in points.iter().enumerate() {
             if !p.is_finite() {
                 c.skipped_non_finite += 1;
@@ -494,30 +572,42 @@ impl Segmenter {
                 c.skipped_zero_range += 1;
                 continue;
             }
-            let (src_ring, col) = match layout {
-                Some(l) => (l[i].ring as usize, l[i].column as usize),
-                None => {
-                    let elev = (p.z / r).clamp(-1.0, 1.0).asin().to_degrees();
-                    let Some(ring) = table.nearest_ring(elev, self.cfg.ring_tolerance_deg) else {
+            let (row, col) = match layout {
+                Some(l) => {
+                    let src_ring = l[i].ring as usize;
+                    let row = match &self.source {
+                        Some((_, map)) => match map.get(src_ring) {
+                            Some(Some(r)) => *r as usize,
+                            Some(None) => {
+                                c.skipped_dropped_ring += 1;
+                                continue;
+                            }
+                            None => usize::MAX,
+                        },
+                        None => src_ring,
+                    };
+                    (row, l[i].column as usize)
+                }
+                None => match self.lut.row(if origin_z == 0.0 {
+                    p.z / r
+                } else {
+                    let z = p.z - origin_z;
+                    z / (p.x * p.x + p.y * p.y + z * z).sqrt()
+                }) {
+                    LUT_OUTSIDE => {
                         c.skipped_outside_table += 1;
                         if first_outside.is_none() {
-                            first_outside = Some((i, elev));
+                            first_outside =
+                                Some((i, (p.z / r).clamp(-1.0, 1.0).asin().to_degrees()));
                         }
                         continue;
-                    };
-                    (ring, self.column_of(p.y.atan2(p.x)))
-                }
-            };
-            let row = match &self.source {
-                Some((_, map)) => match map.get(src_ring) {
-                    Some(Some(r)) => *r as usize,
-                    Some(None) => {
+                    }
+                    LUT_DROPPED => {
                         c.skipped_dropped_ring += 1;
                         continue;
                     }
-                    None => usize::MAX,
+                    row => (row as usize, self.column_of(p.y.atan2(p.x))),
                 },
-                None => src_ring,
             };
             if row >= self.rows || col >= self.cols {
                 c.skipped_outside_table += 1;
@@ -527,15 +617,13 @@ impl Segmenter {
             self.point_cell[i] = cell as u32;
             self.point_range[i] = r;
             let cur = self.cell_point[cell];
-            if cur == EMPTY {
+            if cur != EMPTY {
+                c.cell_collisions += 1;
+            }
+            if cur == EMPTY || r < self.cell_range[cell] {
                 self.cell_point[cell] = i as u32;
                 self.cell_range[cell] = r;
-            } else {
-                c.cell_collisions += 1;
-                if r < self.cell_range[cell] {
-                    self.cell_point[cell] = i as u32;
-                    self.cell_range[cell] = r;
-                }
+                self.cell_xyzh[cell] = [p.x, p.y, p.z, (p.x * p.x + p.y * p.y).sqrt()];
             }
         }
         let valid = n - c.skipped_non_finite - c.skipped_zero_range;
@@ -561,7 +649,7 @@ impl Segmenter {
             self.rows,
             self.cols,
             &self.cell_point,
-            points,
+            &self.cell_xyzh,
             &mut self.ground_scratch,
             &mut self.is_ground,
         );
@@ -592,8 +680,8 @@ impl Segmenter {
             while head < tail {
                 let cell = self.queue[head] as usize;
                 head += 1;
-                let row = cell / self.cols;
-                let col = cell % self.cols;
+                let row = (cell as u32 / self.cols as u32) as usize;
+                let col = cell - row * self.cols;
                 let d = self.cell_range[cell];
                 // Four directions: up, down, left, right (wrapping).
                 for dir in 0..4 {
@@ -669,8 +757,8 @@ impl Segmenter {
                 let mut lo = [f32::INFINITY; 3];
                 let mut hi = [f32::NEG_INFINITY; 3];
                 for &cell in &self.queue[s..e] {
-                    let p = &points[self.cell_point[cell as usize] as usize];
-                    for (a, v) in [p.x, p.y, p.z].into_iter().enumerate() {
+                    let p = &self.cell_xyzh[cell as usize];
+                    for (a, &v) in p[..3].iter().enumerate() {
                         lo[a] = lo[a].min(v);
                         hi[a] = hi[a].max(v);
                     }
@@ -762,6 +850,105 @@ impl Segmenter {
             point_cell: &self.point_cell[..n],
             counters: c,
         })
+    }
+}
+
+/// Lookup value: the elevation is outside the table.
+const LUT_OUTSIDE: u16 = u16::MAX;
+/// Lookup value: the nearest beam is one our table drops.
+const LUT_DROPPED: u16 = u16::MAX - 1;
+const LUT_BINS: usize = 16_384;
+
+/// `SensorModel::nearest_ring` tabulated over `sin(elevation) = z / range`: 16,384 bins
+/// between the table's accepted limits (for `hdl64`, 0.002° per bin), so that ring
+/// recovery costs one multiply and one load per point instead of an `asin` and a search.
+#[derive(Debug, Clone)]
+struct RingLut {
+    lo: f32,
+    inv_step: f32,
+    rows: Vec<u16>,
+}
+
+impl RingLut {
+    fn build(
+        table: &SensorModel,
+        map: Option<&[Option<u16>]>,
+        cfg: &SegmentationConfig,
+    ) -> Result<Self, SegmentError> {
+        let tolerance_deg = cfg.ring_tolerance_deg;
+        let recovery;
+        let table = match &cfg.ring_recovery_elevations_deg {
+            None => table,
+            Some(e) => {
+                if e.len() != table.rings() || e.windows(2).any(|w| !(w[0] > w[1])) {
+                    return Err(SegmentError::Config(format!(
+                        "ring_recovery_elevations_deg: {} values for the {} rings of '{}', \
+                         or not strictly descending",
+                        e.len(),
+                        table.rings(),
+                        table.name
+                    )));
+                }
+                recovery = SensorModel {
+                    elevations_deg: e.clone(),
+                    ..table.clone()
+                };
+                &recovery
+            }
+        };
+        let e = &table.elevations_deg;
+        let n = e.len();
+        let (top_gap, bottom_gap) = if n > 1 {
+            ((e[0] - e[1]) * 0.5, (e[n - 2] - e[n - 1]) * 0.5)
+        } else {
+            (1.0, 1.0)
+        };
+        let hi = (e[0] + top_gap + tolerance_deg)
+            .min(90.0)
+            .to_radians()
+            .sin();
+        let lo = (e[n - 1] - bottom_gap - tolerance_deg)
+            .max(-90.0)
+            .to_radians()
+            .sin();
+        let step = (hi - lo) / LUT_BINS as f32;
+        let rows = (0..LUT_BINS)
+            .map(|b| {
+                let s = lo + (b as f32 + 0.5) * step;
+                let elev = s.clamp(-1.0, 1.0).asin().to_degrees();
+                match table.nearest_ring(elev, tolerance_deg) {
+                    None => LUT_OUTSIDE,
+                    Some(r) => match map {
+                        None => r as u16,
+                        Some(m) => m.get(r).copied().flatten().unwrap_or(LUT_DROPPED),
+                    },
+                }
+            })
+            .collect();
+        Ok(Self {
+            lo,
+            inv_step: if step > 0.0 { 1.0 / step } else { 0.0 },
+            rows,
+        })
+    }
+
+    /// A lookup that is not usable yet (see [`Segmenter::set_source_sensor`]).
+    fn unset() -> Self {
+        Self {
+            lo: 0.0,
+            inv_step: 0.0,
+            rows: Vec::new(),
+        }
+    }
+
+    /// The row for `sin_elev = z / range`.
+    #[inline]
+    fn row(&self, sin_elev: f32) -> u16 {
+        let b = (sin_elev - self.lo) * self.inv_step;
+        if !(b >= 0.0) || b >= self.rows.len() as f32 {
+            return LUT_OUTSIDE;
+        }
+        self.rows[b as usize]
     }
 }
 

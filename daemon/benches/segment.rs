@@ -1,0 +1,149 @@
+//! Segmentation speed, one thread: median and p99 over many frames.
+//! VLP-16-sized scans (~29k points, synthetic; and a real KITTI scan at `hdl64-16`) and
+//! HDL-64 scans (~120k points: real KITTI when `../shared/data` is present, else synthetic).
+
+use oneshot::cloud::Point;
+use oneshot::dataset::{Sequence, shared_data_dir};
+use oneshot::segment::synth::{Aabb, scan};
+use oneshot::segment::{RingColumn, SegmentationConfig, Segmenter};
+use oneshot::sensor::SensorModel;
+use std::time::Instant;
+
+fn city(sensor: &SensorModel) -> (Vec<Point>, Vec<RingColumn>) {
+    // Ground, walls all around (every beam returns), and a few cars and poles.
+    let mut boxes = vec![
+        Aabb {
+            min: [-40.0, 14.0, -1.73],
+            max: [40.0, 15.0, 30.0],
+        },
+        Aabb {
+            min: [-40.0, -15.0, -1.73],
+            max: [40.0, -14.0, 30.0],
+        },
+        Aabb {
+            min: [39.0, -15.0, -1.73],
+            max: [40.0, 15.0, 30.0],
+        },
+        Aabb {
+            min: [-40.0, -15.0, -1.73],
+            max: [-39.0, 15.0, 30.0],
+        },
+    ];
+    for k in 0..8 {
+        let x = -30.0 + 8.0 * k as f32;
+        let y = if k % 2 == 0 { 6.0 } else { -8.0 };
+        boxes.push(Aabb {
+            min: [x, y, -1.73],
+            max: [x + 4.2, y + 1.8, -0.3],
+        });
+        boxes.push(Aabb {
+            min: [x + 5.0, 12.0, -1.73],
+            max: [x + 5.3, 12.3, 3.0],
+        });
+    }
+    scan(sensor, Some(-1.73), &boxes)
+}
+
+fn bench(
+    name: &str,
+    note: &str,
+    seg: &mut Segmenter,
+    frames: &[Vec<Point>],
+    layouts: Option<&[Vec<RingColumn>]>,
+    reps: usize,
+) {
+    let mut times = Vec::with_capacity(frames.len() * reps);
+    let mut segments = 0usize;
+    for _ in 0..reps {
+        for (i, pts) in frames.iter().enumerate() {
+            let t0 = Instant::now();
+            let v = seg
+                .segment(pts, layouts.map(|l| &l[i][..]))
+                .expect("segment");
+            segments += v.len();
+            times.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    let med = times[times.len() / 2];
+    let p99 = times[(times.len() * 99 / 100).min(times.len() - 1)];
+    let pts = frames.iter().map(Vec::len).sum::<usize>() / frames.len();
+    let per = segments as f64 / times.len() as f64;
+    println!(
+        "BENCH\tsegment_{name}_median\t{med:.3}\tms\t{note}, {pts} points, {per:.0} segments, {} frames",
+        times.len()
+    );
+    println!(
+        "BENCH\tsegment_{name}_p99\t{p99:.3}\tms\t{note}, {pts} points, {} frames",
+        times.len()
+    );
+}
+
+fn main() {
+    let cfg = SegmentationConfig::default();
+    let vlp = SensorModel::by_name("vlp16").expect("vlp16");
+    let h64 = SensorModel::by_name("hdl64").expect("hdl64");
+    let h16 = SensorModel::by_name("hdl64-16").expect("hdl64-16");
+
+    let (pts, lay) = city(&vlp);
+    let mut seg = Segmenter::new(&vlp, cfg.clone()).expect("segmenter");
+    bench(
+        "vlp16_synthetic_layout",
+        "synthetic VLP-16 city, driver ring/column",
+        &mut seg,
+        &[pts.clone()],
+        Some(&[lay]),
+        300,
+    );
+    bench(
+        "vlp16_synthetic_unordered",
+        "synthetic VLP-16 city, rings from elevation",
+        &mut seg,
+        &[pts],
+        None,
+        300,
+    );
+
+    let real: Vec<Vec<Point>> = shared_data_dir()
+        .and_then(|d| Sequence::open(&d.join("kitti/sequences/00")).ok())
+        .map(|s| {
+            s.frames()
+                .iter()
+                .filter_map(|&f| s.read_scan(f).ok())
+                .collect()
+        })
+        .unwrap_or_default();
+    if real.is_empty() {
+        eprintln!("../shared/data/kitti absent: HDL-64 figures from a synthetic scan");
+        let (pts, _) = city(&h64);
+        let mut seg = Segmenter::new(&h64, cfg.clone()).expect("segmenter");
+        bench(
+            "hdl64_synthetic",
+            "synthetic HDL-64 city, rings from elevation",
+            &mut seg,
+            &[pts],
+            None,
+            50,
+        );
+    } else {
+        let mut seg16 = Segmenter::new(&h16, cfg.clone()).expect("segmenter");
+        seg16.set_source_sensor(Some(&h64)).expect("source");
+        bench(
+            "kitti_hdl64_16",
+            "real KITTI 00 scans at 16 of 64 beams (input ~120k points, ~30k kept)",
+            &mut seg16,
+            &real,
+            None,
+            20,
+        );
+        let mut seg64 = Segmenter::new(&h64, cfg).expect("segmenter");
+        bench(
+            "kitti_hdl64",
+            "real KITTI 00 scans, 64 beams",
+            &mut seg64,
+            &real,
+            None,
+            20,
+        );
+    }
+}
