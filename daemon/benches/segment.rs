@@ -91,7 +91,7 @@ fn main() {
         "vlp16_synthetic_layout",
         "synthetic VLP-16 city, driver ring/column",
         &mut seg,
-        &[pts.clone()],
+        std::slice::from_ref(&pts),
         Some(&[lay]),
         300,
     );

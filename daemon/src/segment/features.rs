@@ -47,7 +47,7 @@ impl EigenFeatures {
             ev[idx[2]].max(0.0),
         ];
         let sum = l[0] + l[1] + l[2];
-        if !(sum > 1e-15) || !sum.is_finite() {
+        if sum.partial_cmp(&1e-15) != Some(std::cmp::Ordering::Greater) || !sum.is_finite() {
             return Self::default();
         }
         let e = [l[0] / sum, l[1] / sum, l[2] / sum];

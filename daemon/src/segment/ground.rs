@@ -125,11 +125,11 @@ pub(crate) fn mark_ground(
             }
         }
         let mut first = f32::NAN;
-        for row in 0..rows {
-            if alpha[row].is_nan() {
-                alpha[row] = first;
+        for a in alpha.iter_mut() {
+            if a.is_nan() {
+                *a = first;
             } else {
-                first = alpha[row];
+                first = *a;
             }
         }
         let first_valid_from_bottom = (0..rows).rev().find(|&r| !alpha[r].is_nan());
@@ -142,6 +142,7 @@ pub(crate) fn mark_ground(
         }
         // Savitzky–Golay smoothing with mirrored borders.
         let smooth = &mut scratch.smooth;
+        #[allow(clippy::needless_range_loop)] // the row is also the filter's centre
         for row in 0..rows {
             let mut acc = 0.0;
             for (k, w) in weights.iter().enumerate() {
@@ -162,7 +163,13 @@ pub(crate) fn mark_ground(
         let mut first_point = true;
         for row in (0..rows).rev() {
             let Some(p) = get(row, col) else { continue };
-            let flat = smooth[row] < max_angle;
+            // The smoothed angle of a ground return next to an object's foot is raised by
+            // the object's steep angles above it; its own (raw) angle to the return below
+            // still says flat. Accept that when it stays close in height.
+            let flat = smooth[row] < max_angle
+                || (cfg.raw_rescue_m > 0.0
+                    && alpha[row] < max_angle
+                    && last_ground_z.is_some_and(|z| (p[2] - z).abs() <= cfg.raw_rescue_m));
             let joins = match last_ground_z {
                 Some(z) => (p[2] - z).abs() <= cfg.max_step_m,
                 None => first_point && p[2] <= cfg.max_start_z_m,

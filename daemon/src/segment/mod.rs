@@ -74,6 +74,9 @@ pub struct GroundConfig {
     pub max_start_z_m: f32,
     /// A return continues a ground chain when within this height of the last ground one.
     pub max_step_m: f32,
+    /// A return whose smoothed angle is steep but whose own angle to the return below is
+    /// flat is still ground when within this height of the last ground return (0 = off).
+    pub raw_rescue_m: f32,
 }
 
 impl Default for GroundConfig {
@@ -84,6 +87,7 @@ impl Default for GroundConfig {
             max_angle_deg: 10.0,
             max_start_z_m: -1.0,
             max_step_m: 0.3,
+            raw_rescue_m: 0.1,
         }
     }
 }
@@ -114,6 +118,10 @@ pub struct SegmentationConfig {
     /// Look this many empty cells further along a row or column for a neighbour (0 =
     /// strict 4-neighbourhood). Unordered clouds leave holes in the image.
     pub max_gap_cells: usize,
+    /// The same along a column (across rings).
+    pub max_gap_rows: usize,
+    /// Neighbours farther apart than this (3D) never join; 0 = no limit.
+    pub max_join_distance_m: f32,
     /// Clusters with fewer range-image cells are dropped.
     pub min_points: usize,
     /// Clusters with more range-image cells are dropped.
@@ -141,6 +149,8 @@ impl Default for SegmentationConfig {
             ground: GroundConfig::default(),
             cell_join_m: 0.5,
             max_gap_cells: 1,
+            max_gap_rows: 1,
+            max_join_distance_m: 1.0,
             min_points: 30,
             max_points: 50_000,
             min_extent_m: 0.2,
@@ -388,7 +398,7 @@ impl Segmenter {
         {
             return bad("too many points or cells");
         }
-        let g = cfg.max_gap_cells + 1;
+        let g = cfg.max_gap_rows + 1;
         let mut row_sin = vec![0.0; rows * g];
         let mut row_cos = vec![1.0; rows * g];
         for r in 0..rows {
@@ -403,8 +413,9 @@ impl Segmenter {
             }
         }
         let step = sensor.azimuth_step_rad();
-        let col_sin = (1..=g).map(|k| (step * k as f32).sin()).collect();
-        let col_cos = (1..=g).map(|k| (step * k as f32).cos()).collect();
+        let gc = cfg.max_gap_cells + 1;
+        let col_sin = (1..=gc).map(|k| (step * k as f32).sin()).collect();
+        let col_cos = (1..=gc).map(|k| (step * k as f32).cos()).collect();
         let cells = rows * cols;
         Ok(Self {
             sensor: sensor.clone(),
@@ -568,7 +579,7 @@ impl Segmenter {
                 continue;
             }
             let r = p.range_m();
-            if !(r > 1e-3) || !r.is_finite() {
+            if r.is_nan() || r <= 1e-3 || !r.is_finite() {
                 c.skipped_zero_range += 1;
                 continue;
             }
@@ -684,14 +695,25 @@ impl Segmenter {
                 let col = cell - row * self.cols;
                 let d = self.cell_range[cell];
                 // Four directions: up, down, left, right (wrapping).
+                let gr = self.cfg.max_gap_rows + 1;
+                let max_d2 = if self.cfg.max_join_distance_m > 0.0 {
+                    self.cfg.max_join_distance_m * self.cfg.max_join_distance_m
+                } else {
+                    f32::INFINITY
+                };
                 for dir in 0..4 {
-                    for k in 1..=self.cfg.max_gap_cells + 1 {
+                    let reach = if dir < 2 {
+                        gr
+                    } else {
+                        self.cfg.max_gap_cells + 1
+                    };
+                    for k in 1..=reach {
                         let (nb, sin_a, cos_a) = match dir {
                             0 => {
                                 if row < k {
                                     break;
                                 }
-                                let g = (row - k) * (self.cfg.max_gap_cells + 1) + k - 1;
+                                let g = (row - k) * gr + k - 1;
                                 (
                                     (row - k) * self.cols + col,
                                     self.row_sin[g],
@@ -702,7 +724,7 @@ impl Segmenter {
                                 if row + k >= self.rows {
                                     break;
                                 }
-                                let g = row * (self.cfg.max_gap_cells + 1) + k - 1;
+                                let g = row * gr + k - 1;
                                 (
                                     (row + k) * self.cols + col,
                                     self.row_sin[g],
@@ -729,7 +751,14 @@ impl Segmenter {
                             // β > θ  ⇔  d₂ sin α > tan θ · (d₁ − d₂ cos α), for β in (0, π).
                             let lhs = d2 * sin_a;
                             let rhs = d1 - d2 * cos_a;
-                            if lhs > self.tan_theta * rhs || rhs <= 0.0 && lhs > 0.0 {
+                            let close = max_d2 == f32::INFINITY || {
+                                let (a, b) = (&self.cell_xyzh[cell], &self.cell_xyzh[nb]);
+                                (a[0] - b[0]).powi(2)
+                                    + (a[1] - b[1]).powi(2)
+                                    + (a[2] - b[2]).powi(2)
+                                    <= max_d2
+                            };
+                            if close && (lhs > self.tan_theta * rhs || rhs <= 0.0 && lhs > 0.0) {
                                 self.cell_label[nb] = label;
                                 self.queue[tail] = nb as u32;
                                 tail += 1;
@@ -822,6 +851,7 @@ impl Segmenter {
             self.seg_count[s] = got as u32;
             offset += got;
         }
+        #[allow(clippy::needless_range_loop)] // `i` indexes four buffers
         for i in 0..n {
             let seg = self.point_segment[i];
             if seg >= POINT_GROUND {
@@ -880,7 +910,7 @@ impl RingLut {
         let table = match &cfg.ring_recovery_elevations_deg {
             None => table,
             Some(e) => {
-                if e.len() != table.rings() || e.windows(2).any(|w| !(w[0] > w[1])) {
+                if e.len() != table.rings() || e.windows(2).any(|w| w[0].is_nan() || w[0] <= w[1]) {
                     return Err(SegmentError::Config(format!(
                         "ring_recovery_elevations_deg: {} values for the {} rings of '{}', \
                          or not strictly descending",
@@ -945,7 +975,7 @@ impl RingLut {
     #[inline]
     fn row(&self, sin_elev: f32) -> u16 {
         let b = (sin_elev - self.lo) * self.inv_step;
-        if !(b >= 0.0) || b >= self.rows.len() as f32 {
+        if b.is_nan() || b < 0.0 || b >= self.rows.len() as f32 {
             return LUT_OUTSIDE;
         }
         self.rows[b as usize]

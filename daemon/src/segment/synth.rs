@@ -16,6 +16,7 @@ pub struct Aabb {
 fn ray_box(dir: [f32; 3], b: &Aabb) -> Option<f32> {
     let mut t0 = 0.0f32;
     let mut t1 = f32::INFINITY;
+    #[allow(clippy::needless_range_loop)] // three arrays indexed by axis
     for a in 0..3 {
         if dir[a].abs() < 1e-9 {
             if 0.0 < b.min[a] || 0.0 > b.max[a] {
