@@ -502,6 +502,21 @@ impl Segmenter {
         Ok(())
     }
 
+    /// The row an unordered cloud's point goes to (its ring from elevation, mapped to
+    /// this table), or `None` when it is invalid, outside the table or on a dropped ring.
+    pub fn ring_of(&self, p: &Point) -> Option<usize> {
+        let r = p.range_m();
+        if !p.is_finite() || r.is_nan() || r <= 1e-3 || self.lut.rows.is_empty() {
+            return None;
+        }
+        let z = p.z - self.cfg.ring_origin_z_m;
+        let s = z / (p.x * p.x + p.y * p.y + z * z).sqrt();
+        match self.lut.row(s) {
+            LUT_OUTSIDE | LUT_DROPPED => None,
+            row => Some(row as usize),
+        }
+    }
+
     /// Per cell: true when the last frame marked it ground (row-major `rings × columns`).
     pub fn ground_cells(&self) -> &[bool] {
         &self.is_ground

@@ -263,3 +263,66 @@ fn config_is_checked_and_round_trips() {
     assert_eq!(cfg.min_points, SegmentationConfig::default().min_points);
     assert!(serde_json::from_str::<SegmentationConfig>(r#"{"theta": 8.0}"#).is_err());
 }
+
+/// KITTI `.bin` files are stored ring by ring; in `05/000000–000009` each ring starts at
+/// the azimuth of the scan's first point, so storage order gives the true ring there
+/// (only for checking). Measures ring recovery from elevation.
+#[test]
+fn ring_recovery_on_real_kitti_scans() {
+    let Some(dir) = crate::dataset::shared_data_dir() else {
+        eprintln!("skipped: ../shared/data absent");
+        return;
+    };
+    let Ok(seq) = crate::dataset::Sequence::open(&dir.join("kitti/sequences/05")) else {
+        eprintln!("skipped: kitti/sequences/05 absent");
+        return;
+    };
+    let h64 = SensorModel::by_name("hdl64").expect("hdl64");
+    let h16 = SensorModel::by_name("hdl64-16").expect("hdl64-16");
+    let plain = Segmenter::new(&h64, SegmentationConfig::default()).expect("plain");
+    let kitti = Segmenter::new(
+        &h64,
+        Segmenter::with_kitti_hdl64_rings(SegmentationConfig::default()),
+    )
+    .expect("kitti");
+    let mut k16 = Segmenter::new(
+        &h16,
+        Segmenter::with_kitti_hdl64_rings(SegmentationConfig::default()),
+    )
+    .expect("kitti16");
+    k16.set_source_sensor(Some(&h64)).expect("source");
+    let (mut total, mut ok_plain, mut ok_kitti, mut ok16) = (0usize, 0usize, 0usize, 0usize);
+    for frame in 0..10 {
+        let Ok(points) = seq.read_scan(frame) else {
+            continue;
+        };
+        let a0 = points[0].y.atan2(points[0].x);
+        let (mut run, mut prev) = (0i32, a0);
+        for p in &points {
+            let az = p.y.atan2(p.x);
+            if (az - prev).abs() > std::f32::consts::PI {
+                run += 1;
+            }
+            prev = az;
+            let truth = (run - i32::from(az < a0)).clamp(0, 63) as usize;
+            total += 1;
+            ok_plain += usize::from(plain.ring_of(p) == Some(truth));
+            ok_kitti += usize::from(kitti.ring_of(p) == Some(truth));
+            // At 16 beams: kept when on a kept ring, on the right row.
+            let want16 = (truth % 4 == 0).then_some(truth / 4);
+            ok16 += usize::from(k16.ring_of(p) == want16);
+        }
+    }
+    assert!(total > 1_000_000, "{total}");
+    let (plain, kitti, k16) = (
+        ok_plain as f64 / total as f64,
+        ok_kitti as f64 / total as f64,
+        ok16 as f64 / total as f64,
+    );
+    eprintln!(
+        "ring recovery on 05/0-9: table {plain:.3}, kitti model {kitti:.3}, 16 of 64 {k16:.3}"
+    );
+    assert!(plain > 0.45 && plain < 0.6, "{plain}");
+    assert!(kitti > 0.8, "{kitti}");
+    assert!(k16 > 0.9, "{k16}");
+}
