@@ -309,7 +309,7 @@ fn ring_recovery_on_real_kitti_scans() {
             ok_plain += usize::from(plain.ring_of(p) == Some(truth));
             ok_kitti += usize::from(kitti.ring_of(p) == Some(truth));
             // At 16 beams: kept when on a kept ring, on the right row.
-            let want16 = (truth % 4 == 0).then_some(truth / 4);
+            let want16 = truth.is_multiple_of(4).then_some(truth / 4);
             ok16 += usize::from(k16.ring_of(p) == want16);
         }
     }
