@@ -54,6 +54,9 @@ pub(crate) fn savgol_weights(window: usize) -> Option<(&'static [f32], f32)> {
 
 /// Scratch buffers for one column, sized to the number of rings.
 pub(crate) struct GroundScratch {
+    cell: Vec<u32>,
+    z: Vec<f32>,
+    h: Vec<f32>,
     alpha: Vec<f32>,
     smooth: Vec<f32>,
 }
@@ -61,14 +64,20 @@ pub(crate) struct GroundScratch {
 impl GroundScratch {
     pub(crate) fn new(rows: usize) -> Self {
         Self {
-            alpha: vec![f32::NAN; rows],
+            cell: vec![0; rows],
+            z: vec![0.0; rows],
+            h: vec![0.0; rows],
+            alpha: vec![0.0; rows],
             smooth: vec![0.0; rows],
         }
     }
 }
 
-/// Marks ground cells: `is_ground[cell] = true`. `cell_point` holds, per cell
-/// (row-major, `rows × cols`), the index into `points` of its return or `u32::MAX`.
+/// Sets `label[cell] = ground_label` for ground cells and returns how many.
+/// `cell_point` holds, per cell (row-major, `rows × cols`), `u32::MAX` when empty;
+/// `cell_xyzh` the cell's x, y, z and horizontal distance. Per column the valid returns
+/// are gathered bottom-up, so empty cells drop out (depth_clustering repairs them).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn mark_ground(
     cfg: &GroundConfig,
     rows: usize,
@@ -76,111 +85,92 @@ pub(crate) fn mark_ground(
     cell_point: &[u32],
     cell_xyzh: &[[f32; 4]],
     scratch: &mut GroundScratch,
-    is_ground: &mut [bool],
-) {
-    is_ground.fill(false);
+    label: &mut [u32],
+    ground_label: u32,
+) -> usize {
     if !cfg.enabled || rows < 2 {
-        return;
+        return 0;
     }
     let (weights, norm) = savgol_weights(cfg.savgol_window).unwrap_or((&[1.0], 1.0));
     let half = weights.len() / 2;
     let max_angle = cfg.max_angle_deg.to_radians();
-    let get = |row: usize, col: usize| -> Option<&[f32; 4]> {
-        let cell = row * cols + col;
-        if cell_point[cell] == u32::MAX {
-            None
-        } else {
-            cell_xyzh.get(cell)
-        }
-    };
+    let mut count = 0;
+    let GroundScratch {
+        cell: cells,
+        z,
+        h,
+        alpha,
+        smooth,
+    } = scratch;
     for col in 0..cols {
-        // Raw angles, bottom row (rows-1) upwards; alpha[row] relates row to the next
-        // valid row below it.
-        let alpha = &mut scratch.alpha;
-        alpha.fill(f32::NAN);
-        let mut below: Option<&[f32; 4]> = None;
-        let mut any = false;
+        // Gather the column's returns, lowest beam first.
+        let mut m = 0;
         for row in (0..rows).rev() {
-            if let Some(p) = get(row, col) {
-                if let Some(b) = below {
-                    let dz = (p[2] - b[2]).abs();
-                    let dxy = (p[3] - b[3]).abs();
-                    alpha[row] = atan2_positive(dz, dxy);
-                    any = true;
-                }
-                below = Some(p);
+            let cell = row * cols + col;
+            if cell_point[cell] != u32::MAX {
+                let p = &cell_xyzh[cell];
+                cells[m] = cell as u32;
+                z[m] = p[2];
+                h[m] = p[3];
+                m += 1;
             }
         }
-        if !any {
+        if m == 0 {
             continue;
         }
-        // Repair: invalid entries take the nearest valid value below them (or above for
-        // the bottom ones).
-        let mut last = f32::NAN;
-        for row in (0..rows).rev() {
-            if alpha[row].is_nan() {
-                alpha[row] = last;
-            } else {
-                last = alpha[row];
-            }
+        // Inclination of each return to the one below it; the lowest takes its
+        // neighbour's.
+        for k in 1..m {
+            alpha[k] = atan2_positive((z[k] - z[k - 1]).abs(), (h[k] - h[k - 1]).abs());
         }
-        let mut first = f32::NAN;
-        for a in alpha.iter_mut() {
-            if a.is_nan() {
-                *a = first;
-            } else {
-                first = *a;
-            }
-        }
-        let first_valid_from_bottom = (0..rows).rev().find(|&r| !alpha[r].is_nan());
-        if let Some(r0) = first_valid_from_bottom {
-            for row in (0..rows).rev() {
-                if alpha[row].is_nan() {
-                    alpha[row] = alpha[r0];
-                }
-            }
-        }
+        alpha[0] = if m > 1 { alpha[1] } else { 0.0 };
         // Savitzky–Golay smoothing with mirrored borders.
-        let smooth = &mut scratch.smooth;
-        #[allow(clippy::needless_range_loop)] // the row is also the filter's centre
-        for row in 0..rows {
+        #[allow(clippy::needless_range_loop)] // `k` is the filter's centre
+        for k in 0..m {
             let mut acc = 0.0;
-            for (k, w) in weights.iter().enumerate() {
-                let off = row as isize + k as isize - half as isize;
+            for (j, w) in weights.iter().enumerate() {
+                let off = k as isize + j as isize - half as isize;
                 let r = if off < 0 {
                     (-off) as usize
-                } else if off as usize >= rows {
-                    2 * (rows - 1) - off as usize
+                } else if off as usize >= m {
+                    (2 * (m as isize - 1) - off).max(0) as usize
                 } else {
                     off as usize
                 };
-                acc += w * alpha[r.min(rows - 1)];
+                acc += w * alpha[r.min(m - 1)];
             }
-            smooth[row] = acc / norm;
+            smooth[k] = acc / norm;
         }
         // Chains from the bottom.
         let mut last_ground_z: Option<f32> = None;
-        let mut first_point = true;
-        for row in (0..rows).rev() {
-            let Some(p) = get(row, col) else { continue };
+        for k in 0..m {
             // The smoothed angle of a ground return next to an object's foot is raised by
             // the object's steep angles above it; its own (raw) angle to the return below
             // still says flat. Accept that when it stays close in height.
-            let flat = smooth[row] < max_angle
+            let flat = smooth[k] < max_angle
                 || (cfg.raw_rescue_m > 0.0
-                    && alpha[row] < max_angle
-                    && last_ground_z.is_some_and(|z| (p[2] - z).abs() <= cfg.raw_rescue_m));
+                    && alpha[k] < max_angle
+                    && last_ground_z.is_some_and(|g| (z[k] - g).abs() <= cfg.raw_rescue_m));
             let joins = match last_ground_z {
-                Some(z) => (p[2] - z).abs() <= cfg.max_step_m,
-                None => first_point && p[2] <= cfg.max_start_z_m,
+                Some(g) => (z[k] - g).abs() <= cfg.max_step_m,
+                None => k == 0 && z[k] <= cfg.max_start_z_m,
             };
-            first_point = false;
             if flat && joins {
-                is_ground[row * cols + col] = true;
-                last_ground_z = Some(p[2]);
+                label[cells[k] as usize] = ground_label;
+                count += 1;
+                last_ground_z = Some(z[k]);
             }
         }
     }
+    count
+}
+
+/// atan2(y, x) over all quadrants within 3e-5 rad (columns are ≥ 1.7e-3 rad wide).
+#[inline]
+pub(crate) fn fast_atan2(y: f32, x: f32) -> f32 {
+    let a = atan2_positive(y.abs(), x.abs());
+    let a = if x < 0.0 { std::f32::consts::PI - a } else { a };
+    if y < 0.0 { -a } else { a }
 }
 
 #[cfg(test)]
@@ -195,6 +185,18 @@ mod tests {
                 let d = (atan2_positive(y, x) - y.atan2(x)).abs();
                 assert!(d < 3e-5, "{y} {x}: {d}");
             }
+        }
+    }
+
+    #[test]
+    fn fast_atan2_all_quadrants() {
+        for i in 0..3600 {
+            let t = (i as f32 * 0.1).to_radians();
+            let (y, x) = (3.0 * t.sin(), 3.0 * t.cos());
+            let d = (fast_atan2(y, x) - y.atan2(x)).abs();
+            // Near +-pi both are right modulo 2 pi.
+            let d = d.min((d - std::f32::consts::TAU).abs());
+            assert!(d < 3e-5, "{t}: {d}");
         }
     }
 

@@ -350,7 +350,6 @@ pub struct Segmenter {
     /// [`LUT_DROPPED`] or [`LUT_OUTSIDE`]; see [`RingLut`].
     lut: RingLut,
     cell_label: Vec<u32>,
-    is_ground: Vec<bool>,
     queue: Vec<u32>,
     cluster_start: Vec<u32>,
     cluster_keep: Vec<u32>,
@@ -443,7 +442,6 @@ impl Segmenter {
                 RingLut::unset()
             },
             cell_label: vec![LABEL_NONE; cells],
-            is_ground: vec![false; cells],
             queue: vec![0; cells],
             cluster_start: Vec::with_capacity(cells + 1),
             cluster_keep: Vec::with_capacity(cells + 1),
@@ -515,11 +513,6 @@ impl Segmenter {
             LUT_OUTSIDE | LUT_DROPPED => None,
             row => Some(row as usize),
         }
-    }
-
-    /// Per cell: true when the last frame marked it ground (row-major `rings × columns`).
-    pub fn ground_cells(&self) -> &[bool] {
-        &self.is_ground
     }
 
     /// Column of an azimuth (radians, atan2(y, x)) in the sensor convention.
@@ -632,7 +625,7 @@ impl Segmenter {
                         c.skipped_dropped_ring += 1;
                         continue;
                     }
-                    row => (row as usize, self.column_of(p.y.atan2(p.x))),
+                    row => (row as usize, self.column_of(ground::fast_atan2(p.y, p.x))),
                 },
             };
             if row >= self.rows || col >= self.cols {
@@ -670,21 +663,16 @@ impl Segmenter {
         self.frames += 1;
 
         // (2) Ground.
-        ground::mark_ground(
+        c.ground_cells = ground::mark_ground(
             &self.cfg.ground,
             self.rows,
             self.cols,
             &self.cell_point,
             &self.cell_xyzh,
             &mut self.ground_scratch,
-            &mut self.is_ground,
+            &mut self.cell_label,
+            LABEL_GROUND,
         );
-        for (cell, g) in self.is_ground.iter().enumerate() {
-            if *g {
-                self.cell_label[cell] = LABEL_GROUND;
-                c.ground_cells += 1;
-            }
-        }
 
         // (3) BFS labelling; the queue keeps each cluster's cells contiguous.
         self.cluster_start.clear();
