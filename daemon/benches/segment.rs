@@ -126,7 +126,8 @@ fn main() {
             50,
         );
     } else {
-        let mut seg16 = Segmenter::new(&h16, cfg.clone()).expect("segmenter");
+        let kitti = Segmenter::with_kitti_hdl64_rings(cfg.clone());
+        let mut seg16 = Segmenter::new(&h16, kitti.clone()).expect("segmenter");
         seg16.set_source_sensor(Some(&h64)).expect("source");
         bench(
             "kitti_hdl64_16",
@@ -136,7 +137,7 @@ fn main() {
             None,
             20,
         );
-        let mut seg64 = Segmenter::new(&h64, cfg).expect("segmenter");
+        let mut seg64 = Segmenter::new(&h64, kitti).expect("segmenter");
         bench(
             "kitti_hdl64",
             "real KITTI 00 scans, 64 beams",

@@ -678,8 +678,26 @@ impl Segmenter {
         self.cluster_start.clear();
         let mut tail = 0usize;
         let mut label = 0u32;
-        for start in 0..self.rows * self.cols {
-            if self.cell_point[start] == EMPTY || self.cell_label[start] != LABEL_NONE {
+        let (rows, cols) = (self.rows, self.cols);
+        let gr = self.cfg.max_gap_rows + 1;
+        let gc = self.cfg.max_gap_cells + 1;
+        let join = Join {
+            tan_theta: self.tan_theta,
+            max_d2: if self.cfg.max_join_distance_m > 0.0 {
+                self.cfg.max_join_distance_m * self.cfg.max_join_distance_m
+            } else {
+                f32::INFINITY
+            },
+            cell_point: &self.cell_point,
+            cell_range: &self.cell_range,
+            cell_xyzh: &self.cell_xyzh,
+        };
+        let labels = &mut self.cell_label[..];
+        let queue = &mut self.queue[..];
+        let (row_sin, row_cos) = (&self.row_sin[..], &self.row_cos[..]);
+        let (col_sin, col_cos) = (&self.col_sin[..], &self.col_cos[..]);
+        for start in 0..rows * cols {
+            if join.cell_point[start] == EMPTY || labels[start] != LABEL_NONE {
                 continue;
             }
             if self.cluster_start.len() == self.cluster_start.capacity() {
@@ -687,86 +705,67 @@ impl Segmenter {
             }
             label += 1;
             self.cluster_start.push(tail as u32);
-            self.cell_label[start] = label;
-            self.queue[tail] = start as u32;
+            labels[start] = label;
+            queue[tail] = start as u32;
             let mut head = tail;
             tail += 1;
             while head < tail {
-                let cell = self.queue[head] as usize;
+                let cell = queue[head] as usize;
                 head += 1;
-                let row = (cell as u32 / self.cols as u32) as usize;
-                let col = cell - row * self.cols;
-                let d = self.cell_range[cell];
-                // Four directions: up, down, left, right (wrapping).
-                let gr = self.cfg.max_gap_rows + 1;
-                let max_d2 = if self.cfg.max_join_distance_m > 0.0 {
-                    self.cfg.max_join_distance_m * self.cfg.max_join_distance_m
-                } else {
-                    f32::INFINITY
-                };
-                for dir in 0..4 {
-                    let reach = if dir < 2 {
-                        gr
+                let row = (cell as u32 / cols as u32) as usize;
+                let col = cell - row * cols;
+                // Up, down (across rings), left, right (wrapping in azimuth); across up
+                // to `max_gap_*` empty cells.
+                for k in 1..=gr.min(row) {
+                    let g = (row - k) * gr + k - 1;
+                    let nb = cell - k * cols;
+                    if join.visit(
+                        cell, nb, row_sin[g], row_cos[g], label, labels, queue, &mut tail,
+                    ) {
+                        break;
+                    }
+                }
+                for k in 1..=gr.min(rows - 1 - row) {
+                    let g = row * gr + k - 1;
+                    let nb = cell + k * cols;
+                    if join.visit(
+                        cell, nb, row_sin[g], row_cos[g], label, labels, queue, &mut tail,
+                    ) {
+                        break;
+                    }
+                }
+                let base = cell - col;
+                for k in 1..=gc.min(cols - 1) {
+                    let c2 = if col >= k { col - k } else { col + cols - k };
+                    if join.visit(
+                        cell,
+                        base + c2,
+                        col_sin[k - 1],
+                        col_cos[k - 1],
+                        label,
+                        labels,
+                        queue,
+                        &mut tail,
+                    ) {
+                        break;
+                    }
+                }
+                for k in 1..=gc.min(cols - 1) {
+                    let c2 = if col + k < cols {
+                        col + k
                     } else {
-                        self.cfg.max_gap_cells + 1
+                        col + k - cols
                     };
-                    for k in 1..=reach {
-                        let (nb, sin_a, cos_a) = match dir {
-                            0 => {
-                                if row < k {
-                                    break;
-                                }
-                                let g = (row - k) * gr + k - 1;
-                                (
-                                    (row - k) * self.cols + col,
-                                    self.row_sin[g],
-                                    self.row_cos[g],
-                                )
-                            }
-                            1 => {
-                                if row + k >= self.rows {
-                                    break;
-                                }
-                                let g = row * gr + k - 1;
-                                (
-                                    (row + k) * self.cols + col,
-                                    self.row_sin[g],
-                                    self.row_cos[g],
-                                )
-                            }
-                            2 => (
-                                row * self.cols + (col + self.cols - k % self.cols) % self.cols,
-                                self.col_sin[k - 1],
-                                self.col_cos[k - 1],
-                            ),
-                            _ => (
-                                row * self.cols + (col + k) % self.cols,
-                                self.col_sin[k - 1],
-                                self.col_cos[k - 1],
-                            ),
-                        };
-                        if self.cell_point[nb] == EMPTY {
-                            continue; // look one further across the hole
-                        }
-                        if self.cell_label[nb] == LABEL_NONE {
-                            let dn = self.cell_range[nb];
-                            let (d1, d2) = if d > dn { (d, dn) } else { (dn, d) };
-                            // β > θ  ⇔  d₂ sin α > tan θ · (d₁ − d₂ cos α), for β in (0, π).
-                            let lhs = d2 * sin_a;
-                            let rhs = d1 - d2 * cos_a;
-                            let close = max_d2 == f32::INFINITY || {
-                                let (a, b) = (&self.cell_xyzh[cell], &self.cell_xyzh[nb]);
-                                (a[0] - b[0]).powi(2)
-                                    + (a[1] - b[1]).powi(2)
-                                    + (a[2] - b[2]).powi(2)
-                                    <= max_d2
-                            };
-                            if close && (lhs > self.tan_theta * rhs || rhs <= 0.0 && lhs > 0.0) {
-                                self.cell_label[nb] = label;
-                                self.queue[tail] = nb as u32;
-                                tail += 1;
-                            }
-                        }
+                    if join.visit(
+                        cell,
+                        base + c2,
+                        col_sin[k - 1],
+                        col_cos[k - 1],
+                        label,
+                        labels,
+                        queue,
+                        &mut tail,
+                    ) {
                         break;
                     }
                 }
@@ -883,6 +882,62 @@ impl Segmenter {
             point_cell: &self.point_cell[..n],
             counters: c,
         })
+    }
+}
+
+/// The joining rule of the breadth-first labelling.
+struct Join<'a> {
+    tan_theta: f32,
+    max_d2: f32,
+    cell_point: &'a [u32],
+    cell_range: &'a [f32],
+    cell_xyzh: &'a [[f32; 4]],
+}
+
+impl Join<'_> {
+    /// Looks at neighbour `nb` of `cell` (beam angle α given by its sine and cosine):
+    /// false when `nb` is empty (look further), else true, after labelling and queueing
+    /// it when it is unlabelled and joins.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn visit(
+        &self,
+        cell: usize,
+        nb: usize,
+        sin_a: f32,
+        cos_a: f32,
+        label: u32,
+        labels: &mut [u32],
+        queue: &mut [u32],
+        tail: &mut usize,
+    ) -> bool {
+        if self.cell_point[nb] == EMPTY {
+            return false;
+        }
+        if labels[nb] != LABEL_NONE {
+            return true;
+        }
+        let (d, dn) = (self.cell_range[cell], self.cell_range[nb]);
+        let (d1, d2) = if d > dn { (d, dn) } else { (dn, d) };
+        // β = atan2(d₂ sin α, d₁ − d₂ cos α) > θ  ⇔  d₂ sin α > tan θ · (d₁ − d₂ cos α)
+        // (or d₁ − d₂ cos α ≤ 0, β ≥ 90°).
+        let lhs = d2 * sin_a;
+        let rhs = d1 - d2 * cos_a;
+        let beta_ok = lhs > self.tan_theta * rhs || (rhs <= 0.0 && lhs > 0.0);
+        if !beta_ok {
+            return true;
+        }
+        if self.max_d2 != f32::INFINITY {
+            let (a, b) = (&self.cell_xyzh[cell], &self.cell_xyzh[nb]);
+            let d2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
+            if d2 > self.max_d2 {
+                return true;
+            }
+        }
+        labels[nb] = label;
+        queue[*tail] = nb as u32;
+        *tail += 1;
+        true
     }
 }
 
