@@ -17,6 +17,17 @@
 //! extent limits are dropped; every input point whose cell belongs to a kept cluster
 //! (and whose range is within `cell_join_m` of the cell's return) becomes a point of
 //! that segment.
+//!
+//! Two additions to the published method, both in [`SegmentationConfig`]: neighbours
+//! farther apart than `max_join_distance_m` (default 1 m) never join, and holes of up
+//! to `max_gap_cells` / `max_gap_rows` empty cells are bridged (unordered clouds leave
+//! holes). Defaults were chosen on SemanticKITTI 00 and 05, frames 0–9, at `hdl64-16`:
+//! there the distance cap raises mean purity from 0.85 to 0.92 at a cost in
+//! completeness (0.80 → 0.57 on 00), see `oneshot eval segmentation`.
+//!
+//! Extents are axis-aligned boxes in the sensor frame. `min_points`/`max_points`
+//! count range-image cells (a segment's points can be more: returns that lost their
+//! cell to a nearer one join it).
 
 pub mod euclidean;
 pub mod features;
