@@ -19,11 +19,13 @@
 //! that segment.
 //!
 //! Two additions to the published method, both in [`SegmentationConfig`]: neighbours
-//! farther apart than `max_join_distance_m` (default 1 m) never join, and holes of up
-//! to `max_gap_cells` / `max_gap_rows` empty cells are bridged (unordered clouds leave
-//! holes). Defaults were chosen on SemanticKITTI 00 and 05, frames 0–9, at `hdl64-16`:
-//! there the distance cap raises mean purity from 0.85 to 0.92 at a cost in
-//! completeness (0.80 → 0.57 on 00), see `oneshot eval segmentation`.
+//! farther apart than `max(max_join_distance_m, join_distance_spacings · d₂ · α)`
+//! (defaults 0.7 m and 1.5 return spacings) never join, and holes of up to
+//! `max_gap_cells` / `max_gap_rows` empty cells are bridged (unordered clouds leave
+//! holes). The defaults were chosen on SemanticKITTI 00 and 05, frames 0–9 (the only
+//! labelled frames here), at `hdl64-16`: without the cap mean purity is 0.85 / 0.83,
+//! with it 0.93 / 0.93, at a cost in completeness (0.80 → 0.55 on 00); see
+//! `oneshot eval segmentation`.
 //!
 //! Extents are axis-aligned boxes in the sensor frame. `min_points`/`max_points`
 //! count range-image cells (a segment's points can be more: returns that lost their
@@ -133,6 +135,10 @@ pub struct SegmentationConfig {
     pub max_gap_rows: usize,
     /// Neighbours farther apart than this (3D) never join; 0 = no limit.
     pub max_join_distance_m: f32,
+    /// The cap grows with range: it is at least this many times the nearer range times
+    /// the beam angle between the two (the spacing of returns on a surface facing the
+    /// sensor); 0 = a fixed cap.
+    pub join_distance_spacings: f32,
     /// Clusters with fewer range-image cells are dropped.
     pub min_points: usize,
     /// Clusters with more range-image cells are dropped.
@@ -161,7 +167,8 @@ impl Default for SegmentationConfig {
             cell_join_m: 0.5,
             max_gap_cells: 1,
             max_gap_rows: 1,
-            max_join_distance_m: 1.0,
+            max_join_distance_m: 0.7,
+            join_distance_spacings: 1.5,
             min_points: 30,
             max_points: 50_000,
             min_extent_m: 0.2,
@@ -699,6 +706,7 @@ impl Segmenter {
             } else {
                 f32::INFINITY
             },
+            spacings: self.cfg.join_distance_spacings,
             cell_point: &self.cell_point,
             cell_range: &self.cell_range,
             cell_xyzh: &self.cell_xyzh,
@@ -900,6 +908,7 @@ impl Segmenter {
 struct Join<'a> {
     tan_theta: f32,
     max_d2: f32,
+    spacings: f32,
     cell_point: &'a [u32],
     cell_range: &'a [f32],
     cell_xyzh: &'a [[f32; 4]],
@@ -940,8 +949,9 @@ impl Join<'_> {
         }
         if self.max_d2 != f32::INFINITY {
             let (a, b) = (&self.cell_xyzh[cell], &self.cell_xyzh[nb]);
-            let d2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
-            if d2 > self.max_d2 {
+            let dist2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
+            let spacing = self.spacings * d2 * sin_a;
+            if dist2 > self.max_d2 && dist2 > spacing * spacing {
                 return true;
             }
         }
