@@ -23,9 +23,9 @@
 //! (defaults 0.7 m and 1.5 return spacings) never join, and holes of up to
 //! `max_gap_cells` / `max_gap_rows` empty cells are bridged (unordered clouds leave
 //! holes). The defaults were chosen on SemanticKITTI 00 and 05, frames 0–9 (the only
-//! labelled frames here), at `hdl64-16`: without the cap mean purity is 0.85 / 0.83,
-//! with it 0.93 / 0.93, at a cost in completeness (0.80 → 0.55 on 00); see
-//! `oneshot eval segmentation`.
+//! labelled frames here), at `hdl64-16`: without the cap mean purity is 0.87 / 0.84
+//! and completeness 0.74 / 0.68 (00 / 05), with it 0.93 / 0.93 and 0.55 / 0.51, the
+//! Euclidean baseline's 0.925 / 0.923 and 0.46 / 0.47; see `oneshot eval segmentation`.
 //!
 //! Extents are axis-aligned boxes in the sensor frame. `min_points`/`max_points`
 //! count range-image cells (a segment's points can be more: returns that lost their
