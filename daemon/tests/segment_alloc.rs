@@ -78,7 +78,12 @@ fn no_heap_allocation_per_frame_after_the_first() {
     let h64_frames = frames(&h64, 12);
 
     let mut a = Segmenter::new(&vlp, SegmentationConfig::default()).expect("vlp");
-    let mut b = Segmenter::new(&h16, SegmentationConfig::default()).expect("h16");
+    // 16 of 64 beams with the KITTI ring-recovery model (origin offset, own table).
+    let mut b = Segmenter::new(
+        &h16,
+        Segmenter::with_kitti_hdl64_rings(SegmentationConfig::default()),
+    )
+    .expect("h16");
     b.set_source_sensor(Some(&h64)).expect("source");
     // First frames may allocate (nothing does today, but the contract allows it).
     let _ = a.segment(&vlp_frames[0].0, None).expect("first");
