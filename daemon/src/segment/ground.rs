@@ -124,22 +124,29 @@ pub(crate) fn mark_ground(
             alpha[k] = atan2_positive((z[k] - z[k - 1]).abs(), (h[k] - h[k - 1]).abs());
         }
         alpha[0] = if m > 1 { alpha[1] } else { 0.0 };
-        // Savitzky–Golay smoothing with mirrored borders.
+        // Savitzky–Golay smoothing with mirrored borders (interior without index fixes).
+        let inv_norm = 1.0 / norm;
         #[allow(clippy::needless_range_loop)] // `k` is the filter's centre
         for k in 0..m {
-            let mut acc = 0.0;
-            for (j, w) in weights.iter().enumerate() {
-                let off = k as isize + j as isize - half as isize;
-                let r = if off < 0 {
-                    (-off) as usize
-                } else if off as usize >= m {
-                    (2 * (m as isize - 1) - off).max(0) as usize
-                } else {
-                    off as usize
-                };
-                acc += w * alpha[r.min(m - 1)];
-            }
-            smooth[k] = acc / norm;
+            let acc: f32 = if k >= half && k + half < m {
+                let window = &alpha[k - half..=k + half];
+                window.iter().zip(weights).map(|(a, w)| a * w).sum()
+            } else {
+                let mut acc = 0.0;
+                for (j, w) in weights.iter().enumerate() {
+                    let off = k as isize + j as isize - half as isize;
+                    let r = if off < 0 {
+                        (-off) as usize
+                    } else if off as usize >= m {
+                        (2 * (m as isize - 1) - off).max(0) as usize
+                    } else {
+                        off as usize
+                    };
+                    acc += w * alpha[r.min(m - 1)];
+                }
+                acc
+            };
+            smooth[k] = acc * inv_norm;
         }
         // Chains from the bottom.
         let mut last_ground_z: Option<f32> = None;
