@@ -678,7 +678,10 @@ impl Segmenter {
                 first_deg,
             });
         }
-        self.frames += 1;
+        if valid > 0 {
+            // The fit check applies to the first frame with valid points.
+            self.frames += 1;
+        }
 
         // (2) Ground.
         c.ground_cells = ground::mark_ground(

@@ -179,6 +179,8 @@ fn cloud_outside_the_table_is_an_error_at_the_first_frame() {
     // OS0 beams reach +-45 degrees; a VLP-16 table ends near +-16.
     let (pts, _) = scan(&os, Some(-1.73), &[]);
     let mut seg = Segmenter::new(&s, SegmentationConfig::default()).expect("segmenter");
+    // An empty frame first does not use up the check.
+    assert!(seg.segment(&[], None).expect("empty").is_empty());
     let err = seg.segment(&pts, None).expect_err("does not fit");
     let msg = err.to_string();
     assert!(msg.contains("vlp16") && msg.contains("outside"), "{msg}");
