@@ -9,10 +9,12 @@
 //!
 //! Per frame: (1) each point goes to a cell — its ring from the driver's
 //! [`RingColumn`] or, for an unordered cloud, from its elevation with the beam table
-//! ([`SensorModel::nearest_ring`]); its column from its azimuth; when two points share a
-//! cell the nearer is kept. (2) Ground cells are removed (module `ground`:
-//! Savitzky–Golay-smoothed column angles). (3) Remaining cells are labelled by a 4-neighbour breadth-first search that wraps in azimuth;
-//! neighbours with ranges d₁ ≥ d₂ separated by the beam angle α join when
+//! ([`SensorModel::nearest_ring`], tabulated; optionally seen from a raised origin with
+//! a recovery table, see [`KITTI_HDL64_RING_ORIGIN_Z_M`]; never by counting azimuth
+//! wrap-arounds); its column from its azimuth; when two points share a cell the nearer
+//! is kept. (2) Ground cells are removed (module `ground`: Savitzky–Golay-smoothed
+//! column angles). (3) Remaining cells are labelled by a 4-neighbour breadth-first
+//! search that wraps in azimuth; neighbours with ranges d₁ ≥ d₂ separated by the beam angle α join when
 //! β = atan2(d₂ sin α, d₁ − d₂ cos α) > θ. (4) Clusters outside the point-count and
 //! extent limits are dropped; every input point whose cell belongs to a kept cluster
 //! (and whose range is within `cell_join_m` of the cell's return) becomes a point of
