@@ -1,1 +1,1108 @@
-//! Work in progress.
+//! Single-scan segmentation on the range image (depth clustering, Bogoslavskyi &
+//! Stachniss), allocation-free per frame.
+//!
+//! A [`Segmenter`] is built once from a [`SensorModel`] and a [`SegmentationConfig`] and
+//! owns every buffer: the range image (`rings × columns` cells), cell labels, the BFS
+//! queue, per-point bookkeeping for up to `max_points_per_frame` points and the segment
+//! arena (`max_segments` segments, `max_segment_points` points in all). A frame that would
+//! exceed them is truncated and counted in [`FrameCounters`], never reallocated.
+//!
+//! Per frame: (1) each point goes to a cell — its ring from the driver's
+//! [`RingColumn`] or, for an unordered cloud, from its elevation with the beam table
+//! ([`SensorModel::nearest_ring`], tabulated; optionally seen from a raised origin with
+//! a recovery table, see [`KITTI_HDL64_RING_ORIGIN_Z_M`]; never by counting azimuth
+//! wrap-arounds); its column from its azimuth; when two points share a cell the nearer
+//! is kept. (2) Ground cells are removed (module `ground`: Savitzky–Golay-smoothed
+//! column angles). (3) Remaining cells are labelled by a 4-neighbour breadth-first
+//! search that wraps in azimuth; neighbours with ranges d₁ ≥ d₂ separated by the beam angle α join when
+//! β = atan2(d₂ sin α, d₁ − d₂ cos α) > θ. (4) Clusters outside the point-count and
+//! extent limits are dropped; every input point whose cell belongs to a kept cluster
+//! (and whose range is within `cell_join_m` of the cell's return) becomes a point of
+//! that segment.
+//!
+//! Two additions to the published method, both in [`SegmentationConfig`]: neighbours
+//! farther apart than `max(max_join_distance_m, join_distance_spacings · d₂ · α)`
+//! (defaults 0.7 m and 1.5 return spacings) never join, and holes of up to
+//! `max_gap_cells` / `max_gap_rows` empty cells are bridged (unordered clouds leave
+//! holes). The defaults were chosen on SemanticKITTI 00 and 05, frames 0–9 (the only
+//! labelled frames here), at `hdl64-16`: without the cap mean purity is 0.87 / 0.84
+//! and completeness 0.74 / 0.68 (00 / 05), with it 0.93 / 0.93 and 0.55 / 0.51, the
+//! Euclidean baseline's 0.925 / 0.923 and 0.46 / 0.47; see `oneshot eval segmentation`.
+//!
+//! Extents are axis-aligned boxes in the sensor frame. `min_points`/`max_points`
+//! count range-image cells (a segment's points can be more: returns that lost their
+//! cell to a nearer one join it).
+
+pub mod euclidean;
+pub mod features;
+pub(crate) mod ground;
+pub mod synth;
+
+use crate::cloud::Point;
+use crate::sensor::SensorModel;
+pub use features::EigenFeatures;
+use nalgebra::Matrix3;
+use serde::{Deserialize, Serialize};
+
+/// Ring recovery for KITTI's HDL-64E `.bin` clouds: elevations are taken from a virtual
+/// origin this far above the LiDAR frame's origin. The HDL-64E's lasers sit in two
+/// blocks above and below the frame origin, so the elevation seen from the origin drifts
+/// with range (by +1.2° at 3 m); from 0.2 m up it does far less. Chosen on
+/// `05/000000–000009` (storage order gives the true rings there): 0.15 m → 76 %,
+/// 0.2 m → 82 %, 0.25 m → 72 % of points on their true ring (fit on even, tested on odd
+/// frames), against 50 % for the plain `hdl64` table from the origin.
+pub const KITTI_HDL64_RING_ORIGIN_Z_M: f32 = 0.2;
+
+/// The beam elevations seen from [`KITTI_HDL64_RING_ORIGIN_Z_M`]: median per true ring
+/// over the returns beyond 3 m (horizontal) of `05/000000–000009`; top ring first, ring
+/// `k` is ring `k` of `hdl64`.
+pub const KITTI_HDL64_RECOVERY_ELEVATIONS_DEG: [f32; 64] = [
+    1.953, 1.590, 1.320, 0.885, 0.592, 0.193, -0.077, -0.441, -0.794, -1.193, -1.487, -1.827,
+    -2.202, -2.541, -2.869, -3.233, -3.538, -3.936, -4.217, -4.591, -4.918, -5.256, -5.617, -5.967,
+    -6.339, -6.687, -7.012, -7.302, -7.696, -8.077, -8.331, -8.734, -9.398, -9.969, -10.482,
+    -10.910, -11.420, -12.097, -12.635, -13.103, -13.608, -14.069, -14.666, -15.240, -15.848,
+    -16.341, -16.885, -17.281, -17.945, -18.497, -19.126, -19.614, -20.156, -20.589, -21.090,
+    -21.682, -22.205, -22.865, -23.380, -23.818, -24.293, -24.956, -25.476, -25.992,
+];
+
+/// A point's place in the range image, as a driver reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RingColumn {
+    /// Row, 0 = highest beam.
+    pub ring: u16,
+    /// Azimuth column, 0 at azimuth +180°, clockwise seen from above.
+    pub column: u16,
+}
+
+/// Ground-removal parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GroundConfig {
+    /// Remove ground at all.
+    pub enabled: bool,
+    /// Savitzky–Golay window over a column's angles (1, 5, 7, 9 or 11 rows).
+    pub savgol_window: usize,
+    /// A return is ground when its smoothed inclination is below this.
+    pub max_angle_deg: f32,
+    /// The lowest return of a column starts a ground chain only below this height
+    /// (sensor frame).
+    pub max_start_z_m: f32,
+    /// A return continues a ground chain when within this height of the last ground one.
+    pub max_step_m: f32,
+    /// A return whose smoothed angle is steep but whose own angle to the return below is
+    /// flat is still ground when within this height of the last ground return (0 = off).
+    pub raw_rescue_m: f32,
+}
+
+impl Default for GroundConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            savgol_window: 5,
+            max_angle_deg: 10.0,
+            max_start_z_m: -1.0,
+            max_step_m: 0.3,
+            raw_rescue_m: 0.1,
+        }
+    }
+}
+
+/// Segmentation parameters; every buffer is sized from these and the sensor table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SegmentationConfig {
+    /// Depth-clustering threshold θ: neighbours join when β exceeds it.
+    pub theta_deg: f32,
+    /// Tolerance beyond the outermost beams for ring recovery from elevation.
+    pub ring_tolerance_deg: f32,
+    /// Unordered clouds: elevations are measured from `(0, 0, ring_origin_z_m)`
+    /// ([`KITTI_HDL64_RING_ORIGIN_Z_M`] for KITTI; 0 for ideal sensors).
+    pub ring_origin_z_m: f32,
+    /// Unordered clouds: the beam elevations seen from that origin, when they differ
+    /// from the table's ([`KITTI_HDL64_RECOVERY_ELEVATIONS_DEG`] for KITTI); one per ring
+    /// of the table the cloud was recorded with, descending.
+    pub ring_recovery_elevations_deg: Option<Vec<f32>>,
+    /// At the first frame, more than this share of valid points outside the beam table
+    /// is an error (the cloud does not fit the table); later frames count them.
+    pub max_outside_table_share: f32,
+    /// Ground removal.
+    pub ground: GroundConfig,
+    /// A point that lost its cell to a nearer return joins that cell's segment when
+    /// its range is within this of the cell's.
+    pub cell_join_m: f32,
+    /// Look this many empty cells further along a row or column for a neighbour (0 =
+    /// strict 4-neighbourhood). Unordered clouds leave holes in the image.
+    pub max_gap_cells: usize,
+    /// The same along a column (across rings).
+    pub max_gap_rows: usize,
+    /// Neighbours farther apart than this (3D) never join; 0 = no limit.
+    pub max_join_distance_m: f32,
+    /// The cap grows with range: it is at least this many times the nearer range times
+    /// the beam angle between the two (the spacing of returns on a surface facing the
+    /// sensor); 0 = a fixed cap.
+    pub join_distance_spacings: f32,
+    /// Clusters with fewer range-image cells are dropped.
+    pub min_points: usize,
+    /// Clusters with more range-image cells are dropped.
+    pub max_points: usize,
+    /// Clusters whose largest axis-aligned extent is below this are dropped.
+    pub min_extent_m: f32,
+    /// Clusters whose largest horizontal extent is above this are dropped.
+    pub max_extent_m: f32,
+    /// Segments kept per frame at most.
+    pub max_segments: usize,
+    /// Points in all segments of a frame at most (the arena).
+    pub max_segment_points: usize,
+    /// Input points handled per frame at most.
+    pub max_points_per_frame: usize,
+}
+
+impl Default for SegmentationConfig {
+    fn default() -> Self {
+        Self {
+            theta_deg: 10.0,
+            ring_tolerance_deg: 1.0,
+            ring_origin_z_m: 0.0,
+            ring_recovery_elevations_deg: None,
+            max_outside_table_share: 0.05,
+            ground: GroundConfig::default(),
+            cell_join_m: 0.5,
+            max_gap_cells: 1,
+            max_gap_rows: 1,
+            max_join_distance_m: 0.7,
+            join_distance_spacings: 1.5,
+            min_points: 30,
+            max_points: 50_000,
+            min_extent_m: 0.2,
+            max_extent_m: 30.0,
+            max_segments: 1024,
+            max_segment_points: 200_000,
+            max_points_per_frame: 200_000,
+        }
+    }
+}
+
+/// Errors from segmentation.
+#[derive(Debug, thiserror::Error)]
+pub enum SegmentError {
+    /// The configuration is unusable.
+    #[error("invalid segmentation config: {0}")]
+    Config(String),
+    /// The layout slice does not match the points.
+    #[error("layout has {layout} entries for {points} points")]
+    LayoutLength {
+        /// Entries in the layout.
+        layout: usize,
+        /// Points given.
+        points: usize,
+    },
+    /// The cloud does not fit the beam table (first frame only).
+    #[error(
+        "cloud does not fit sensor table '{sensor}': {outside} of {valid} valid points \
+         have elevations outside {lo_deg:.2}..{hi_deg:.2} deg (first outside: point {first} \
+         at {first_deg:.2} deg)"
+    )]
+    OutsideTable {
+        /// Sensor table name.
+        sensor: String,
+        /// Points outside.
+        outside: usize,
+        /// Valid points.
+        valid: usize,
+        /// Lowest accepted elevation.
+        lo_deg: f32,
+        /// Highest accepted elevation.
+        hi_deg: f32,
+        /// Index of the first point outside.
+        first: usize,
+        /// Its elevation.
+        first_deg: f32,
+    },
+}
+
+/// What happened to the points of one frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct FrameCounters {
+    /// Points given.
+    pub input_points: usize,
+    /// Skipped: a coordinate NaN or infinite.
+    pub skipped_non_finite: usize,
+    /// Skipped: range zero (or below 1 mm).
+    pub skipped_zero_range: usize,
+    /// Skipped: elevation outside the beam table, or ring/column outside the image.
+    pub skipped_outside_table: usize,
+    /// Skipped: on a ring the sensor table drops (e.g. `hdl64-16` from 64 beams).
+    pub skipped_dropped_ring: usize,
+    /// Points that lost their cell to a nearer return.
+    pub cell_collisions: usize,
+    /// Cells labelled ground.
+    pub ground_cells: usize,
+    /// Clusters found before filtering.
+    pub clusters: usize,
+    /// Points beyond `max_points_per_frame`, ignored.
+    pub truncated_points: usize,
+    /// Segments beyond `max_segments`, dropped.
+    pub truncated_segments: usize,
+    /// Segment points beyond the arena, dropped.
+    pub truncated_segment_points: usize,
+}
+
+/// One segment, borrowed from the segmenter.
+#[derive(Debug, Clone, Copy)]
+pub struct Segment<'a> {
+    /// Its points.
+    pub points: &'a [Point],
+    /// Their indices into the input slice.
+    pub indices: &'a [u32],
+    /// Summary.
+    pub info: &'a SegmentInfo,
+}
+
+/// Per-segment summary.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct SegmentInfo {
+    /// Mean of its points, sensor frame.
+    pub centroid: [f32; 3],
+    /// Axis-aligned (sensor frame) bounding box minimum.
+    pub min: [f32; 3],
+    /// Axis-aligned (sensor frame) bounding box maximum.
+    pub max: [f32; 3],
+    /// Eigenvalue features of its covariance.
+    pub features: EigenFeatures,
+    /// Range-image cells of the cluster.
+    pub cells: u32,
+    offset: u32,
+    len: u32,
+}
+
+impl SegmentInfo {
+    /// Axis-aligned extent (max − min) in x, y, z.
+    pub fn extent_m(&self) -> [f32; 3] {
+        [
+            self.max[0] - self.min[0],
+            self.max[1] - self.min[1],
+            self.max[2] - self.min[2],
+        ]
+    }
+}
+
+/// The segments of one frame, borrowed from the [`Segmenter`].
+#[derive(Debug, Clone, Copy)]
+pub struct SegmentsView<'a> {
+    infos: &'a [SegmentInfo],
+    points: &'a [Point],
+    indices: &'a [u32],
+    point_segment: &'a [u32],
+    point_cell: &'a [u32],
+    /// Counters of the frame.
+    pub counters: FrameCounters,
+}
+
+impl<'a> SegmentsView<'a> {
+    /// Number of segments.
+    pub fn len(&self) -> usize {
+        self.infos.len()
+    }
+
+    /// True when there are none.
+    pub fn is_empty(&self) -> bool {
+        self.infos.is_empty()
+    }
+
+    /// Segment `i`.
+    pub fn get(&self, i: usize) -> Option<Segment<'a>> {
+        let info = self.infos.get(i)?;
+        let r = info.offset as usize..(info.offset + info.len) as usize;
+        Some(Segment {
+            points: self.points.get(r.clone())?,
+            indices: self.indices.get(r)?,
+            info,
+        })
+    }
+
+    /// All segments.
+    pub fn iter(&self) -> impl Iterator<Item = Segment<'a>> + '_ {
+        (0..self.infos.len()).filter_map(|i| self.get(i))
+    }
+
+    /// Per input point: its segment index, [`POINT_GROUND`], or [`POINT_NONE`].
+    pub fn point_segments(&self) -> &'a [u32] {
+        self.point_segment
+    }
+
+    /// Per input point: true when it was placed in the range image (not skipped as
+    /// invalid, outside the table, on a dropped ring or beyond the point limit).
+    pub fn point_used(&self, i: usize) -> bool {
+        self.point_cell.get(i).is_some_and(|&c| c != EMPTY)
+    }
+}
+
+/// Label of a point in no segment.
+pub const POINT_NONE: u32 = u32::MAX;
+/// Label of a point on ground.
+pub const POINT_GROUND: u32 = u32::MAX - 1;
+
+const EMPTY: u32 = u32::MAX;
+const LABEL_NONE: u32 = 0;
+const LABEL_GROUND: u32 = u32::MAX;
+
+/// The range-image segmenter; see the module documentation.
+pub struct Segmenter {
+    sensor: SensorModel,
+    cfg: SegmentationConfig,
+    rows: usize,
+    cols: usize,
+    /// sin/cos of the vertical angle between row r and row r+k (k = 1..=gap+1).
+    row_sin: Vec<f32>,
+    row_cos: Vec<f32>,
+    col_sin: Vec<f32>,
+    col_cos: Vec<f32>,
+    tan_theta: f32,
+    inv_azimuth_step: f32,
+    /// The table the cloud was recorded with, when it differs from ours (e.g. `hdl64`
+    /// for an `hdl64-16` segmenter), and the map from its rings to our rows.
+    source: Option<(SensorModel, Vec<Option<u16>>)>,
+    cell_point: Vec<u32>,
+    cell_range: Vec<f32>,
+    /// x, y, z and horizontal distance of each cell's return.
+    cell_xyzh: Vec<[f32; 4]>,
+    /// Ring lookup for unordered clouds: `sin(elevation)` bins → our row,
+    /// [`LUT_DROPPED`] or [`LUT_OUTSIDE`]; see [`RingLut`].
+    lut: RingLut,
+    cell_label: Vec<u32>,
+    queue: Vec<u32>,
+    cluster_start: Vec<u32>,
+    cluster_keep: Vec<u32>,
+    point_cell: Vec<u32>,
+    point_range: Vec<f32>,
+    point_segment: Vec<u32>,
+    seg_count: Vec<u32>,
+    infos: Vec<SegmentInfo>,
+    arena_points: Vec<Point>,
+    arena_indices: Vec<u32>,
+    ground_scratch: ground::GroundScratch,
+    frames: u64,
+}
+
+impl Segmenter {
+    /// The KITTI HDL-64E ring-recovery model ([`KITTI_HDL64_RING_ORIGIN_Z_M`],
+    /// [`KITTI_HDL64_RECOVERY_ELEVATIONS_DEG`]) set in `cfg`.
+    pub fn with_kitti_hdl64_rings(mut cfg: SegmentationConfig) -> SegmentationConfig {
+        cfg.ring_origin_z_m = KITTI_HDL64_RING_ORIGIN_Z_M;
+        cfg.ring_recovery_elevations_deg = Some(KITTI_HDL64_RECOVERY_ELEVATIONS_DEG.to_vec());
+        cfg
+    }
+
+    /// Builds a segmenter, allocating every buffer.
+    pub fn new(sensor: &SensorModel, cfg: SegmentationConfig) -> Result<Self, SegmentError> {
+        let bad = |s: &str| Err(SegmentError::Config(s.to_string()));
+        let rows = sensor.rings();
+        let cols = sensor.columns;
+        if rows == 0 || cols == 0 || rows > u16::MAX as usize || cols > u16::MAX as usize {
+            return bad("sensor table must have 1..65535 rings and columns");
+        }
+        if !(cfg.theta_deg > 0.0 && cfg.theta_deg < 90.0) {
+            return bad("theta_deg must be in (0, 90)");
+        }
+        if ground::savgol_weights(cfg.ground.savgol_window).is_none() {
+            return bad("ground.savgol_window must be 1, 5, 7, 9 or 11");
+        }
+        if cfg.max_segments == 0 || cfg.max_points_per_frame == 0 {
+            return bad("max_segments and max_points_per_frame must be > 0");
+        }
+        if cfg.min_points > cfg.max_points {
+            return bad("min_points must be <= max_points");
+        }
+        if cfg.max_points_per_frame >= u32::MAX as usize - 2 || rows * cols >= u32::MAX as usize - 2
+        {
+            return bad("too many points or cells");
+        }
+        let g = cfg.max_gap_rows + 1;
+        let mut row_sin = vec![0.0; rows * g];
+        let mut row_cos = vec![1.0; rows * g];
+        for r in 0..rows {
+            for k in 1..=g {
+                if r + k < rows {
+                    let a = (sensor.elevations_deg[r] - sensor.elevations_deg[r + k])
+                        .abs()
+                        .to_radians();
+                    row_sin[r * g + k - 1] = a.sin();
+                    row_cos[r * g + k - 1] = a.cos();
+                }
+            }
+        }
+        let step = sensor.azimuth_step_rad();
+        let gc = cfg.max_gap_cells + 1;
+        let col_sin = (1..=gc).map(|k| (step * k as f32).sin()).collect();
+        let col_cos = (1..=gc).map(|k| (step * k as f32).cos()).collect();
+        let cells = rows * cols;
+        Ok(Self {
+            sensor: sensor.clone(),
+            rows,
+            cols,
+            row_sin,
+            row_cos,
+            col_sin,
+            col_cos,
+            tan_theta: cfg.theta_deg.to_radians().tan(),
+            inv_azimuth_step: 1.0 / step,
+            source: None,
+            cell_point: vec![EMPTY; cells],
+            cell_range: vec![0.0; cells],
+            cell_xyzh: vec![[0.0; 4]; cells],
+            // Recovery elevations for another table (e.g. 64 for an `hdl64-16` segmenter)
+            // wait for `set_source_sensor`; until then unordered clouds are an error.
+            lut: if cfg
+                .ring_recovery_elevations_deg
+                .as_ref()
+                .is_none_or(|e| e.len() == rows)
+            {
+                RingLut::build(sensor, None, &cfg)?
+            } else {
+                RingLut::unset()
+            },
+            cell_label: vec![LABEL_NONE; cells],
+            queue: vec![0; cells],
+            cluster_start: Vec::with_capacity(cells + 1),
+            cluster_keep: Vec::with_capacity(cells + 1),
+            point_cell: vec![EMPTY; cfg.max_points_per_frame],
+            point_range: vec![0.0; cfg.max_points_per_frame],
+            point_segment: vec![POINT_NONE; cfg.max_points_per_frame],
+            seg_count: vec![0; cfg.max_segments],
+            infos: Vec::with_capacity(cfg.max_segments),
+            arena_points: vec![Point::default(); cfg.max_segment_points],
+            arena_indices: vec![0; cfg.max_segment_points],
+            ground_scratch: ground::GroundScratch::new(rows),
+            frames: 0,
+            cfg,
+        })
+    }
+
+    /// The sensor table.
+    pub fn sensor(&self) -> &SensorModel {
+        &self.sensor
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SegmentationConfig {
+        &self.cfg
+    }
+
+    /// Declares the table the clouds come from when it differs from the segmenter's
+    /// (e.g. 64-beam `hdl64` clouds for an `hdl64-16` segmenter): rings are recovered
+    /// on (or, with a layout, numbered by) `source`, and points on rings that our table
+    /// lacks ([`SensorModel::ring_map_to`]) are discarded and counted. Errors when no ring
+    /// of `source` is in our table.
+    pub fn set_source_sensor(&mut self, source: Option<&SensorModel>) -> Result<(), SegmentError> {
+        self.source = match source {
+            None => None,
+            Some(src) => {
+                let map: Vec<Option<u16>> = src
+                    .ring_map_to(&self.sensor)
+                    .into_iter()
+                    .map(|r| r.and_then(|r| u16::try_from(r).ok()))
+                    .collect();
+                if map.iter().all(Option::is_none) {
+                    return Err(SegmentError::Config(format!(
+                        "no ring of source table '{}' is in table '{}'",
+                        src.name, self.sensor.name
+                    )));
+                }
+                Some((src.clone(), map))
+            }
+        };
+        self.lut = RingLut::build(
+            self.source.as_ref().map_or(&self.sensor, |s| &s.0),
+            self.source.as_ref().map(|s| &s.1[..]),
+            &self.cfg,
+        )?;
+        self.frames = 0;
+        Ok(())
+    }
+
+    /// The row an unordered cloud's point goes to (its ring from elevation, mapped to
+    /// this table), or `None` when it is invalid, outside the table or on a dropped ring.
+    pub fn ring_of(&self, p: &Point) -> Option<usize> {
+        let r = p.range_m();
+        if !p.is_finite() || r.is_nan() || r <= 1e-3 || self.lut.rows.is_empty() {
+            return None;
+        }
+        let z = p.z - self.cfg.ring_origin_z_m;
+        let s = z / (p.x * p.x + p.y * p.y + z * z).sqrt();
+        match self.lut.row(s) {
+            LUT_OUTSIDE | LUT_DROPPED => None,
+            row => Some(row as usize),
+        }
+    }
+
+    /// Column of an azimuth (radians, atan2(y, x)) in the sensor convention.
+    #[inline]
+    fn column_of(&self, azimuth: f32) -> usize {
+        let c = ((std::f32::consts::PI - azimuth) * self.inv_azimuth_step) as isize;
+        let n = self.cols as isize;
+        (if c >= n {
+            c - n
+        } else if c < 0 {
+            c + n
+        } else {
+            c
+        }) as usize
+    }
+
+    /// Segments one scan. `layout`, when given, holds each point's ring and column.
+    pub fn segment(
+        &mut self,
+        points: &[Point],
+        layout: Option<&[RingColumn]>,
+    ) -> Result<SegmentsView<'_>, SegmentError> {
+        if let Some(l) = layout
+            && l.len() != points.len()
+        {
+            return Err(SegmentError::LayoutLength {
+                layout: l.len(),
+                points: points.len(),
+            });
+        }
+        if layout.is_none() && self.lut.rows.is_empty() {
+            return Err(SegmentError::Config(format!(
+                "ring_recovery_elevations_deg does not match table '{}': set the source \
+                 sensor it belongs to",
+                self.sensor.name
+            )));
+        }
+        let mut c = FrameCounters {
+            input_points: points.len(),
+            ..Default::default()
+        };
+        let n = points.len().min(self.cfg.max_points_per_frame);
+        c.truncated_points = points.len() - n;
+        let points = &points[..n];
+        self.cell_point.fill(EMPTY);
+        self.cell_label.fill(LABEL_NONE);
+        self.point_cell[..n].fill(EMPTY);
+        self.point_segment[..n].fill(POINT_NONE);
+        self.infos.clear();
+
+        // (1) Projection.
+        let table = self.source.as_ref().map_or(&self.sensor, |s| &s.0);
+        let e = &table.elevations_deg;
+        let lo_deg = e[e.len() - 1]
+            - if e.len() > 1 {
+                (e[e.len() - 2] - e[e.len() - 1]) * 0.5
+            } else {
+                1.0
+            }
+            - self.cfg.ring_tolerance_deg;
+        let hi_deg =
+            e[0] + if e.len() > 1 {
+                (e[0] - e[1]) * 0.5
+            } else {
+                1.0
+            } + self.cfg.ring_tolerance_deg;
+        let mut first_outside: Option<(usize, f32)> = None;
+        let origin_z = self.cfg.ring_origin_z_m;
+        for (i, p) in points.iter().enumerate() {
+            if !p.is_finite() {
+                c.skipped_non_finite += 1;
+                continue;
+            }
+            let r = p.range_m();
+            if r.is_nan() || r <= 1e-3 || !r.is_finite() {
+                c.skipped_zero_range += 1;
+                continue;
+            }
+            let (row, col) = match layout {
+                Some(l) => {
+                    let src_ring = l[i].ring as usize;
+                    let row = match &self.source {
+                        Some((_, map)) => match map.get(src_ring) {
+                            Some(Some(r)) => *r as usize,
+                            Some(None) => {
+                                c.skipped_dropped_ring += 1;
+                                continue;
+                            }
+                            None => usize::MAX,
+                        },
+                        None => src_ring,
+                    };
+                    (row, l[i].column as usize)
+                }
+                None => match self.lut.row(if origin_z == 0.0 {
+                    p.z / r
+                } else {
+                    let z = p.z - origin_z;
+                    z / (p.x * p.x + p.y * p.y + z * z).sqrt()
+                }) {
+                    LUT_OUTSIDE => {
+                        c.skipped_outside_table += 1;
+                        if first_outside.is_none() {
+                            first_outside =
+                                Some((i, (p.z / r).clamp(-1.0, 1.0).asin().to_degrees()));
+                        }
+                        continue;
+                    }
+                    LUT_DROPPED => {
+                        c.skipped_dropped_ring += 1;
+                        continue;
+                    }
+                    row => (row as usize, self.column_of(ground::fast_atan2(p.y, p.x))),
+                },
+            };
+            if row >= self.rows || col >= self.cols {
+                c.skipped_outside_table += 1;
+                continue;
+            }
+            let cell = row * self.cols + col;
+            self.point_cell[i] = cell as u32;
+            self.point_range[i] = r;
+            let cur = self.cell_point[cell];
+            if cur != EMPTY {
+                c.cell_collisions += 1;
+            }
+            if cur == EMPTY || r < self.cell_range[cell] {
+                self.cell_point[cell] = i as u32;
+                self.cell_range[cell] = r;
+                self.cell_xyzh[cell] = [p.x, p.y, p.z, (p.x * p.x + p.y * p.y).sqrt()];
+            }
+        }
+        let valid = n - c.skipped_non_finite - c.skipped_zero_range;
+        if self.frames == 0
+            && let Some((first, first_deg)) = first_outside
+            && c.skipped_outside_table as f32 > self.cfg.max_outside_table_share * valid as f32
+        {
+            return Err(SegmentError::OutsideTable {
+                sensor: table.name.clone(),
+                outside: c.skipped_outside_table,
+                valid,
+                lo_deg,
+                hi_deg,
+                first,
+                first_deg,
+            });
+        }
+        if valid > 0 {
+            // The fit check applies to the first frame with valid points.
+            self.frames += 1;
+        }
+
+        // (2) Ground.
+        c.ground_cells = ground::mark_ground(
+            &self.cfg.ground,
+            self.rows,
+            self.cols,
+            &self.cell_point,
+            &self.cell_xyzh,
+            &mut self.ground_scratch,
+            &mut self.cell_label,
+            LABEL_GROUND,
+        );
+
+        // (3) BFS labelling; the queue keeps each cluster's cells contiguous.
+        self.cluster_start.clear();
+        let mut tail = 0usize;
+        let mut label = 0u32;
+        let (rows, cols) = (self.rows, self.cols);
+        let gr = self.cfg.max_gap_rows + 1;
+        let gc = self.cfg.max_gap_cells + 1;
+        let join = Join {
+            tan_theta: self.tan_theta,
+            max_d2: if self.cfg.max_join_distance_m > 0.0 {
+                self.cfg.max_join_distance_m * self.cfg.max_join_distance_m
+            } else {
+                f32::INFINITY
+            },
+            spacings: self.cfg.join_distance_spacings,
+            cell_point: &self.cell_point,
+            cell_range: &self.cell_range,
+            cell_xyzh: &self.cell_xyzh,
+        };
+        let labels = &mut self.cell_label[..];
+        let queue = &mut self.queue[..];
+        let (row_sin, row_cos) = (&self.row_sin[..], &self.row_cos[..]);
+        let (col_sin, col_cos) = (&self.col_sin[..], &self.col_cos[..]);
+        for start in 0..rows * cols {
+            if join.cell_point[start] == EMPTY || labels[start] != LABEL_NONE {
+                continue;
+            }
+            if self.cluster_start.len() == self.cluster_start.capacity() {
+                break;
+            }
+            label += 1;
+            self.cluster_start.push(tail as u32);
+            labels[start] = label;
+            queue[tail] = start as u32;
+            let mut head = tail;
+            tail += 1;
+            while head < tail {
+                let cell = queue[head] as usize;
+                head += 1;
+                let row = (cell as u32 / cols as u32) as usize;
+                let col = cell - row * cols;
+                // Up, down (across rings), left, right (wrapping in azimuth); across up
+                // to `max_gap_*` empty cells.
+                for k in 1..=gr.min(row) {
+                    let g = (row - k) * gr + k - 1;
+                    let nb = cell - k * cols;
+                    if join.visit(
+                        cell, nb, row_sin[g], row_cos[g], label, labels, queue, &mut tail,
+                    ) {
+                        break;
+                    }
+                }
+                for k in 1..=gr.min(rows - 1 - row) {
+                    let g = row * gr + k - 1;
+                    let nb = cell + k * cols;
+                    if join.visit(
+                        cell, nb, row_sin[g], row_cos[g], label, labels, queue, &mut tail,
+                    ) {
+                        break;
+                    }
+                }
+                let base = cell - col;
+                for k in 1..=gc.min(cols - 1) {
+                    let c2 = if col >= k { col - k } else { col + cols - k };
+                    if join.visit(
+                        cell,
+                        base + c2,
+                        col_sin[k - 1],
+                        col_cos[k - 1],
+                        label,
+                        labels,
+                        queue,
+                        &mut tail,
+                    ) {
+                        break;
+                    }
+                }
+                for k in 1..=gc.min(cols - 1) {
+                    let c2 = if col + k < cols {
+                        col + k
+                    } else {
+                        col + k - cols
+                    };
+                    if join.visit(
+                        cell,
+                        base + c2,
+                        col_sin[k - 1],
+                        col_cos[k - 1],
+                        label,
+                        labels,
+                        queue,
+                        &mut tail,
+                    ) {
+                        break;
+                    }
+                }
+            }
+        }
+        c.clusters = self.cluster_start.len();
+        let clusters_end = tail;
+
+        // (4) Filter clusters by cell count and extent; assign segment ids.
+        self.cluster_keep.clear();
+        for k in 0..self.cluster_start.len() {
+            let s = self.cluster_start[k] as usize;
+            let e = self
+                .cluster_start
+                .get(k + 1)
+                .map_or(clusters_end, |&v| v as usize);
+            let cells = e - s;
+            let mut keep = cells >= self.cfg.min_points && cells <= self.cfg.max_points;
+            if keep {
+                let mut lo = [f32::INFINITY; 3];
+                let mut hi = [f32::NEG_INFINITY; 3];
+                for &cell in &self.queue[s..e] {
+                    let p = &self.cell_xyzh[cell as usize];
+                    for (a, &v) in p[..3].iter().enumerate() {
+                        lo[a] = lo[a].min(v);
+                        hi[a] = hi[a].max(v);
+                    }
+                }
+                let ext = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+                let largest = ext[0].max(ext[1]).max(ext[2]);
+                let horizontal = ext[0].max(ext[1]);
+                keep = largest >= self.cfg.min_extent_m && horizontal <= self.cfg.max_extent_m;
+            }
+            if keep && self.infos.len() >= self.cfg.max_segments {
+                c.truncated_segments += 1;
+                keep = false;
+            }
+            if keep {
+                self.cluster_keep.push(self.infos.len() as u32);
+                self.infos.push(SegmentInfo {
+                    cells: cells as u32,
+                    ..Default::default()
+                });
+            } else {
+                self.cluster_keep.push(u32::MAX);
+            }
+        }
+
+        // (5) Points → segments (counting sort into the arena).
+        let nseg = self.infos.len();
+        self.seg_count[..nseg].fill(0);
+        for i in 0..n {
+            let cell = self.point_cell[i];
+            if cell == EMPTY {
+                continue;
+            }
+            let cell = cell as usize;
+            let lab = self.cell_label[cell];
+            if lab == LABEL_GROUND {
+                self.point_segment[i] = POINT_GROUND;
+                continue;
+            }
+            if lab == LABEL_NONE {
+                continue;
+            }
+            if self.cell_point[cell] as usize != i
+                && (self.point_range[i] - self.cell_range[cell]).abs() > self.cfg.cell_join_m
+            {
+                continue;
+            }
+            let seg = self.cluster_keep[lab as usize - 1];
+            if seg != u32::MAX {
+                self.point_segment[i] = seg;
+                self.seg_count[seg as usize] += 1;
+            }
+        }
+        let mut offset = 0usize;
+        let cap = self.arena_points.len();
+        for s in 0..nseg {
+            let want = self.seg_count[s] as usize;
+            let got = want.min(cap - offset);
+            c.truncated_segment_points += want - got;
+            self.infos[s].offset = offset as u32;
+            self.infos[s].len = 0;
+            self.seg_count[s] = got as u32;
+            offset += got;
+        }
+        #[allow(clippy::needless_range_loop)] // `i` indexes four buffers
+        for i in 0..n {
+            let seg = self.point_segment[i];
+            if seg >= POINT_GROUND {
+                continue;
+            }
+            let info = &mut self.infos[seg as usize];
+            if info.len < self.seg_count[seg as usize] {
+                let at = (info.offset + info.len) as usize;
+                self.arena_points[at] = points[i];
+                self.arena_indices[at] = i as u32;
+                info.len += 1;
+            } else {
+                self.point_segment[i] = POINT_NONE;
+            }
+        }
+        // (6) Centroid, box and features.
+        for info in self.infos.iter_mut() {
+            let pts = &self.arena_points[info.offset as usize..(info.offset + info.len) as usize];
+            summarise(pts, info);
+        }
+        Ok(SegmentsView {
+            infos: &self.infos,
+            points: &self.arena_points[..offset],
+            indices: &self.arena_indices[..offset],
+            point_segment: &self.point_segment[..n],
+            point_cell: &self.point_cell[..n],
+            counters: c,
+        })
+    }
+}
+
+/// The joining rule of the breadth-first labelling.
+struct Join<'a> {
+    tan_theta: f32,
+    max_d2: f32,
+    spacings: f32,
+    cell_point: &'a [u32],
+    cell_range: &'a [f32],
+    cell_xyzh: &'a [[f32; 4]],
+}
+
+impl Join<'_> {
+    /// Looks at neighbour `nb` of `cell` (beam angle α given by its sine and cosine):
+    /// false when `nb` is empty (look further), else true, after labelling and queueing
+    /// it when it is unlabelled and joins.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn visit(
+        &self,
+        cell: usize,
+        nb: usize,
+        sin_a: f32,
+        cos_a: f32,
+        label: u32,
+        labels: &mut [u32],
+        queue: &mut [u32],
+        tail: &mut usize,
+    ) -> bool {
+        if self.cell_point[nb] == EMPTY {
+            return false;
+        }
+        if labels[nb] != LABEL_NONE {
+            return true;
+        }
+        let (d, dn) = (self.cell_range[cell], self.cell_range[nb]);
+        let (d1, d2) = if d > dn { (d, dn) } else { (dn, d) };
+        // β = atan2(d₂ sin α, d₁ − d₂ cos α) > θ  ⇔  d₂ sin α > tan θ · (d₁ − d₂ cos α)
+        // (or d₁ − d₂ cos α ≤ 0, β ≥ 90°).
+        let lhs = d2 * sin_a;
+        let rhs = d1 - d2 * cos_a;
+        let beta_ok = lhs > self.tan_theta * rhs || (rhs <= 0.0 && lhs > 0.0);
+        if !beta_ok {
+            return true;
+        }
+        if self.max_d2 != f32::INFINITY {
+            let (a, b) = (&self.cell_xyzh[cell], &self.cell_xyzh[nb]);
+            let dist2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
+            let spacing = self.spacings * d2 * sin_a;
+            if dist2 > self.max_d2 && dist2 > spacing * spacing {
+                return true;
+            }
+        }
+        labels[nb] = label;
+        queue[*tail] = nb as u32;
+        *tail += 1;
+        true
+    }
+}
+
+/// Lookup value: the elevation is outside the table.
+const LUT_OUTSIDE: u16 = u16::MAX;
+/// Lookup value: the nearest beam is one our table drops.
+const LUT_DROPPED: u16 = u16::MAX - 1;
+const LUT_BINS: usize = 16_384;
+
+/// `SensorModel::nearest_ring` tabulated over `sin(elevation) = z / range`: 16,384 bins
+/// between the table's accepted limits (for `hdl64`, 0.002° per bin), so that ring
+/// recovery costs one multiply and one load per point instead of an `asin` and a search.
+#[derive(Debug, Clone)]
+struct RingLut {
+    lo: f32,
+    inv_step: f32,
+    rows: Vec<u16>,
+}
+
+impl RingLut {
+    fn build(
+        table: &SensorModel,
+        map: Option<&[Option<u16>]>,
+        cfg: &SegmentationConfig,
+    ) -> Result<Self, SegmentError> {
+        let tolerance_deg = cfg.ring_tolerance_deg;
+        let recovery;
+        let table = match &cfg.ring_recovery_elevations_deg {
+            None => table,
+            Some(e) => {
+                if e.len() != table.rings() || e.windows(2).any(|w| w[0].is_nan() || w[0] <= w[1]) {
+                    return Err(SegmentError::Config(format!(
+                        "ring_recovery_elevations_deg: {} values for the {} rings of '{}', \
+                         or not strictly descending",
+                        e.len(),
+                        table.rings(),
+                        table.name
+                    )));
+                }
+                recovery = SensorModel {
+                    elevations_deg: e.clone(),
+                    ..table.clone()
+                };
+                &recovery
+            }
+        };
+        let e = &table.elevations_deg;
+        let n = e.len();
+        let (top_gap, bottom_gap) = if n > 1 {
+            ((e[0] - e[1]) * 0.5, (e[n - 2] - e[n - 1]) * 0.5)
+        } else {
+            (1.0, 1.0)
+        };
+        let hi = (e[0] + top_gap + tolerance_deg)
+            .min(90.0)
+            .to_radians()
+            .sin();
+        let lo = (e[n - 1] - bottom_gap - tolerance_deg)
+            .max(-90.0)
+            .to_radians()
+            .sin();
+        let step = (hi - lo) / LUT_BINS as f32;
+        let rows = (0..LUT_BINS)
+            .map(|b| {
+                let s = lo + (b as f32 + 0.5) * step;
+                let elev = s.clamp(-1.0, 1.0).asin().to_degrees();
+                match table.nearest_ring(elev, tolerance_deg) {
+                    None => LUT_OUTSIDE,
+                    Some(r) => match map {
+                        None => r as u16,
+                        Some(m) => m.get(r).copied().flatten().unwrap_or(LUT_DROPPED),
+                    },
+                }
+            })
+            .collect();
+        Ok(Self {
+            lo,
+            inv_step: if step > 0.0 { 1.0 / step } else { 0.0 },
+            rows,
+        })
+    }
+
+    /// A lookup that is not usable yet (see [`Segmenter::set_source_sensor`]).
+    fn unset() -> Self {
+        Self {
+            lo: 0.0,
+            inv_step: 0.0,
+            rows: Vec::new(),
+        }
+    }
+
+    /// The row for `sin_elev = z / range`.
+    #[inline]
+    fn row(&self, sin_elev: f32) -> u16 {
+        let b = (sin_elev - self.lo) * self.inv_step;
+        if b.is_nan() || b < 0.0 || b >= self.rows.len() as f32 {
+            return LUT_OUTSIDE;
+        }
+        self.rows[b as usize]
+    }
+}
+
+/// Centroid, axis-aligned box and eigen features of `pts`.
+fn summarise(pts: &[Point], info: &mut SegmentInfo) {
+    if pts.is_empty() {
+        return;
+    }
+    let mut sum = [0f64; 3];
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for p in pts {
+        for (a, v) in [p.x, p.y, p.z].into_iter().enumerate() {
+            sum[a] += v as f64;
+            lo[a] = lo[a].min(v);
+            hi[a] = hi[a].max(v);
+        }
+    }
+    let nf = pts.len() as f64;
+    let m = [sum[0] / nf, sum[1] / nf, sum[2] / nf];
+    let mut cov = Matrix3::<f64>::zeros();
+    for p in pts {
+        let d = [p.x as f64 - m[0], p.y as f64 - m[1], p.z as f64 - m[2]];
+        for r in 0..3 {
+            for c in r..3 {
+                cov[(r, c)] += d[r] * d[c];
+            }
+        }
+    }
+    for r in 0..3 {
+        for c in r..3 {
+            cov[(r, c)] /= nf;
+            cov[(c, r)] = cov[(r, c)];
+        }
+    }
+    info.centroid = [m[0] as f32, m[1] as f32, m[2] as f32];
+    info.min = lo;
+    info.max = hi;
+    info.features = EigenFeatures::from_covariance(&cov);
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,227 @@
+//! Ground removal on the range image by column-wise angles smoothed with a
+//! Savitzky–Golay filter (Bogoslavskyi & Stachniss, depth_clustering).
+//!
+//! For every column, walking from the lowest beam upwards, the inclination
+//! α = atan2(|Δz|, |Δxy|) between each return and the next valid return below it is
+//! computed, gaps are repaired with the nearest valid angle, and the column of angles is
+//! smoothed with a quadratic Savitzky–Golay filter. A return is ground when its smoothed
+//! angle is below `max_angle_deg` and it continues a ground chain: the lowest valid
+//! return of a column starts a chain when its height is below `max_start_z_m`; later
+//! returns join when their height is within `max_step_m` of the last ground return
+//! (so a curb breaks the chain only for the curb itself).
+
+use super::GroundConfig;
+
+/// atan2(y, x) for y, x ≥ 0, within 2e-5 rad (a minimax polynomial; the angles only
+/// feed a smoothing filter and a threshold of several degrees).
+#[inline]
+pub(crate) fn atan2_positive(y: f32, x: f32) -> f32 {
+    let (a, b, swap) = if y > x { (x, y, true) } else { (y, x, false) };
+    if b <= 0.0 {
+        return 0.0;
+    }
+    let t = a / b;
+    let t2 = t * t;
+    let r = t
+        * (0.999_866
+            + t2 * (-0.330_299_5 + t2 * (0.180_141 + t2 * (-0.085_133 + t2 * 0.020_835_1))));
+    if swap {
+        std::f32::consts::FRAC_PI_2 - r
+    } else {
+        r
+    }
+}
+
+/// Quadratic/cubic Savitzky–Golay smoothing weights (numerators) and normaliser.
+pub(crate) fn savgol_weights(window: usize) -> Option<(&'static [f32], f32)> {
+    match window {
+        1 => Some((&[1.0], 1.0)),
+        5 => Some((&[-3.0, 12.0, 17.0, 12.0, -3.0], 35.0)),
+        7 => Some((&[-2.0, 3.0, 6.0, 7.0, 6.0, 3.0, -2.0], 21.0)),
+        9 => Some((
+            &[-21.0, 14.0, 39.0, 54.0, 59.0, 54.0, 39.0, 14.0, -21.0],
+            231.0,
+        )),
+        11 => Some((
+            &[
+                -36.0, 9.0, 44.0, 69.0, 84.0, 89.0, 84.0, 69.0, 44.0, 9.0, -36.0,
+            ],
+            429.0,
+        )),
+        _ => None,
+    }
+}
+
+/// Scratch buffers for one column, sized to the number of rings.
+pub(crate) struct GroundScratch {
+    cell: Vec<u32>,
+    z: Vec<f32>,
+    h: Vec<f32>,
+    alpha: Vec<f32>,
+    smooth: Vec<f32>,
+}
+
+impl GroundScratch {
+    pub(crate) fn new(rows: usize) -> Self {
+        Self {
+            cell: vec![0; rows],
+            z: vec![0.0; rows],
+            h: vec![0.0; rows],
+            alpha: vec![0.0; rows],
+            smooth: vec![0.0; rows],
+        }
+    }
+}
+
+/// Sets `label[cell] = ground_label` for ground cells and returns how many.
+/// `cell_point` holds, per cell (row-major, `rows × cols`), `u32::MAX` when empty;
+/// `cell_xyzh` the cell's x, y, z and horizontal distance. Per column the valid returns
+/// are gathered bottom-up, so empty cells drop out (depth_clustering repairs them).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn mark_ground(
+    cfg: &GroundConfig,
+    rows: usize,
+    cols: usize,
+    cell_point: &[u32],
+    cell_xyzh: &[[f32; 4]],
+    scratch: &mut GroundScratch,
+    label: &mut [u32],
+    ground_label: u32,
+) -> usize {
+    if !cfg.enabled || rows < 2 {
+        return 0;
+    }
+    let (weights, norm) = savgol_weights(cfg.savgol_window).unwrap_or((&[1.0], 1.0));
+    let half = weights.len() / 2;
+    let max_angle = cfg.max_angle_deg.to_radians();
+    let mut count = 0;
+    let GroundScratch {
+        cell: cells,
+        z,
+        h,
+        alpha,
+        smooth,
+    } = scratch;
+    for col in 0..cols {
+        // Gather the column's returns, lowest beam first.
+        let mut m = 0;
+        for row in (0..rows).rev() {
+            let cell = row * cols + col;
+            if cell_point[cell] != u32::MAX {
+                let p = &cell_xyzh[cell];
+                cells[m] = cell as u32;
+                z[m] = p[2];
+                h[m] = p[3];
+                m += 1;
+            }
+        }
+        if m == 0 {
+            continue;
+        }
+        // Inclination of each return to the one below it; the lowest takes its
+        // neighbour's.
+        for k in 1..m {
+            alpha[k] = atan2_positive((z[k] - z[k - 1]).abs(), (h[k] - h[k - 1]).abs());
+        }
+        alpha[0] = if m > 1 { alpha[1] } else { 0.0 };
+        // Savitzky–Golay smoothing with mirrored borders (interior without index fixes).
+        let inv_norm = 1.0 / norm;
+        #[allow(clippy::needless_range_loop)] // `k` is the filter's centre
+        for k in 0..m {
+            let acc: f32 = if k >= half && k + half < m {
+                let window = &alpha[k - half..=k + half];
+                window.iter().zip(weights).map(|(a, w)| a * w).sum()
+            } else {
+                let mut acc = 0.0;
+                for (j, w) in weights.iter().enumerate() {
+                    let off = k as isize + j as isize - half as isize;
+                    let r = if off < 0 {
+                        (-off) as usize
+                    } else if off as usize >= m {
+                        (2 * (m as isize - 1) - off).max(0) as usize
+                    } else {
+                        off as usize
+                    };
+                    acc += w * alpha[r.min(m - 1)];
+                }
+                acc
+            };
+            smooth[k] = acc * inv_norm;
+        }
+        // Chains from the bottom.
+        let mut last_ground_z: Option<f32> = None;
+        for k in 0..m {
+            // The smoothed angle of a ground return next to an object's foot is raised by
+            // the object's steep angles above it; its own (raw) angle to the return below
+            // still says flat. Accept that when it stays close in height.
+            let flat = smooth[k] < max_angle
+                || (cfg.raw_rescue_m > 0.0
+                    && alpha[k] < max_angle
+                    && last_ground_z.is_some_and(|g| (z[k] - g).abs() <= cfg.raw_rescue_m));
+            let joins = match last_ground_z {
+                Some(g) => (z[k] - g).abs() <= cfg.max_step_m,
+                None => k == 0 && z[k] <= cfg.max_start_z_m,
+            };
+            if flat && joins {
+                label[cells[k] as usize] = ground_label;
+                count += 1;
+                last_ground_z = Some(z[k]);
+            }
+        }
+    }
+    count
+}
+
+/// atan2(y, x) over all quadrants within 3e-5 rad (columns are ≥ 1.7e-3 rad wide).
+#[inline]
+pub(crate) fn fast_atan2(y: f32, x: f32) -> f32 {
+    let a = atan2_positive(y.abs(), x.abs());
+    let a = if x < 0.0 { std::f32::consts::PI - a } else { a };
+    if y < 0.0 { -a } else { a }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_atan_matches_atan2() {
+        for i in 0..=200 {
+            for j in 0..=20 {
+                let (y, x) = (i as f32 * 0.05, j as f32 * 0.5);
+                let d = (atan2_positive(y, x) - y.atan2(x)).abs();
+                assert!(d < 3e-5, "{y} {x}: {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn fast_atan2_all_quadrants() {
+        for i in 0..3600 {
+            let t = (i as f32 * 0.1).to_radians();
+            let (y, x) = (3.0 * t.sin(), 3.0 * t.cos());
+            let d = (fast_atan2(y, x) - y.atan2(x)).abs();
+            // Near +-pi both are right modulo 2 pi.
+            let d = d.min((d - std::f32::consts::TAU).abs());
+            assert!(d < 3e-5, "{t}: {d}");
+        }
+    }
+
+    #[test]
+    fn savgol_weights_sum_to_norm_and_keep_a_parabola() {
+        for w in [5, 7, 9, 11] {
+            let (c, n) = savgol_weights(w).expect("window");
+            let s: f32 = c.iter().sum();
+            assert!((s - n).abs() < 1e-4, "window {w}");
+            // A quadratic is reproduced exactly at the centre.
+            let h = (w / 2) as f32;
+            let v: f32 = c
+                .iter()
+                .enumerate()
+                .map(|(k, &ck)| ck * (k as f32 - h).powi(2))
+                .sum();
+            assert!(v.abs() < 1e-3, "window {w}: {v}");
+        }
+        assert!(savgol_weights(4).is_none());
+    }
+}
