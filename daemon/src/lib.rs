@@ -11,6 +11,7 @@ pub mod cloud;
 pub mod dataset;
 pub mod eval;
 pub mod io;
+pub mod pose;
 pub mod segment;
 pub mod sensor;
 pub mod sim;

@@ -1,0 +1,156 @@
+//! Pose estimation: the rigid motion that explains a verified clique of segment matches,
+//! refined by point-to-plane ICP of the scan against the map's point cloud.
+//!
+//! 1. [`fit_rigid`] / [`fit_clique`]: weighted least squares (Umeyama / Kabsch, rotation
+//!    and translation, no scale) from query centroids (sensor frame) to map centroids
+//!    (map frame) → `T_map_sensor`. Degenerate configurations (fewer than 3 points,
+//!    coincident or collinear centroids) are [`PoseError::Degenerate`], never a NaN pose.
+//! 2. [`Icp::refine`]: point-to-plane ICP of the scan (sensor frame) against a
+//!    [`PointMap`] (voxelized map-frame points with PCA normals and a 3-D k-d tree),
+//!    Gauss–Newton on the 6-DOF twist with Huber weights, preallocated buffers, a 6×6
+//!    covariance and a degeneracy flag.
+
+mod icp;
+mod kabsch;
+mod map;
+
+pub use icp::{Icp, IcpConfig, IcpResult};
+pub use kabsch::{KabschConfig, RigidFit, fit_clique, fit_rigid};
+pub use map::{PointMap, PointMapConfig};
+
+/// Errors from pose estimation.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum PoseError {
+    /// The correspondences (or the geometry) do not determine a unique rigid motion.
+    #[error("degenerate configuration: {why}")]
+    Degenerate {
+        /// What is degenerate, with the numbers that show it.
+        why: String,
+    },
+    /// Source, target and weight lists differ in length.
+    #[error(
+        "{sources} source points, {targets} target points and {weights} weights: the lengths must agree"
+    )]
+    LengthMismatch {
+        /// Source points given.
+        sources: usize,
+        /// Target points given.
+        targets: usize,
+        /// Weights given.
+        weights: usize,
+    },
+    /// An input coordinate or weight is NaN or infinite, or a weight is negative.
+    #[error("correspondence {index}: {what} is not finite (or is a negative weight)")]
+    NonFinite {
+        /// Index of the offending correspondence.
+        index: usize,
+        /// Which value: `source`, `target` or `weight`.
+        what: &'static str,
+    },
+    /// A clique refers to a candidate that does not exist.
+    #[error(
+        "clique member {member} refers to candidate {candidate}, but there are only {candidates}"
+    )]
+    BadCliqueIndex {
+        /// Position in the clique.
+        member: usize,
+        /// The candidate index.
+        candidate: u32,
+        /// Number of candidates.
+        candidates: usize,
+    },
+    /// The point map could not be built.
+    #[error("cannot build the point map: {why}")]
+    Map {
+        /// What went wrong.
+        why: String,
+    },
+    /// ICP found too few correspondences to solve for six degrees of freedom.
+    #[error(
+        "ICP found {found} correspondences within {max_distance_m} m, at least {needed} are needed"
+    )]
+    TooFewCorrespondences {
+        /// Correspondences found in the last iteration.
+        found: usize,
+        /// The minimum from the configuration.
+        needed: usize,
+        /// The correspondence distance used.
+        max_distance_m: f32,
+    },
+}
+
+#[cfg(test)]
+mod kitti_tests {
+    //! ICP on real KITTI scans (skipped with a message where the shared data is absent).
+    use super::icp::tests::{perturb, pose_error};
+    use super::*;
+    use crate::dataset::{Sequence, shared_data_dir};
+    use nalgebra::{Isometry3, Point3};
+
+    fn sequence(name: &str) -> Option<Sequence> {
+        let Some(dir) = shared_data_dir() else {
+            println!("skipped: no shared data (../shared/data or $ONESHOT_SHARED_DATA)");
+            return None;
+        };
+        Some(Sequence::open(&dir.join("kitti/sequences").join(name)).expect("sequence"))
+    }
+
+    fn world_map(seq: &Sequence, frame: usize) -> PointMap {
+        let t = seq.t_world_lidar(frame).expect("pose");
+        let scan = seq.read_scan(frame).expect("scan");
+        PointMap::build(
+            scan.iter().map(|p| {
+                let w = t * Point3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z));
+                [w.x as f32, w.y as f32, w.z as f32]
+            }),
+            &PointMapConfig::default(),
+        )
+        .expect("map")
+    }
+
+    fn localize(
+        seq: &Sequence,
+        map: &PointMap,
+        frame: usize,
+        metres: f64,
+        degrees: f64,
+    ) -> (f64, f64, IcpResult) {
+        let truth: Isometry3<f64> = seq.t_world_lidar(frame).expect("pose");
+        let scan = seq.read_scan(frame).expect("scan");
+        let start = perturb(&truth, metres, degrees);
+        let mut icp = Icp::new(IcpConfig::default());
+        let res = icp.refine(map, &scan, &start).expect("icp");
+        let (dt, dr) = pose_error(&truth, &res.t_map_sensor);
+        println!(
+            "frame {frame} from {metres} m / {degrees}°: error {dt:.3} m {:.3}°, {} iterations, converged {}, fitness {:.3}, rms {:.3} m, condition {:.2e}, {} points, σx {:.3} m",
+            dr.to_degrees(),
+            res.iterations,
+            res.converged,
+            res.fitness,
+            res.rms_residual_m,
+            res.condition_ratio,
+            res.points_used,
+            res.covariance[(0, 0)].sqrt()
+        );
+        (dt, dr.to_degrees(), res)
+    }
+
+    #[test]
+    fn kitti_00_frame_2_in_a_map_of_frame_0() {
+        let Some(seq) = sequence("00") else { return };
+        let map = world_map(&seq, 0);
+        let (dt, dr, res) = localize(&seq, &map, 2, 1.0, 3.0);
+        assert!(dt < 0.3, "translation error {dt} m");
+        assert!(dr < 1.0, "rotation error {dr}°");
+        assert!(!res.degenerate);
+    }
+
+    #[test]
+    fn kitti_05_revisit_540_in_a_map_of_1319() {
+        let Some(seq) = sequence("05") else { return };
+        let map = world_map(&seq, 1319);
+        let (dt, dr, _) = localize(&seq, &map, 540, 0.5, 2.0);
+        assert!(dt < 0.5, "translation error {dt} m");
+        assert!(dr < 2.0, "rotation error {dr}°");
+    }
+}
