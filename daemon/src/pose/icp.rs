@@ -229,7 +229,7 @@ impl Icp {
             let ps = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
             let pm = r * ps + tr;
             let (i, d_sq) = map.nearest(&[pm.x as f32, pm.y as f32, pm.z as f32]);
-            if !(d_sq <= max_sq) {
+            if d_sq.is_nan() || d_sq > max_sq {
                 continue;
             }
             let (Some(q), Some(n)) = (points.get(i), normals.get(i)) else {
@@ -315,7 +315,8 @@ impl Icp {
         } else {
             0.0
         };
-        let final_degenerate = degenerate || !(condition_ratio >= c.degeneracy_ratio);
+        let final_degenerate =
+            degenerate || condition_ratio.is_nan() || condition_ratio < c.degeneracy_ratio;
         let sigma_sq = acc.sq_weighted / (acc.count.saturating_sub(6).max(1)) as f64;
         let floor = (l_max * c.degeneracy_ratio).max(f64::MIN_POSITIVE);
         let mut cov_scaled = Matrix6::zeros();

@@ -158,7 +158,7 @@ fn fit_core(
         spread[1].max(0.0).sqrt(),
         spread[2].max(0.0).sqrt(),
     ];
-    if !(spread_m[0] >= config.min_spread_m) {
+    if spread_m[0].is_nan() || spread_m[0] < config.min_spread_m {
         return Err(PoseError::Degenerate {
             why: format!(
                 "the {n} source points are coincident: spread {:.3e} m < {:.3e} m",
@@ -167,7 +167,7 @@ fn fit_core(
         });
     }
     let ratio = spread_m[1] / spread_m[0];
-    if !(ratio >= config.min_axis_ratio) {
+    if ratio.is_nan() || ratio < config.min_axis_ratio {
         return Err(PoseError::Degenerate {
             why: format!(
                 "the {n} source points are collinear: second/first singular value {ratio:.3e} < {:.3e}",

@@ -69,7 +69,7 @@ impl PointMap {
         points: impl IntoIterator<Item = [f32; 3]>,
         config: &PointMapConfig,
     ) -> Result<Self, PoseError> {
-        if !(config.voxel_m > 0.0) || !config.voxel_m.is_finite() {
+        if !config.voxel_m.is_finite() || config.voxel_m <= 0.0 {
             return Err(PoseError::Map {
                 why: format!("voxel size {} m must be positive", config.voxel_m),
             });
@@ -81,8 +81,8 @@ impl PointMap {
                 continue;
             }
             let e = voxels.entry(voxel_key(&p, inv)).or_insert(([0.0; 3], 0));
-            for k in 0..3 {
-                e.0[k] += f64::from(p[k]);
+            for (sum, c) in e.0.iter_mut().zip(p) {
+                *sum += f64::from(c);
             }
             e.1 += 1;
         }
@@ -141,7 +141,7 @@ impl PointMap {
                     );
             let n = eig.eigenvectors.column(i_min);
             let norm = n.norm();
-            if !(norm > 0.0) || !n.iter().all(|c| c.is_finite()) {
+            if norm.is_nan() || norm <= 0.0 || !n.iter().all(|c| c.is_finite()) {
                 continue;
             }
             points.push(*p);
@@ -169,7 +169,7 @@ impl PointMap {
         }
         for (i, (p, n)) in points.iter().zip(&normals).enumerate() {
             let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-            if !p.iter().all(|c| c.is_finite()) || !((len - 1.0).abs() < 1e-3) {
+            if !p.iter().all(|c| c.is_finite()) || len.is_nan() || (len - 1.0).abs() >= 1e-3 {
                 return Err(PoseError::Map {
                     why: format!("point {i} is not finite or its normal is not a unit vector"),
                 });
