@@ -66,11 +66,11 @@ impl Default for IcpConfig {
             max_correspondence_m: 2.0,
             min_correspondence_m: 0.5,
             correspondence_decay: 0.7,
-            huber_m: 0.1,
+            huber_m: 0.3,
             max_iterations: 40,
             min_correspondences: 30,
-            translation_tolerance_m: 1e-4,
-            rotation_tolerance_rad: 1e-5,
+            translation_tolerance_m: 1e-3,
+            rotation_tolerance_rad: 1e-4,
             degeneracy_ratio: 1e-3,
         }
     }

@@ -95,17 +95,17 @@ mod kitti_tests {
         Some(Sequence::open(&dir.join("kitti/sequences").join(name)).expect("sequence"))
     }
 
-    fn world_map(seq: &Sequence, frame: usize) -> PointMap {
-        let t = seq.t_world_lidar(frame).expect("pose");
-        let scan = seq.read_scan(frame).expect("scan");
-        PointMap::build(
-            scan.iter().map(|p| {
+    fn world_map(seq: &Sequence, frames: &[usize]) -> PointMap {
+        let mut points = Vec::new();
+        for &frame in frames {
+            let t = seq.t_world_lidar(frame).expect("pose");
+            let scan = seq.read_scan(frame).expect("scan");
+            points.extend(scan.iter().map(|p| {
                 let w = t * Point3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z));
                 [w.x as f32, w.y as f32, w.z as f32]
-            }),
-            &PointMapConfig::default(),
-        )
-        .expect("map")
+            }));
+        }
+        PointMap::build(points, &PointMapConfig::default()).expect("map")
     }
 
     fn localize(
@@ -138,7 +138,7 @@ mod kitti_tests {
     #[test]
     fn kitti_00_frame_2_in_a_map_of_frame_0() {
         let Some(seq) = sequence("00") else { return };
-        let map = world_map(&seq, 0);
+        let map = world_map(&seq, &[0]);
         let (dt, dr, res) = localize(&seq, &map, 2, 1.0, 3.0);
         assert!(dt < 0.3, "translation error {dt} m");
         assert!(dr < 1.0, "rotation error {dr}°");
@@ -148,9 +148,30 @@ mod kitti_tests {
     #[test]
     fn kitti_05_revisit_540_in_a_map_of_1319() {
         let Some(seq) = sequence("05") else { return };
-        let map = world_map(&seq, 1319);
+        let map = world_map(&seq, &[1319]);
         let (dt, dr, _) = localize(&seq, &map, 540, 0.5, 2.0);
         assert!(dt < 0.5, "translation error {dt} m");
         assert!(dr < 2.0, "rotation error {dr}°");
+    }
+
+    #[test]
+    fn kitti_05_revisit_1319_in_a_map_of_540() {
+        let Some(seq) = sequence("05") else { return };
+        let map = world_map(&seq, &[540]);
+        let (dt, dr, _) = localize(&seq, &map, 1319, 0.5, 2.0);
+        assert!(dt < 0.5, "translation error {dt} m");
+        assert!(dr < 2.0, "rotation error {dr}°");
+    }
+
+    #[test]
+    fn kitti_00_odd_frames_in_a_map_of_the_even_ones() {
+        let Some(seq) = sequence("00") else { return };
+        let map = world_map(&seq, &[0, 2, 4, 6, 8]);
+        for frame in [1, 3, 5, 7, 9] {
+            let (dt, dr, res) = localize(&seq, &map, frame, 1.0, 3.0);
+            assert!(dt < 0.3, "frame {frame}: translation error {dt} m");
+            assert!(dr < 1.0, "frame {frame}: rotation error {dr}°");
+            assert!(res.converged && !res.degenerate, "frame {frame}: {res:?}");
+        }
     }
 }
