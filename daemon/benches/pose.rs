@@ -12,6 +12,7 @@ use oneshot::sensor::SensorModel;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::collections::HashMap;
 use std::hint::black_box;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
@@ -244,6 +245,69 @@ fn main() {
         nn_us,
         "us",
         &format!("kiddo k-d tree nearest_one over {} points", map.len()),
+    );
+
+    // The alternative: a hash grid of 0.5 m cells (the final correspondence distance),
+    // searching the 27 cells around the query (exact within 0.5 m only).
+    let cell = 0.5f32;
+    let key = |p: &[f32; 3]| {
+        [
+            (p[0] / cell).floor() as i32,
+            (p[1] / cell).floor() as i32,
+            (p[2] / cell).floor() as i32,
+        ]
+    };
+    let mut grid: HashMap<[i32; 3], Vec<u32>> = HashMap::new();
+    for (i, p) in map.points().iter().enumerate() {
+        grid.entry(key(p)).or_default().push(i as u32);
+    }
+    let pts = map.points();
+    let grid_nearest = |q: &[f32; 3]| {
+        let k = key(q);
+        let mut best = (usize::MAX, f32::INFINITY);
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    if let Some(list) = grid.get(&[k[0] + dx, k[1] + dy, k[2] + dz]) {
+                        for &i in list {
+                            let p = pts[i as usize];
+                            let d = (p[0] - q[0]).powi(2)
+                                + (p[1] - q[1]).powi(2)
+                                + (p[2] - q[2]).powi(2);
+                            if d < best.1 {
+                                best = (i as usize, d);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        best
+    };
+    let t0 = Instant::now();
+    let mut sink = 0usize;
+    for _ in 0..5 {
+        for q in &queries {
+            sink = sink.wrapping_add(grid_nearest(q).0);
+        }
+    }
+    black_box(sink);
+    let grid_us = t0.elapsed().as_secs_f64() * 1e6 / (5 * queries.len()) as f64;
+    let (mut within, mut agree) = (0usize, 0usize);
+    for q in &queries {
+        let (g, k) = (grid_nearest(q), map.nearest(q));
+        if g.1 <= cell * cell {
+            within += 1;
+            agree += usize::from(g.0 == k.0 || (g.1 - k.1).abs() < 1e-9);
+        }
+    }
+    bench(
+        "pose_nn_lookup_hashgrid",
+        grid_us,
+        "us",
+        &format!(
+            "alternative: std HashMap grid, 0.5 m cells, 27-cell search; {agree} of {within} hits within 0.5 m agree with the k-d tree"
+        ),
     );
 
     let icp_cfg = IcpConfig::default();
