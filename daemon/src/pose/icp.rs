@@ -53,6 +53,13 @@ pub struct IcpConfig {
     /// Degenerate when the smallest eigenvalue of the range-scaled information matrix is
     /// below this fraction of the largest.
     pub degeneracy_ratio: f64,
+    /// Standard deviation given to a degenerate eigen-direction in the covariance (metres;
+    /// for rotation, divided by the RMS point range to give radians): the geometry says
+    /// nothing there, so the covariance must not claim certainty.
+    pub degenerate_sigma_m: f64,
+    /// Floor on the residual standard deviation σ in σ²(JᵀWJ)⁻¹, metres, so a
+    /// near-perfect fit (e.g. synthetic data) does not claim sub-millimetre certainty.
+    pub min_residual_sigma_m: f64,
 }
 
 impl Default for IcpConfig {
@@ -72,6 +79,8 @@ impl Default for IcpConfig {
             translation_tolerance_m: 1e-3,
             rotation_tolerance_rad: 1e-4,
             degeneracy_ratio: 1e-3,
+            degenerate_sigma_m: 10.0,
+            min_residual_sigma_m: 0.01,
         }
     }
 }
@@ -100,9 +109,9 @@ pub struct IcpResult {
     pub points_used: usize,
     /// Covariance σ²(JᵀWJ)⁻¹ of the right-perturbation twist δ = (x, y, z, roll, pitch,
     /// yaw) with `T_true = T_map_sensor · exp(δ)`: translation in metres along the SENSOR
-    /// axes, rotation in radians about the sensor axes; σ² is the residual variance. In a
-    /// degenerate direction the information is floored at `degeneracy_ratio` times the
-    /// largest eigenvalue, so the variance there is large but finite.
+    /// axes, rotation in radians about the sensor axes; σ² is the weighted residual
+    /// variance (floored at `min_residual_sigma_m`²). A degenerate eigen-direction gets
+    /// the variance `degenerate_sigma_m`² instead (large, finite).
     pub covariance: Matrix6<f64>,
 }
 
@@ -264,6 +273,14 @@ impl Icp {
         scan: &[Point],
         initial: &Isometry3<f64>,
     ) -> Result<IcpResult, PoseError> {
+        let finite = initial.translation.vector.iter().all(|x| x.is_finite())
+            && initial.rotation.coords.iter().all(|x| x.is_finite());
+        if !finite {
+            return Err(PoseError::NonFinite {
+                index: 0,
+                what: "initial pose",
+            });
+        }
         self.subsample(scan);
         let c = self.config;
         let needed = c.min_correspondences.max(6);
@@ -317,14 +334,19 @@ impl Icp {
         };
         let final_degenerate =
             degenerate || condition_ratio.is_nan() || condition_ratio < c.degeneracy_ratio;
-        let sigma_sq = acc.sq_weighted / (acc.count.saturating_sub(6).max(1)) as f64;
-        let floor = (l_max * c.degeneracy_ratio).max(f64::MIN_POSITIVE);
+        let sigma_sq = (acc.sq_weighted / (acc.count.saturating_sub(6).max(1)) as f64)
+            .max(c.min_residual_sigma_m * c.min_residual_sigma_m);
         let mut cov_scaled = Matrix6::zeros();
         for k in 0..6 {
             let v = eig_vectors.column(k);
-            cov_scaled += v * v.transpose() / eig_values[k].max(floor);
+            let variance = if l_max > 0.0 && eig_values[k] >= c.degeneracy_ratio * l_max {
+                sigma_sq / eig_values[k]
+            } else {
+                c.degenerate_sigma_m * c.degenerate_sigma_m
+            };
+            cov_scaled += v * v.transpose() * variance;
         }
-        let covariance = scale * cov_scaled * scale * sigma_sq;
+        let covariance = scale * cov_scaled * scale;
         Ok(IcpResult {
             t_map_sensor: t,
             fitness: acc.count as f64 / self.used.len().max(1) as f64,
@@ -586,7 +608,33 @@ pub(crate) mod tests {
         let mut icp = Icp::new(IcpConfig::default());
         let start = perturb(&truth, 0.5, 3.0);
         let res = icp.refine(&map, &scan, &start).expect("icp");
+        println!(
+            "single plane: degenerate {}, condition {:.3e}, σ x y z roll pitch yaw = {:.3e} {:.3e} {:.3e} {:.3e} {:.3e} {:.3e}",
+            res.degenerate,
+            res.condition_ratio,
+            res.covariance[(0, 0)].sqrt(),
+            res.covariance[(1, 1)].sqrt(),
+            res.covariance[(2, 2)].sqrt(),
+            res.covariance[(3, 3)].sqrt(),
+            res.covariance[(4, 4)].sqrt(),
+            res.covariance[(5, 5)].sqrt()
+        );
         assert!(res.degenerate, "{res:?}");
+        // The covariance shows which directions are free: in-plane translation and yaw
+        // (about the sensor's z, which is nearly the plane normal) are far less certain
+        // than height, roll and pitch.
+        let var = |i: usize| res.covariance[(i, i)];
+        assert!(var(0) > 1.0 && var(1) > 1.0, "{}", res.covariance);
+        assert!(
+            var(0) > 100.0 * var(2) && var(1) > 100.0 * var(2),
+            "{}",
+            res.covariance
+        );
+        assert!(
+            var(5) > 100.0 * var(3) && var(5) > 100.0 * var(4),
+            "{}",
+            res.covariance
+        );
         assert!(res.condition_ratio < 1e-3);
         assert!(
             res.t_map_sensor
@@ -619,6 +667,14 @@ pub(crate) mod tests {
             Err(PoseError::TooFewCorrespondences { found: 0, .. })
         ));
         assert!(icp.refine(&map, &[], &sensor_pose()).is_err());
+        let nan_pose = Isometry3::translation(f64::NAN, 0.0, 0.0);
+        assert_eq!(
+            icp.refine(&map, &scan, &nan_pose),
+            Err(PoseError::NonFinite {
+                index: 0,
+                what: "initial pose"
+            })
+        );
         let nan = vec![
             Point {
                 x: f32::NAN,
