@@ -174,4 +174,44 @@ mod kitti_tests {
             assert!(res.converged && !res.degenerate, "frame {frame}: {res:?}");
         }
     }
+
+    #[test]
+    fn kitti_00_frame_3_cut_to_16_rings_in_a_map_of_frames_0_2_4() {
+        // The product's sensor class: keep the 16 `hdl64-16` rings (~30k points).
+        let Some(seq) = sequence("00") else { return };
+        let full = crate::sensor::SensorModel::by_name("hdl64").expect("hdl64");
+        let sub = crate::sensor::SensorModel::by_name("hdl64-16").expect("hdl64-16");
+        let keep = full.ring_map_to(&sub);
+        let scan: Vec<_> = seq
+            .read_scan(3)
+            .expect("scan")
+            .into_iter()
+            .filter(|p| {
+                let elevation = p.z.atan2((p.x * p.x + p.y * p.y).sqrt()).to_degrees();
+                full.nearest_ring(elevation, 0.5)
+                    .is_some_and(|r| keep[r].is_some())
+            })
+            .collect();
+        assert!(scan.len() > 20_000 && scan.len() < 40_000, "{}", scan.len());
+        let map = world_map(&seq, &[0, 2, 4]);
+        let truth = seq.t_world_lidar(3).expect("pose");
+        let mut icp = Icp::new(IcpConfig::default());
+        let res = icp
+            .refine(&map, &scan, &perturb(&truth, 1.0, 3.0))
+            .expect("icp");
+        let (dt, dr) = pose_error(&truth, &res.t_map_sensor);
+        println!(
+            "16-ring frame 3 ({} points): error {dt:.3} m {:.3}°, {} iterations, fitness {:.3}",
+            scan.len(),
+            dr.to_degrees(),
+            res.iterations,
+            res.fitness
+        );
+        assert!(
+            dt < 0.3 && dr.to_degrees() < 1.0,
+            "{dt} m {}°",
+            dr.to_degrees()
+        );
+        assert!(res.converged && !res.degenerate);
+    }
 }
