@@ -124,15 +124,18 @@ fn synthetic_scene() -> Scene {
         };
     let mut pts = Vec::new();
     push_rect(
-        Vector3::new(-40.0, -40.0, 0.0),
-        Vector3::x() * 80.0,
-        Vector3::y() * 80.0,
+        Vector3::new(-30.0, -30.0, 0.0),
+        Vector3::x() * 60.0,
+        Vector3::y() * 60.0,
         &mut pts,
     );
-    for (i, yaw) in [0.0f64, 0.5, 1.1, 2.0, 2.7].iter().enumerate() {
-        let c = Vector3::new(yaw.cos(), yaw.sin(), 0.0) * (8.0 + 3.0 * i as f64);
-        let a = Vector3::new(-yaw.sin(), yaw.cos(), 0.0) * 6.0;
-        push_rect(c - a / 2.0, a, Vector3::z() * 4.0, &mut pts);
+    // Twelve 10 m × 5 m walls around the sensor, facing different ways.
+    for i in 0..12 {
+        let bearing = f64::from(i) * 0.52;
+        let facing = bearing + 0.4 * f64::from(i % 3);
+        let c = Vector3::new(bearing.cos(), bearing.sin(), 0.0) * (10.0 + 1.5 * f64::from(i));
+        let a = Vector3::new(-facing.sin(), facing.cos(), 0.0) * 10.0;
+        push_rect(c - a / 2.0, a, Vector3::z() * 5.0, &mut pts);
     }
     map_points.extend(pts.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]));
     let truth = Isometry3::from_parts(
@@ -150,12 +153,15 @@ fn synthetic_scene() -> Scene {
                 intensity: 0.0,
             }
         })
-        .collect();
+        .collect::<Vec<_>>();
+    // In azimuth order, as a spinning sensor delivers them.
+    let mut scan = scan;
+    scan.sort_by(|a, b| a.y.atan2(a.x).total_cmp(&b.y.atan2(b.x)));
     Scene {
         map_points,
         scan,
         truth,
-        note: "synthetic ground + walls, 29000 points (no shared data)".into(),
+        note: "synthetic ground + 12 walls, 29000 points in azimuth order (no shared data)".into(),
     }
 }
 
@@ -335,12 +341,15 @@ fn main() {
         };
         let d = scene.truth.inverse() * r.t_map_sensor;
         let note = format!(
-            "{}; start {metres} m / {degrees} deg; {} points used (scan voxel {} m, max {}), {} iterations, error {:.3} m {:.3} deg",
+            "{}; start {metres} m / {degrees} deg; {} points used (scan voxel {} m, max {}), {} iterations, converged {}, degenerate {} (condition {:.1e}), error {:.3} m {:.3} deg",
             scene.note,
             r.points_used,
             icp_cfg.scan_voxel_m,
             icp_cfg.max_points,
             r.iterations,
+            r.converged,
+            r.degenerate,
+            r.condition_ratio,
             d.translation.vector.norm(),
             d.rotation.angle().to_degrees()
         );
