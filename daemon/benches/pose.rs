@@ -317,6 +317,25 @@ fn main() {
     );
 
     let icp_cfg = IcpConfig::default();
+    // Fixed cost: subsampling plus one step and the final evaluation pass.
+    let mut one = Icp::new(IcpConfig {
+        max_iterations: 1,
+        ..icp_cfg
+    });
+    let start = perturb(&scene.truth, 0.3, 1.0);
+    let mut ms = Vec::new();
+    for _ in 0..101 {
+        let t0 = Instant::now();
+        black_box(one.refine(&map, &scene.scan, &start).ok());
+        ms.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    ms.sort_by(f64::total_cmp);
+    bench(
+        "pose_icp_one_iteration_p50",
+        percentile(&ms, 0.5),
+        "ms",
+        "subsample + 1 Gauss-Newton step + final pass (2 nearest-neighbour passes)",
+    );
     let mut icp = Icp::new(icp_cfg);
     for (label, metres, degrees) in [("0.3m_1deg", 0.3, 1.0), ("1m_3deg", 1.0, 3.0)] {
         let start = perturb(&scene.truth, metres, degrees);

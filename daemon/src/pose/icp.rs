@@ -23,9 +23,10 @@ use nalgebra::{Isometry3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector
 /// ICP settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IcpConfig {
-    /// Largest scan accepted without striding: bigger scans are first subsampled by a
-    /// uniform index stride to this many points. Sizes the voxel table.
-    pub max_input_points: usize,
+    /// Most scan voxels held (sizes the voxel table). A scan with more voxels is
+    /// subsampled again with the voxel edge doubled (up to three times, then the voxels
+    /// met first are kept).
+    pub max_scan_voxels: usize,
     /// Voxel edge for subsampling the scan (one point per voxel), metres.
     pub scan_voxel_m: f32,
     /// Most scan points used per iteration; the voxel points are strided down to it.
@@ -65,7 +66,7 @@ pub struct IcpConfig {
 impl Default for IcpConfig {
     fn default() -> Self {
         IcpConfig {
-            max_input_points: 131_072,
+            max_scan_voxels: 16_384,
             scan_voxel_m: 1.0,
             max_points: 1_000,
             min_range_m: 2.0,
@@ -107,6 +108,11 @@ pub struct IcpResult {
     pub correspondences: usize,
     /// Scan points used per iteration (after range filtering and subsampling).
     pub points_used: usize,
+    /// Occupied scan voxels before striding to `max_points`.
+    pub scan_voxels: usize,
+    /// The scan voxel edge used (`scan_voxel_m`, or a multiple when the scan had more
+    /// than `max_scan_voxels` voxels), metres.
+    pub scan_voxel_used_m: f32,
     /// Covariance σ²(JᵀWJ)⁻¹ of the right-perturbation twist δ = (x, y, z, roll, pitch,
     /// yaw) with `T_true = T_map_sensor · exp(δ)`: translation in metres along the SENSOR
     /// axes, rotation in radians about the sensor axes; σ² is the weighted residual
@@ -115,16 +121,16 @@ pub struct IcpResult {
     pub covariance: Matrix6<f64>,
 }
 
-const EMPTY: u64 = u64::MAX;
-
 /// Point-to-plane ICP with preallocated buffers.
 #[derive(Debug)]
 pub struct Icp {
     config: IcpConfig,
-    /// Open-addressing voxel table: (key, generation).
-    table: Vec<(u64, u32)>,
-    generation: u32,
+    /// Open-addressing voxel table: 48-bit voxel key << 16 | 16-bit generation; entries
+    /// of an older generation are free, so the table is cleared only when it wraps.
+    table: Vec<u64>,
+    generation: u16,
     voxel_points: Vec<[f32; 3]>,
+    voxel_used_m: f32,
     used: Vec<[f32; 3]>,
 }
 
@@ -148,13 +154,14 @@ fn hash(key: u64) -> u64 {
 impl Icp {
     /// Allocates every buffer for `config`.
     pub fn new(config: IcpConfig) -> Self {
-        let max_input = config.max_input_points.max(1);
-        let table_len = (2 * max_input).next_power_of_two();
+        let max_voxels = config.max_scan_voxels.max(1);
+        let table_len = (2 * max_voxels).next_power_of_two();
         Icp {
             config,
-            table: vec![(EMPTY, 0); table_len],
+            table: vec![0; table_len],
             generation: 0,
-            voxel_points: Vec::with_capacity(max_input),
+            voxel_points: Vec::with_capacity(max_voxels),
+            voxel_used_m: config.scan_voxel_m,
             used: Vec::with_capacity(config.max_points.max(1)),
         }
     }
@@ -170,23 +177,38 @@ impl Icp {
     }
 
     fn subsample(&mut self, scan: &[Point]) {
+        let mut voxel_m = self.config.scan_voxel_m.max(1e-3);
+        for attempt in 0..4 {
+            if self.voxelize(scan, voxel_m) || attempt == 3 {
+                break;
+            }
+            voxel_m *= 2.0;
+        }
+        self.voxel_used_m = voxel_m;
+        self.used.clear();
+        let max_points = self.used.capacity();
+        let step = self.voxel_points.len().div_ceil(max_points.max(1)).max(1);
+        for p in self.voxel_points.iter().step_by(step).take(max_points) {
+            self.used.push(*p);
+        }
+    }
+
+    /// One point (the first) per occupied voxel into `voxel_points`; false when the
+    /// voxels exceeded the capacity (those met first are kept).
+    fn voxelize(&mut self, scan: &[Point], voxel_m: f32) -> bool {
         let c = &self.config;
         self.generation = self.generation.wrapping_add(1);
         if self.generation == 0 {
-            self.table.fill((EMPTY, 0));
+            self.table.fill(0);
             self.generation = 1;
         }
-        let generation = self.generation;
+        let generation = u64::from(self.generation);
         self.voxel_points.clear();
-        self.used.clear();
-        let stride = scan
-            .len()
-            .div_ceil(self.voxel_points.capacity().max(1))
-            .max(1);
-        let inv = 1.0 / c.scan_voxel_m.max(1e-3);
+        let capacity = self.voxel_points.capacity();
+        let inv = 1.0 / voxel_m;
         let mask = self.table.len() - 1;
         let (min_sq, max_sq) = (c.min_range_m * c.min_range_m, c.max_range_m * c.max_range_m);
-        for p in scan.iter().step_by(stride) {
+        for p in scan {
             if !p.is_finite() {
                 continue;
             }
@@ -194,29 +216,27 @@ impl Icp {
             if r_sq < min_sq || r_sq > max_sq {
                 continue;
             }
-            let k = |v: f32| (((v * inv).floor() as i64) & 0x1F_FFFF) as u64;
-            let key = k(p.x) | (k(p.y) << 21) | (k(p.z) << 42);
+            // 16 bits per axis: voxels 65536 apart share a key, which only merges them.
+            let k = |v: f32| (((v * inv).floor() as i64) & 0xFFFF) as u64;
+            let key = k(p.x) | (k(p.y) << 16) | (k(p.z) << 32);
             let mut slot = hash(key) as usize & mask;
             loop {
-                let (k_slot, g_slot) = self.table[slot];
-                if g_slot != generation || k_slot == EMPTY {
-                    self.table[slot] = (key, generation);
-                    if self.voxel_points.len() < self.voxel_points.capacity() {
-                        self.voxel_points.push([p.x, p.y, p.z]);
+                let entry = self.table[slot];
+                if entry & 0xFFFF != generation {
+                    if self.voxel_points.len() == capacity {
+                        return false;
                     }
+                    self.table[slot] = (key << 16) | generation;
+                    self.voxel_points.push([p.x, p.y, p.z]);
                     break;
                 }
-                if k_slot == key {
+                if entry >> 16 == key {
                     break;
                 }
                 slot = (slot + 1) & mask;
             }
         }
-        let max_points = self.used.capacity();
-        let step = self.voxel_points.len().div_ceil(max_points.max(1)).max(1);
-        for p in self.voxel_points.iter().step_by(step).take(max_points) {
-            self.used.push(*p);
-        }
+        true
     }
 
     fn accumulate(&self, map: &PointMap, t: &Isometry3<f64>, max_distance_m: f32) -> Normal {
@@ -357,6 +377,8 @@ impl Icp {
             condition_ratio,
             correspondences: acc.count,
             points_used: self.used.len(),
+            scan_voxels: self.voxel_points.len(),
+            scan_voxel_used_m: self.voxel_used_m,
             covariance,
         })
     }
@@ -597,6 +619,35 @@ pub(crate) mod tests {
         // A second refinement with the same buffers gives the same answer.
         let again = icp.refine(&map, &scan, &start).expect("icp");
         assert_eq!(again.t_map_sensor, res.t_map_sensor);
+    }
+
+    #[test]
+    fn a_scan_with_more_voxels_than_the_table_is_subsampled_coarser() {
+        let pts = scene(0.1, false);
+        let map = map_of(&pts);
+        let truth = sensor_pose();
+        let scan = scan_of(&pts, &truth, 30_000, 4);
+        let mut icp = Icp::new(IcpConfig {
+            max_scan_voxels: 800,
+            ..IcpConfig::default()
+        });
+        let res = icp
+            .refine(&map, &scan, &perturb(&truth, 0.3, 2.0))
+            .expect("icp");
+        assert!(res.scan_voxel_used_m >= 2.0, "{}", res.scan_voxel_used_m);
+        assert!(
+            res.scan_voxels <= 800 && res.scan_voxels > 100,
+            "{}",
+            res.scan_voxels
+        );
+        let (dt, dr) = pose_error(&truth, &res.t_map_sensor);
+        assert!(dt < 0.01 && dr.to_degrees() < 0.1, "{dt} {dr}");
+        // The default table holds this scan's voxels at the configured edge.
+        let mut icp = Icp::new(IcpConfig::default());
+        let res = icp
+            .refine(&map, &scan, &perturb(&truth, 0.3, 2.0))
+            .expect("icp");
+        assert_eq!(res.scan_voxel_used_m, IcpConfig::default().scan_voxel_m);
     }
 
     #[test]

@@ -122,7 +122,7 @@ mod kitti_tests {
         let res = icp.refine(map, &scan, &start).expect("icp");
         let (dt, dr) = pose_error(&truth, &res.t_map_sensor);
         println!(
-            "frame {frame} from {metres} m / {degrees}°: error {dt:.3} m {:.3}°, {} iterations, converged {}, fitness {:.3}, rms {:.3} m, condition {:.2e}, {} points, σx {:.3} m",
+            "frame {frame} from {metres} m / {degrees}°: error {dt:.3} m {:.3}°, {} iterations, converged {}, fitness {:.3}, rms {:.3} m, condition {:.2e}, {} points of {} voxels ({} m), σx {:.3} m",
             dr.to_degrees(),
             res.iterations,
             res.converged,
@@ -130,6 +130,8 @@ mod kitti_tests {
             res.rms_residual_m,
             res.condition_ratio,
             res.points_used,
+            res.scan_voxels,
+            res.scan_voxel_used_m,
             res.covariance[(0, 0)].sqrt()
         );
         (dt, dr.to_degrees(), res)
