@@ -37,6 +37,7 @@ test: ort lint
 demo: ort build
 	$(ONESHOT) sim --preset urban-loop --seed 1 --out $(DEMO_DIR)/urban-loop
 	$(ONESHOT) sim --stats $(DEMO_DIR)/urban-loop
+	$(ONESHOT) eval segmentation --dataset $(DEMO_DIR)/urban-loop/sequences/01 --sensor vlp16 --out $(DEMO_DIR)/segmentation
 
 ## bench: every benchmark, one table
 bench: ort
