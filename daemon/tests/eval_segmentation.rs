@@ -75,6 +75,15 @@ fn eval_segmentation_scores_a_synthetic_sequence() {
     assert!(f(&r["purity_mean"]) > 0.99, "{text}");
     assert!(f(&r["completeness_mean"]) > 0.95, "{text}");
     assert!((f(&r["segments_per_scan"]) - 2.0).abs() < 1e-9, "{text}");
+    // Per class: the four cars (class 10) and their shares, which add up to 1.
+    let car = &r["per_class"]["10"];
+    assert_eq!(car["objects"], 4, "{text}");
+    let shares = f(&car["completeness_mean"])
+        + f(&car["ground_share_mean"])
+        + f(&car["none_share_mean"])
+        + f(&car["other_segments_share_mean"]);
+    assert!((shares - 1.0).abs() < 1e-9, "{text}");
+    assert!(r["baseline"]["per_class"]["10"]["objects"].is_number());
     for k in ["purity_mean", "completeness_mean", "segments_per_scan"] {
         assert!(r["baseline"][k].is_number(), "baseline {k}");
     }

@@ -3,7 +3,7 @@
 
 use anyhow::{Context, bail};
 use oneshot::dataset::Sequence;
-use oneshot::eval::segmentation::{NO_SEGMENT, Scores, score_scan};
+use oneshot::eval::segmentation::{GROUND_SEGMENT, NO_SEGMENT, Scores, score_scan};
 use oneshot::segment::{POINT_GROUND, POINT_NONE, SegmentationConfig, Segmenter, euclidean};
 use oneshot::sensor::SensorModel;
 use std::path::PathBuf;
@@ -130,12 +130,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let labels_ours: Vec<u32> = view
             .point_segments()
             .iter()
-            .map(|&s| {
-                if s == POINT_NONE || s == POINT_GROUND {
-                    NO_SEGMENT
-                } else {
-                    s
-                }
+            .map(|&s| match s {
+                POINT_NONE => NO_SEGMENT,
+                POINT_GROUND => GROUND_SEGMENT,
+                s => s,
             })
             .collect();
         score_scan(
@@ -168,7 +166,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
         let bl: Vec<u32> = bl
             .into_iter()
-            .map(|l| if l == euclidean::NONE { NO_SEGMENT } else { l })
+            .zip(&labels_ours)
+            .map(|(l, &o)| match (l, o) {
+                (_, GROUND_SEGMENT) => GROUND_SEGMENT,
+                (euclidean::NONE, _) => NO_SEGMENT,
+                (l, _) => l,
+            })
             .collect();
         score_scan(&labels, &used, &bl, nb, args.min_object_points, &mut base);
         let s = ours.summary();
@@ -201,6 +204,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "segments_per_scan": so.segments_per_scan,
         "objects": so.objects,
         "segments_scored": so.segments_scored,
+        "per_class": so.per_class,
         "segment_time_median_s": seg_time_s[seg_time_s.len() / 2],
         "counters_sum": counters_sum,
         "config": cfg,
@@ -212,6 +216,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "segments_per_scan": sb.segments_per_scan,
             "objects": sb.objects,
             "segments_scored": sb.segments_scored,
+            "per_class": sb.per_class,
         },
     });
     let path = args.out.join("report.json");

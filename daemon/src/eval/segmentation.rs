@@ -23,13 +23,17 @@
 //! segments, of all scans.
 
 use serde::Serialize;
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 
 /// Ground classes of SemanticKITTI.
 pub const GROUND_CLASSES: [u16; 6] = [40, 44, 48, 49, 60, 72];
 
 /// Label value of a point in no segment, for [`score_scan`].
 pub const NO_SEGMENT: u32 = u32::MAX;
+
+/// Label value of a point the segmenter took as ground, for [`score_scan`] (in no
+/// segment, like [`NO_SEGMENT`]; told apart only in the per-class breakdown).
+pub const GROUND_SEGMENT: u32 = u32::MAX - 1;
 
 /// True for labels that count as an object (see the module documentation).
 pub fn is_object(label: u32) -> bool {
@@ -66,6 +70,52 @@ pub struct Scores {
     pub objects: usize,
     /// Sum of completenesses.
     pub completeness_sum: f64,
+    /// Per SemanticKITTI class id of the objects (respectively of segments' main labels).
+    pub per_class: BTreeMap<u16, ClassScores>,
+}
+
+/// Sums over the objects of one class, and over the segments whose main label has it.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct ClassScores {
+    /// Objects scored.
+    pub objects: usize,
+    /// Sum of their completenesses (share in the largest segment).
+    pub completeness_sum: f64,
+    /// Sum of the shares of their points taken as ground.
+    pub ground_share_sum: f64,
+    /// Sum of the shares of their points in no segment (and not ground).
+    pub none_share_sum: f64,
+    /// Sum of the shares of their points in segments other than the largest.
+    pub other_segments_share_sum: f64,
+    /// Segments whose main label has this class.
+    pub segments: usize,
+    /// Sum of those segments' purities.
+    pub purity_sum: f64,
+    /// Points of those segments not from their main label, by their class (the same
+    /// class for a merge of two objects of it).
+    pub impure_points_by_class: BTreeMap<u16, usize>,
+}
+
+/// Per-class means, see [`ClassScores`]; for each object the four shares
+/// (completeness, ground, none, other segments) add up to 1.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct ClassSummary {
+    /// Objects of the class scored.
+    pub objects: usize,
+    /// Mean completeness of those objects.
+    pub completeness_mean: f64,
+    /// Mean share of their points taken as ground.
+    pub ground_share_mean: f64,
+    /// Mean share of their points in no segment (dropped clusters, unjoined returns).
+    pub none_share_mean: f64,
+    /// Mean share of their points in segments other than their largest (splits).
+    pub other_segments_share_mean: f64,
+    /// Segments whose main label has the class.
+    pub segments: usize,
+    /// Mean purity of those segments.
+    pub purity_mean: f64,
+    /// Points of those segments not from their main label, by their class.
+    pub impure_points_by_class: BTreeMap<u16, usize>,
 }
 
 /// The summary written to `report.json`.
@@ -83,6 +133,8 @@ pub struct Summary {
     pub segments_scored: usize,
     /// Scans.
     pub scans: usize,
+    /// Per SemanticKITTI class id.
+    pub per_class: BTreeMap<u16, ClassSummary>,
 }
 
 impl Scores {
@@ -96,12 +148,32 @@ impl Scores {
             objects: self.objects,
             segments_scored: self.segments_scored,
             scans: self.scans,
+            per_class: self
+                .per_class
+                .iter()
+                .map(|(&k, c)| {
+                    (
+                        k,
+                        ClassSummary {
+                            objects: c.objects,
+                            completeness_mean: div(c.completeness_sum, c.objects),
+                            ground_share_mean: div(c.ground_share_sum, c.objects),
+                            none_share_mean: div(c.none_share_sum, c.objects),
+                            other_segments_share_mean: div(c.other_segments_share_sum, c.objects),
+                            segments: c.segments,
+                            purity_mean: div(c.purity_sum, c.segments),
+                            impure_points_by_class: c.impure_points_by_class.clone(),
+                        },
+                    )
+                })
+                .collect(),
         }
     }
 }
 
 /// Scores one scan. `labels[i]` is point i's label, `used[i]` whether the segmenter saw
-/// it, `segment[i]` its segment id (`0..segments`) or [`NO_SEGMENT`].
+/// it, `segment[i]` its segment id (`0..segments`), [`GROUND_SEGMENT`] or [`NO_SEGMENT`]
+/// (any other value counts as no segment).
 pub fn score_scan(
     labels: &[u32],
     used: &[bool],
@@ -115,6 +187,7 @@ pub fn score_scan(
     scores.segments += segments;
     // Per object: total used points, and per segment counts.
     let mut object_total: HashMap<u32, usize> = HashMap::new();
+    let mut object_ground: HashMap<u32, usize> = HashMap::new();
     let mut object_in_segment: HashMap<(u32, u32), usize> = HashMap::new();
     let mut segment_keys: HashMap<(u32, u32), usize> = HashMap::new();
     let mut segment_labelled = vec![0usize; segments];
@@ -126,8 +199,10 @@ pub fn score_scan(
         let s = segment[i];
         if is_object(l) {
             *object_total.entry(l).or_default() += 1;
-            if s != NO_SEGMENT {
+            if (s as usize) < segments {
                 *object_in_segment.entry((l, s)).or_default() += 1;
+            } else if s == GROUND_SEGMENT {
+                *object_ground.entry(l).or_default() += 1;
             }
         }
         if (s as usize) < segments
@@ -137,27 +212,55 @@ pub fn score_scan(
             segment_labelled[s as usize] += 1;
         }
     }
-    let mut object_best: HashMap<u32, usize> = HashMap::new();
+    // Per object: (largest segment count, all segment counts).
+    let mut object_best: HashMap<u32, (usize, usize)> = HashMap::new();
     for (&(l, _), &c) in &object_in_segment {
         let b = object_best.entry(l).or_default();
-        *b = (*b).max(c);
+        b.0 = b.0.max(c);
+        b.1 += c;
     }
     for (&l, &total) in &object_total {
         if total >= min_object_points {
+            let (best, in_segments) = object_best.get(&l).copied().unwrap_or((0, 0));
+            let ground = object_ground.get(&l).copied().unwrap_or(0);
+            let t = total as f64;
+            let completeness = best as f64 / t;
             scores.objects += 1;
-            scores.completeness_sum +=
-                object_best.get(&l).copied().unwrap_or(0) as f64 / total as f64;
+            scores.completeness_sum += completeness;
+            let c = scores.per_class.entry((l & 0xFFFF) as u16).or_default();
+            c.objects += 1;
+            c.completeness_sum += completeness;
+            c.ground_share_sum += ground as f64 / t;
+            c.none_share_sum += (total - in_segments - ground) as f64 / t;
+            c.other_segments_share_sum += (in_segments - best) as f64 / t;
         }
     }
-    let mut segment_main = vec![0usize; segments];
-    for (&(s, _), &c) in &segment_keys {
+    // Per segment: (main count, main key); ties go to the smaller key.
+    let mut segment_main = vec![(0usize, 0u32); segments];
+    for (&(s, k), &c) in &segment_keys {
         let m = &mut segment_main[s as usize];
-        *m = (*m).max(c);
+        if c > m.0 || (c == m.0 && k < m.1) {
+            *m = (c, k);
+        }
     }
     for s in 0..segments {
         if segment_labelled[s] > 0 {
+            let (main, key) = segment_main[s];
+            let purity = main as f64 / segment_labelled[s] as f64;
             scores.segments_scored += 1;
-            scores.purity_sum += segment_main[s] as f64 / segment_labelled[s] as f64;
+            scores.purity_sum += purity;
+            let c = scores.per_class.entry((key & 0xFFFF) as u16).or_default();
+            c.segments += 1;
+            c.purity_sum += purity;
+        }
+    }
+    for (&(s, k), &n) in &segment_keys {
+        let (_, key) = segment_main[s as usize];
+        if k != key {
+            let c = scores.per_class.entry((key & 0xFFFF) as u16).or_default();
+            *c.impure_points_by_class
+                .entry((k & 0xFFFF) as u16)
+                .or_default() += n;
         }
     }
 }
@@ -207,6 +310,20 @@ mod tests {
         assert_eq!(m.segments_scored, 2);
         assert!((m.purity_mean - 0.55).abs() < 1e-12);
         assert!((m.segments_per_scan - 3.0).abs() < 1e-12);
+        // Per class: the car (10) is 0.75 complete with 0.25 in another segment; car
+        // is the main label of segment 0 (0.6) and of segment 1 (10 car vs 10
+        // building: the tie goes to the smaller key, building 50 → segment 1 is class 50).
+        let car = &m.per_class[&10];
+        assert_eq!(car.objects, 1);
+        assert!((car.completeness_mean - 0.75).abs() < 1e-12);
+        assert!((car.other_segments_share_mean - 0.25).abs() < 1e-12);
+        assert!(car.ground_share_mean.abs() < 1e-12 && car.none_share_mean.abs() < 1e-12);
+        assert_eq!(car.segments, 1);
+        assert!((car.purity_mean - 0.6).abs() < 1e-12);
+        assert_eq!(car.impure_points_by_class[&30], 20);
+        assert_eq!(m.per_class[&50].segments, 1);
+        assert_eq!(m.per_class[&50].impure_points_by_class[&10], 10);
+        assert!((m.per_class[&50].purity_mean - 0.5).abs() < 1e-12);
         // Unused points do not count: hiding the 10 car points of segment 1 makes the
         // car complete (30 of 30) and segment 1 pure.
         let mut used2 = used.clone();
@@ -215,6 +332,37 @@ mod tests {
         score_scan(&labels, &used2, &seg, 3, 30, &mut s2);
         assert!((s2.summary().completeness_mean - 1.0).abs() < 1e-12);
         assert!((s2.summary().purity_mean - 0.8).abs() < 1e-12);
+    }
+
+    #[test]
+    fn per_class_shares_split_ground_none_and_other_segments() {
+        // Pole 7 (class 80): 40 points; 20 in segment 0, 8 in segment 1, 8 ground, 4 none.
+        let mut labels = vec![lab(80, 7); 40];
+        let mut seg = vec![0u32; 20];
+        seg.extend([1; 8]);
+        seg.extend([GROUND_SEGMENT; 8]);
+        seg.extend([NO_SEGMENT; 4]);
+        // Segment 1 also holds 12 terrain points: its main label is terrain.
+        labels.extend([lab(72, 0); 12]);
+        seg.extend([1; 12]);
+        let used = vec![true; labels.len()];
+        let mut s = Scores::default();
+        score_scan(&labels, &used, &seg, 2, 30, &mut s);
+        let m = s.summary();
+        let pole = &m.per_class[&80];
+        assert_eq!(pole.objects, 1);
+        assert!((pole.completeness_mean - 0.5).abs() < 1e-12);
+        assert!((pole.other_segments_share_mean - 0.2).abs() < 1e-12);
+        assert!((pole.ground_share_mean - 0.2).abs() < 1e-12);
+        assert!((pole.none_share_mean - 0.1).abs() < 1e-12);
+        assert_eq!(pole.segments, 1);
+        assert!((pole.purity_mean - 1.0).abs() < 1e-12);
+        let terrain = &m.per_class[&72];
+        assert_eq!(terrain.objects, 0);
+        assert_eq!(terrain.segments, 1);
+        assert!((terrain.purity_mean - 0.6).abs() < 1e-12);
+        // The overall completeness ignores the ground/none split.
+        assert!((m.completeness_mean - 0.5).abs() < 1e-12);
     }
 
     #[test]
