@@ -29,6 +29,16 @@
 //! and completeness 0.74 / 0.68 (00 / 05), with it 0.93 / 0.93 and 0.55 / 0.51, the
 //! Euclidean baseline's 0.925 / 0.923 and 0.46 / 0.47; see `oneshot eval segmentation`.
 //!
+//! A third addition: **fragment merging** (`merge_*` keys), after the labelling and
+//! before the size filters, joins clusters whose cells are near in the image and in 3D
+//! (union-find over cluster labels), in two passes limited by `merge_max_cells` so that
+//! only fragments gather. Defaults (0.5 m, 1 row, 2 columns, fragments below 15 cells)
+//! were chosen on the same KITTI frames to keep both measures above the baseline:
+//! purity 0.930 / 0.925, completeness 0.568 / 0.548 (00 / 05, `hdl64-16`). Porous
+//! objects (the simulator's tree crowns) need more; `daemon/assets/segmentation/
+//! merge-porous.json` (0.7 m, 4 columns, no size limit, `max_extent_m` 200), tuned on
+//! the simulated urban-loop mapping drive, gathers them at some cost in purity.
+//!
 //! Extents are axis-aligned boxes in the sensor frame. `min_points`/`max_points`
 //! count range-image cells (a segment's points can be more: returns that lost their
 //! cell to a nearer one join it).
@@ -141,6 +151,28 @@ pub struct SegmentationConfig {
     /// the beam angle between the two (the spacing of returns on a surface facing the
     /// sensor); 0 = a fixed cap.
     pub join_distance_spacings: f32,
+    /// Fragment merging (after the breadth-first labelling, before the size filters):
+    /// two clusters merge when a cell of one and a cell of the other lie within
+    /// `merge_rows` rows and `merge_cols` columns of each other in the range image and
+    /// their returns are closer (3D) than `max(merge_distance_m, merge_spacings · d₂ ·
+    /// α)` (d₂ the nearer range, α the beam angle between the two cells). This joins
+    /// what the β test splits: porous tree crowns (returns scattered in depth),
+    /// facades broken at recesses and occlusion shadows. 0 = off.
+    pub merge_distance_m: f32,
+    /// See `merge_distance_m`: the growth with range, in return spacings (0 = fixed).
+    pub merge_spacings: f32,
+    /// See `merge_distance_m`: rows looked at below each cell (0 = same row only).
+    pub merge_rows: usize,
+    /// See `merge_distance_m`: columns looked at on each side of each cell.
+    pub merge_cols: usize,
+    /// See `merge_distance_m`: the size (cells) below which a cluster of the β test is
+    /// a fragment. Merging runs twice: first only fragments merge with fragments (the
+    /// scattered returns of a tree crown gather into one crown), then what is still
+    /// smaller than this (as merged) joins its neighbours. Two clusters that are both
+    /// this large never merge, so established objects that touch (a crown and a
+    /// facade, a trunk and its crown, a car and a pole) stay apart; 0 = no limit
+    /// (one pass, anything merges).
+    pub merge_max_cells: usize,
     /// Clusters with fewer range-image cells are dropped.
     pub min_points: usize,
     /// Clusters with more range-image cells are dropped.
@@ -171,6 +203,11 @@ impl Default for SegmentationConfig {
             max_gap_rows: 1,
             max_join_distance_m: 0.7,
             join_distance_spacings: 1.5,
+            merge_distance_m: 0.5,
+            merge_spacings: 0.0,
+            merge_rows: 1,
+            merge_cols: 2,
+            merge_max_cells: 15,
             min_points: 30,
             max_points: 50_000,
             min_extent_m: 0.2,
@@ -373,6 +410,16 @@ pub struct Segmenter {
     queue: Vec<u32>,
     cluster_start: Vec<u32>,
     cluster_keep: Vec<u32>,
+    /// Union-find parent per cluster label (fragment merging), and per root its cell
+    /// count, box (min xyz, max xyz) and segment id.
+    parent: Vec<u32>,
+    root_cells: Vec<u32>,
+    /// Cells of each cluster of the β test.
+    cluster_cells: Vec<u32>,
+    root_box: Vec<[f32; 6]>,
+    /// sin of the vertical angle between row r and row r+k (k = 0..=merge_rows).
+    merge_row_sin: Vec<f32>,
+    merge_col_sin: Vec<f32>,
     point_cell: Vec<u32>,
     point_range: Vec<f32>,
     point_segment: Vec<u32>,
@@ -435,6 +482,22 @@ impl Segmenter {
         let gc = cfg.max_gap_cells + 1;
         let col_sin = (1..=gc).map(|k| (step * k as f32).sin()).collect();
         let col_cos = (1..=gc).map(|k| (step * k as f32).cos()).collect();
+        let mr = cfg.merge_rows + 1;
+        let mut merge_row_sin = vec![0.0; rows * mr];
+        for r in 0..rows {
+            for k in 0..mr {
+                if r + k < rows {
+                    merge_row_sin[r * mr + k] = (sensor.elevations_deg[r]
+                        - sensor.elevations_deg[r + k])
+                        .abs()
+                        .to_radians()
+                        .sin();
+                }
+            }
+        }
+        let merge_col_sin = (0..=cfg.merge_cols)
+            .map(|k| (step * k as f32).sin())
+            .collect();
         let cells = rows * cols;
         Ok(Self {
             sensor: sensor.clone(),
@@ -465,6 +528,12 @@ impl Segmenter {
             queue: vec![0; cells],
             cluster_start: Vec::with_capacity(cells + 1),
             cluster_keep: Vec::with_capacity(cells + 1),
+            parent: vec![0; cells + 1],
+            root_cells: vec![0; cells + 1],
+            cluster_cells: vec![0; cells + 1],
+            root_box: vec![[0.0; 6]; cells + 1],
+            merge_row_sin,
+            merge_col_sin,
             point_cell: vec![EMPTY; cfg.max_points_per_frame],
             point_range: vec![0.0; cfg.max_points_per_frame],
             point_segment: vec![POINT_NONE; cfg.max_points_per_frame],
@@ -798,44 +867,88 @@ impl Segmenter {
         c.clusters = self.cluster_start.len();
         let clusters_end = tail;
 
-        // (4) Filter clusters by cell count and extent; assign segment ids.
-        self.cluster_keep.clear();
-        for k in 0..self.cluster_start.len() {
+        // (3b) Merge fragments (union-find over cluster labels; see `merge_distance_m`).
+        let nclusters = self.cluster_start.len();
+        for l in 0..=nclusters {
+            self.parent[l] = l as u32;
+        }
+        for k in 0..nclusters {
+            let e = self
+                .cluster_start
+                .get(k + 1)
+                .map_or(clusters_end, |&v| v as usize);
+            self.root_cells[k + 1] = e as u32 - self.cluster_start[k];
+            self.cluster_cells[k + 1] = self.root_cells[k + 1];
+        }
+        if self.cfg.merge_distance_m > 0.0 {
+            if self.cfg.merge_max_cells > 0 {
+                self.merge_fragments(true);
+            }
+            self.merge_fragments(false);
+        }
+        // (4) Filter clusters (merged) by cell count and extent; assign segment ids.
+        for l in 1..=nclusters {
+            self.root_cells[l] = 0;
+        }
+        for l in 1..=nclusters {
+            self.root_box[l] = [
+                f32::INFINITY,
+                f32::INFINITY,
+                f32::INFINITY,
+                f32::NEG_INFINITY,
+                f32::NEG_INFINITY,
+                f32::NEG_INFINITY,
+            ];
+        }
+        for k in 0..nclusters {
             let s = self.cluster_start[k] as usize;
             let e = self
                 .cluster_start
                 .get(k + 1)
                 .map_or(clusters_end, |&v| v as usize);
-            let cells = e - s;
-            let mut keep = cells >= self.cfg.min_points && cells <= self.cfg.max_points;
-            if keep {
-                let mut lo = [f32::INFINITY; 3];
-                let mut hi = [f32::NEG_INFINITY; 3];
-                for &cell in &self.queue[s..e] {
-                    let p = &self.cell_xyzh[cell as usize];
-                    for (a, &v) in p[..3].iter().enumerate() {
-                        lo[a] = lo[a].min(v);
-                        hi[a] = hi[a].max(v);
-                    }
+            let root = find(&mut self.parent, k as u32 + 1) as usize;
+            self.root_cells[root] += (e - s) as u32;
+            let b = &mut self.root_box[root];
+            for &cell in &self.queue[s..e] {
+                let p = &self.cell_xyzh[cell as usize];
+                for a in 0..3 {
+                    b[a] = b[a].min(p[a]);
+                    b[a + 3] = b[a + 3].max(p[a]);
                 }
-                let ext = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
-                let largest = ext[0].max(ext[1]).max(ext[2]);
-                let horizontal = ext[0].max(ext[1]);
-                keep = largest >= self.cfg.min_extent_m && horizontal <= self.cfg.max_extent_m;
             }
+        }
+        // Roots get their segment id in `root_cells` (u32::MAX = dropped).
+        for l in 1..=nclusters {
+            if self.parent[l] as usize != l {
+                continue;
+            }
+            let cells = self.root_cells[l] as usize;
+            let b = &self.root_box[l];
+            let ext = [b[3] - b[0], b[4] - b[1], b[5] - b[2]];
+            let largest = ext[0].max(ext[1]).max(ext[2]);
+            let horizontal = ext[0].max(ext[1]);
+            let mut keep = cells >= self.cfg.min_points
+                && cells <= self.cfg.max_points
+                && largest >= self.cfg.min_extent_m
+                && horizontal <= self.cfg.max_extent_m;
             if keep && self.infos.len() >= self.cfg.max_segments {
                 c.truncated_segments += 1;
                 keep = false;
             }
             if keep {
-                self.cluster_keep.push(self.infos.len() as u32);
+                self.root_cells[l] = self.infos.len() as u32;
                 self.infos.push(SegmentInfo {
                     cells: cells as u32,
                     ..Default::default()
                 });
             } else {
-                self.cluster_keep.push(u32::MAX);
+                self.root_cells[l] = u32::MAX;
             }
+        }
+        self.cluster_keep.clear();
+        for l in 1..=nclusters {
+            let root = find(&mut self.parent, l as u32) as usize;
+            self.cluster_keep.push(self.root_cells[root]);
         }
 
         // (5) Points → segments (counting sort into the arena).
@@ -906,6 +1019,94 @@ impl Segmenter {
             point_cell: &self.point_cell[..n],
             counters: c,
         })
+    }
+}
+
+/// Union-find root of `l`, halving paths.
+#[inline]
+fn find(parent: &mut [u32], mut l: u32) -> u32 {
+    while parent[l as usize] != l {
+        let g = parent[parent[l as usize] as usize];
+        parent[l as usize] = g;
+        l = g;
+    }
+    l
+}
+
+impl Segmenter {
+    /// Fragment merging over the labelled image (see `merge_distance_m`): every cell
+    /// looks at the cells of the next `merge_rows` rows and `merge_cols` columns on
+    /// each side (and to its right on its own row), so each pair is tested once.
+    /// `fragments_only`: the first pass, where both clusters must be fragments.
+    fn merge_fragments(&mut self, fragments_only: bool) {
+        let (rows, cols) = (self.rows, self.cols);
+        let mr = self.cfg.merge_rows;
+        let mc = self.cfg.merge_cols.min(cols / 2);
+        let fixed2 = self.cfg.merge_distance_m * self.cfg.merge_distance_m;
+        let sp = self.cfg.merge_spacings;
+        let max_cells = if self.cfg.merge_max_cells == 0 {
+            u32::MAX
+        } else {
+            self.cfg.merge_max_cells as u32
+        };
+        let labels = &self.cell_label;
+        let parent = &mut self.parent;
+        let size = &mut self.root_cells;
+        let own = &self.cluster_cells;
+        for row in 0..rows {
+            for dr in 0..=mr.min(rows - 1 - row) {
+                let sv = self.merge_row_sin[row * (mr + 1) + dr];
+                let c_from: isize = if dr == 0 { 1 } else { -(mc as isize) };
+                for col in 0..cols {
+                    let cell = row * cols + col;
+                    let l = labels[cell];
+                    if l == LABEL_NONE || l == LABEL_GROUND {
+                        continue;
+                    }
+                    let a = &self.cell_xyzh[cell];
+                    let da = self.cell_range[cell];
+                    let nrow = (row + dr) * cols;
+                    for dc in c_from..=mc as isize {
+                        let c2 = col as isize + dc;
+                        let c2 = if c2 < 0 {
+                            c2 + cols as isize
+                        } else if c2 >= cols as isize {
+                            c2 - cols as isize
+                        } else {
+                            c2
+                        } as usize;
+                        let nb = nrow + c2;
+                        let ln = labels[nb];
+                        if ln == l || ln == LABEL_NONE || ln == LABEL_GROUND {
+                            continue;
+                        }
+                        if fragments_only
+                            && (own[l as usize] >= max_cells || own[ln as usize] >= max_cells)
+                        {
+                            continue;
+                        }
+                        let (ra, rb) = (find(parent, l), find(parent, ln));
+                        if ra == rb
+                            || (size[ra as usize] >= max_cells && size[rb as usize] >= max_cells)
+                        {
+                            continue;
+                        }
+                        let b = &self.cell_xyzh[nb];
+                        let dist2 =
+                            (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
+                        let d2 = da.min(self.cell_range[nb]);
+                        let sh = self.merge_col_sin[dc.unsigned_abs()];
+                        let spacing2 = sp * sp * d2 * d2 * (sv * sv + sh * sh);
+                        if dist2 <= fixed2.max(spacing2) {
+                            // The smaller label becomes the root (deterministic).
+                            let (root, child) = if ra < rb { (ra, rb) } else { (rb, ra) };
+                            parent[child as usize] = root;
+                            size[root as usize] += size[child as usize];
+                        }
+                    }
+                }
+            }
+        }
     }
 }
 

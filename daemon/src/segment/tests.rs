@@ -130,12 +130,101 @@ fn box_behind_the_sensor_joins_across_the_azimuth_wrap() {
     assert!(cols.contains(&0) && cols.contains(&(s.columns as u16 - 1)));
     assert!(sg.info.min[1] < -1.0 && sg.info.max[1] > 1.0);
     // With the threshold at 89 degrees nothing joins (every pair has beta < 89 here).
+    // (Fragment merging off: it would join them by distance.)
     let cfg = SegmentationConfig {
         theta_deg: 89.0,
+        merge_distance_m: 0.0,
         ..Default::default()
     };
     let mut strict = Segmenter::new(&s, cfg).expect("segmenter");
     assert_eq!(strict.segment(&pts, Some(&lay)).expect("segment").len(), 0);
+}
+
+/// A porous object: the returns of a box 10 m ahead scattered in depth by up to 0.6 m,
+/// and half of its rays passing through (as in a tree crown). The β test alone
+/// shatters it; fragment merging gathers it.
+#[test]
+fn fragment_merging_gathers_a_porous_object_and_keeps_touching_objects_apart() {
+    let s = vlp16();
+    let b = Aabb {
+        min: [10.0, -2.0, -1.0],
+        max: [12.0, 2.0, 2.0],
+    };
+    let (all, all_lay) = scan(&s, Some(-1.73), &[b]);
+    let on_box = |p: &Point| p.z > -1.7;
+    let mut k = 0u32;
+    let mut rand = || {
+        k = k.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        (k >> 8) as f32 / (1u32 << 24) as f32
+    };
+    let (mut pts, mut lay) = (Vec::new(), Vec::new());
+    for (mut p, l) in all.into_iter().zip(all_lay) {
+        if on_box(&p) {
+            if rand() < 0.5 {
+                continue; // the ray passes through
+            }
+            // Scatter 0..0.6 m along the ray.
+            let r = p.range_m();
+            let f = (r + 0.6 * rand()) / r;
+            p.x *= f;
+            p.y *= f;
+            p.z *= f;
+        }
+        pts.push(p);
+        lay.push(l);
+    }
+    let total = pts.iter().filter(|p| on_box(p)).count();
+    let largest_share = |cfg: SegmentationConfig| {
+        let mut seg = Segmenter::new(&s, cfg).expect("segmenter");
+        let view = seg.segment(&pts, Some(&lay)).expect("segment");
+        let best = view.iter().map(|sg| sg.points.len()).max().unwrap_or(0);
+        best as f32 / total as f32
+    };
+    let off = largest_share(SegmentationConfig {
+        merge_distance_m: 0.0,
+        ..Default::default()
+    });
+    let on = largest_share(SegmentationConfig {
+        merge_distance_m: 0.7,
+        merge_cols: 4,
+        merge_max_cells: 0,
+        ..Default::default()
+    });
+    assert!(off < 0.5, "without merging {off}");
+    assert!(on > 0.9, "with merging {on}");
+
+    // Two solid boxes, the second 0.3 m behind the first and partly hidden by it: the
+    // β test splits them at the depth jump, and as both are far larger than
+    // `merge_max_cells` they stay two.
+    let boxes = [
+        Aabb {
+            min: [8.0, -2.0, -1.73],
+            max: [9.0, 0.2, 0.5],
+        },
+        Aabb {
+            min: [8.3, 0.0, -1.73],
+            max: [9.3, 2.0, 0.5],
+        },
+    ];
+    let (pts, lay) = scan(&s, Some(-1.73), &boxes);
+    let cfg = SegmentationConfig {
+        merge_distance_m: 0.7,
+        merge_cols: 4,
+        merge_max_cells: 30,
+        ..Default::default()
+    };
+    let mut seg = Segmenter::new(&s, cfg.clone()).expect("segmenter");
+    assert_eq!(seg.segment(&pts, Some(&lay)).expect("segment").len(), 2);
+    // Without the size limit they merge.
+    let mut seg = Segmenter::new(
+        &s,
+        SegmentationConfig {
+            merge_max_cells: 0,
+            ..cfg
+        },
+    )
+    .expect("segmenter");
+    assert_eq!(seg.segment(&pts, Some(&lay)).expect("segment").len(), 1);
 }
 
 #[test]
