@@ -36,7 +36,8 @@
 //! were chosen on the same KITTI frames to keep both measures above the baseline:
 //! purity 0.930 / 0.925, completeness 0.568 / 0.548 (00 / 05, `hdl64-16`). Porous
 //! objects (the simulator's tree crowns) need more; `daemon/assets/segmentation/
-//! merge-porous.json` (0.7 m, 4 columns, no size limit, `max_extent_m` 200), tuned on
+//! merge-porous.json` (0.7 m or 1 return spacing, 4 columns, no size limit,
+//! `max_extent_m` 200), tuned on
 //! the simulated urban-loop mapping drive, gathers them at some cost in purity.
 //!
 //! Extents are axis-aligned boxes in the sensor frame. `min_points`/`max_points`
@@ -882,9 +883,9 @@ impl Segmenter {
         }
         if self.cfg.merge_distance_m > 0.0 {
             if self.cfg.merge_max_cells > 0 {
-                self.merge_fragments(true);
+                self.merge_fragments(true, clusters_end);
             }
-            self.merge_fragments(false);
+            self.merge_fragments(false, clusters_end);
         }
         // (4) Filter clusters (merged) by cell count and extent; assign segment ids.
         for l in 1..=nclusters {
@@ -1034,77 +1035,152 @@ fn find(parent: &mut [u32], mut l: u32) -> u32 {
 }
 
 impl Segmenter {
-    /// Fragment merging over the labelled image (see `merge_distance_m`): every cell
-    /// looks at the cells of the next `merge_rows` rows and `merge_cols` columns on
-    /// each side (and to its right on its own row), so each pair is tested once.
-    /// `fragments_only`: the first pass, where both clusters must be fragments.
-    fn merge_fragments(&mut self, fragments_only: bool) {
+    /// Fragment merging over the labelled image (see `merge_distance_m`). With a size
+    /// limit, only the cells of fragments (clusters of the β test below
+    /// `merge_max_cells`) look around them, at `merge_rows` rows up and down and
+    /// `merge_cols` columns on each side, since two large clusters never merge; without
+    /// one, every cell looks at the rows below and to its right, so each pair is tested
+    /// once. `clusters_end`: the end of the last cluster in the queue.
+    fn merge_fragments(&mut self, fragments_only: bool, clusters_end: usize) {
         let (rows, cols) = (self.rows, self.cols);
         let mr = self.cfg.merge_rows;
         let mc = self.cfg.merge_cols.min(cols / 2);
         let fixed2 = self.cfg.merge_distance_m * self.cfg.merge_distance_m;
-        let sp = self.cfg.merge_spacings;
-        let max_cells = if self.cfg.merge_max_cells == 0 {
-            u32::MAX
-        } else {
+        let sp2 = self.cfg.merge_spacings * self.cfg.merge_spacings;
+        let limited = self.cfg.merge_max_cells > 0;
+        let max_cells = if limited {
             self.cfg.merge_max_cells as u32
+        } else {
+            u32::MAX
         };
-        let labels = &self.cell_label;
-        let parent = &mut self.parent;
-        let size = &mut self.root_cells;
-        let own = &self.cluster_cells;
-        for row in 0..rows {
-            for dr in 0..=mr.min(rows - 1 - row) {
-                let sv = self.merge_row_sin[row * (mr + 1) + dr];
-                let c_from: isize = if dr == 0 { 1 } else { -(mc as isize) };
-                for col in 0..cols {
-                    let cell = row * cols + col;
-                    let l = labels[cell];
-                    if l == LABEL_NONE || l == LABEL_GROUND {
+        let m = MergeCtx {
+            cols,
+            rows,
+            mr,
+            mc,
+            fixed2,
+            sp2,
+            max_cells,
+            fragments_only,
+            labels: &self.cell_label,
+            xyzh: &self.cell_xyzh,
+            range: &self.cell_range,
+            row_sin: &self.merge_row_sin,
+            col_sin: &self.merge_col_sin,
+            own: &self.cluster_cells,
+        };
+        let parent = &mut self.parent[..];
+        let size = &mut self.root_cells[..];
+        if limited {
+            let nclusters = self.cluster_start.len();
+            for k in 0..nclusters {
+                if self.cluster_cells[k + 1] >= max_cells {
+                    continue;
+                }
+                let s = self.cluster_start[k] as usize;
+                let e = self
+                    .cluster_start
+                    .get(k + 1)
+                    .map_or(clusters_end, |&v| v as usize);
+                for &cell in &self.queue[s..e] {
+                    m.cell(cell as usize, false, parent, size);
+                }
+            }
+        } else {
+            for cell in 0..rows * cols {
+                m.cell(cell, true, parent, size);
+            }
+        }
+    }
+}
+
+/// What fragment merging reads.
+struct MergeCtx<'a> {
+    cols: usize,
+    rows: usize,
+    mr: usize,
+    mc: usize,
+    fixed2: f32,
+    sp2: f32,
+    max_cells: u32,
+    fragments_only: bool,
+    labels: &'a [u32],
+    xyzh: &'a [[f32; 4]],
+    range: &'a [f32],
+    /// sin of the vertical angle between row r and r+k, at `r * (mr + 1) + k`.
+    row_sin: &'a [f32],
+    col_sin: &'a [f32],
+    own: &'a [u32],
+}
+
+impl MergeCtx<'_> {
+    /// Tests `cell` against its window (`half`: only rows below and columns to the
+    /// right on its own row) and merges.
+    #[inline]
+    fn cell(&self, cell: usize, half: bool, parent: &mut [u32], size: &mut [u32]) {
+        let l = self.labels[cell];
+        if l == LABEL_NONE || l == LABEL_GROUND {
+            return;
+        }
+        let cols = self.cols;
+        let row = cell / cols;
+        let col = cell - row * cols;
+        let a = &self.xyzh[cell];
+        let da = self.range[cell];
+        let r_lo = if half {
+            row
+        } else {
+            row.saturating_sub(self.mr)
+        };
+        let r_hi = (row + self.mr).min(self.rows - 1);
+        for r2 in r_lo..=r_hi {
+            let sv = if r2 >= row {
+                self.row_sin[row * (self.mr + 1) + (r2 - row)]
+            } else {
+                self.row_sin[r2 * (self.mr + 1) + (row - r2)]
+            };
+            let c_from: isize = if half && r2 == row {
+                1
+            } else {
+                -(self.mc as isize)
+            };
+            let base = r2 * cols;
+            for dc in c_from..=self.mc as isize {
+                let c2 = col as isize + dc;
+                let c2 = if c2 < 0 {
+                    c2 + cols as isize
+                } else if c2 >= cols as isize {
+                    c2 - cols as isize
+                } else {
+                    c2
+                } as usize;
+                let nb = base + c2;
+                let ln = self.labels[nb];
+                if ln == l || ln == LABEL_NONE || ln == LABEL_GROUND {
+                    continue;
+                }
+                if self.fragments_only && self.own[ln as usize] >= self.max_cells {
+                    continue;
+                }
+                let b = &self.xyzh[nb];
+                let dist2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
+                if dist2 > self.fixed2 {
+                    let d2 = da.min(self.range[nb]);
+                    let sh = self.col_sin[dc.unsigned_abs()];
+                    if dist2 > self.sp2 * d2 * d2 * (sv * sv + sh * sh) {
                         continue;
                     }
-                    let a = &self.cell_xyzh[cell];
-                    let da = self.cell_range[cell];
-                    let nrow = (row + dr) * cols;
-                    for dc in c_from..=mc as isize {
-                        let c2 = col as isize + dc;
-                        let c2 = if c2 < 0 {
-                            c2 + cols as isize
-                        } else if c2 >= cols as isize {
-                            c2 - cols as isize
-                        } else {
-                            c2
-                        } as usize;
-                        let nb = nrow + c2;
-                        let ln = labels[nb];
-                        if ln == l || ln == LABEL_NONE || ln == LABEL_GROUND {
-                            continue;
-                        }
-                        if fragments_only
-                            && (own[l as usize] >= max_cells || own[ln as usize] >= max_cells)
-                        {
-                            continue;
-                        }
-                        let (ra, rb) = (find(parent, l), find(parent, ln));
-                        if ra == rb
-                            || (size[ra as usize] >= max_cells && size[rb as usize] >= max_cells)
-                        {
-                            continue;
-                        }
-                        let b = &self.cell_xyzh[nb];
-                        let dist2 =
-                            (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
-                        let d2 = da.min(self.cell_range[nb]);
-                        let sh = self.merge_col_sin[dc.unsigned_abs()];
-                        let spacing2 = sp * sp * d2 * d2 * (sv * sv + sh * sh);
-                        if dist2 <= fixed2.max(spacing2) {
-                            // The smaller label becomes the root (deterministic).
-                            let (root, child) = if ra < rb { (ra, rb) } else { (rb, ra) };
-                            parent[child as usize] = root;
-                            size[root as usize] += size[child as usize];
-                        }
-                    }
                 }
+                let (ra, rb) = (find(parent, l), find(parent, ln));
+                if ra == rb
+                    || (size[ra as usize] >= self.max_cells && size[rb as usize] >= self.max_cells)
+                {
+                    continue;
+                }
+                // The smaller label becomes the root (deterministic).
+                let (root, child) = if ra < rb { (ra, rb) } else { (rb, ra) };
+                parent[child as usize] = root;
+                size[root as usize] += size[child as usize];
             }
         }
     }
