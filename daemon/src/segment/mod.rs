@@ -430,6 +430,22 @@ pub struct Segmenter {
     arena_indices: Vec<u32>,
     ground_scratch: ground::GroundScratch,
     frames: u64,
+    stage_s: StageTimes,
+}
+
+/// Wall-clock seconds of the stages of the last frame (for benchmarks and profiling).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct StageTimes {
+    /// Clearing buffers and placing points in the range image.
+    pub projection_s: f64,
+    /// Ground removal.
+    pub ground_s: f64,
+    /// Breadth-first labelling.
+    pub labelling_s: f64,
+    /// Fragment merging and the size/extent filters.
+    pub merge_filter_s: f64,
+    /// Points to segments, and per-segment centroid, box and features.
+    pub segments_s: f64,
 }
 
 impl Segmenter {
@@ -544,8 +560,14 @@ impl Segmenter {
             arena_indices: vec![0; cfg.max_segment_points],
             ground_scratch: ground::GroundScratch::new(rows),
             frames: 0,
+            stage_s: StageTimes::default(),
             cfg,
         })
+    }
+
+    /// Stage times of the last frame.
+    pub fn stage_times(&self) -> StageTimes {
+        self.stage_s
     }
 
     /// The sensor table.
@@ -640,6 +662,7 @@ impl Segmenter {
                 self.sensor.name
             )));
         }
+        let t_start = std::time::Instant::now();
         let mut c = FrameCounters {
             input_points: points.len(),
             ..Default::default()
@@ -755,6 +778,7 @@ impl Segmenter {
             self.frames += 1;
         }
 
+        let t_projected = std::time::Instant::now();
         // (2) Ground.
         c.ground_cells = ground::mark_ground(
             &self.cfg.ground,
@@ -767,6 +791,7 @@ impl Segmenter {
             LABEL_GROUND,
         );
 
+        let t_ground = std::time::Instant::now();
         // (3) BFS labelling; the queue keeps each cluster's cells contiguous.
         self.cluster_start.clear();
         let mut tail = 0usize;
@@ -868,6 +893,7 @@ impl Segmenter {
         c.clusters = self.cluster_start.len();
         let clusters_end = tail;
 
+        let t_labelled = std::time::Instant::now();
         // (3b) Merge fragments (union-find over cluster labels; see `merge_distance_m`).
         let nclusters = self.cluster_start.len();
         for l in 0..=nclusters {
@@ -952,6 +978,7 @@ impl Segmenter {
             self.cluster_keep.push(self.root_cells[root]);
         }
 
+        let t_filtered = std::time::Instant::now();
         // (5) Points → segments (counting sort into the arena).
         let nseg = self.infos.len();
         self.seg_count[..nseg].fill(0);
@@ -1012,6 +1039,14 @@ impl Segmenter {
             let pts = &self.arena_points[info.offset as usize..(info.offset + info.len) as usize];
             summarise(pts, info);
         }
+        let t_end = std::time::Instant::now();
+        self.stage_s = StageTimes {
+            projection_s: (t_projected - t_start).as_secs_f64(),
+            ground_s: (t_ground - t_projected).as_secs_f64(),
+            labelling_s: (t_labelled - t_ground).as_secs_f64(),
+            merge_filter_s: (t_filtered - t_labelled).as_secs_f64(),
+            segments_s: (t_end - t_filtered).as_secs_f64(),
+        };
         Ok(SegmentsView {
             infos: &self.infos,
             points: &self.arena_points[..offset],
@@ -1038,7 +1073,8 @@ impl Segmenter {
     /// Fragment merging over the labelled image (see `merge_distance_m`). With a size
     /// limit, only the cells of fragments (clusters of the β test below
     /// `merge_max_cells`) look around them, at `merge_rows` rows up and down and
-    /// `merge_cols` columns on each side, since two large clusters never merge; without
+    /// `merge_cols` columns on each side (in the first pass, fragments with fragments,
+    /// only below and to the right), since two large clusters never merge; without
     /// one, every cell looks at the rows below and to its right, so each pair is tested
     /// once. `clusters_end`: the end of the last cluster in the queue.
     fn merge_fragments(&mut self, fragments_only: bool, clusters_end: usize) {
@@ -1082,8 +1118,15 @@ impl Segmenter {
                     .cluster_start
                     .get(k + 1)
                     .map_or(clusters_end, |&v| v as usize);
+                // Second pass: a fragment already inside a large cluster has nothing to
+                // add (its small neighbours look at it themselves).
+                if !fragments_only && size[find(parent, k as u32 + 1) as usize] >= max_cells {
+                    continue;
+                }
+                // First pass: both cells are fragments, both visited, so half the
+                // window tests each pair once.
                 for &cell in &self.queue[s..e] {
-                    m.cell(cell as usize, false, parent, size);
+                    m.cell(cell as usize, fragments_only, parent, size);
                 }
             }
         } else {
