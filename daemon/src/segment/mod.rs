@@ -383,6 +383,9 @@ pub const POINT_GROUND: u32 = u32::MAX - 1;
 const EMPTY: u32 = u32::MAX;
 const LABEL_NONE: u32 = 0;
 const LABEL_GROUND: u32 = u32::MAX;
+/// Label of a cell without a return (so that the labelling reads one array per
+/// neighbour); cluster labels count up from 1 and stay below it.
+const LABEL_EMPTY: u32 = u32::MAX - 1;
 
 /// The range-image segmenter; see the module documentation.
 pub struct Segmenter {
@@ -541,7 +544,7 @@ impl Segmenter {
             } else {
                 RingLut::unset()
             },
-            cell_label: vec![LABEL_NONE; cells],
+            cell_label: vec![LABEL_EMPTY; cells],
             queue: vec![0; cells],
             cluster_start: Vec::with_capacity(cells + 1),
             cluster_keep: Vec::with_capacity(cells + 1),
@@ -671,7 +674,7 @@ impl Segmenter {
         c.truncated_points = points.len() - n;
         let points = &points[..n];
         self.cell_point.fill(EMPTY);
-        self.cell_label.fill(LABEL_NONE);
+        self.cell_label.fill(LABEL_EMPTY);
         self.point_cell[..n].fill(EMPTY);
         self.point_segment[..n].fill(POINT_NONE);
         self.infos.clear();
@@ -754,6 +757,7 @@ impl Segmenter {
             }
             if cur == EMPTY || r < self.cell_range[cell] {
                 self.cell_point[cell] = i as u32;
+                self.cell_label[cell] = LABEL_NONE;
                 self.cell_range[cell] = r;
                 self.cell_xyzh[cell] = [p.x, p.y, p.z, (p.x * p.x + p.y * p.y).sqrt()];
             }
@@ -807,7 +811,6 @@ impl Segmenter {
                 f32::INFINITY
             },
             spacings: self.cfg.join_distance_spacings,
-            cell_point: &self.cell_point,
             cell_range: &self.cell_range,
             cell_xyzh: &self.cell_xyzh,
         };
@@ -816,7 +819,7 @@ impl Segmenter {
         let (row_sin, row_cos) = (&self.row_sin[..], &self.row_cos[..]);
         let (col_sin, col_cos) = (&self.col_sin[..], &self.col_cos[..]);
         for start in 0..rows * cols {
-            if join.cell_point[start] == EMPTY || labels[start] != LABEL_NONE {
+            if labels[start] != LABEL_NONE {
                 continue;
             }
             if self.cluster_start.len() == self.cluster_start.capacity() {
@@ -993,7 +996,7 @@ impl Segmenter {
                 self.point_segment[i] = POINT_GROUND;
                 continue;
             }
-            if lab == LABEL_NONE {
+            if lab == LABEL_NONE || lab == LABEL_EMPTY {
                 continue;
             }
             if self.cell_point[cell] as usize != i
@@ -1162,7 +1165,7 @@ impl MergeCtx<'_> {
     #[inline]
     fn cell(&self, cell: usize, half: bool, parent: &mut [u32], size: &mut [u32]) {
         let l = self.labels[cell];
-        if l == LABEL_NONE || l == LABEL_GROUND {
+        if l == LABEL_NONE || l >= LABEL_EMPTY {
             return;
         }
         let cols = self.cols;
@@ -1199,7 +1202,7 @@ impl MergeCtx<'_> {
                 } as usize;
                 let nb = base + c2;
                 let ln = self.labels[nb];
-                if ln == l || ln == LABEL_NONE || ln == LABEL_GROUND {
+                if ln == l || ln == LABEL_NONE || ln >= LABEL_EMPTY {
                     continue;
                 }
                 if self.fragments_only && self.own[ln as usize] >= self.max_cells {
@@ -1234,7 +1237,6 @@ struct Join<'a> {
     tan_theta: f32,
     max_d2: f32,
     spacings: f32,
-    cell_point: &'a [u32],
     cell_range: &'a [f32],
     cell_xyzh: &'a [[f32; 4]],
 }
@@ -1256,11 +1258,10 @@ impl Join<'_> {
         queue: &mut [u32],
         tail: &mut usize,
     ) -> bool {
-        if self.cell_point[nb] == EMPTY {
-            return false;
-        }
-        if labels[nb] != LABEL_NONE {
-            return true;
+        match labels[nb] {
+            LABEL_EMPTY => return false,
+            LABEL_NONE => {}
+            _ => return true,
         }
         let (d, dn) = (self.cell_range[cell], self.cell_range[nb]);
         let (d1, d2) = if d > dn { (d, dn) } else { (dn, d) };
