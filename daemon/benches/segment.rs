@@ -53,6 +53,7 @@ fn bench(
     reps: usize,
 ) {
     let mut times = Vec::with_capacity(frames.len() * reps);
+    let mut stages: [Vec<f64>; 5] = Default::default();
     let mut segments = 0usize;
     for _ in 0..reps {
         for (i, pts) in frames.iter().enumerate() {
@@ -62,6 +63,19 @@ fn bench(
                 .expect("segment");
             segments += v.len();
             times.push(t0.elapsed().as_secs_f64() * 1e3);
+            let st = seg.stage_times();
+            for (k, t) in [
+                st.projection_s,
+                st.ground_s,
+                st.labelling_s,
+                st.merge_filter_s,
+                st.segments_s,
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                stages[k].push(t * 1e3);
+            }
         }
     }
     times.sort_by(f64::total_cmp);
@@ -77,6 +91,23 @@ fn bench(
         "BENCH\tsegment_{name}_p99\t{p99:.3}\tms\t{note}, {pts} points, {} frames",
         times.len()
     );
+    // Median of each stage (Segmenter::stage_times), to see where the time goes.
+    for (stage, mut v) in [
+        "projection",
+        "ground",
+        "labelling",
+        "merge_filter",
+        "segments",
+    ]
+    .into_iter()
+    .zip(stages)
+    {
+        v.sort_by(f64::total_cmp);
+        println!(
+            "BENCH\tsegment_{name}_{stage}_median\t{:.3}\tms\tstage of the above",
+            v[v.len() / 2]
+        );
+    }
 }
 
 fn main() {

@@ -35,10 +35,12 @@
 //! only fragments gather. Defaults (0.5 m, 1 row, 2 columns, fragments below 15 cells)
 //! were chosen on the same KITTI frames to keep both measures above the baseline:
 //! purity 0.930 / 0.925, completeness 0.568 / 0.548 (00 / 05, `hdl64-16`). Porous
-//! objects (the simulator's tree crowns) need more; `daemon/assets/segmentation/
+//! objects (the simulator's tree crowns) need more: `daemon/assets/segmentation/
 //! merge-porous.json` (0.7 m or 1 return spacing, 4 columns, no size limit,
-//! `max_extent_m` 200), tuned on
-//! the simulated urban-loop mapping drive, gathers them at some cost in purity.
+//! `max_extent_m` 200, `min_points` 15), tuned on the simulated urban-loop mapping drive
+//! (seed 1, `sequences/00` frames 0–199: purity 0.941, completeness 0.850; on the
+//! query drive `sequences/01` 0–199: 0.949 / 0.827), gathers them but costs purity on
+//! real KITTI (0.921 / 0.913 at `hdl64-16`, below the baseline), so it is not the default.
 //!
 //! Extents are axis-aligned boxes in the sensor frame. `min_points`/`max_points`
 //! count range-image cells (a segment's points can be more: returns that lost their
@@ -917,9 +919,8 @@ impl Segmenter {
             self.merge_fragments(false, clusters_end);
         }
         // (4) Filter clusters (merged) by cell count and extent; assign segment ids.
-        for l in 1..=nclusters {
-            self.root_cells[l] = 0;
-        }
+        // `root_cells` holds each root's cell count (the merge keeps it); boxes are
+        // only gathered for roots within the count limits.
         for l in 1..=nclusters {
             self.root_box[l] = [
                 f32::INFINITY,
@@ -931,13 +932,16 @@ impl Segmenter {
             ];
         }
         for k in 0..nclusters {
+            let root = find(&mut self.parent, k as u32 + 1) as usize;
+            let cells = self.root_cells[root] as usize;
+            if cells < self.cfg.min_points || cells > self.cfg.max_points {
+                continue;
+            }
             let s = self.cluster_start[k] as usize;
             let e = self
                 .cluster_start
                 .get(k + 1)
                 .map_or(clusters_end, |&v| v as usize);
-            let root = find(&mut self.parent, k as u32 + 1) as usize;
-            self.root_cells[root] += (e - s) as u32;
             let b = &mut self.root_box[root];
             for &cell in &self.queue[s..e] {
                 let p = &self.cell_xyzh[cell as usize];
