@@ -1391,39 +1391,43 @@ impl RingLut {
     }
 }
 
-/// Centroid, axis-aligned box and eigen features of `pts`.
+/// Centroid, axis-aligned box and eigen features of `pts`. One pass: sums of the
+/// offsets from the first point and of their products, in f64 (the shift keeps the
+/// covariance free of cancellation at ranges of tens of metres).
 fn summarise(pts: &[Point], info: &mut SegmentInfo) {
-    if pts.is_empty() {
+    let Some(p0) = pts.first() else {
         return;
-    }
-    let mut sum = [0f64; 3];
-    let mut lo = [f32::INFINITY; 3];
-    let mut hi = [f32::NEG_INFINITY; 3];
+    };
+    let o = [p0.x as f64, p0.y as f64, p0.z as f64];
+    let (mut sx, mut sy, mut sz) = (0f64, 0f64, 0f64);
+    let (mut sxx, mut sxy, mut sxz, mut syy, mut syz, mut szz) =
+        (0f64, 0f64, 0f64, 0f64, 0f64, 0f64);
+    let mut lo = [p0.x, p0.y, p0.z];
+    let mut hi = lo;
     for p in pts {
-        for (a, v) in [p.x, p.y, p.z].into_iter().enumerate() {
-            sum[a] += v as f64;
-            lo[a] = lo[a].min(v);
-            hi[a] = hi[a].max(v);
-        }
+        lo = [lo[0].min(p.x), lo[1].min(p.y), lo[2].min(p.z)];
+        hi = [hi[0].max(p.x), hi[1].max(p.y), hi[2].max(p.z)];
+        let (x, y, z) = (p.x as f64 - o[0], p.y as f64 - o[1], p.z as f64 - o[2]);
+        sx += x;
+        sy += y;
+        sz += z;
+        sxx += x * x;
+        sxy += x * y;
+        sxz += x * z;
+        syy += y * y;
+        syz += y * z;
+        szz += z * z;
     }
     let nf = pts.len() as f64;
-    let m = [sum[0] / nf, sum[1] / nf, sum[2] / nf];
-    let mut cov = Matrix3::<f64>::zeros();
-    for p in pts {
-        let d = [p.x as f64 - m[0], p.y as f64 - m[1], p.z as f64 - m[2]];
-        for r in 0..3 {
-            for c in r..3 {
-                cov[(r, c)] += d[r] * d[c];
-            }
-        }
-    }
-    for r in 0..3 {
-        for c in r..3 {
-            cov[(r, c)] /= nf;
-            cov[(c, r)] = cov[(r, c)];
-        }
-    }
-    info.centroid = [m[0] as f32, m[1] as f32, m[2] as f32];
+    let (mx, my, mz) = (sx / nf, sy / nf, sz / nf);
+    let cxx = sxx / nf - mx * mx;
+    let cxy = sxy / nf - mx * my;
+    let cxz = sxz / nf - mx * mz;
+    let cyy = syy / nf - my * my;
+    let cyz = syz / nf - my * mz;
+    let czz = szz / nf - mz * mz;
+    let cov = Matrix3::new(cxx, cxy, cxz, cxy, cyy, cyz, cxz, cyz, czz);
+    info.centroid = [(mx + o[0]) as f32, (my + o[1]) as f32, (mz + o[2]) as f32];
     info.min = lo;
     info.max = hi;
     info.features = EigenFeatures::from_covariance(&cov);
