@@ -21,6 +21,12 @@
 //! Unlabelled and outlier points (class 0 and 1) are ignored; a segment with no labelled
 //! points is not scored. Both measures are averaged over all objects, respectively
 //! segments, of all scans.
+//!
+//! **Per class** ([`ClassSummary`], `per_class` in the report, keyed by SemanticKITTI
+//! class id): the objects of the class, their mean completeness and where the rest of
+//! their points went (taken as ground, in no segment, in segments other than their
+//! largest; the four shares add up to 1 per object), and the segments whose main label
+//! has the class, their mean purity and their foreign points by class.
 
 use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
