@@ -1209,7 +1209,11 @@ impl MergeCtx<'_> {
                 if ln == l || ln == LABEL_NONE || ln >= LABEL_EMPTY {
                     continue;
                 }
-                if self.fragments_only && self.own[ln as usize] >= self.max_cells {
+                // First pass: fragments with fragments. Second pass (with a limit):
+                // fragments with large clusters only, as every fragment pair was tested
+                // in the first (the distance is the same; roots only grow).
+                let fragment = self.own[ln as usize] < self.max_cells;
+                if self.fragments_only != fragment && self.max_cells != u32::MAX {
                     continue;
                 }
                 let b = &self.xyzh[nb];
