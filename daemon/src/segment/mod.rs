@@ -29,6 +29,19 @@
 //! and completeness 0.74 / 0.68 (00 / 05), with it 0.93 / 0.93 and 0.55 / 0.51, the
 //! Euclidean baseline's 0.925 / 0.923 and 0.46 / 0.47; see `oneshot eval segmentation`.
 //!
+//! A third addition: **fragment merging** (`merge_*` keys), after the labelling and
+//! before the size filters, joins clusters whose cells are near in the image and in 3D
+//! (union-find over cluster labels), in two passes limited by `merge_max_cells` so that
+//! only fragments gather. Defaults (0.5 m, 1 row, 2 columns, fragments below 15 cells)
+//! were chosen on the same KITTI frames to keep both measures above the baseline:
+//! purity 0.930 / 0.925, completeness 0.568 / 0.548 (00 / 05, `hdl64-16`). Porous
+//! objects (the simulator's tree crowns) need more: `daemon/assets/segmentation/
+//! merge-porous.json` (0.7 m or 1 return spacing, 4 columns, no size limit,
+//! `max_extent_m` 200, `min_points` 15), tuned on the simulated urban-loop mapping drive
+//! (seed 1, `sequences/00` frames 0–199: purity 0.941, completeness 0.850; on the
+//! query drive `sequences/01` 0–199: 0.949 / 0.827), gathers them but costs purity on
+//! real KITTI (0.921 / 0.913 at `hdl64-16`, below the baseline), so it is not the default.
+//!
 //! Extents are axis-aligned boxes in the sensor frame. `min_points`/`max_points`
 //! count range-image cells (a segment's points can be more: returns that lost their
 //! cell to a nearer one join it).
@@ -141,6 +154,28 @@ pub struct SegmentationConfig {
     /// the beam angle between the two (the spacing of returns on a surface facing the
     /// sensor); 0 = a fixed cap.
     pub join_distance_spacings: f32,
+    /// Fragment merging (after the breadth-first labelling, before the size filters):
+    /// two clusters merge when a cell of one and a cell of the other lie within
+    /// `merge_rows` rows and `merge_cols` columns of each other in the range image and
+    /// their returns are closer (3D) than `max(merge_distance_m, merge_spacings · d₂ ·
+    /// α)` (d₂ the nearer range, α the beam angle between the two cells). This joins
+    /// what the β test splits: porous tree crowns (returns scattered in depth),
+    /// facades broken at recesses and occlusion shadows. 0 = off.
+    pub merge_distance_m: f32,
+    /// See `merge_distance_m`: the growth with range, in return spacings (0 = fixed).
+    pub merge_spacings: f32,
+    /// See `merge_distance_m`: rows looked at below each cell (0 = same row only).
+    pub merge_rows: usize,
+    /// See `merge_distance_m`: columns looked at on each side of each cell.
+    pub merge_cols: usize,
+    /// See `merge_distance_m`: the size (cells) below which a cluster of the β test is
+    /// a fragment. Merging runs twice: first only fragments merge with fragments (the
+    /// scattered returns of a tree crown gather into one crown), then what is still
+    /// smaller than this (as merged) joins its neighbours. Two clusters that are both
+    /// this large never merge, so established objects that touch (a crown and a
+    /// facade, a trunk and its crown, a car and a pole) stay apart; 0 = no limit
+    /// (one pass, anything merges).
+    pub merge_max_cells: usize,
     /// Clusters with fewer range-image cells are dropped.
     pub min_points: usize,
     /// Clusters with more range-image cells are dropped.
@@ -171,6 +206,11 @@ impl Default for SegmentationConfig {
             max_gap_rows: 1,
             max_join_distance_m: 0.7,
             join_distance_spacings: 1.5,
+            merge_distance_m: 0.5,
+            merge_spacings: 0.0,
+            merge_rows: 1,
+            merge_cols: 2,
+            merge_max_cells: 15,
             min_points: 30,
             max_points: 50_000,
             min_extent_m: 0.2,
@@ -345,6 +385,9 @@ pub const POINT_GROUND: u32 = u32::MAX - 1;
 const EMPTY: u32 = u32::MAX;
 const LABEL_NONE: u32 = 0;
 const LABEL_GROUND: u32 = u32::MAX;
+/// Label of a cell without a return (so that the labelling reads one array per
+/// neighbour); cluster labels count up from 1 and stay below it.
+const LABEL_EMPTY: u32 = u32::MAX - 1;
 
 /// The range-image segmenter; see the module documentation.
 pub struct Segmenter {
@@ -373,6 +416,16 @@ pub struct Segmenter {
     queue: Vec<u32>,
     cluster_start: Vec<u32>,
     cluster_keep: Vec<u32>,
+    /// Union-find parent per cluster label (fragment merging), and per root its cell
+    /// count, box (min xyz, max xyz) and segment id.
+    parent: Vec<u32>,
+    root_cells: Vec<u32>,
+    /// Cells of each cluster of the β test.
+    cluster_cells: Vec<u32>,
+    root_box: Vec<[f32; 6]>,
+    /// sin of the vertical angle between row r and row r+k (k = 0..=merge_rows).
+    merge_row_sin: Vec<f32>,
+    merge_col_sin: Vec<f32>,
     point_cell: Vec<u32>,
     point_range: Vec<f32>,
     point_segment: Vec<u32>,
@@ -382,6 +435,22 @@ pub struct Segmenter {
     arena_indices: Vec<u32>,
     ground_scratch: ground::GroundScratch,
     frames: u64,
+    stage_s: StageTimes,
+}
+
+/// Wall-clock seconds of the stages of the last frame (for benchmarks and profiling).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct StageTimes {
+    /// Clearing buffers and placing points in the range image.
+    pub projection_s: f64,
+    /// Ground removal.
+    pub ground_s: f64,
+    /// Breadth-first labelling.
+    pub labelling_s: f64,
+    /// Fragment merging and the size/extent filters.
+    pub merge_filter_s: f64,
+    /// Points to segments, and per-segment centroid, box and features.
+    pub segments_s: f64,
 }
 
 impl Segmenter {
@@ -435,6 +504,22 @@ impl Segmenter {
         let gc = cfg.max_gap_cells + 1;
         let col_sin = (1..=gc).map(|k| (step * k as f32).sin()).collect();
         let col_cos = (1..=gc).map(|k| (step * k as f32).cos()).collect();
+        let mr = cfg.merge_rows + 1;
+        let mut merge_row_sin = vec![0.0; rows * mr];
+        for r in 0..rows {
+            for k in 0..mr {
+                if r + k < rows {
+                    merge_row_sin[r * mr + k] = (sensor.elevations_deg[r]
+                        - sensor.elevations_deg[r + k])
+                        .abs()
+                        .to_radians()
+                        .sin();
+                }
+            }
+        }
+        let merge_col_sin = (0..=cfg.merge_cols)
+            .map(|k| (step * k as f32).sin())
+            .collect();
         let cells = rows * cols;
         Ok(Self {
             sensor: sensor.clone(),
@@ -461,10 +546,16 @@ impl Segmenter {
             } else {
                 RingLut::unset()
             },
-            cell_label: vec![LABEL_NONE; cells],
+            cell_label: vec![LABEL_EMPTY; cells],
             queue: vec![0; cells],
             cluster_start: Vec::with_capacity(cells + 1),
             cluster_keep: Vec::with_capacity(cells + 1),
+            parent: vec![0; cells + 1],
+            root_cells: vec![0; cells + 1],
+            cluster_cells: vec![0; cells + 1],
+            root_box: vec![[0.0; 6]; cells + 1],
+            merge_row_sin,
+            merge_col_sin,
             point_cell: vec![EMPTY; cfg.max_points_per_frame],
             point_range: vec![0.0; cfg.max_points_per_frame],
             point_segment: vec![POINT_NONE; cfg.max_points_per_frame],
@@ -474,8 +565,14 @@ impl Segmenter {
             arena_indices: vec![0; cfg.max_segment_points],
             ground_scratch: ground::GroundScratch::new(rows),
             frames: 0,
+            stage_s: StageTimes::default(),
             cfg,
         })
+    }
+
+    /// Stage times of the last frame.
+    pub fn stage_times(&self) -> StageTimes {
+        self.stage_s
     }
 
     /// The sensor table.
@@ -570,6 +667,7 @@ impl Segmenter {
                 self.sensor.name
             )));
         }
+        let t_start = std::time::Instant::now();
         let mut c = FrameCounters {
             input_points: points.len(),
             ..Default::default()
@@ -578,7 +676,7 @@ impl Segmenter {
         c.truncated_points = points.len() - n;
         let points = &points[..n];
         self.cell_point.fill(EMPTY);
-        self.cell_label.fill(LABEL_NONE);
+        self.cell_label.fill(LABEL_EMPTY);
         self.point_cell[..n].fill(EMPTY);
         self.point_segment[..n].fill(POINT_NONE);
         self.infos.clear();
@@ -661,6 +759,7 @@ impl Segmenter {
             }
             if cur == EMPTY || r < self.cell_range[cell] {
                 self.cell_point[cell] = i as u32;
+                self.cell_label[cell] = LABEL_NONE;
                 self.cell_range[cell] = r;
                 self.cell_xyzh[cell] = [p.x, p.y, p.z, (p.x * p.x + p.y * p.y).sqrt()];
             }
@@ -685,6 +784,7 @@ impl Segmenter {
             self.frames += 1;
         }
 
+        let t_projected = std::time::Instant::now();
         // (2) Ground.
         c.ground_cells = ground::mark_ground(
             &self.cfg.ground,
@@ -697,6 +797,7 @@ impl Segmenter {
             LABEL_GROUND,
         );
 
+        let t_ground = std::time::Instant::now();
         // (3) BFS labelling; the queue keeps each cluster's cells contiguous.
         self.cluster_start.clear();
         let mut tail = 0usize;
@@ -712,7 +813,6 @@ impl Segmenter {
                 f32::INFINITY
             },
             spacings: self.cfg.join_distance_spacings,
-            cell_point: &self.cell_point,
             cell_range: &self.cell_range,
             cell_xyzh: &self.cell_xyzh,
         };
@@ -721,7 +821,7 @@ impl Segmenter {
         let (row_sin, row_cos) = (&self.row_sin[..], &self.row_cos[..]);
         let (col_sin, col_cos) = (&self.col_sin[..], &self.col_cos[..]);
         for start in 0..rows * cols {
-            if join.cell_point[start] == EMPTY || labels[start] != LABEL_NONE {
+            if labels[start] != LABEL_NONE {
                 continue;
             }
             if self.cluster_start.len() == self.cluster_start.capacity() {
@@ -798,46 +898,94 @@ impl Segmenter {
         c.clusters = self.cluster_start.len();
         let clusters_end = tail;
 
-        // (4) Filter clusters by cell count and extent; assign segment ids.
-        self.cluster_keep.clear();
-        for k in 0..self.cluster_start.len() {
+        let t_labelled = std::time::Instant::now();
+        // (3b) Merge fragments (union-find over cluster labels; see `merge_distance_m`).
+        let nclusters = self.cluster_start.len();
+        for l in 0..=nclusters {
+            self.parent[l] = l as u32;
+        }
+        for k in 0..nclusters {
+            let e = self
+                .cluster_start
+                .get(k + 1)
+                .map_or(clusters_end, |&v| v as usize);
+            self.root_cells[k + 1] = e as u32 - self.cluster_start[k];
+            self.cluster_cells[k + 1] = self.root_cells[k + 1];
+        }
+        if self.cfg.merge_distance_m > 0.0 {
+            if self.cfg.merge_max_cells > 0 {
+                self.merge_fragments(true, clusters_end);
+            }
+            self.merge_fragments(false, clusters_end);
+        }
+        // (4) Filter clusters (merged) by cell count and extent; assign segment ids.
+        // `root_cells` holds each root's cell count (the merge keeps it); boxes are
+        // only gathered for roots within the count limits.
+        for l in 1..=nclusters {
+            self.root_box[l] = [
+                f32::INFINITY,
+                f32::INFINITY,
+                f32::INFINITY,
+                f32::NEG_INFINITY,
+                f32::NEG_INFINITY,
+                f32::NEG_INFINITY,
+            ];
+        }
+        for k in 0..nclusters {
+            let root = find(&mut self.parent, k as u32 + 1) as usize;
+            let cells = self.root_cells[root] as usize;
+            if cells < self.cfg.min_points || cells > self.cfg.max_points {
+                continue;
+            }
             let s = self.cluster_start[k] as usize;
             let e = self
                 .cluster_start
                 .get(k + 1)
                 .map_or(clusters_end, |&v| v as usize);
-            let cells = e - s;
-            let mut keep = cells >= self.cfg.min_points && cells <= self.cfg.max_points;
-            if keep {
-                let mut lo = [f32::INFINITY; 3];
-                let mut hi = [f32::NEG_INFINITY; 3];
-                for &cell in &self.queue[s..e] {
-                    let p = &self.cell_xyzh[cell as usize];
-                    for (a, &v) in p[..3].iter().enumerate() {
-                        lo[a] = lo[a].min(v);
-                        hi[a] = hi[a].max(v);
-                    }
+            let b = &mut self.root_box[root];
+            for &cell in &self.queue[s..e] {
+                let p = &self.cell_xyzh[cell as usize];
+                for a in 0..3 {
+                    b[a] = b[a].min(p[a]);
+                    b[a + 3] = b[a + 3].max(p[a]);
                 }
-                let ext = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
-                let largest = ext[0].max(ext[1]).max(ext[2]);
-                let horizontal = ext[0].max(ext[1]);
-                keep = largest >= self.cfg.min_extent_m && horizontal <= self.cfg.max_extent_m;
             }
+        }
+        // Roots get their segment id in `root_cells` (u32::MAX = dropped).
+        for l in 1..=nclusters {
+            if self.parent[l] as usize != l {
+                continue;
+            }
+            let cells = self.root_cells[l] as usize;
+            let b = &self.root_box[l];
+            let ext = [b[3] - b[0], b[4] - b[1], b[5] - b[2]];
+            let largest = ext[0].max(ext[1]).max(ext[2]);
+            let horizontal = ext[0].max(ext[1]);
+            let mut keep = cells >= self.cfg.min_points
+                && cells <= self.cfg.max_points
+                && largest >= self.cfg.min_extent_m
+                && horizontal <= self.cfg.max_extent_m;
             if keep && self.infos.len() >= self.cfg.max_segments {
                 c.truncated_segments += 1;
                 keep = false;
             }
             if keep {
-                self.cluster_keep.push(self.infos.len() as u32);
+                self.root_cells[l] = self.infos.len() as u32;
                 self.infos.push(SegmentInfo {
                     cells: cells as u32,
                     ..Default::default()
                 });
             } else {
-                self.cluster_keep.push(u32::MAX);
+                self.root_cells[l] = u32::MAX;
             }
         }
+        self.cluster_keep.clear();
+        for l in 1..=nclusters {
+            let root = find(&mut self.parent, l as u32) as usize;
+            self.cluster_keep.push(self.root_cells[root]);
+        }
 
+        let t_filtered = std::time::Instant::now();
         // (5) Points → segments (counting sort into the arena).
         let nseg = self.infos.len();
         self.seg_count[..nseg].fill(0);
@@ -852,7 +1000,7 @@ impl Segmenter {
                 self.point_segment[i] = POINT_GROUND;
                 continue;
             }
-            if lab == LABEL_NONE {
+            if lab == LABEL_NONE || lab == LABEL_EMPTY {
                 continue;
             }
             if self.cell_point[cell] as usize != i
@@ -898,6 +1046,14 @@ impl Segmenter {
             let pts = &self.arena_points[info.offset as usize..(info.offset + info.len) as usize];
             summarise(pts, info);
         }
+        let t_end = std::time::Instant::now();
+        self.stage_s = StageTimes {
+            projection_s: (t_projected - t_start).as_secs_f64(),
+            ground_s: (t_ground - t_projected).as_secs_f64(),
+            labelling_s: (t_labelled - t_ground).as_secs_f64(),
+            merge_filter_s: (t_filtered - t_labelled).as_secs_f64(),
+            segments_s: (t_end - t_filtered).as_secs_f64(),
+        };
         Ok(SegmentsView {
             infos: &self.infos,
             points: &self.arena_points[..offset],
@@ -909,12 +1065,186 @@ impl Segmenter {
     }
 }
 
+/// Union-find root of `l`, halving paths.
+#[inline]
+fn find(parent: &mut [u32], mut l: u32) -> u32 {
+    while parent[l as usize] != l {
+        let g = parent[parent[l as usize] as usize];
+        parent[l as usize] = g;
+        l = g;
+    }
+    l
+}
+
+impl Segmenter {
+    /// Fragment merging over the labelled image (see `merge_distance_m`). With a size
+    /// limit, only the cells of fragments (clusters of the β test below
+    /// `merge_max_cells`) look around them, at `merge_rows` rows up and down and
+    /// `merge_cols` columns on each side (in the first pass, fragments with fragments,
+    /// only below and to the right), since two large clusters never merge; without
+    /// one, every cell looks at the rows below and to its right, so each pair is tested
+    /// once. `clusters_end`: the end of the last cluster in the queue.
+    fn merge_fragments(&mut self, fragments_only: bool, clusters_end: usize) {
+        let (rows, cols) = (self.rows, self.cols);
+        let mr = self.cfg.merge_rows;
+        let mc = self.cfg.merge_cols.min(cols / 2);
+        let fixed2 = self.cfg.merge_distance_m * self.cfg.merge_distance_m;
+        let sp2 = self.cfg.merge_spacings * self.cfg.merge_spacings;
+        let limited = self.cfg.merge_max_cells > 0;
+        let max_cells = if limited {
+            self.cfg.merge_max_cells as u32
+        } else {
+            u32::MAX
+        };
+        let m = MergeCtx {
+            cols,
+            rows,
+            mr,
+            mc,
+            fixed2,
+            sp2,
+            max_cells,
+            fragments_only,
+            labels: &self.cell_label,
+            xyzh: &self.cell_xyzh,
+            range: &self.cell_range,
+            row_sin: &self.merge_row_sin,
+            col_sin: &self.merge_col_sin,
+            own: &self.cluster_cells,
+        };
+        let parent = &mut self.parent[..];
+        let size = &mut self.root_cells[..];
+        if limited {
+            let nclusters = self.cluster_start.len();
+            for k in 0..nclusters {
+                if self.cluster_cells[k + 1] >= max_cells {
+                    continue;
+                }
+                let s = self.cluster_start[k] as usize;
+                let e = self
+                    .cluster_start
+                    .get(k + 1)
+                    .map_or(clusters_end, |&v| v as usize);
+                // Second pass: a fragment already inside a large cluster has nothing to
+                // add (its small neighbours look at it themselves).
+                if !fragments_only && size[find(parent, k as u32 + 1) as usize] >= max_cells {
+                    continue;
+                }
+                // First pass: both cells are fragments, both visited, so half the
+                // window tests each pair once.
+                for &cell in &self.queue[s..e] {
+                    m.cell(cell as usize, fragments_only, parent, size);
+                }
+            }
+        } else {
+            for cell in 0..rows * cols {
+                m.cell(cell, true, parent, size);
+            }
+        }
+    }
+}
+
+/// What fragment merging reads.
+struct MergeCtx<'a> {
+    cols: usize,
+    rows: usize,
+    mr: usize,
+    mc: usize,
+    fixed2: f32,
+    sp2: f32,
+    max_cells: u32,
+    fragments_only: bool,
+    labels: &'a [u32],
+    xyzh: &'a [[f32; 4]],
+    range: &'a [f32],
+    /// sin of the vertical angle between row r and r+k, at `r * (mr + 1) + k`.
+    row_sin: &'a [f32],
+    col_sin: &'a [f32],
+    own: &'a [u32],
+}
+
+impl MergeCtx<'_> {
+    /// Tests `cell` against its window (`half`: only rows below and columns to the
+    /// right on its own row) and merges.
+    #[inline]
+    fn cell(&self, cell: usize, half: bool, parent: &mut [u32], size: &mut [u32]) {
+        let l = self.labels[cell];
+        if l == LABEL_NONE || l >= LABEL_EMPTY {
+            return;
+        }
+        let cols = self.cols;
+        let row = cell / cols;
+        let col = cell - row * cols;
+        let a = &self.xyzh[cell];
+        let da = self.range[cell];
+        let r_lo = if half {
+            row
+        } else {
+            row.saturating_sub(self.mr)
+        };
+        let r_hi = (row + self.mr).min(self.rows - 1);
+        for r2 in r_lo..=r_hi {
+            let sv = if r2 >= row {
+                self.row_sin[row * (self.mr + 1) + (r2 - row)]
+            } else {
+                self.row_sin[r2 * (self.mr + 1) + (row - r2)]
+            };
+            let c_from: isize = if half && r2 == row {
+                1
+            } else {
+                -(self.mc as isize)
+            };
+            let base = r2 * cols;
+            for dc in c_from..=self.mc as isize {
+                let c2 = col as isize + dc;
+                let c2 = if c2 < 0 {
+                    c2 + cols as isize
+                } else if c2 >= cols as isize {
+                    c2 - cols as isize
+                } else {
+                    c2
+                } as usize;
+                let nb = base + c2;
+                let ln = self.labels[nb];
+                if ln == l || ln == LABEL_NONE || ln >= LABEL_EMPTY {
+                    continue;
+                }
+                // First pass: fragments with fragments. Second pass (with a limit):
+                // fragments with large clusters only, as every fragment pair was tested
+                // in the first (the distance is the same; roots only grow).
+                let fragment = self.own[ln as usize] < self.max_cells;
+                if self.fragments_only != fragment && self.max_cells != u32::MAX {
+                    continue;
+                }
+                let b = &self.xyzh[nb];
+                let dist2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
+                if dist2 > self.fixed2 {
+                    let d2 = da.min(self.range[nb]);
+                    let sh = self.col_sin[dc.unsigned_abs()];
+                    if dist2 > self.sp2 * d2 * d2 * (sv * sv + sh * sh) {
+                        continue;
+                    }
+                }
+                let (ra, rb) = (find(parent, l), find(parent, ln));
+                if ra == rb
+                    || (size[ra as usize] >= self.max_cells && size[rb as usize] >= self.max_cells)
+                {
+                    continue;
+                }
+                // The smaller label becomes the root (deterministic).
+                let (root, child) = if ra < rb { (ra, rb) } else { (rb, ra) };
+                parent[child as usize] = root;
+                size[root as usize] += size[child as usize];
+            }
+        }
+    }
+}
+
 /// The joining rule of the breadth-first labelling.
 struct Join<'a> {
     tan_theta: f32,
     max_d2: f32,
     spacings: f32,
-    cell_point: &'a [u32],
     cell_range: &'a [f32],
     cell_xyzh: &'a [[f32; 4]],
 }
@@ -936,11 +1266,10 @@ impl Join<'_> {
         queue: &mut [u32],
         tail: &mut usize,
     ) -> bool {
-        if self.cell_point[nb] == EMPTY {
-            return false;
-        }
-        if labels[nb] != LABEL_NONE {
-            return true;
+        match labels[nb] {
+            LABEL_EMPTY => return false,
+            LABEL_NONE => {}
+            _ => return true,
         }
         let (d, dn) = (self.cell_range[cell], self.cell_range[nb]);
         let (d1, d2) = if d > dn { (d, dn) } else { (dn, d) };
@@ -1066,39 +1395,43 @@ impl RingLut {
     }
 }
 
-/// Centroid, axis-aligned box and eigen features of `pts`.
+/// Centroid, axis-aligned box and eigen features of `pts`. One pass: sums of the
+/// offsets from the first point and of their products, in f64 (the shift keeps the
+/// covariance free of cancellation at ranges of tens of metres).
 fn summarise(pts: &[Point], info: &mut SegmentInfo) {
-    if pts.is_empty() {
+    let Some(p0) = pts.first() else {
         return;
-    }
-    let mut sum = [0f64; 3];
-    let mut lo = [f32::INFINITY; 3];
-    let mut hi = [f32::NEG_INFINITY; 3];
+    };
+    let o = [p0.x as f64, p0.y as f64, p0.z as f64];
+    let (mut sx, mut sy, mut sz) = (0f64, 0f64, 0f64);
+    let (mut sxx, mut sxy, mut sxz, mut syy, mut syz, mut szz) =
+        (0f64, 0f64, 0f64, 0f64, 0f64, 0f64);
+    let mut lo = [p0.x, p0.y, p0.z];
+    let mut hi = lo;
     for p in pts {
-        for (a, v) in [p.x, p.y, p.z].into_iter().enumerate() {
-            sum[a] += v as f64;
-            lo[a] = lo[a].min(v);
-            hi[a] = hi[a].max(v);
-        }
+        lo = [lo[0].min(p.x), lo[1].min(p.y), lo[2].min(p.z)];
+        hi = [hi[0].max(p.x), hi[1].max(p.y), hi[2].max(p.z)];
+        let (x, y, z) = (p.x as f64 - o[0], p.y as f64 - o[1], p.z as f64 - o[2]);
+        sx += x;
+        sy += y;
+        sz += z;
+        sxx += x * x;
+        sxy += x * y;
+        sxz += x * z;
+        syy += y * y;
+        syz += y * z;
+        szz += z * z;
     }
     let nf = pts.len() as f64;
-    let m = [sum[0] / nf, sum[1] / nf, sum[2] / nf];
-    let mut cov = Matrix3::<f64>::zeros();
-    for p in pts {
-        let d = [p.x as f64 - m[0], p.y as f64 - m[1], p.z as f64 - m[2]];
-        for r in 0..3 {
-            for c in r..3 {
-                cov[(r, c)] += d[r] * d[c];
-            }
-        }
-    }
-    for r in 0..3 {
-        for c in r..3 {
-            cov[(r, c)] /= nf;
-            cov[(c, r)] = cov[(r, c)];
-        }
-    }
-    info.centroid = [m[0] as f32, m[1] as f32, m[2] as f32];
+    let (mx, my, mz) = (sx / nf, sy / nf, sz / nf);
+    let cxx = sxx / nf - mx * mx;
+    let cxy = sxy / nf - mx * my;
+    let cxz = sxz / nf - mx * mz;
+    let cyy = syy / nf - my * my;
+    let cyz = syz / nf - my * mz;
+    let czz = szz / nf - mz * mz;
+    let cov = Matrix3::new(cxx, cxy, cxz, cxy, cyy, cyz, cxz, cyz, czz);
+    info.centroid = [(mx + o[0]) as f32, (my + o[1]) as f32, (mz + o[2]) as f32];
     info.min = lo;
     info.max = hi;
     info.features = EigenFeatures::from_covariance(&cov);
