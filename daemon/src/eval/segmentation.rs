@@ -2,9 +2,13 @@
 //!
 //! Labels: one `u32` per point, lower 16 bits the class, upper 16 bits the instance.
 //!
-//! **Objects** (what completeness is measured on) are the `(class, instance)` pairs with
-//! instance ≠ 0 and a class that is not unlabelled/outlier (0, 1) nor ground
-//! (road 40, parking 44, sidewalk 48, other-ground 49, lane-marking 60, terrain 72).
+//! **Objects** (what completeness is measured on) are the instance ids ≠ 0 whose class is
+//! not unlabelled/outlier (0, 1) nor ground (road 40, parking 44, sidewalk 48,
+//! other-ground 49, lane-marking 60, terrain 72). An instance id names one physical
+//! object, so all its points form one object even where they carry several classes (the
+//! simulator labels a tree's trunk 71 and crown 70 with one id); the object takes the
+//! class most of its points have (lowest class id on a tie). In SemanticKITTI every
+//! instance has a single class, so there this is the same as `(class, instance)` pairs.
 //! In SemanticKITTI these are the "thing" classes (vehicles, persons, riders);
 //! stuff classes (building, vegetation, pole, ...) carry instance 0 there and cannot be
 //! told apart, so they are objects only where a dataset gives them an instance id.
@@ -191,6 +195,32 @@ pub fn score_scan(
     let n = labels.len().min(used.len()).min(segment.len());
     scores.scans += 1;
     scores.segments += segments;
+    // One object per instance id, with its majority class (see the module docs).
+    let mut instance_classes: HashMap<(u32, u32), usize> = HashMap::new();
+    for i in 0..n {
+        if used[i] && is_object(labels[i]) {
+            *instance_classes
+                .entry((labels[i] >> 16, labels[i] & 0xFFFF))
+                .or_default() += 1;
+        }
+    }
+    let mut majority: HashMap<u32, (u32, usize)> = HashMap::new();
+    for (&(instance, class), &count) in &instance_classes {
+        let e = majority.entry(instance).or_insert((class, count));
+        if count > e.1 || (count == e.1 && class < e.0) {
+            *e = (class, count);
+        }
+    }
+    let canonical = |l: u32| -> u32 {
+        if is_object(l) {
+            let instance = l >> 16;
+            majority
+                .get(&instance)
+                .map_or(l, |&(class, _)| (instance << 16) | class)
+        } else {
+            l
+        }
+    };
     // Per object: total used points, and per segment counts.
     let mut object_total: HashMap<u32, usize> = HashMap::new();
     let mut object_ground: HashMap<u32, usize> = HashMap::new();
@@ -201,7 +231,7 @@ pub fn score_scan(
         if !used[i] {
             continue;
         }
-        let l = labels[i];
+        let l = canonical(labels[i]);
         let s = segment[i];
         if is_object(l) {
             *object_total.entry(l).or_default() += 1;
@@ -338,6 +368,30 @@ mod tests {
         score_scan(&labels, &used2, &seg, 3, 30, &mut s2);
         assert!((s2.summary().completeness_mean - 1.0).abs() < 1e-12);
         assert!((s2.summary().purity_mean - 0.8).abs() < 1e-12);
+    }
+
+    #[test]
+    fn one_instance_with_two_classes_is_one_object() {
+        // A tree: 10 trunk (71) and 30 crown (70) points, one instance id, one segment;
+        // a second tree split trunk / crown over two segments.
+        let mut labels = vec![lab(71, 5); 10];
+        labels.extend(vec![lab(70, 5); 30]);
+        let mut seg = vec![0u32; 40];
+        labels.extend(vec![lab(71, 6); 12]);
+        seg.extend(vec![1u32; 12]);
+        labels.extend(vec![lab(70, 6); 28]);
+        seg.extend(vec![2u32; 28]);
+        let used = vec![true; labels.len()];
+        let mut s = Scores::default();
+        score_scan(&labels, &used, &seg, 3, 30, &mut s);
+        let m = s.summary();
+        assert_eq!(m.objects, 2, "one object per instance");
+        // Tree 5 complete (40/40), tree 6 28/40; all three segments pure.
+        assert!((m.completeness_mean - (1.0 + 0.7) / 2.0).abs() < 1e-12);
+        assert!((m.purity_mean - 1.0).abs() < 1e-12);
+        // Both trees take their majority class, vegetation.
+        assert_eq!(m.per_class[&70].objects, 2);
+        assert!(!m.per_class.contains_key(&71) || m.per_class[&71].objects == 0);
     }
 
     #[test]

@@ -36,11 +36,12 @@
 //! were chosen on the same KITTI frames to keep both measures above the baseline:
 //! purity 0.930 / 0.925, completeness 0.568 / 0.548 (00 / 05, `hdl64-16`). Porous
 //! objects (the simulator's tree crowns) need more: `daemon/assets/segmentation/
-//! merge-porous.json` (0.7 m or 1 return spacing, 4 columns, no size limit,
+//! merge-porous.json` (1.0 m or 1 return spacing, 4 columns, no size limit,
 //! `max_extent_m` 200, `min_points` 15), tuned on the simulated urban-loop mapping drive
-//! (seed 1, `sequences/00` frames 0–199: purity 0.941, completeness 0.850; on the
-//! query drive `sequences/01` 0–199: 0.949 / 0.827), gathers them but costs purity on
-//! real KITTI (0.921 / 0.913 at `hdl64-16`, below the baseline), so it is not the default.
+//! (seed 1, `sequences/00` frames 0–199: purity 0.959, completeness 0.885), measured on
+//! the query drive `sequences/01` (all 692 scans: 0.958 / 0.875) and on seed 2's query
+//! drive (0.959 / 0.894), gathers them but costs purity on real KITTI (0.907 / 0.902 at
+//! `hdl64-16` for 00 / 05, below the baseline), so it is not the default.
 //!
 //! Extents are axis-aligned boxes in the sensor frame. `min_points`/`max_points`
 //! count range-image cells (a segment's points can be more: returns that lost their
