@@ -106,6 +106,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut skipped_no_labels = 0usize;
     let mut seg_time_s = Vec::new();
     let mut counters_sum = serde_json::Map::new();
+    let bar = indicatif::ProgressBar::new(frames.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} scans {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
     for &frame in &frames {
         let Some(labels) = seq.read_labels(frame)? else {
             skipped_no_labels += 1;
@@ -175,13 +180,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .collect();
         score_scan(&labels, &used, &bl, nb, args.min_object_points, &mut base);
         let s = ours.summary();
-        eprintln!(
+        bar.set_message(format!(
             "frame {frame}: {} segments (baseline {nb}); running purity {:.3} completeness {:.3}",
             view.len(),
             s.purity_mean,
             s.completeness_mean
-        );
+        ));
+        bar.inc(1);
     }
+    bar.finish_and_clear();
     if ours.scans == 0 {
         bail!(
             "no frame with labels in '{}' ({} frames looked at)",
