@@ -9,8 +9,12 @@
 
 pub mod cloud;
 pub mod dataset;
+pub mod describe;
 pub mod eval;
 pub mod io;
+pub mod localizer;
+pub mod map;
+pub mod matching;
 pub mod pose;
 pub mod segment;
 pub mod sensor;

@@ -20,6 +20,11 @@ enum Command {
     /// Evaluate localization or segmentation output against ground truth.
     #[command(subcommand)]
     Eval(cli::eval::EvalCommand),
+    /// Build localization maps.
+    #[command(subcommand)]
+    Map(cli::map::MapCommand),
+    /// Localize scans in a map.
+    Localize(cli::localize::Args),
 }
 
 fn main() -> ExitCode {
@@ -27,6 +32,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Sim(args) => cli::sim::run(args),
         Command::Eval(cmd) => cli::eval::run(cmd),
+        Command::Map(cmd) => cli::map::run(cmd),
+        Command::Localize(args) => cli::localize::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

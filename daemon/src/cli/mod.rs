@@ -3,4 +3,6 @@
 pub mod eval;
 pub mod eval_localization;
 pub mod eval_segmentation;
+pub mod localize;
+pub mod map;
 pub mod sim;

@@ -1,0 +1,162 @@
+//! kNN descriptor matching: brute force (`oneshot::matching::Matcher`) against a `kiddo`
+//! k-d tree, on descriptors from a built map (`$ONESHOT_BENCH_MAP`, default
+//! /work/out/loc-ul1.map; tiled with jitter to the map size) or, without one, synthetic
+//! clustered descriptors; plus loading a 100k-segment map file.
+//! Prints `BENCH<TAB>name<TAB>value<TAB>unit<TAB>note` lines.
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use oneshot::describe::eigen::DIM;
+use oneshot::matching::Matcher;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::num::NonZeroUsize;
+use std::time::Instant;
+
+const K: usize = 20;
+const QUERIES: usize = 100;
+
+fn base_descriptors(rng: &mut ChaCha8Rng) -> (Vec<f32>, &'static str) {
+    let path =
+        std::env::var("ONESHOT_BENCH_MAP").unwrap_or_else(|_| "/work/out/loc-ul1.map".into());
+    if let Ok(map) = oneshot::map::load(std::path::Path::new(&path))
+        && map.meta.dim == DIM
+        && !map.segments.is_empty()
+    {
+        return (map.segments.descriptors, "map descriptors");
+    }
+    // 200 clusters of 50.
+    let mut d = Vec::new();
+    for _ in 0..200 {
+        let c: Vec<f32> = (0..DIM).map(|_| rng.random_range(0.0..1.5)).collect();
+        for _ in 0..50 {
+            d.extend(c.iter().map(|v| v + rng.random_range(-0.05..0.05)));
+        }
+    }
+    (d, "synthetic clusters")
+}
+
+fn tile(base: &[f32], n: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
+    let rows = base.len() / DIM;
+    let mut out = Vec::with_capacity(n * DIM);
+    for i in 0..n {
+        let r = &base[(i % rows) * DIM..(i % rows + 1) * DIM];
+        let jitter = if i < rows { 0.0 } else { 0.03 };
+        out.extend(r.iter().map(|v| v + rng.random_range(-1.0..=1.0) * jitter));
+    }
+    out
+}
+
+fn main() {
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let (base, source) = base_descriptors(&mut rng);
+    let queries = tile(&base, QUERIES, &mut rng)
+        .iter()
+        .map(|v| v + rng.random_range(-0.05..0.05))
+        .collect::<Vec<f32>>();
+    for n in [10_000usize, 100_000, 1_000_000] {
+        let map = tile(&base, n, &mut rng);
+        let mut m = Matcher::new(K, DIM, QUERIES);
+        m.knn(&map, &queries).expect("knn");
+        let reps = if n >= 1_000_000 { 2 } else { 5 };
+        let t = Instant::now();
+        for _ in 0..reps {
+            m.knn(&map, &queries).expect("knn");
+        }
+        let brute_ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
+        println!(
+            "BENCH\tmatch_brute_{n}\t{brute_ms:.2}\tms\t{QUERIES} queries, k={K}, dim {DIM}, {source}"
+        );
+        let rows: Vec<[f32; DIM]> = map
+            .chunks_exact(DIM)
+            .map(|c| {
+                let mut a = [0.0; DIM];
+                a.copy_from_slice(c);
+                a
+            })
+            .collect();
+        let t = Instant::now();
+        let tree: ImmutableKdTree<f32, DIM> = ImmutableKdTree::new_from_slice(&rows).expect("tree");
+        let build_ms = t.elapsed().as_secs_f64() * 1e3;
+        let k = NonZeroUsize::new(K).expect("k");
+        let t = Instant::now();
+        let mut agree = 0usize;
+        for _ in 0..reps {
+            agree = 0;
+            for (q, row) in queries.chunks_exact(DIM).enumerate() {
+                let mut a = [0.0; DIM];
+                a.copy_from_slice(row);
+                let nn = tree
+                    .query(&a)
+                    .nearest_n::<SquaredEuclidean<f32>>(k)
+                    .execute();
+                let first = nn.first().map(|x| x.distance);
+                let bf = m.neighbours(q).first().map(|x| x.distance_sq);
+                if let (Some(a), Some(b)) = (first, bf)
+                    && (a - b).abs() <= 1e-4 * b.max(1.0)
+                {
+                    agree += 1;
+                }
+            }
+        }
+        let tree_ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
+        println!(
+            "BENCH\tmatch_kiddo_{n}\t{tree_ms:.2}\tms\t{QUERIES} queries, k={K}; build {build_ms:.0} ms; nearest agrees with brute force on {agree}/{QUERIES}"
+        );
+    }
+    bench_load(&mut rng);
+}
+
+fn bench_load(rng: &mut ChaCha8Rng) {
+    use oneshot::map::{Map, MapMeta, MapSegments};
+    let n = 100_000;
+    let np = 200_000;
+    let segments = MapSegments {
+        centroids: (0..n)
+            .map(|_| {
+                [
+                    rng.random_range(0.0..1000.0),
+                    rng.random_range(0.0..1000.0),
+                    1.0,
+                ]
+            })
+            .collect(),
+        extents: vec![[1.0, 1.0, 2.0]; n],
+        descriptors: (0..n * DIM).map(|_| rng.random_range(0.0..1.0)).collect(),
+        source_frames: vec![0; n],
+        observations: vec![1; n],
+        points: vec![100; n],
+    };
+    let points: Vec<[f32; 3]> = (0..np)
+        .map(|_| {
+            [
+                rng.random_range(0.0..1000.0),
+                rng.random_range(0.0..1000.0),
+                0.0,
+            ]
+        })
+        .collect();
+    let normals = vec![[0.0, 0.0, 1.0]; np];
+    let map = Map {
+        meta: MapMeta {
+            model_id: "eigen-v1".into(),
+            model_sha256: [0; 32],
+            sensor: "vlp16".into(),
+            dim: DIM,
+            scans: 1,
+            trajectory_m: 1.0,
+            voxel_m: 0.2,
+        },
+        segments,
+        point_map: oneshot::pose::PointMap::from_parts(points, normals).expect("points"),
+    };
+    let dir = tempfile::tempdir().expect("tmp");
+    let path = dir.path().join("m.map");
+    oneshot::map::save(&map, &path).expect("save");
+    let t = Instant::now();
+    let back = oneshot::map::load(&path).expect("load");
+    let ms = t.elapsed().as_secs_f64() * 1e3;
+    assert_eq!(back.segments.len(), n);
+    println!(
+        "BENCH\tmap_load_100k\t{ms:.1}\tms\t{n} segments (dim {DIM}) + {np} point-map points, read + CRC + parse + k-d tree"
+    );
+}

@@ -1,0 +1,146 @@
+//! `oneshot localize`: one scan, or every scan of a sequence, against a map.
+
+use super::map::{progress, segmenter_for, select_frames};
+use anyhow::{Context, bail};
+use oneshot::dataset::Sequence;
+use oneshot::eval::results::{LocalizationResult, ResultsWriter, Status, to_json_line};
+use oneshot::localizer::{LocalizationOutcome, Localizer, LocalizerConfig, OutcomeStatus};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `oneshot localize`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Map file from `oneshot map build`.
+    #[arg(long)]
+    pub map: PathBuf,
+    /// One scan (KITTI `.bin`): prints one JSON line.
+    #[arg(long, conflicts_with = "dataset")]
+    pub scan: Option<PathBuf>,
+    /// A sequence folder: every selected scan, written to --out as JSON Lines.
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+    /// Frames of --dataset: `A..B` (inclusive) or a list `1,3,5`; default all.
+    #[arg(long)]
+    pub frames: Option<String>,
+    /// Sensor table, as for `map build`.
+    #[arg(long, default_value = "vlp16")]
+    pub sensor: String,
+    /// Descriptor model (must be the map's).
+    #[arg(long, default_value = "eigen")]
+    pub model: String,
+    /// Results file (JSON Lines, written atomically) for --dataset.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// The results-schema record of an outcome.
+pub fn record(frame: u64, stamp_s: f64, o: &LocalizationOutcome) -> LocalizationResult {
+    LocalizationResult {
+        frame,
+        stamp_s,
+        status: match o.status {
+            OutcomeStatus::Localized => Status::Localized,
+            OutcomeStatus::NotLocalized => Status::NotLocalized,
+            OutcomeStatus::NoSegments => Status::NoSegments,
+        },
+        t_map_sensor: o.t_map_sensor,
+        confidence: o.confidence,
+        stage_ms: Some(
+            o.stage_ms
+                .named()
+                .iter()
+                .map(|(k, v)| ((*k).to_string(), *v))
+                .collect::<BTreeMap<_, _>>(),
+        ),
+        covariance: o.covariance,
+    }
+}
+
+fn localizer(map_path: &Path, sensor: &str, model: &str) -> anyhow::Result<Localizer> {
+    let (table, source, seg_cfg) = segmenter_for(sensor)?;
+    let describer = oneshot::describe::by_name(model)?;
+    let map = oneshot::map::load(map_path)?;
+    oneshot::map::format::check_model(
+        &map,
+        map_path,
+        describer.model_id(),
+        &describer.model_sha256(),
+        describer.dim(),
+    )?;
+    if map.meta.sensor != table.name {
+        eprintln!(
+            "warning: map '{}' was built with sensor '{}', localizing with '{}'",
+            map_path.display(),
+            map.meta.sensor,
+            table.name
+        );
+    }
+    let config = LocalizerConfig {
+        segmentation: seg_cfg,
+        ..LocalizerConfig::default()
+    };
+    Ok(Localizer::new(
+        map,
+        describer,
+        &table,
+        source.as_ref(),
+        config,
+    )?)
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut loc = localizer(&args.map, &args.sensor, &args.model)?;
+    if let Some(scan) = &args.scan {
+        let points = oneshot::dataset::kitti::read_bin(scan)?;
+        let o = loc
+            .localize(&points)
+            .with_context(|| format!("'{}'", scan.display()))?;
+        if let Some(r) = &o.reason {
+            eprintln!("{}: {r}", o.status_str());
+        }
+        println!("{}", to_json_line(&record(0, 0.0, &o))?);
+        return Ok(());
+    }
+    let Some(dataset) = &args.dataset else {
+        bail!("give --scan FILE.bin, or --dataset SEQ_DIR with --out R.jsonl");
+    };
+    let Some(out) = &args.out else {
+        bail!("--dataset needs --out R.jsonl");
+    };
+    let seq = Sequence::open(dataset)?;
+    let frames = select_frames(&seq, args.frames.as_deref())?;
+    let mut writer = ResultsWriter::new(Vec::new(), out);
+    let pb = progress(frames.len(), "localize");
+    let mut points = Vec::new();
+    let mut localized = 0usize;
+    let mut times: BTreeMap<&'static str, Vec<f64>> = BTreeMap::new();
+    for &frame in &frames {
+        seq.read_scan_into(frame, &mut points)?;
+        let o = loc
+            .localize(&points)
+            .with_context(|| format!("'{}'", seq.scan_path(frame).display()))?;
+        localized += usize::from(o.status == OutcomeStatus::Localized);
+        for (k, v) in o.stage_ms.named() {
+            times.entry(k).or_default().push(v);
+        }
+        let stamp = seq.time_s(frame).unwrap_or(0.0);
+        writer.write(&record(frame as u64, stamp, &o))?;
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let bytes = writer.finish()?;
+    oneshot::io::write_atomic(out, &bytes)?;
+    let mut line = format!(
+        "localized {localized}/{} scans → {}; median ms:",
+        frames.len(),
+        out.display()
+    );
+    for (k, mut v) in times {
+        v.sort_by(f64::total_cmp);
+        line.push_str(&format!(" {k} {:.2}", v[v.len() / 2]));
+    }
+    println!("{line}");
+    Ok(())
+}

@@ -1,0 +1,177 @@
+//! `oneshot map build`: a localization map from a mapping drive with ground-truth poses.
+
+use anyhow::{Context, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use oneshot::dataset::Sequence;
+use oneshot::map::{MapBuildConfig, MapBuilder};
+use oneshot::segment::{SegmentationConfig, Segmenter};
+use oneshot::sensor::SensorModel;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+/// `oneshot map ...`
+#[derive(clap::Subcommand, Debug)]
+pub enum MapCommand {
+    /// Build a map from a KITTI-layout sequence with poses.
+    Build(BuildArgs),
+}
+
+/// Arguments of `oneshot map build`.
+#[derive(clap::Args, Debug)]
+pub struct BuildArgs {
+    /// Sequence folder (KITTI layout: velodyne/, poses.txt, calib.txt).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Frames: `A..B` (inclusive) or a list `0,2,4`; default all.
+    #[arg(long)]
+    pub frames: Option<String>,
+    /// Sensor table of the segmenter (vlp16, hdl64, hdl64-16, ...); hdl64-16 reads
+    /// 64-beam KITTI clouds.
+    #[arg(long, default_value = "vlp16")]
+    pub sensor: String,
+    /// Descriptor model.
+    #[arg(long, default_value = "eigen")]
+    pub model: String,
+    /// Merge radius for repeated observations, metres.
+    #[arg(long, default_value_t = MapBuildConfig::default().merge_radius_m)]
+    pub merge_radius_m: f32,
+    /// Output map file (written atomically).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// The segmenter for a `--sensor` name: the table, the table the clouds were recorded
+/// with (hdl64 for hdl64-16) and the config (KITTI's ring recovery for hdl64 clouds).
+pub fn segmenter_for(
+    sensor: &str,
+) -> anyhow::Result<(SensorModel, Option<SensorModel>, SegmentationConfig)> {
+    let table = SensorModel::by_name(sensor)?;
+    let source = match sensor {
+        "hdl64-16" => Some(SensorModel::by_name("hdl64")?),
+        _ => None,
+    };
+    let cloud_table = source.as_ref().unwrap_or(&table);
+    let cfg = if cloud_table.name == "hdl64" {
+        Segmenter::with_kitti_hdl64_rings(SegmentationConfig::default())
+    } else {
+        SegmentationConfig::default()
+    };
+    Ok((table, source, cfg))
+}
+
+/// Frames of `seq` selected by `--frames`.
+pub fn select_frames(seq: &Sequence, spec: Option<&str>) -> anyhow::Result<Vec<usize>> {
+    let all = seq.frames();
+    let Some(spec) = spec else {
+        return Ok(all.to_vec());
+    };
+    let parse = |s: &str| -> anyhow::Result<usize> {
+        s.trim()
+            .parse()
+            .with_context(|| format!("--frames '{spec}': '{s}' is not a frame number"))
+    };
+    let wanted: Vec<usize> = if let Some((a, b)) = spec.split_once("..") {
+        let (a, b) = (parse(a)?, parse(b)?);
+        if b < a {
+            bail!("--frames '{spec}': B must not be less than A");
+        }
+        all.iter().copied().filter(|f| *f >= a && *f <= b).collect()
+    } else {
+        let list = spec
+            .split(',')
+            .map(parse)
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        for f in &list {
+            if !all.contains(f) {
+                bail!(
+                    "--frames '{spec}': frame {f} is not in '{}'",
+                    seq.root().display()
+                );
+            }
+        }
+        list
+    };
+    if wanted.is_empty() {
+        bail!(
+            "--frames '{spec}' selects no frame of '{}'",
+            seq.root().display()
+        );
+    }
+    Ok(wanted)
+}
+
+/// A progress bar on stderr when it is a terminal.
+pub fn progress(len: usize, what: &str) -> ProgressBar {
+    if !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(len as u64);
+    if let Ok(style) = ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} {eta}") {
+        pb.set_style(style);
+    }
+    pb.set_message(what.to_string());
+    pb
+}
+
+/// Runs `oneshot map ...`.
+pub fn run(cmd: MapCommand) -> anyhow::Result<()> {
+    let MapCommand::Build(args) = cmd;
+    let (table, source, cfg) = segmenter_for(&args.sensor)?;
+    let mut describer = oneshot::describe::by_name(&args.model)?;
+    let seq = Sequence::open(&args.dataset)?;
+    let frames = select_frames(&seq, args.frames.as_deref())?;
+    let mut seg = Segmenter::new(&table, cfg)?;
+    seg.set_source_sensor(source.as_ref())?;
+    let config = MapBuildConfig {
+        merge_radius_m: args.merge_radius_m,
+        ..MapBuildConfig::default()
+    };
+    let mut builder = MapBuilder::new(
+        describer.model_id(),
+        describer.model_sha256(),
+        describer.dim(),
+        &table.name,
+        config,
+    );
+    let pb = progress(frames.len(), "map");
+    let mut scratch = Vec::new();
+    let mut points = Vec::new();
+    let mut observed = 0usize;
+    for &frame in &frames {
+        let Some(t) = seq.t_world_lidar(frame) else {
+            bail!("'{}': frame {frame} has no pose", args.dataset.display());
+        };
+        seq.read_scan_into(frame, &mut points)?;
+        observed += builder
+            .add_points(
+                &mut seg,
+                describer.as_mut(),
+                &mut scratch,
+                frame as u32,
+                &t,
+                &points,
+            )
+            .with_context(|| format!("'{}'", seq.scan_path(frame).display()))?;
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let map = builder.finish().context("building the point map")?;
+    oneshot::map::save(&map, &args.out)?;
+    let bytes = std::fs::metadata(&args.out).map(|m| m.len()).unwrap_or(0);
+    println!(
+        "map {}: {} scans, {} segment observations → {} segments ({:.1} observations each), \
+         trajectory {:.3} km, {} segments/km, point map {} points, {:.1} MB, model {}",
+        args.out.display(),
+        frames.len(),
+        observed,
+        map.segments.len(),
+        observed as f64 / map.segments.len().max(1) as f64,
+        map.meta.trajectory_m / 1000.0,
+        map.segments_per_km()
+            .map_or("n/a".to_string(), |v| format!("{v:.0}")),
+        map.point_map.len(),
+        bytes as f64 / 1e6,
+        map.meta.model_id
+    );
+    Ok(())
+}

@@ -1,0 +1,89 @@
+//! Segment descriptors: a fixed-length `f32` vector per segment, compared by Euclidean
+//! distance in the matching stage.
+//!
+//! A [`SegmentDescriber`] describes a whole frame's segments in one batch into a
+//! caller-provided buffer (`segments × dim` floats, row-major), so a learned model can
+//! run one inference per frame and the localizer allocates nothing per scan. Each
+//! describer names its model (`model_id`) and the SHA-256 of its weights
+//! (`model_sha256`): a map records both and refuses a describer with other values.
+//!
+//! Describers: [`eigen::EigenDescriber`] (hand-made shape features, no weights). The
+//! learned ONNX describer plugs in behind the same trait.
+
+pub mod eigen;
+
+use crate::segment::SegmentsView;
+
+pub use eigen::EigenDescriber;
+
+/// Errors from description.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum DescribeError {
+    /// The output buffer cannot hold `segments × dim` values.
+    #[error("descriptor buffer holds {got} floats, {segments} segments × {dim} need {needed}")]
+    BufferTooSmall {
+        /// Floats in the buffer.
+        got: usize,
+        /// Floats needed.
+        needed: usize,
+        /// Segments to describe.
+        segments: usize,
+        /// Descriptor dimension.
+        dim: usize,
+    },
+    /// No describer of that name is known.
+    #[error("unknown descriptor model '{0}' (known: eigen)")]
+    UnknownModel(String),
+    /// The model failed on a batch (learned describers).
+    #[error("descriptor model '{model}': {why}")]
+    Model {
+        /// The model id.
+        model: String,
+        /// What went wrong.
+        why: String,
+    },
+}
+
+/// Turns segments into descriptor vectors.
+pub trait SegmentDescriber: Send {
+    /// Length of one descriptor.
+    fn dim(&self) -> usize;
+    /// The model's name and version, e.g. `eigen-v1`.
+    fn model_id(&self) -> &str;
+    /// SHA-256 of the model's weights (for a weight-free describer: of its definition).
+    fn model_sha256(&self) -> [u8; 32];
+    /// Describes every segment of `segments`, segment `i` into
+    /// `out[i·dim .. (i+1)·dim]`. `out` must hold at least `segments.len() × dim` floats.
+    fn describe(
+        &mut self,
+        segments: &SegmentsView<'_>,
+        out: &mut [f32],
+    ) -> Result<(), DescribeError>;
+}
+
+/// Checks the buffer size for a batch of `segments` descriptors of `dim` floats.
+pub fn check_buffer(segments: usize, dim: usize, out: &[f32]) -> Result<(), DescribeError> {
+    let needed = segments * dim;
+    if out.len() < needed {
+        return Err(DescribeError::BufferTooSmall {
+            got: out.len(),
+            needed,
+            segments,
+            dim,
+        });
+    }
+    Ok(())
+}
+
+/// The describer for a `--model` name: `eigen` (the default).
+pub fn by_name(name: &str) -> Result<Box<dyn SegmentDescriber>, DescribeError> {
+    match name {
+        "eigen" | eigen::MODEL_ID => Ok(Box::new(EigenDescriber::new())),
+        other => Err(DescribeError::UnknownModel(other.to_string())),
+    }
+}
+
+/// Lower-case hex of a digest.
+pub fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}

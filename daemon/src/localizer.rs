@@ -1,0 +1,649 @@
+//! The one-shot localizer: one scan in, a verified pose in the map out.
+//!
+//! [`Localizer::localize`] runs the stages in order, each timed:
+//! 1. **segment** the scan ([`Segmenter`]);
+//! 2. **describe** the segments ([`SegmentDescriber`], batched);
+//! 3. **match**: the `k` nearest map descriptors of each segment ([`Matcher`]) become
+//!    candidate correspondences;
+//! 4. **verify**: the consistency graph over the candidates with tolerance `epsilon_m`
+//!    and its maximum clique ([`CliqueSolver`]); fewer than `min_clique` members →
+//!    `not_localized`;
+//! 5. **pose**: Kabsch on all clique centroids ([`fit_clique`]); a degenerate
+//!    configuration (collinear or coincident centroids) → `not_localized`;
+//! 6. **icp**: point-to-plane ICP of the scan against the map's point map from the
+//!    Kabsch pose; too few correspondences, a degenerate result, or a jump farther than
+//!    `max_icp_shift_m` from the Kabsch pose → `not_localized`;
+//! 7. **confidence** and **status**.
+//!
+//! Confidence, in [0, 1]:
+//! `c = (1 − exp(−(|C| − min_clique + 1) / clique_scale)) · min(1, (|C| / n_seg) / inlier_share_full) · f`
+//! where |C| is the clique size, n_seg the query segments, f the ICP fitness (share of
+//! the used scan points with a map point within `icp.min_correspondence_m` at the final
+//! pose). `localized` needs `c ≥ confidence_threshold`. A pose that passed every check
+//! but falls below the threshold is reported with its confidence as `not_localized`;
+//! every other refusal has confidence 0 and no pose.
+//!
+//! Every buffer is allocated in [`Localizer::new`].
+
+use crate::cloud::Point;
+use crate::describe::{DescribeError, SegmentDescriber};
+use crate::map::Map;
+use crate::matching::{MatchError, Matcher};
+use crate::pose::{Icp, IcpConfig, KabschConfig, fit_clique};
+use crate::segment::{SegmentError, SegmentationConfig, Segmenter};
+use crate::sensor::SensorModel;
+use crate::verify::{Candidate, CliqueSolver, VerifyError};
+use nalgebra::{Isometry3, Matrix6};
+use std::time::Instant;
+
+/// Localizer settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocalizerConfig {
+    /// Segmentation.
+    pub segmentation: SegmentationConfig,
+    /// Map neighbours per query segment.
+    pub k: usize,
+    /// Most candidate correspondences verified (the nearest in descriptor space first).
+    pub max_candidates: usize,
+    /// Consistency tolerance ε on pairwise centroid distances, metres.
+    pub epsilon_m: f32,
+    /// Fewest clique members for a pose.
+    pub min_clique: usize,
+    /// Branch-and-bound nodes per clique search.
+    pub clique_budget: u64,
+    /// Kabsch degeneracy thresholds.
+    pub kabsch: KabschConfig,
+    /// ICP refinement.
+    pub icp: IcpConfig,
+    /// An ICP result farther than this from the Kabsch pose is refused, metres.
+    pub max_icp_shift_m: f64,
+    /// `clique_scale` of the confidence formula.
+    pub clique_scale: f64,
+    /// `inlier_share_full` of the confidence formula.
+    pub inlier_share_full: f64,
+    /// Default confidence threshold for `localized`.
+    pub confidence_threshold: f64,
+}
+
+impl Default for LocalizerConfig {
+    fn default() -> Self {
+        LocalizerConfig {
+            segmentation: SegmentationConfig::default(),
+            k: 20,
+            max_candidates: 1500,
+            epsilon_m: 0.4,
+            min_clique: 5,
+            clique_budget: 200_000,
+            kabsch: KabschConfig {
+                min_points: 3,
+                min_spread_m: 0.5,
+                min_axis_ratio: 0.1,
+            },
+            icp: IcpConfig::default(),
+            max_icp_shift_m: 2.0,
+            clique_scale: 3.0,
+            inlier_share_full: 0.15,
+            confidence_threshold: 0.4,
+        }
+    }
+}
+
+/// Why a scan was not localized, or that it was.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OutcomeStatus {
+    /// A pose above the confidence threshold.
+    Localized,
+    /// No pose worth trusting.
+    NotLocalized,
+    /// The scan had no segments.
+    NoSegments,
+}
+
+/// Wall time per stage, milliseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StageTimes {
+    /// Segmentation.
+    pub segment: f64,
+    /// Description.
+    pub describe: f64,
+    /// kNN matching.
+    pub matching: f64,
+    /// Consistency graph and maximum clique.
+    pub verify: f64,
+    /// Kabsch.
+    pub pose: f64,
+    /// ICP.
+    pub icp: f64,
+    /// The whole call.
+    pub total: f64,
+}
+
+impl StageTimes {
+    /// `(name, ms)` pairs, for the results file's `stage_ms`.
+    pub fn named(&self) -> [(&'static str, f64); 7] {
+        [
+            ("segment", self.segment),
+            ("describe", self.describe),
+            ("match", self.matching),
+            ("verify", self.verify),
+            ("pose", self.pose),
+            ("icp", self.icp),
+            ("total", self.total),
+        ]
+    }
+}
+
+/// The outcome of one scan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocalizationOutcome {
+    /// Status.
+    pub status: OutcomeStatus,
+    /// `T_map_sensor` when a finite pose was estimated (also for refused ones).
+    pub t_map_sensor: Option<Isometry3<f64>>,
+    /// Confidence in [0, 1].
+    pub confidence: f64,
+    /// 6×6 covariance of the pose (ICP's, see [`crate::pose::IcpResult::covariance`]).
+    pub covariance: Option<Matrix6<f64>>,
+    /// Query segments.
+    pub segments: usize,
+    /// Candidate correspondences.
+    pub candidates: usize,
+    /// Clique size.
+    pub clique: usize,
+    /// ICP fitness (0 when ICP did not run).
+    pub icp_fitness: f64,
+    /// Why it was refused, when it was.
+    pub reason: Option<String>,
+    /// Per-stage timings.
+    pub stage_ms: StageTimes,
+}
+
+impl LocalizationOutcome {
+    /// The status name as in the results schema.
+    pub fn status_str(&self) -> &'static str {
+        match self.status {
+            OutcomeStatus::Localized => "localized",
+            OutcomeStatus::NotLocalized => "not_localized",
+            OutcomeStatus::NoSegments => "no_segments",
+        }
+    }
+}
+
+/// Errors that stop the localizer (bad configuration or input, not a failed scan).
+#[derive(Debug, thiserror::Error)]
+pub enum LocalizerError {
+    /// Segmentation failed.
+    #[error(transparent)]
+    Segment(#[from] SegmentError),
+    /// Description failed.
+    #[error(transparent)]
+    Describe(#[from] DescribeError),
+    /// Matching failed.
+    #[error(transparent)]
+    Match(#[from] MatchError),
+    /// Verification failed.
+    #[error(transparent)]
+    Verify(#[from] VerifyError),
+    /// The describer does not fit the map.
+    #[error(
+        "descriptor model '{model}' (dim {dim}) does not match the map's '{map_model}' (dim {map_dim})"
+    )]
+    ModelMismatch {
+        /// Describer model.
+        model: String,
+        /// Describer dimension.
+        dim: usize,
+        /// Map model.
+        map_model: String,
+        /// Map dimension.
+        map_dim: usize,
+    },
+}
+
+/// The localizer: a map, a describer and every buffer of the pipeline.
+pub struct Localizer {
+    map: Map,
+    describer: Box<dyn SegmentDescriber>,
+    config: LocalizerConfig,
+    segmenter: Segmenter,
+    matcher: Matcher,
+    solver: CliqueSolver,
+    icp: Icp,
+    descriptors: Vec<f32>,
+    centroids: Vec<[f32; 3]>,
+    candidates: Vec<Candidate>,
+    order: Vec<(f32, u32, u32)>,
+}
+
+impl std::fmt::Debug for Localizer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Localizer")
+            .field("map_segments", &self.map.segments.len())
+            .field("model", &self.describer.model_id())
+            .field("config", &self.config)
+            .finish()
+    }
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+impl Localizer {
+    /// A localizer for `map` with `describer` (which must be the map's model), scans
+    /// from `sensor` (and `source_sensor` when the clouds were recorded with another
+    /// table, e.g. `hdl64` clouds at `hdl64-16`).
+    pub fn new(
+        map: Map,
+        describer: Box<dyn SegmentDescriber>,
+        sensor: &SensorModel,
+        source_sensor: Option<&SensorModel>,
+        config: LocalizerConfig,
+    ) -> Result<Self, LocalizerError> {
+        if describer.model_id() != map.meta.model_id
+            || describer.model_sha256() != map.meta.model_sha256
+            || describer.dim() != map.meta.dim
+        {
+            return Err(LocalizerError::ModelMismatch {
+                model: describer.model_id().to_string(),
+                dim: describer.dim(),
+                map_model: map.meta.model_id.clone(),
+                map_dim: map.meta.dim,
+            });
+        }
+        let mut segmenter = Segmenter::new(sensor, config.segmentation.clone())?;
+        segmenter.set_source_sensor(source_sensor)?;
+        let max_seg = config.segmentation.max_segments;
+        let dim = describer.dim();
+        let k = config.k.max(1);
+        Ok(Localizer {
+            matcher: Matcher::new(k, dim, max_seg),
+            solver: CliqueSolver::new(config.max_candidates, config.clique_budget),
+            icp: Icp::new(config.icp),
+            descriptors: vec![0.0; max_seg * dim],
+            centroids: Vec::with_capacity(max_seg),
+            candidates: Vec::with_capacity(max_seg * k),
+            order: Vec::with_capacity(max_seg * k),
+            segmenter,
+            map,
+            describer,
+            config,
+        })
+    }
+
+    /// The map.
+    pub fn map(&self) -> &Map {
+        &self.map
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &LocalizerConfig {
+        &self.config
+    }
+
+    /// Localizes one scan (sensor frame).
+    pub fn localize(&mut self, points: &[Point]) -> Result<LocalizationOutcome, LocalizerError> {
+        let t_all = Instant::now();
+        let mut out = LocalizationOutcome {
+            status: OutcomeStatus::NotLocalized,
+            t_map_sensor: None,
+            confidence: 0.0,
+            covariance: None,
+            segments: 0,
+            candidates: 0,
+            clique: 0,
+            icp_fitness: 0.0,
+            reason: None,
+            stage_ms: StageTimes::default(),
+        };
+        let dim = self.describer.dim();
+
+        // 1. Segment.
+        let t = Instant::now();
+        let view = self.segmenter.segment(points, None)?;
+        out.segments = view.len();
+        out.stage_ms.segment = ms(t);
+        if view.is_empty() {
+            out.status = OutcomeStatus::NoSegments;
+            out.reason = Some("the scan has no segments".to_string());
+            out.stage_ms.total = ms(t_all);
+            return Ok(out);
+        }
+        self.centroids.clear();
+        self.centroids.extend(view.iter().map(|s| s.info.centroid));
+
+        // 2. Describe.
+        let t = Instant::now();
+        let n = view.len();
+        self.describer
+            .describe(&view, &mut self.descriptors[..n * dim])?;
+        out.stage_ms.describe = ms(t);
+
+        // 3. Match.
+        let t = Instant::now();
+        self.matcher
+            .knn(&self.map.segments.descriptors, &self.descriptors[..n * dim])?;
+        self.order.clear();
+        for q in 0..n {
+            for nb in self.matcher.neighbours(q) {
+                self.order.push((nb.distance_sq, q as u32, nb.map));
+            }
+        }
+        if self.order.len() > self.config.max_candidates {
+            self.order
+                .select_nth_unstable_by(self.config.max_candidates, |a, b| a.0.total_cmp(&b.0));
+            self.order.truncate(self.config.max_candidates);
+        }
+        self.candidates.clear();
+        for &(_, q, m) in &self.order {
+            self.candidates.push(Candidate {
+                query: q,
+                map: m,
+                query_centroid: self.centroids[q as usize],
+                map_centroid: self.map.segments.centroids[m as usize],
+            });
+        }
+        out.candidates = self.candidates.len();
+        out.stage_ms.matching = ms(t);
+
+        // 4. Verify.
+        let t = Instant::now();
+        self.solver
+            .build_graph(&self.candidates, self.config.epsilon_m)?;
+        let stats = self.solver.solve();
+        out.clique = stats.size;
+        out.stage_ms.verify = ms(t);
+        if stats.size < self.config.min_clique.max(3) {
+            out.reason = Some(format!(
+                "largest consistent clique has {} members, {} needed",
+                stats.size, self.config.min_clique
+            ));
+            out.stage_ms.total = ms(t_all);
+            return Ok(out);
+        }
+
+        // 5. Pose from all clique correspondences.
+        let t = Instant::now();
+        let fit = fit_clique(&self.candidates, self.solver.clique(), &self.config.kabsch);
+        out.stage_ms.pose = ms(t);
+        let fit = match fit {
+            Ok(f) => f,
+            Err(e) => {
+                out.reason = Some(format!("clique pose: {e}"));
+                out.stage_ms.total = ms(t_all);
+                return Ok(out);
+            }
+        };
+
+        // 6. ICP.
+        let t = Instant::now();
+        let icp = self
+            .icp
+            .refine(&self.map.point_map, points, &fit.t_map_sensor);
+        out.stage_ms.icp = ms(t);
+        let icp = match icp {
+            Ok(r) => r,
+            Err(e) => {
+                out.reason = Some(format!("ICP: {e}"));
+                out.stage_ms.total = ms(t_all);
+                return Ok(out);
+            }
+        };
+        let finite = icp
+            .t_map_sensor
+            .translation
+            .vector
+            .iter()
+            .all(|v| v.is_finite())
+            && icp
+                .t_map_sensor
+                .rotation
+                .coords
+                .iter()
+                .all(|v| v.is_finite())
+            && icp.covariance.iter().all(|v| v.is_finite());
+        if !finite {
+            out.reason = Some("ICP gave a non-finite pose".to_string());
+            out.stage_ms.total = ms(t_all);
+            return Ok(out);
+        }
+        out.icp_fitness = icp.fitness;
+
+        // 7. Confidence and status.
+        let c = &self.config;
+        let size = stats.size as f64;
+        let s_clique = 1.0 - (-(size - c.min_clique as f64 + 1.0) / c.clique_scale).exp();
+        let s_inlier = ((size / n as f64) / c.inlier_share_full).min(1.0);
+        let confidence = (s_clique * s_inlier * icp.fitness).clamp(0.0, 1.0);
+        let shift =
+            (icp.t_map_sensor.translation.vector - fit.t_map_sensor.translation.vector).norm();
+        out.stage_ms.total = ms(t_all);
+        if icp.degenerate {
+            out.reason = Some(format!(
+                "ICP geometry is degenerate (condition {:.2e})",
+                icp.condition_ratio
+            ));
+            return Ok(out);
+        }
+        if shift > c.max_icp_shift_m {
+            out.reason = Some(format!(
+                "ICP moved {shift:.2} m from the clique pose (limit {} m)",
+                c.max_icp_shift_m
+            ));
+            return Ok(out);
+        }
+        // Only a pose that passed every check is reported (with its confidence).
+        out.t_map_sensor = Some(icp.t_map_sensor);
+        out.covariance = Some(icp.covariance);
+        out.confidence = confidence;
+        if confidence >= c.confidence_threshold {
+            out.status = OutcomeStatus::Localized;
+        } else {
+            out.reason = Some(format!(
+                "confidence {confidence:.3} below {}",
+                c.confidence_threshold
+            ));
+        }
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::describe::EigenDescriber;
+    use crate::map::{MapBuildConfig, MapBuilder};
+    use crate::segment::synth::{Aabb, scan};
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    const GROUND_Z: f32 = -1.7;
+
+    /// A street of boxes of random sizes on both sides (world frame).
+    fn street(seed: u64) -> Vec<Aabb> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut boxes = Vec::new();
+        let mut x = -20.0f32;
+        while x < 90.0 {
+            for side in [-1.0f32, 1.0] {
+                let w = rng.random_range(0.3..3.0);
+                let d = rng.random_range(0.3..3.0);
+                let h = rng.random_range(0.8..4.0);
+                let y0 = side * rng.random_range(5.0..12.0);
+                let x0 = x + rng.random_range(0.0..3.0);
+                boxes.push(Aabb {
+                    min: [x0, y0 - d / 2.0, GROUND_Z],
+                    max: [x0 + w, y0 + d / 2.0, GROUND_Z + h],
+                });
+            }
+            x += rng.random_range(5.0..8.0);
+        }
+        boxes
+    }
+
+    /// The boxes in the frame of a sensor at `t` with yaw a multiple of 90°
+    /// (`quarter_turns`), and the pose `T_world_sensor`.
+    fn view(boxes: &[Aabb], t: [f32; 3], quarter_turns: i32) -> (Vec<Aabb>, Isometry3<f64>) {
+        let yaw = quarter_turns as f64 * std::f64::consts::FRAC_PI_2;
+        let pose = Isometry3::from_parts(
+            Translation3::new(f64::from(t[0]), f64::from(t[1]), f64::from(t[2])),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+        );
+        let inv = pose.inverse();
+        let local = boxes
+            .iter()
+            .map(|b| {
+                let p = |x: f32, y: f32, z: f32| {
+                    let q = inv * nalgebra::Point3::new(f64::from(x), f64::from(y), f64::from(z));
+                    [q.x as f32, q.y as f32, q.z as f32]
+                };
+                let a = p(b.min[0], b.min[1], b.min[2]);
+                let c = p(b.max[0], b.max[1], b.max[2]);
+                Aabb {
+                    min: [a[0].min(c[0]), a[1].min(c[1]), a[2].min(c[2])],
+                    max: [a[0].max(c[0]), a[1].max(c[1]), a[2].max(c[2])],
+                }
+            })
+            .collect();
+        (local, pose)
+    }
+
+    fn sensor() -> SensorModel {
+        SensorModel::by_name("vlp16").expect("vlp16")
+    }
+
+    fn build_map(boxes: &[Aabb], positions: &[[f32; 3]]) -> Map {
+        let s = sensor();
+        let mut seg = Segmenter::new(&s, SegmentationConfig::default()).expect("segmenter");
+        let mut d = EigenDescriber::new();
+        let mut b = MapBuilder::new(
+            d.model_id(),
+            d.model_sha256(),
+            d.dim(),
+            "vlp16",
+            MapBuildConfig::default(),
+        );
+        let mut scratch = Vec::new();
+        for (i, p) in positions.iter().enumerate() {
+            let (local, pose) = view(boxes, *p, 0);
+            let (pts, _) = scan(&s, Some(GROUND_Z - p[2]), &local);
+            b.add_points(&mut seg, &mut d, &mut scratch, i as u32, &pose, &pts)
+                .expect("add");
+        }
+        b.finish().expect("map")
+    }
+
+    fn localizer(map: Map) -> Localizer {
+        Localizer::new(
+            map,
+            Box::new(EigenDescriber::new()),
+            &sensor(),
+            None,
+            LocalizerConfig::default(),
+        )
+        .expect("localizer")
+    }
+
+    #[test]
+    fn localizes_in_a_map_of_the_same_street_with_known_poses() {
+        let boxes = street(3);
+        let positions: Vec<[f32; 3]> = (0..30).map(|i| [i as f32 * 2.5, 0.0, 0.0]).collect();
+        let map = build_map(&boxes, &positions);
+        // Merging: 30 scans see each box many times; the map holds far fewer segments
+        // than observations.
+        let observations: u32 = map.segments.observations.iter().sum();
+        assert!(
+            (map.segments.len() as f64) < 0.5 * f64::from(observations),
+            "{} segments from {observations} observations",
+            map.segments.len()
+        );
+        let mut loc = localizer(map);
+        for (t, turns) in [
+            ([13.3f32, 0.6, 0.0], 0),
+            ([41.0, -0.8, 0.0], 1),
+            ([60.2, 0.3, 0.0], 2),
+        ] {
+            let (local, truth) = view(&boxes, t, turns);
+            let (pts, _) = scan(&sensor(), Some(GROUND_Z), &local);
+            let o = loc.localize(&pts).expect("localize");
+            assert_eq!(o.status, OutcomeStatus::Localized, "{t:?}: {o:?}");
+            let est = o.t_map_sensor.expect("pose");
+            let dt = (est.translation.vector - truth.translation.vector).norm();
+            let dr = (est.rotation.inverse() * truth.rotation)
+                .angle()
+                .to_degrees();
+            assert!(dt < 0.1 && dr < 0.5, "{t:?} yaw {turns}×90°: {dt} m {dr}°");
+            assert!(o.confidence >= loc.config().confidence_threshold && o.confidence <= 1.0);
+            assert!(o.covariance.expect("cov").iter().all(|v| v.is_finite()));
+            assert!(o.clique >= loc.config().min_clique);
+        }
+        // A place the map has never seen (another street) is not accepted.
+        let other = street(99);
+        let (local, _) = view(&other, [20.0, 0.0, 0.0], 0);
+        let (pts, _) = scan(&sensor(), Some(GROUND_Z), &local);
+        let o = loc.localize(&pts).expect("localize");
+        assert_ne!(o.status, OutcomeStatus::Localized, "{o:?}");
+    }
+
+    #[test]
+    fn a_scan_of_bare_ground_has_no_segments() {
+        let boxes = street(3);
+        let map = build_map(&boxes, &[[0.0, 0.0, 0.0], [3.0, 0.0, 0.0]]);
+        let mut loc = localizer(map);
+        let (pts, _) = scan(&sensor(), Some(GROUND_Z), &[]);
+        assert!(pts.len() > 1000);
+        let o = loc.localize(&pts).expect("localize");
+        assert_eq!(o.status, OutcomeStatus::NoSegments);
+        assert!(o.t_map_sensor.is_none() && o.confidence == 0.0);
+        let o = loc.localize(&[]).expect("empty scan");
+        assert_eq!(o.status, OutcomeStatus::NoSegments);
+    }
+
+    #[test]
+    fn identical_posts_in_a_row_are_not_localized() {
+        // Equal posts every 4 m along one line: every shift along the row explains the
+        // matches, the clique centroids are collinear.
+        let boxes: Vec<Aabb> = (0..25)
+            .map(|i| {
+                let x = i as f32 * 4.0;
+                Aabb {
+                    min: [x, 6.0, GROUND_Z],
+                    max: [x + 0.4, 6.4, GROUND_Z + 2.5],
+                }
+            })
+            .collect();
+        let positions: Vec<[f32; 3]> = (0..20).map(|i| [i as f32 * 2.0, 0.0, 0.0]).collect();
+        let mut loc = localizer(build_map(&boxes, &positions));
+        let (local, _) = view(&boxes, [30.0, 0.0, 0.0], 0);
+        let (pts, _) = scan(&sensor(), Some(GROUND_Z), &local);
+        let o = loc.localize(&pts).expect("localize");
+        assert_eq!(o.status, OutcomeStatus::NotLocalized, "{o:?}");
+        if let Some(t) = o.t_map_sensor {
+            assert!(t.translation.vector.iter().all(|v| v.is_finite()));
+        }
+        assert!(
+            o.reason
+                .as_deref()
+                .is_some_and(|r| r.contains("degenerate")),
+            "{:?}",
+            o.reason
+        );
+    }
+
+    #[test]
+    fn a_describer_of_another_model_is_refused() {
+        let boxes = street(3);
+        let mut map = build_map(&boxes, &[[0.0, 0.0, 0.0]]);
+        map.meta.model_id = "onnx-test".to_string();
+        let e = Localizer::new(
+            map,
+            Box::new(EigenDescriber::new()),
+            &sensor(),
+            None,
+            LocalizerConfig::default(),
+        )
+        .expect_err("mismatch");
+        assert!(e.to_string().contains("onnx-test"), "{e}");
+    }
+}

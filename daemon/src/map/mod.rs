@@ -1,0 +1,338 @@
+//! The localization map: described segments in the map frame plus a voxelized point map
+//! for ICP, built from a mapping drive with ground-truth poses, stored in a versioned,
+//! checksummed binary file (see [`format`] for the layout).
+//!
+//! Building ([`MapBuilder`]): every scan is segmented and described; each segment's
+//! centroid goes to the map frame with the scan's `T_world_lidar`. A segment whose
+//! map-frame centroid lies within `merge_radius_m` of a map segment with a descriptor
+//! within `merge_descriptor_distance` is a repeated observation: the map segment counts
+//! it and keeps the observation with the most points (the most complete view: its
+//! centroid, extent, descriptor and source frame). Otherwise it becomes a new map
+//! segment. So the map grows with the distance driven, not with the scans. Scan points
+//! within `max_point_range_m` go into a 0.2 m voxel grid (one centroid per voxel) that
+//! becomes the [`PointMap`].
+
+pub mod format;
+
+use crate::pose::{PointMap, PointMapConfig, PoseError};
+use nalgebra::{Isometry3, Point3};
+use std::collections::HashMap;
+
+pub use format::{MapFileError, load, save};
+
+/// What the map was built with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MapMeta {
+    /// Descriptor model id (e.g. `eigen-v1`).
+    pub model_id: String,
+    /// SHA-256 of the descriptor model.
+    pub model_sha256: [u8; 32],
+    /// Sensor table name the scans were segmented with.
+    pub sensor: String,
+    /// Descriptor length.
+    pub dim: usize,
+    /// Scans the map was built from.
+    pub scans: u64,
+    /// Length of the mapping trajectory, metres.
+    pub trajectory_m: f64,
+    /// Voxel edge of the point map, metres.
+    pub voxel_m: f32,
+}
+
+/// The segments of a map, structure of arrays.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MapSegments {
+    /// Centroids, map frame, metres.
+    pub centroids: Vec<[f32; 3]>,
+    /// Axis-aligned extents in the source scan's sensor frame, metres.
+    pub extents: Vec<[f32; 3]>,
+    /// Descriptors, `len × dim` row-major.
+    pub descriptors: Vec<f32>,
+    /// Frame of the kept observation.
+    pub source_frames: Vec<u32>,
+    /// Number of observations merged into the segment.
+    pub observations: Vec<u32>,
+    /// Points of the kept observation (for merging; not stored in the file).
+    pub points: Vec<u32>,
+}
+
+impl MapSegments {
+    /// Number of segments.
+    pub fn len(&self) -> usize {
+        self.centroids.len()
+    }
+
+    /// True when there are none.
+    pub fn is_empty(&self) -> bool {
+        self.centroids.is_empty()
+    }
+}
+
+/// A loaded or built map.
+#[derive(Debug)]
+pub struct Map {
+    /// What it was built with.
+    pub meta: MapMeta,
+    /// The segments.
+    pub segments: MapSegments,
+    /// The point map for ICP.
+    pub point_map: PointMap,
+}
+
+impl Map {
+    /// Map segments per kilometre of mapping trajectory (`None` for a standing map).
+    pub fn segments_per_km(&self) -> Option<f64> {
+        (self.meta.trajectory_m > 1.0)
+            .then(|| self.segments.len() as f64 / (self.meta.trajectory_m / 1000.0))
+    }
+}
+
+/// How a map is built.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapBuildConfig {
+    /// Observations closer than this (map-frame centroids) may merge, metres.
+    pub merge_radius_m: f32,
+    /// … when their descriptors are closer than this (Euclidean).
+    pub merge_descriptor_distance: f32,
+    /// Point map voxel edge and normals.
+    pub point_map: PointMapConfig,
+    /// Scan points farther than this do not go into the point map, metres.
+    pub max_point_range_m: f32,
+    /// Scan points nearer than this (the vehicle) do not go into the point map, metres.
+    pub min_point_range_m: f32,
+}
+
+impl Default for MapBuildConfig {
+    fn default() -> Self {
+        MapBuildConfig {
+            merge_radius_m: 1.0,
+            merge_descriptor_distance: 1.0,
+            point_map: PointMapConfig::default(),
+            max_point_range_m: 60.0,
+            min_point_range_m: 2.0,
+        }
+    }
+}
+
+/// Accumulates scans into a map.
+#[derive(Debug)]
+pub struct MapBuilder {
+    config: MapBuildConfig,
+    meta: MapMeta,
+    segments: MapSegments,
+    grid: HashMap<[i32; 3], Vec<u32>>,
+    voxels: HashMap<[i32; 3], ([f64; 3], u32)>,
+    last_position: Option<[f64; 3]>,
+}
+
+fn cell(p: &[f32; 3], inv: f32) -> [i32; 3] {
+    [
+        (p[0] * inv).floor() as i32,
+        (p[1] * inv).floor() as i32,
+        (p[2] * inv).floor() as i32,
+    ]
+}
+
+fn dist2(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+}
+
+impl MapBuilder {
+    /// A builder for descriptors of `model_id` / `model_sha256` with `dim` floats, scans
+    /// segmented with the sensor table `sensor`.
+    pub fn new(
+        model_id: &str,
+        model_sha256: [u8; 32],
+        dim: usize,
+        sensor: &str,
+        config: MapBuildConfig,
+    ) -> Self {
+        MapBuilder {
+            meta: MapMeta {
+                model_id: model_id.to_string(),
+                model_sha256,
+                sensor: sensor.to_string(),
+                dim,
+                scans: 0,
+                trajectory_m: 0.0,
+                voxel_m: config.point_map.voxel_m,
+            },
+            config,
+            segments: MapSegments::default(),
+            grid: HashMap::new(),
+            voxels: HashMap::new(),
+            last_position: None,
+        }
+    }
+
+    /// Segments so far.
+    pub fn segments(&self) -> usize {
+        self.segments.len()
+    }
+
+    /// Adds one scan: its segments (sensor-frame centroids and extents, point counts,
+    /// `descriptors` row-major), its points, and its pose `t_world_lidar`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn add_scan(
+        &mut self,
+        frame: u32,
+        t_world_lidar: &Isometry3<f64>,
+        centroids: &[[f32; 3]],
+        extents: &[[f32; 3]],
+        point_counts: &[u32],
+        descriptors: &[f32],
+        points: &[crate::cloud::Point],
+    ) {
+        let dim = self.meta.dim;
+        let pos = t_world_lidar.translation.vector;
+        if let Some(last) = self.last_position {
+            let d = [pos.x - last[0], pos.y - last[1], pos.z - last[2]];
+            self.meta.trajectory_m += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        }
+        self.last_position = Some([pos.x, pos.y, pos.z]);
+        self.meta.scans += 1;
+        let radius = self.config.merge_radius_m.max(1e-3);
+        let inv = 1.0 / radius;
+        let max_d2 = self.config.merge_descriptor_distance.powi(2);
+        for (i, c) in centroids.iter().enumerate() {
+            let w = t_world_lidar * Point3::new(f64::from(c[0]), f64::from(c[1]), f64::from(c[2]));
+            let w = [w.x as f32, w.y as f32, w.z as f32];
+            let Some(desc) = descriptors.get(i * dim..(i + 1) * dim) else {
+                break;
+            };
+            if !w.iter().all(|v| v.is_finite()) {
+                continue;
+            }
+            let key = cell(&w, inv);
+            let mut best: Option<(u32, f32)> = None;
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        let k = [key[0] + dx, key[1] + dy, key[2] + dz];
+                        let Some(list) = self.grid.get(&k) else {
+                            continue;
+                        };
+                        for &m in list {
+                            let mc = &self.segments.centroids[m as usize];
+                            if dist2(mc, &w) > radius * radius {
+                                continue;
+                            }
+                            let md = &self.segments.descriptors
+                                [m as usize * dim..(m as usize + 1) * dim];
+                            let dd = dist2(md, desc);
+                            if dd <= max_d2 && best.is_none_or(|(_, b)| dd < b) {
+                                best = Some((m, dd));
+                            }
+                        }
+                    }
+                }
+            }
+            let count = point_counts.get(i).copied().unwrap_or(0);
+            let extent = extents.get(i).copied().unwrap_or([0.0; 3]);
+            match best {
+                Some((m, _)) => {
+                    let m = m as usize;
+                    self.segments.observations[m] += 1;
+                    if count > self.segments.points[m] {
+                        // Keep the most complete view; re-file it if its cell changed.
+                        let old = cell(&self.segments.centroids[m], inv);
+                        if old != key {
+                            if let Some(list) = self.grid.get_mut(&old) {
+                                list.retain(|&x| x as usize != m);
+                            }
+                            self.grid.entry(key).or_default().push(m as u32);
+                        }
+                        self.segments.centroids[m] = w;
+                        self.segments.extents[m] = extent;
+                        self.segments.points[m] = count;
+                        self.segments.source_frames[m] = frame;
+                        self.segments.descriptors[m * dim..(m + 1) * dim].copy_from_slice(desc);
+                    }
+                }
+                None => {
+                    let m = self.segments.len() as u32;
+                    self.segments.centroids.push(w);
+                    self.segments.extents.push(extent);
+                    self.segments.descriptors.extend_from_slice(desc);
+                    self.segments.source_frames.push(frame);
+                    self.segments.observations.push(1);
+                    self.segments.points.push(count);
+                    self.grid.entry(key).or_default().push(m);
+                }
+            }
+        }
+        let vinv = 1.0 / self.config.point_map.voxel_m.max(1e-3);
+        let (rmin, rmax) = (self.config.min_point_range_m, self.config.max_point_range_m);
+        for p in points {
+            let r = p.range_m();
+            if !p.is_finite() || r < rmin || r > rmax {
+                continue;
+            }
+            let w = t_world_lidar * Point3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z));
+            let wf = [w.x as f32, w.y as f32, w.z as f32];
+            let e = self.voxels.entry(cell(&wf, vinv)).or_insert(([0.0; 3], 0));
+            e.0[0] += w.x;
+            e.0[1] += w.y;
+            e.0[2] += w.z;
+            e.1 += 1;
+        }
+    }
+
+    /// Builds the point map and returns the map.
+    pub fn finish(self) -> Result<Map, PoseError> {
+        let points = self.voxels.values().map(|(s, n)| {
+            let n = f64::from(*n);
+            [(s[0] / n) as f32, (s[1] / n) as f32, (s[2] / n) as f32]
+        });
+        let point_map = PointMap::build(points, &self.config.point_map)?;
+        Ok(Map {
+            meta: self.meta,
+            segments: self.segments,
+            point_map,
+        })
+    }
+}
+
+/// Errors while building a map from scans.
+#[derive(Debug, thiserror::Error)]
+pub enum MapBuildError {
+    /// Segmentation failed.
+    #[error(transparent)]
+    Segment(#[from] crate::segment::SegmentError),
+    /// Description failed.
+    #[error(transparent)]
+    Describe(#[from] crate::describe::DescribeError),
+}
+
+impl MapBuilder {
+    /// Segments and describes one scan (`descriptors` is scratch, grown as needed) and
+    /// adds it. Returns the scan's segment count.
+    pub fn add_points(
+        &mut self,
+        segmenter: &mut crate::segment::Segmenter,
+        describer: &mut dyn crate::describe::SegmentDescriber,
+        descriptors: &mut Vec<f32>,
+        frame: u32,
+        t_world_lidar: &Isometry3<f64>,
+        points: &[crate::cloud::Point],
+    ) -> Result<usize, MapBuildError> {
+        let view = segmenter.segment(points, None)?;
+        let n = view.len();
+        let dim = describer.dim();
+        descriptors.resize(n * dim, 0.0);
+        describer.describe(&view, descriptors)?;
+        let centroids: Vec<[f32; 3]> = view.iter().map(|s| s.info.centroid).collect();
+        let extents: Vec<[f32; 3]> = view.iter().map(|s| s.info.extent_m()).collect();
+        let counts: Vec<u32> = view.iter().map(|s| s.points.len() as u32).collect();
+        self.add_scan(
+            frame,
+            t_world_lidar,
+            &centroids,
+            &extents,
+            &counts,
+            descriptors,
+            points,
+        );
+        Ok(n)
+    }
+}

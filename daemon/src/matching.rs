@@ -1,0 +1,204 @@
+//! Segment matching: the `k` nearest map descriptors (squared Euclidean distance) of
+//! every query descriptor, by exact brute force over the map's row-major descriptor
+//! array.
+//!
+//! The inner loop computes one query's distances to a block of map rows into a scratch
+//! buffer (straight-line `f32` arithmetic over fixed-width rows, which the compiler
+//! vectorises), then keeps the `k` smallest by insertion into a sorted list. Results go
+//! to buffers sized at construction for `max_queries × k`; nothing is allocated per
+//! query. `benches/matching.rs` compares it with a `kiddo` k-d tree; brute force is used
+//! because it won there at the descriptor dimensions we use (see the bench's BENCH lines).
+
+/// One neighbour: map segment index and squared descriptor distance.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Neighbour {
+    /// Index of the map segment.
+    pub map: u32,
+    /// Squared Euclidean descriptor distance.
+    pub distance_sq: f32,
+}
+
+/// Errors from matching.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum MatchError {
+    /// More queries than the matcher was sized for.
+    #[error("{queries} query descriptors exceed the matcher's capacity of {capacity}")]
+    TooManyQueries {
+        /// Queries given.
+        queries: usize,
+        /// Capacity.
+        capacity: usize,
+    },
+    /// The descriptor arrays do not fit the dimension.
+    #[error("descriptor array of {len} floats is not a multiple of the dimension {dim}")]
+    BadLength {
+        /// Floats given.
+        len: usize,
+        /// Dimension.
+        dim: usize,
+    },
+}
+
+const BLOCK: usize = 256;
+
+/// Brute-force k-nearest-neighbour matcher with preallocated buffers.
+#[derive(Debug)]
+pub struct Matcher {
+    k: usize,
+    dim: usize,
+    max_queries: usize,
+    results: Vec<Neighbour>,
+    counts: Vec<usize>,
+    scratch: Vec<f32>,
+}
+
+/// Squared distance of two rows of equal length.
+#[inline]
+fn dist_sq(a: &[f32], b: &[f32]) -> f32 {
+    // Four independent accumulators let the compiler vectorise and pipeline.
+    let mut acc = [0.0f32; 4];
+    let chunks = a.len() / 4;
+    for c in 0..chunks {
+        for l in 0..4 {
+            let d = a[c * 4 + l] - b[c * 4 + l];
+            acc[l] += d * d;
+        }
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for i in chunks * 4..a.len() {
+        let d = a[i] - b[i];
+        s += d * d;
+    }
+    s
+}
+
+impl Matcher {
+    /// A matcher returning `k` neighbours for up to `max_queries` descriptors of `dim`.
+    pub fn new(k: usize, dim: usize, max_queries: usize) -> Self {
+        let k = k.max(1);
+        Matcher {
+            k,
+            dim: dim.max(1),
+            max_queries,
+            results: vec![Neighbour::default(); max_queries * k],
+            counts: vec![0; max_queries],
+            scratch: vec![0.0; BLOCK],
+        }
+    }
+
+    /// Neighbours per query.
+    pub fn k(&self) -> usize {
+        self.k
+    }
+
+    /// Finds the `k` nearest rows of `map` (row-major, `dim` floats a row) for every
+    /// row of `queries`. Returns the number of queries.
+    pub fn knn(&mut self, map: &[f32], queries: &[f32]) -> Result<usize, MatchError> {
+        let dim = self.dim;
+        for len in [map.len(), queries.len()] {
+            if !len.is_multiple_of(dim) {
+                return Err(MatchError::BadLength { len, dim });
+            }
+        }
+        let nq = queries.len() / dim;
+        if nq > self.max_queries {
+            return Err(MatchError::TooManyQueries {
+                queries: nq,
+                capacity: self.max_queries,
+            });
+        }
+        let nm = map.len() / dim;
+        let k = self.k;
+        for (q, row) in queries.chunks_exact(dim).enumerate() {
+            let out = &mut self.results[q * k..(q + 1) * k];
+            let mut count = 0usize;
+            let mut worst = f32::INFINITY;
+            let mut start = 0;
+            while start < nm {
+                let end = (start + BLOCK).min(nm);
+                let block = &map[start * dim..end * dim];
+                for (d, m) in self.scratch.iter_mut().zip(block.chunks_exact(dim)) {
+                    *d = dist_sq(row, m);
+                }
+                for (off, &d) in self.scratch[..end - start].iter().enumerate() {
+                    if count == k && !(d < worst) {
+                        continue;
+                    }
+                    // Insert into the sorted list.
+                    let mut i = if count < k { count } else { k - 1 };
+                    while i > 0 && out[i - 1].distance_sq > d {
+                        out[i] = out[i - 1];
+                        i -= 1;
+                    }
+                    out[i] = Neighbour {
+                        map: (start + off) as u32,
+                        distance_sq: d,
+                    };
+                    if count < k {
+                        count += 1;
+                    }
+                    if count == k {
+                        worst = out[k - 1].distance_sq;
+                    }
+                }
+                start = end;
+            }
+            self.counts[q] = count;
+        }
+        Ok(nq)
+    }
+
+    /// The neighbours of query `q` from the last [`Matcher::knn`], nearest first
+    /// (fewer than `k` when the map is smaller).
+    pub fn neighbours(&self, q: usize) -> &[Neighbour] {
+        let n = self.counts.get(q).copied().unwrap_or(0);
+        &self.results[q * self.k..q * self.k + n]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn brute_force_agrees_with_a_naive_sort() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for (dim, nm, nq, k) in [(15, 1000, 20, 10), (7, 300, 5, 3), (15, 4, 3, 10)] {
+            let map: Vec<f32> = (0..nm * dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let queries: Vec<f32> = (0..nq * dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let mut m = Matcher::new(k, dim, nq);
+            assert_eq!(m.knn(&map, &queries).expect("knn"), nq);
+            for q in 0..nq {
+                let qr = &queries[q * dim..(q + 1) * dim];
+                let mut all: Vec<(f32, u32)> = (0..nm)
+                    .map(|i| {
+                        let d: f32 = qr
+                            .iter()
+                            .zip(&map[i * dim..(i + 1) * dim])
+                            .map(|(a, b)| (a - b) * (a - b))
+                            .sum();
+                        (d, i as u32)
+                    })
+                    .collect();
+                all.sort_by(|a, b| a.0.total_cmp(&b.0));
+                let got = m.neighbours(q);
+                assert_eq!(got.len(), k.min(nm));
+                for (g, e) in got.iter().zip(&all) {
+                    assert_eq!(g.map, e.1);
+                    assert!((g.distance_sq - e.0).abs() < 1e-4);
+                }
+            }
+        }
+        let mut m = Matcher::new(3, 4, 1);
+        assert!(matches!(
+            m.knn(&[0.0; 8], &[0.0; 8]),
+            Err(MatchError::TooManyQueries { .. })
+        ));
+        assert!(matches!(
+            m.knn(&[0.0; 7], &[0.0; 4]),
+            Err(MatchError::BadLength { .. })
+        ));
+    }
+}
