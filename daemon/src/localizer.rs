@@ -9,7 +9,8 @@
 //!    and its maximum clique ([`CliqueSolver`]); fewer than `min_clique` members →
 //!    `not_localized`;
 //! 5. **pose**: Kabsch on all clique centroids ([`fit_clique`]); a degenerate
-//!    configuration (collinear or coincident centroids) → `not_localized`;
+//!    configuration (collinear or coincident centroids), or a pose tilted more than
+//!    `max_tilt_deg` from upright → `not_localized`;
 //! 6. **icp**: point-to-plane ICP of the scan against the map's point map from the
 //!    Kabsch pose; too few correspondences, a degenerate result, or a jump farther than
 //!    `max_icp_shift_m` from the Kabsch pose → `not_localized`;
@@ -63,16 +64,19 @@ pub struct LocalizerConfig {
     pub inlier_share_full: f64,
     /// Default confidence threshold for `localized`.
     pub confidence_threshold: f64,
+    /// A clique pose whose up axis tilts farther than this from the map's is refused
+    /// (ground vehicles in gravity-aligned maps), degrees; 180 disables the check.
+    pub max_tilt_deg: f64,
 }
 
 impl Default for LocalizerConfig {
     fn default() -> Self {
         LocalizerConfig {
             segmentation: SegmentationConfig::default(),
-            k: 20,
+            k: 60,
             max_candidates: 1500,
             epsilon_m: 0.4,
-            min_clique: 5,
+            min_clique: 4,
             clique_budget: 200_000,
             kabsch: KabschConfig {
                 min_points: 3,
@@ -82,8 +86,9 @@ impl Default for LocalizerConfig {
             icp: IcpConfig::default(),
             max_icp_shift_m: 2.0,
             clique_scale: 3.0,
-            inlier_share_full: 0.15,
-            confidence_threshold: 0.4,
+            inlier_share_full: 0.08,
+            confidence_threshold: 0.25,
+            max_tilt_deg: 30.0,
         }
     }
 }
@@ -374,6 +379,17 @@ impl Localizer {
                 return Ok(out);
             }
         };
+
+        let up = fit.t_map_sensor.rotation * nalgebra::Vector3::z();
+        let tilt_deg = up.z.clamp(-1.0, 1.0).acos().to_degrees();
+        if tilt_deg > self.config.max_tilt_deg {
+            out.reason = Some(format!(
+                "clique pose tilts {tilt_deg:.1}° from upright (limit {}°)",
+                self.config.max_tilt_deg
+            ));
+            out.stage_ms.total = ms(t_all);
+            return Ok(out);
+        }
 
         // 6. ICP.
         let t = Instant::now();

@@ -6,7 +6,7 @@ use oneshot::dataset::Sequence;
 use oneshot::eval::results::{LocalizationResult, ResultsWriter, Status, to_json_line};
 use oneshot::localizer::{LocalizationOutcome, Localizer, LocalizerConfig, OutcomeStatus};
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Arguments of `oneshot localize`.
 #[derive(clap::Args, Debug)]
@@ -29,6 +29,18 @@ pub struct Args {
     /// Descriptor model (must be the map's).
     #[arg(long, default_value = "eigen")]
     pub model: String,
+    /// Map neighbours per query segment (default: the localizer's).
+    #[arg(long)]
+    pub k: Option<usize>,
+    /// Fewest clique members for a pose.
+    #[arg(long)]
+    pub min_clique: Option<usize>,
+    /// Consistency tolerance, metres.
+    #[arg(long)]
+    pub epsilon_m: Option<f32>,
+    /// Confidence threshold for `localized`.
+    #[arg(long)]
+    pub threshold: Option<f64>,
     /// Results file (JSON Lines, written atomically) for --dataset.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -57,7 +69,12 @@ pub fn record(frame: u64, stamp_s: f64, o: &LocalizationOutcome) -> Localization
     }
 }
 
-fn localizer(map_path: &Path, sensor: &str, model: &str) -> anyhow::Result<Localizer> {
+fn localizer(args: &Args) -> anyhow::Result<Localizer> {
+    let (map_path, sensor, model) = (
+        args.map.as_path(),
+        args.sensor.as_str(),
+        args.model.as_str(),
+    );
     let (table, source, seg_cfg) = segmenter_for(sensor)?;
     let describer = oneshot::describe::by_name(model)?;
     let map = oneshot::map::load(map_path)?;
@@ -76,9 +93,14 @@ fn localizer(map_path: &Path, sensor: &str, model: &str) -> anyhow::Result<Local
             table.name
         );
     }
+    let d = LocalizerConfig::default();
     let config = LocalizerConfig {
         segmentation: seg_cfg,
-        ..LocalizerConfig::default()
+        k: args.k.unwrap_or(d.k),
+        min_clique: args.min_clique.unwrap_or(d.min_clique),
+        epsilon_m: args.epsilon_m.unwrap_or(d.epsilon_m),
+        confidence_threshold: args.threshold.unwrap_or(d.confidence_threshold),
+        ..d
     };
     Ok(Localizer::new(
         map,
@@ -91,15 +113,24 @@ fn localizer(map_path: &Path, sensor: &str, model: &str) -> anyhow::Result<Local
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut loc = localizer(&args.map, &args.sensor, &args.model)?;
+    let mut loc = localizer(&args)?;
     if let Some(scan) = &args.scan {
         let points = oneshot::dataset::kitti::read_bin(scan)?;
         let o = loc
             .localize(&points)
             .with_context(|| format!("'{}'", scan.display()))?;
-        if let Some(r) = &o.reason {
-            eprintln!("{}: {r}", o.status_str());
-        }
+        eprintln!(
+            "{}: {} segments, {} candidates, clique {}, ICP fitness {:.3}, confidence {:.3}{}",
+            o.status_str(),
+            o.segments,
+            o.candidates,
+            o.clique,
+            o.icp_fitness,
+            o.confidence,
+            o.reason
+                .as_deref()
+                .map_or(String::new(), |r| format!(" ({r})"))
+        );
         println!("{}", to_json_line(&record(0, 0.0, &o))?);
         return Ok(());
     }

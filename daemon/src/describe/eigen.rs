@@ -135,35 +135,18 @@ impl SegmentDescriber for EigenDescriber {
 mod tests {
     use super::*;
     use crate::cloud::Point;
+    use crate::segment::synth::Aabb;
     use crate::segment::{SegmentationConfig, Segmenter};
     use crate::sensor::SensorModel;
 
-    /// A VLP-16-like scan of one vertical pole and one wall, no ground.
+    /// A VLP-16 scan of one wall: x 8..8.3 m, y −4..4 m, z −1.5..2 m, no ground.
     fn scene() -> Vec<Point> {
         let sensor = SensorModel::by_name("vlp16").expect("vlp16");
-        let mut pts = Vec::new();
-        for &el in &sensor.elevations_deg {
-            let t = el.to_radians().tan();
-            for c in 0..sensor.columns {
-                let az = (c as f32 / sensor.columns as f32) * std::f32::consts::TAU
-                    - std::f32::consts::PI;
-                let (sa, ca) = az.sin_cos();
-                // Wall x = 8 between y -4..4.
-                if ca > 0.1 {
-                    let r = 8.0 / ca;
-                    let (x, y, z) = (8.0, r * sa, r * t);
-                    if y.abs() < 4.0 && z > -1.5 && z < 2.0 {
-                        pts.push(Point {
-                            x,
-                            y,
-                            z,
-                            intensity: 0.5,
-                        });
-                    }
-                }
-            }
-        }
-        pts
+        let wall = Aabb {
+            min: [8.0, -4.0, -1.5],
+            max: [8.3, 4.0, 2.0],
+        };
+        crate::segment::synth::scan(&sensor, None, &[wall]).0
     }
 
     #[test]
@@ -177,9 +160,14 @@ mod tests {
         let mut out = vec![f32::NAN; view.len() * DIM];
         d.describe(&view, &mut out).expect("describe");
         assert!(out.iter().all(|v| v.is_finite() && v.abs() < 10.0));
-        // The wall is planar: planarity high, linearity low-ish, z extent ≈ 3.5 m.
+        // The wall is flat (scattering ≈ 0), its main axis horizontal, 8 m long
+        // (σ₁ = 8/√12 = 2.3 m for even spacing; returns bunch towards the middle), and
+        // 3.5 m high.
         let row = &out[..DIM];
-        assert!(row[1] > 0.3, "planarity {}", row[1]);
+        assert!(row[2] < 0.02, "scattering {}", row[2]);
+        assert!(row[7] < 0.1, "pointing up {}", row[7]);
+        let sigma1 = (row[8] / 2.0).exp_m1();
+        assert!(sigma1 > 1.5 && sigma1 < 2.4, "σ₁ {sigma1}");
         let z_extent = (row[11] / 2.0).exp_m1();
         assert!((z_extent - 3.5).abs() < 0.6, "z extent {z_extent}");
         let mut small = vec![0.0; DIM * view.len() - 1];

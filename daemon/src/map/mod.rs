@@ -123,6 +123,8 @@ pub struct MapBuilder {
     grid: HashMap<[i32; 3], Vec<u32>>,
     voxels: HashMap<[i32; 3], ([f64; 3], u32)>,
     last_position: Option<[f64; 3]>,
+    /// Last frame that observed each segment (two segments of one scan never merge).
+    last_frame: Vec<u32>,
 }
 
 fn cell(p: &[f32; 3], inv: f32) -> [i32; 3] {
@@ -162,6 +164,7 @@ impl MapBuilder {
             grid: HashMap::new(),
             voxels: HashMap::new(),
             last_position: None,
+            last_frame: Vec::new(),
         }
     }
 
@@ -213,6 +216,9 @@ impl MapBuilder {
                             continue;
                         };
                         for &m in list {
+                            if self.last_frame[m as usize] == frame {
+                                continue;
+                            }
                             let mc = &self.segments.centroids[m as usize];
                             if dist2(mc, &w) > radius * radius {
                                 continue;
@@ -233,6 +239,7 @@ impl MapBuilder {
                 Some((m, _)) => {
                     let m = m as usize;
                     self.segments.observations[m] += 1;
+                    self.last_frame[m] = frame;
                     if count > self.segments.points[m] {
                         // Keep the most complete view; re-file it if its cell changed.
                         let old = cell(&self.segments.centroids[m], inv);
@@ -257,6 +264,7 @@ impl MapBuilder {
                     self.segments.source_frames.push(frame);
                     self.segments.observations.push(1);
                     self.segments.points.push(count);
+                    self.last_frame.push(frame);
                     self.grid.entry(key).or_default().push(m);
                 }
             }
