@@ -12,7 +12,7 @@ use rand_chacha::ChaCha8Rng;
 use std::num::NonZeroUsize;
 use std::time::Instant;
 
-const K: usize = 20;
+const K: usize = 60;
 const QUERIES: usize = 100;
 
 fn base_descriptors(rng: &mut ChaCha8Rng) -> (Vec<f32>, &'static str) {

@@ -3,8 +3,9 @@
 //! [`Localizer::localize`] runs the stages in order, each timed:
 //! 1. **segment** the scan ([`Segmenter`]);
 //! 2. **describe** the segments ([`SegmentDescriber`], batched);
-//! 3. **match**: the `k` nearest map descriptors of each segment ([`Matcher`]) become
-//!    candidate correspondences;
+//! 3. **match**: the `k` nearest map descriptors of each segment ([`Matcher`], with the
+//!    [`MatchIndex`] built once per map) become candidate correspondences, the nearest
+//!    `max_candidates` of them kept;
 //! 4. **verify**: the consistency graph over the candidates with tolerance `epsilon_m`
 //!    and its maximum clique ([`CliqueSolver`]); fewer than `min_clique` members →
 //!    `not_localized`;
@@ -29,7 +30,7 @@
 use crate::cloud::Point;
 use crate::describe::{DescribeError, SegmentDescriber};
 use crate::map::Map;
-use crate::matching::{MatchError, Matcher};
+use crate::matching::{MatchError, MatchIndex, Matcher};
 use crate::pose::{Icp, IcpConfig, KabschConfig, fit_clique};
 use crate::segment::{SegmentError, SegmentationConfig, Segmenter};
 use crate::sensor::SensorModel;
@@ -212,6 +213,7 @@ pub struct Localizer {
     config: LocalizerConfig,
     segmenter: Segmenter,
     matcher: Matcher,
+    index: MatchIndex,
     solver: CliqueSolver,
     icp: Icp,
     descriptors: Vec<f32>,
@@ -263,6 +265,7 @@ impl Localizer {
         let k = config.k.max(1);
         Ok(Localizer {
             matcher: Matcher::new(k, dim, max_seg),
+            index: MatchIndex::build(&map.segments.descriptors, dim),
             solver: CliqueSolver::new(config.max_candidates, config.clique_budget),
             icp: Icp::new(config.icp),
             descriptors: vec![0.0; max_seg * dim],
@@ -326,8 +329,11 @@ impl Localizer {
 
         // 3. Match.
         let t = Instant::now();
-        self.matcher
-            .knn(&self.map.segments.descriptors, &self.descriptors[..n * dim])?;
+        self.matcher.knn_indexed(
+            &self.index,
+            &self.map.segments.descriptors,
+            &self.descriptors[..n * dim],
+        )?;
         self.order.clear();
         for q in 0..n {
             for nb in self.matcher.neighbours(q) {

@@ -6,8 +6,16 @@
 //! buffer (straight-line `f32` arithmetic over fixed-width rows, which the compiler
 //! vectorises), then keeps the `k` smallest by insertion into a sorted list. Results go
 //! to buffers sized at construction for `max_queries × k`; nothing is allocated per
-//! query. `benches/matching.rs` compares it with a `kiddo` k-d tree; brute force is used
-//! because it won there at the descriptor dimensions we use (see the bench's BENCH lines).
+//! query.
+//!
+//! [`MatchIndex`] picks the search per map: a `kiddo` k-d tree for the eigen
+//! descriptor's dimension ([`crate::describe::eigen::DIM`] = 15), brute force for any
+//! other dimension (learned descriptors of 32–64 floats, where a k-d tree degrades).
+//! `benches/matching.rs` measured, on real map descriptors tiled with jitter, 100
+//! queries, k = 20 (this machine): 10k map segments brute force 8.2 ms / k-d tree
+//! 4.0 ms, 100k 82 ms / 8.3 ms, 1M 2.2 s / 11.6 ms, both exact (same nearest
+//! neighbours). The k-d tree query allocates its result list inside `kiddo`; the
+//! neighbours are copied into the preallocated buffers.
 
 /// One neighbour: map segment index and squared descriptor distance.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -40,6 +48,48 @@ pub enum MatchError {
 }
 
 const BLOCK: usize = 256;
+
+/// Dimension of the descriptors searched with a k-d tree.
+pub const KD_DIM: usize = crate::describe::eigen::DIM;
+
+/// A search structure over a map's descriptors.
+pub enum MatchIndex {
+    /// Exact brute force over the row-major array.
+    BruteForce,
+    /// A k-d tree over the rows (dimension [`KD_DIM`] only).
+    KdTree(Box<kiddo::ImmutableKdTree<f32, KD_DIM>>),
+}
+
+impl std::fmt::Debug for MatchIndex {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            MatchIndex::BruteForce => "BruteForce",
+            MatchIndex::KdTree(_) => "KdTree",
+        })
+    }
+}
+
+impl MatchIndex {
+    /// The index that wins for `dim`: a k-d tree for [`KD_DIM`] (when it can be built),
+    /// else brute force.
+    pub fn build(map: &[f32], dim: usize) -> Self {
+        if dim != KD_DIM || map.is_empty() || !map.len().is_multiple_of(dim) {
+            return MatchIndex::BruteForce;
+        }
+        let rows: Vec<[f32; KD_DIM]> = map
+            .chunks_exact(KD_DIM)
+            .map(|c| {
+                let mut a = [0.0; KD_DIM];
+                a.copy_from_slice(c);
+                a
+            })
+            .collect();
+        match kiddo::ImmutableKdTree::new_from_slice(&rows) {
+            Ok(t) => MatchIndex::KdTree(Box::new(t)),
+            Err(_) => MatchIndex::BruteForce,
+        }
+    }
+}
 
 /// Brute-force k-nearest-neighbour matcher with preallocated buffers.
 #[derive(Debug)]
@@ -91,6 +141,52 @@ impl Matcher {
         self.k
     }
 
+    /// As [`Matcher::knn`], with `index` built over `map` by [`MatchIndex::build`].
+    pub fn knn_indexed(
+        &mut self,
+        index: &MatchIndex,
+        map: &[f32],
+        queries: &[f32],
+    ) -> Result<usize, MatchError> {
+        let MatchIndex::KdTree(tree) = index else {
+            return self.knn(map, queries);
+        };
+        let dim = self.dim;
+        if dim != KD_DIM || !queries.len().is_multiple_of(dim) {
+            return Err(MatchError::BadLength {
+                len: queries.len(),
+                dim,
+            });
+        }
+        let nq = queries.len() / dim;
+        if nq > self.max_queries {
+            return Err(MatchError::TooManyQueries {
+                queries: nq,
+                capacity: self.max_queries,
+            });
+        }
+        let k = std::num::NonZeroUsize::new(self.k).unwrap_or(std::num::NonZeroUsize::MIN);
+        for (q, row) in queries.chunks_exact(dim).enumerate() {
+            let mut a = [0.0; KD_DIM];
+            a.copy_from_slice(row);
+            let found = tree
+                .query(&a)
+                .nearest_n::<kiddo::SquaredEuclidean<f32>>(k)
+                .execute();
+            let out = &mut self.results[q * self.k..(q + 1) * self.k];
+            let mut count = 0;
+            for (o, nb) in out.iter_mut().zip(found.iter()) {
+                *o = Neighbour {
+                    map: nb.item as u32,
+                    distance_sq: nb.distance,
+                };
+                count += 1;
+            }
+            self.counts[q] = count;
+        }
+        Ok(nq)
+    }
+
     /// Finds the `k` nearest rows of `map` (row-major, `dim` floats a row) for every
     /// row of `queries`. Returns the number of queries.
     pub fn knn(&mut self, map: &[f32], queries: &[f32]) -> Result<usize, MatchError> {
@@ -121,7 +217,7 @@ impl Matcher {
                     *d = dist_sq(row, m);
                 }
                 for (off, &d) in self.scratch[..end - start].iter().enumerate() {
-                    if count == k && !(d < worst) {
+                    if d.is_nan() || (count == k && d >= worst) {
                         continue;
                     }
                     // Insert into the sorted list.
@@ -163,6 +259,30 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     #[test]
+    fn the_kd_tree_agrees_with_brute_force() {
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let dim = KD_DIM;
+        let (nm, nq, k) = (3000, 30, 12);
+        let map: Vec<f32> = (0..nm * dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let queries: Vec<f32> = (0..nq * dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let index = MatchIndex::build(&map, dim);
+        assert!(matches!(index, MatchIndex::KdTree(_)));
+        let mut a = Matcher::new(k, dim, nq);
+        let mut b = Matcher::new(k, dim, nq);
+        a.knn(&map, &queries).expect("brute");
+        b.knn_indexed(&index, &map, &queries).expect("tree");
+        for q in 0..nq {
+            let (x, y) = (a.neighbours(q), b.neighbours(q));
+            assert_eq!(x.len(), k);
+            assert_eq!(y.len(), k);
+            for (u, v) in x.iter().zip(y) {
+                assert!((u.distance_sq - v.distance_sq).abs() < 1e-4, "{u:?} {v:?}");
+            }
+            assert_eq!(x[0].map, y[0].map);
+        }
+    }
+
+    #[test]
     fn brute_force_agrees_with_a_naive_sort() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         for (dim, nm, nq, k) in [(15, 1000, 20, 10), (7, 300, 5, 3), (15, 4, 3, 10)] {
@@ -192,6 +312,10 @@ mod tests {
             }
         }
         let mut m = Matcher::new(3, 4, 1);
+        assert!(matches!(
+            MatchIndex::build(&[0.0; 8], 4),
+            MatchIndex::BruteForce
+        ));
         assert!(matches!(
             m.knn(&[0.0; 8], &[0.0; 8]),
             Err(MatchError::TooManyQueries { .. })

@@ -285,7 +285,7 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Map, MapFileError> {
     // says "truncated").
     let seg_bytes = 36u64 + 4 * dim as u64;
     let expected = (r.at as u64)
-        .checked_add(n_seg.checked_mul(seg_bytes).unwrap_or(u64::MAX))
+        .checked_add(n_seg.saturating_mul(seg_bytes))
         .and_then(|v| v.checked_add(n_pts.checked_mul(24)?));
     if expected != Some(body.len() as u64) {
         return Err(MapFileError::Truncated {
