@@ -11,10 +11,11 @@
 //! [`MatchIndex`] picks the search per map: a `kiddo` k-d tree for the eigen
 //! descriptor's dimension ([`crate::describe::eigen::DIM`] = 15), brute force for any
 //! other dimension (learned descriptors of 32–64 floats, where a k-d tree degrades).
-//! `benches/matching.rs` measured, on real map descriptors tiled with jitter, 100
-//! queries, k = 20 (this machine): 10k map segments brute force 8.2 ms / k-d tree
-//! 4.0 ms, 100k 82 ms / 8.3 ms, 1M 2.2 s / 11.6 ms, both exact (same nearest
-//! neighbours). The k-d tree query allocates its result list inside `kiddo`; the
+//! `benches/matching.rs` measured, on the 10.6k descriptors of the simulated
+//! urban-loop map tiled with ±0.03 jitter to the map size, 100 queries, k = 60 (this
+//! 2-core machine, release): 10k map segments brute force 7.5 ms / k-d tree 5.2 ms,
+//! 100k 84 ms / 12.4 ms, 1M 2.2 s / 16.1 ms, both exact. (Tiled maps are clustered,
+//! which favours the tree; 1M distinct real descriptors were not available.) The k-d tree query allocates its result list inside `kiddo`; the
 //! neighbours are copied into the preallocated buffers.
 
 /// One neighbour: map segment index and squared descriptor distance.
@@ -177,7 +178,7 @@ impl Matcher {
             let mut count = 0;
             for (o, nb) in out.iter_mut().zip(found.iter()) {
                 *o = Neighbour {
-                    map: nb.item as u32,
+                    map: nb.item,
                     distance_sq: nb.distance,
                 };
                 count += 1;
