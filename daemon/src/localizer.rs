@@ -76,7 +76,7 @@ impl Default for LocalizerConfig {
             segmentation: SegmentationConfig::default(),
             k: 60,
             max_candidates: 1500,
-            epsilon_m: 0.4,
+            epsilon_m: 0.6,
             min_clique: 4,
             clique_budget: 200_000,
             kabsch: KabschConfig {
@@ -88,7 +88,7 @@ impl Default for LocalizerConfig {
             max_icp_shift_m: 2.0,
             clique_scale: 3.0,
             inlier_share_full: 0.08,
-            confidence_threshold: 0.25,
+            confidence_threshold: 0.35,
             max_tilt_deg: 30.0,
         }
     }

@@ -105,7 +105,7 @@ pub struct MapBuildConfig {
 impl Default for MapBuildConfig {
     fn default() -> Self {
         MapBuildConfig {
-            merge_radius_m: 1.0,
+            merge_radius_m: 0.5,
             merge_descriptor_distance: 1.0,
             point_map: PointMapConfig::default(),
             max_point_range_m: 60.0,
