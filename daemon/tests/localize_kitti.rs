@@ -1,5 +1,9 @@
-//! One-shot localization on real KITTI scans (HDL-64E clouds segmented with the full `hdl64` table and KITTI ring recovery);
-//! skipped with a message where ../shared/data is absent.
+//! One-shot localization on real KITTI scans; skipped with a message where
+//! ../shared/data is absent. The HDL-64E clouds are segmented with the full `hdl64`
+//! table (KITTI ring recovery); the sequence-00 checks also at `hdl64-16` (16 of the 64
+//! rings, the product's sensor class). The 05 revisit at `hdl64-16` localizes too
+//! (confidence 0.36 and 0.47 against the threshold 0.35 when measured), but with too
+//! little margin to assert while the segmenter is being tuned.
 
 use nalgebra::Isometry3;
 use oneshot::dataset::{Sequence, shared_data_dir};
@@ -17,16 +21,20 @@ fn sequence(name: &str) -> Option<Sequence> {
     Some(Sequence::open(&dir.join("kitti/sequences").join(name)).expect("sequence"))
 }
 
-fn tables() -> (SensorModel, SegmentationConfig) {
+/// The segmenter table, the table the clouds were recorded with when it differs, and
+/// the config.
+fn tables(sensor: &str) -> (SensorModel, Option<SensorModel>, SegmentationConfig) {
     (
-        SensorModel::by_name("hdl64").expect("hdl64"),
+        SensorModel::by_name(sensor).expect("table"),
+        (sensor == "hdl64-16").then(|| SensorModel::by_name("hdl64").expect("hdl64")),
         Segmenter::with_kitti_hdl64_rings(SegmentationConfig::default()),
     )
 }
 
-fn build(seq: &Sequence, frames: &[usize]) -> Map {
-    let (table, cfg) = tables();
+fn build(seq: &Sequence, frames: &[usize], sensor: &str) -> Map {
+    let (table, source, cfg) = tables(sensor);
     let mut seg = Segmenter::new(&table, cfg).expect("segmenter");
+    seg.set_source_sensor(source.as_ref()).expect("source");
     let mut d = EigenDescriber::new();
     let mut b = MapBuilder::new(
         d.model_id(),
@@ -45,13 +53,13 @@ fn build(seq: &Sequence, frames: &[usize]) -> Map {
     b.finish().expect("map")
 }
 
-fn localizer(map: Map) -> Localizer {
-    let (table, cfg) = tables();
+fn localizer(map: Map, sensor: &str) -> Localizer {
+    let (table, source, cfg) = tables(sensor);
     Localizer::new(
         map,
         Box::new(EigenDescriber::new()),
         &table,
-        None,
+        source.as_ref(),
         LocalizerConfig {
             segmentation: cfg,
             ..LocalizerConfig::default()
@@ -75,7 +83,7 @@ fn run(
     map_frames: &[usize],
     query: usize,
 ) -> (LocalizationOutcome, Option<(f64, f64)>) {
-    let mut loc = localizer(build(seq, map_frames));
+    let mut loc = localizer(build(seq, map_frames, "hdl64"), "hdl64");
     let o = loc
         .localize(&seq.read_scan(query).expect("scan"))
         .expect("localize");
@@ -96,22 +104,24 @@ fn run(
 #[test]
 fn kitti_00_odd_frames_in_a_map_of_the_even_ones() {
     let Some(seq) = sequence("00") else { return };
-    let mut loc = localizer(build(&seq, &[0, 2, 4, 6, 8]));
-    for f in [1, 3, 5, 7, 9] {
-        let o = loc
-            .localize(&seq.read_scan(f).expect("scan"))
-            .expect("localize");
-        let e = error(&o, &seq.t_world_lidar(f).expect("pose"));
-        println!(
-            "00 frame {f}: {} clique {} confidence {:.3} error {e:?} {:?}",
-            o.status_str(),
-            o.clique,
-            o.confidence,
-            o.reason
-        );
-        assert_eq!(o.status, OutcomeStatus::Localized, "frame {f}");
-        let (dt, dr) = e.expect("pose");
-        assert!(dt < 0.3, "frame {f}: {dt} m {dr}°");
+    for sensor in ["hdl64", "hdl64-16"] {
+        let mut loc = localizer(build(&seq, &[0, 2, 4, 6, 8], sensor), sensor);
+        for f in [1, 3, 5, 7, 9] {
+            let o = loc
+                .localize(&seq.read_scan(f).expect("scan"))
+                .expect("localize");
+            let e = error(&o, &seq.t_world_lidar(f).expect("pose"));
+            println!(
+                "{sensor} 00 frame {f}: {} clique {} confidence {:.3} error {e:?} {:?}",
+                o.status_str(),
+                o.clique,
+                o.confidence,
+                o.reason
+            );
+            assert_eq!(o.status, OutcomeStatus::Localized, "frame {f}");
+            let (dt, dr) = e.expect("pose");
+            assert!(dt < 0.3, "{sensor} frame {f}: {dt} m {dr}°");
+        }
     }
 }
 
@@ -131,19 +141,25 @@ fn kitti_map_of_00_accepts_no_scan_of_05() {
     let Some(s00) = sequence("00") else { return };
     let Some(s05) = sequence("05") else { return };
     let frames: Vec<usize> = (0..10).collect();
-    let mut loc = localizer(build(&s00, &frames));
-    for f in [540, 1319] {
-        let o = loc
-            .localize(&s05.read_scan(f).expect("scan"))
-            .expect("localize");
-        println!(
-            "00 map, 05 frame {f}: {} clique {} confidence {:.3} {:?}",
-            o.status_str(),
-            o.clique,
-            o.confidence,
-            o.reason
-        );
-        assert_ne!(o.status, OutcomeStatus::Localized, "05 frame {f}: {o:?}");
-        assert!(o.confidence < loc.config().confidence_threshold);
+    for sensor in ["hdl64", "hdl64-16"] {
+        let mut loc = localizer(build(&s00, &frames, sensor), sensor);
+        for f in [540, 1319] {
+            let o = loc
+                .localize(&s05.read_scan(f).expect("scan"))
+                .expect("localize");
+            println!(
+                "{sensor} 00 map, 05 frame {f}: {} clique {} confidence {:.3} {:?}",
+                o.status_str(),
+                o.clique,
+                o.confidence,
+                o.reason
+            );
+            assert_ne!(
+                o.status,
+                OutcomeStatus::Localized,
+                "{sensor} 05 frame {f}: {o:?}"
+            );
+            assert!(o.confidence < loc.config().confidence_threshold);
+        }
     }
 }
