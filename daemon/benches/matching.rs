@@ -103,7 +103,58 @@ fn main() {
             "BENCH\tmatch_kiddo_{n}\t{tree_ms:.2}\tms\t{QUERIES} queries, k={K}; build {build_ms:.0} ms; nearest agrees with brute force on {agree}/{QUERIES}"
         );
     }
+    bench_dim64(&mut rng);
     bench_load(&mut rng);
+}
+
+/// The learned descriptors' case: 64 floats, synthetic clusters, 100k map segments.
+fn bench_dim64(rng: &mut ChaCha8Rng) {
+    const D: usize = 64;
+    let n = 100_000;
+    let centres: Vec<f32> = (0..1000 * D).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let mut map = Vec::with_capacity(n * D);
+    for i in 0..n {
+        let c = &centres[(i % 1000) * D..(i % 1000 + 1) * D];
+        map.extend(c.iter().map(|v| v + rng.random_range(-0.1..0.1)));
+    }
+    let queries: Vec<f32> = map[..QUERIES * D]
+        .iter()
+        .map(|v| v + rng.random_range(-0.05..0.05))
+        .collect();
+    let mut m = Matcher::new(K, D, QUERIES);
+    m.knn(&map, &queries).expect("knn");
+    let t = Instant::now();
+    for _ in 0..3 {
+        m.knn(&map, &queries).expect("knn");
+    }
+    let brute_ms = t.elapsed().as_secs_f64() * 1e3 / 3.0;
+    println!(
+        "BENCH\tmatch_brute_dim64_{n}\t{brute_ms:.2}\tms\t{QUERIES} queries, k={K}, synthetic clusters"
+    );
+    let rows: Vec<[f32; D]> = map
+        .chunks_exact(D)
+        .map(|c| {
+            let mut a = [0.0; D];
+            a.copy_from_slice(c);
+            a
+        })
+        .collect();
+    let tree: ImmutableKdTree<f32, D> = ImmutableKdTree::new_from_slice(&rows).expect("tree");
+    let k = NonZeroUsize::new(K).expect("k");
+    let t = Instant::now();
+    for row in queries.chunks_exact(D) {
+        let mut a = [0.0; D];
+        a.copy_from_slice(row);
+        let nn = tree
+            .query(&a)
+            .nearest_n::<SquaredEuclidean<f32>>(k)
+            .execute();
+        assert!(!nn.is_empty());
+    }
+    let tree_ms = t.elapsed().as_secs_f64() * 1e3;
+    println!(
+        "BENCH\tmatch_kiddo_dim64_{n}\t{tree_ms:.2}\tms\t{QUERIES} queries, k={K}, synthetic clusters"
+    );
 }
 
 fn bench_load(rng: &mut ChaCha8Rng) {

@@ -2,20 +2,24 @@
 //! every query descriptor, by exact brute force over the map's row-major descriptor
 //! array.
 //!
-//! The inner loop computes one query's distances to a block of map rows into a scratch
-//! buffer (straight-line `f32` arithmetic over fixed-width rows, which the compiler
-//! vectorises), then keeps the `k` smallest by insertion into a sorted list. Results go
+//! The map is walked in blocks of rows that stay in cache while every query's
+//! distances to the block go into a scratch buffer (straight-line `f32` arithmetic with
+//! four accumulators, which the compiler vectorises); each query keeps its `k` smallest
+//! by insertion into a sorted list. Results go
 //! to buffers sized at construction for `max_queries × k`; nothing is allocated per
 //! query.
 //!
 //! [`MatchIndex`] picks the search per map: a `kiddo` k-d tree for the eigen
 //! descriptor's dimension ([`crate::describe::eigen::DIM`] = 15), brute force for any
 //! other dimension (learned descriptors of 32–64 floats, where a k-d tree degrades).
-//! `benches/matching.rs` measured, on the 10.6k descriptors of the simulated
-//! urban-loop map tiled with ±0.03 jitter to the map size, 100 queries, k = 60 (this
-//! 2-core machine, release): 10k map segments brute force 7.5 ms / k-d tree 5.2 ms,
-//! 100k 84 ms / 12.4 ms, 1M 2.2 s / 16.1 ms, both exact. (Tiled maps are clustered,
-//! which favours the tree; 1M distinct real descriptors were not available.) The k-d tree query allocates its result list inside `kiddo`; the
+//! `benches/matching.rs` measured, on the 16k descriptors of the simulated urban-loop
+//! map tiled with ±0.03 jitter to the map size, 100 queries, k = 60 (this 2-core
+//! machine, release): 10k map segments brute force 7.5 ms / k-d tree 4.8 ms, 100k
+//! 65 ms / 11.8 ms, 1M 0.65 s / 22 ms, both exact. Tiled maps are clustered, which
+//! favours the tree (1M distinct real descriptors were not available); at 64 dimensions
+//! on synthetic clusters, 100k: brute force 220 ms, k-d tree 33 ms, so learned
+//! descriptors should be measured on real ones before choosing. The k-d tree query
+//! allocates its result list inside `kiddo`; the
 //! neighbours are copied into the preallocated buffers.
 
 /// One neighbour: map segment index and squared descriptor distance.
@@ -100,6 +104,7 @@ pub struct Matcher {
     max_queries: usize,
     results: Vec<Neighbour>,
     counts: Vec<usize>,
+    worst: Vec<f32>,
     scratch: Vec<f32>,
 }
 
@@ -133,6 +138,7 @@ impl Matcher {
             max_queries,
             results: vec![Neighbour::default(); max_queries * k],
             counts: vec![0; max_queries],
+            worst: vec![f32::INFINITY; max_queries],
             scratch: vec![0.0; BLOCK],
         }
     }
@@ -206,17 +212,20 @@ impl Matcher {
         }
         let nm = map.len() / dim;
         let k = self.k;
-        for (q, row) in queries.chunks_exact(dim).enumerate() {
-            let out = &mut self.results[q * k..(q + 1) * k];
-            let mut count = 0usize;
-            let mut worst = f32::INFINITY;
-            let mut start = 0;
-            while start < nm {
-                let end = (start + BLOCK).min(nm);
-                let block = &map[start * dim..end * dim];
+        self.counts[..nq].fill(0);
+        self.worst[..nq].fill(f32::INFINITY);
+        // Map blocks outside, queries inside: a block stays in cache for every query.
+        let mut start = 0;
+        while start < nm {
+            let end = (start + BLOCK).min(nm);
+            let block = &map[start * dim..end * dim];
+            for (q, row) in queries.chunks_exact(dim).enumerate() {
                 for (d, m) in self.scratch.iter_mut().zip(block.chunks_exact(dim)) {
                     *d = dist_sq(row, m);
                 }
+                let out = &mut self.results[q * k..(q + 1) * k];
+                let mut count = self.counts[q];
+                let mut worst = self.worst[q];
                 for (off, &d) in self.scratch[..end - start].iter().enumerate() {
                     if d.is_nan() || (count == k && d >= worst) {
                         continue;
@@ -238,9 +247,13 @@ impl Matcher {
                         worst = out[k - 1].distance_sq;
                     }
                 }
-                start = end;
+                self.counts[q] = count;
+                self.worst[q] = worst;
             }
-            self.counts[q] = count;
+            start = end;
+        }
+        if nm == 0 {
+            self.counts[..nq].fill(0);
         }
         Ok(nq)
     }
