@@ -38,6 +38,11 @@ demo: ort build
 	$(ONESHOT) sim --preset urban-loop --seed 1 --out $(DEMO_DIR)/urban-loop
 	$(ONESHOT) sim --stats $(DEMO_DIR)/urban-loop
 	$(ONESHOT) eval segmentation --dataset $(DEMO_DIR)/urban-loop/sequences/01 --sensor vlp16 --out $(DEMO_DIR)/segmentation
+	$(ONESHOT) map build --dataset $(DEMO_DIR)/urban-loop/sequences/00 --sensor vlp16 --out $(DEMO_DIR)/urban-loop.map
+	$(ONESHOT) localize --map $(DEMO_DIR)/urban-loop.map --dataset $(DEMO_DIR)/urban-loop/sequences/01 --sensor vlp16 \
+	    --out $(DEMO_DIR)/results.jsonl
+	$(ONESHOT) eval localization --gt $(DEMO_DIR)/urban-loop/sequences/01 --results $(DEMO_DIR)/results.jsonl \
+	    --out $(DEMO_DIR)/localization
 
 ## bench: every benchmark, one table
 bench: ort

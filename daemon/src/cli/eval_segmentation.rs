@@ -22,7 +22,7 @@ pub struct Args {
     /// hdl64-16, else the same as --sensor).
     #[arg(long)]
     pub source_sensor: Option<String>,
-    /// Frames A..B (B exclusive), default all.
+    /// Frames: `A..B` (inclusive) or a list `0,2,4`; default all.
     #[arg(long)]
     pub frames: Option<String>,
     /// Segmentation config (JSON; missing keys take defaults).
@@ -43,24 +43,6 @@ pub struct Args {
     /// Report folder (report.json).
     #[arg(long)]
     pub out: PathBuf,
-}
-
-fn parse_range(s: &str) -> anyhow::Result<(usize, usize)> {
-    let (a, b) = s
-        .split_once("..")
-        .with_context(|| format!("--frames '{s}': expected A..B"))?;
-    let a: usize = a
-        .trim()
-        .parse()
-        .with_context(|| format!("--frames '{s}'"))?;
-    let b: usize = b
-        .trim()
-        .parse()
-        .with_context(|| format!("--frames '{s}'"))?;
-    if b <= a {
-        bail!("--frames '{s}': B must be greater than A");
-    }
-    Ok((a, b))
 }
 
 /// Runs the subcommand.
@@ -92,13 +74,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         _ => cfg,
     };
     let seq = Sequence::open(&args.dataset)?;
-    let range = args.frames.as_deref().map(parse_range).transpose()?;
-    let frames: Vec<usize> = seq
-        .frames()
-        .iter()
-        .copied()
-        .filter(|f| range.is_none_or(|(a, b)| *f >= a && *f < b))
-        .collect();
+    let frames = super::map::select_frames(&seq, args.frames.as_deref())?;
     let mut seg = Segmenter::new(&sensor, cfg.clone())?;
     seg.set_source_sensor(source.as_ref())?;
     let mut ours = Scores::default();
