@@ -32,9 +32,9 @@
 //! A third addition: **fragment merging** (`merge_*` keys), after the labelling and
 //! before the size filters, joins clusters whose cells are near in the image and in 3D
 //! (union-find over cluster labels), in two passes limited by `merge_max_cells` so that
-//! only fragments gather. Defaults (0.5 m, 1 row, 2 columns, fragments below 15 cells)
-//! were chosen on the same KITTI frames to keep both measures above the baseline:
-//! purity 0.930 / 0.925, completeness 0.568 / 0.548 (00 / 05, `hdl64-16`). Porous
+//! only fragments gather. It is off by default (`merge_distance_m` 0): at 0.5 m it
+//! raised completeness on real KITTI at 16 beams only a little (0.551 → 0.568 on 00)
+//! and cost the localizer the KITTI 05 revisit. Porous
 //! objects (the simulator's tree crowns) need more: `daemon/assets/segmentation/
 //! merge-porous.json` (1.0 m or 1 return spacing, 4 columns, no size limit,
 //! `max_extent_m` 200, `min_points` 15), tuned on the simulated urban-loop mapping drive
@@ -161,7 +161,10 @@ pub struct SegmentationConfig {
     /// their returns are closer (3D) than `max(merge_distance_m, merge_spacings · d₂ ·
     /// α)` (d₂ the nearer range, α the beam angle between the two cells). This joins
     /// what the β test splits: porous tree crowns (returns scattered in depth),
-    /// facades broken at recesses and occlusion shadows. 0 = off.
+    /// facades broken at recesses and occlusion shadows. 0 = off, the default: with
+    /// 0.5 m it raised completeness on real KITTI at 16 beams a little (0.551 → 0.568)
+    /// but cost the localizer the KITTI 05 revisit (`tests/localize_kitti.rs`); the
+    /// porous preset (`daemon/assets/segmentation/merge-porous.json`) turns it on.
     pub merge_distance_m: f32,
     /// See `merge_distance_m`: the growth with range, in return spacings (0 = fixed).
     pub merge_spacings: f32,
@@ -207,7 +210,7 @@ impl Default for SegmentationConfig {
             max_gap_rows: 1,
             max_join_distance_m: 0.7,
             join_distance_spacings: 1.5,
-            merge_distance_m: 0.5,
+            merge_distance_m: 0.0,
             merge_spacings: 0.0,
             merge_rows: 1,
             merge_cols: 2,
