@@ -9,6 +9,7 @@
 
 pub mod cloud;
 pub mod dataset;
+pub mod describe;
 pub mod eval;
 pub mod io;
 pub mod pose;

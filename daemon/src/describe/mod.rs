@@ -1,0 +1,4 @@
+//! Segment descriptors: SegMap voxelization and learned descriptors run with ONNX
+//! Runtime.
+
+pub mod voxel;
