@@ -17,6 +17,9 @@ struct Cli {
 enum Command {
     /// Simulate worlds, sensors and drives into KITTI-layout datasets, or print statistics.
     Sim(cli::sim::SimArgs),
+    /// Build training data (voxelized segments with object ids).
+    #[command(subcommand)]
+    Dataset(cli::dataset::DatasetCommand),
     /// Evaluate localization or segmentation output against ground truth.
     #[command(subcommand)]
     Eval(cli::eval::EvalCommand),
@@ -26,6 +29,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Sim(args) => cli::sim::run(args),
+        Command::Dataset(cmd) => cli::dataset::run(cmd),
         Command::Eval(cmd) => cli::eval::run(cmd),
     };
     match result {

@@ -1,5 +1,6 @@
 //! Subcommands of the `oneshot` binary; each file parses its arguments and calls the library.
 
+pub mod dataset;
 pub mod eval;
 pub mod eval_localization;
 pub mod eval_segmentation;

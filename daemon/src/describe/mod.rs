@@ -1,4 +1,5 @@
 //! Segment descriptors: SegMap voxelization and learned descriptors run with ONNX
 //! Runtime.
 
+pub mod dataset;
 pub mod voxel;

@@ -1,0 +1,152 @@
+//! `oneshot dataset segments`: voxelized segments with object ids for descriptor training.
+
+use anyhow::{Context, bail};
+use oneshot::dataset::Sequence;
+use oneshot::describe::dataset::{Record, SegmentTable, Source, majority_instance};
+use oneshot::describe::voxel::{DEFAULT_GRID, Voxelizer};
+use oneshot::segment::{SegmentationConfig, Segmenter};
+use oneshot::sensor::SensorModel;
+use std::collections::HashMap;
+use std::path::PathBuf;
+
+/// What to build.
+#[derive(clap::Subcommand, Debug)]
+pub enum DatasetCommand {
+    /// Segments of every scan with object ids from instance labels (format: see
+    /// `describe::dataset`).
+    Segments(SegmentsArgs),
+}
+
+/// Arguments.
+#[derive(clap::Args, Debug)]
+pub struct SegmentsArgs {
+    /// Sequence folders (KITTI layout with labels/).
+    #[arg(long, num_args = 1.., required = true)]
+    pub dataset: Vec<PathBuf>,
+    /// Sensor table of the segmenter.
+    #[arg(long, default_value = "vlp16")]
+    pub sensor: String,
+    /// Table the clouds were recorded with, when it differs (default: hdl64 for hdl64-16).
+    #[arg(long)]
+    pub source_sensor: Option<String>,
+    /// Use every N-th frame.
+    #[arg(long, default_value_t = 1)]
+    pub every: usize,
+    /// Minimum share of a segment's points on its majority instance.
+    #[arg(long, default_value_t = 0.8)]
+    pub min_purity: f32,
+    /// Output file.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Runs the subcommand.
+pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
+    let DatasetCommand::Segments(args) = cmd;
+    if args.every == 0 {
+        bail!("--every must be >= 1");
+    }
+    let sensor = SensorModel::by_name(&args.sensor)?;
+    let source = match (&args.source_sensor, args.sensor.as_str()) {
+        (Some(s), _) => Some(SensorModel::by_name(s)?),
+        (None, "hdl64-16") => Some(SensorModel::by_name("hdl64")?),
+        _ => None,
+    };
+    let mut cfg = SegmentationConfig::default();
+    if source.as_ref().is_some_and(|s| s.name == "hdl64") || sensor.name == "hdl64" {
+        cfg = Segmenter::with_kitti_hdl64_rings(cfg);
+    }
+    let mut seg = Segmenter::new(&sensor, cfg)?;
+    seg.set_source_sensor(source.as_ref())?;
+    let vox = Voxelizer::new(DEFAULT_GRID)?;
+    let mut table = SegmentTable::new(DEFAULT_GRID);
+    let mut ids: HashMap<(String, u16), u32> = HashMap::new();
+    let mut grid = vec![0.0f32; DEFAULT_GRID.cells()];
+    let mut scratch = Vec::new();
+    let (mut seen, mut impure) = (0usize, 0usize);
+    for dir in &args.dataset {
+        let seq = Sequence::open(dir)?;
+        let canon = std::fs::canonicalize(dir)
+            .with_context(|| format!("cannot resolve '{}'", dir.display()))?;
+        let world = canon
+            .parent()
+            .filter(|p| p.file_name().is_some_and(|n| n == "sequences"))
+            .and_then(|p| p.parent())
+            .unwrap_or(&canon)
+            .display()
+            .to_string();
+        let src = u32::try_from(table.sources.len())?;
+        table.sources.push(Source {
+            dataset: canon.display().to_string(),
+            world: world.clone(),
+        });
+        for &frame in seq.frames().iter().step_by(args.every) {
+            let Some(labels) = seq.read_labels(frame)? else {
+                continue;
+            };
+            let points = seq.read_scan(frame)?;
+            if labels.len() != points.len() {
+                bail!(
+                    "'{}': {} labels for {} points",
+                    seq.labels_path(frame).display(),
+                    labels.len(),
+                    points.len()
+                );
+            }
+            let view = seg
+                .segment(&points, None)
+                .with_context(|| format!("segmenting '{}'", seq.scan_path(frame).display()))?;
+            for s in view.iter() {
+                seen += 1;
+                let Some((inst, class, purity)) =
+                    majority_instance(&labels, s.indices, &mut scratch)
+                else {
+                    continue;
+                };
+                if purity < args.min_purity {
+                    impure += 1;
+                    continue;
+                }
+                let next = u32::try_from(ids.len())?;
+                let object = *ids.entry((world.clone(), inst)).or_insert(next);
+                let mut scale = [0.0; 3];
+                if vox
+                    .voxelize_into(s.points, 0, &mut grid, &mut scale)
+                    .is_err()
+                {
+                    continue;
+                }
+                table.push(
+                    &grid,
+                    scale,
+                    Record {
+                        object,
+                        source: src,
+                        frame: u32::try_from(frame)?,
+                        points: u32::try_from(s.points.len())?,
+                        purity,
+                        class: class as u32,
+                    },
+                )?;
+            }
+        }
+        eprintln!(
+            "{}: {} segments kept so far, {} objects",
+            dir.display(),
+            table.records.len(),
+            table.objects()
+        );
+    }
+    let bytes = table.encode()?;
+    oneshot::io::write_atomic(&args.out, &bytes)?;
+    println!(
+        "{} segments of {} looked at ({} below purity {}), {} objects -> {}",
+        table.records.len(),
+        seen,
+        impure,
+        args.min_purity,
+        table.objects(),
+        args.out.display()
+    );
+    Ok(())
+}
