@@ -2,4 +2,5 @@
 //! Runtime.
 
 pub mod dataset;
+pub mod onnx;
 pub mod voxel;

@@ -1,0 +1,576 @@
+//! Learned segment descriptors run with ONNX Runtime (`ort`, library loaded at run time).
+//!
+//! A model takes `voxels` (`B × 1 × nz × ny × nx` f32, see [`super::voxel`]) and `scales`
+//! (`B × 3` f32) and returns `descriptor` (`B × dim` f32), with a dynamic batch axis. Its
+//! ONNX `metadata_props` must name it: `oneshot.model_id` (e.g. `edge-v1`),
+//! `oneshot.descriptor_dim` and `oneshot.grid` (`NXxNYxNZ`). All are checked against the
+//! session's inputs and outputs and the voxel grid at load, so a wrong file is an error
+//! there and never a wrong descriptor later.
+//!
+//! The ONNX Runtime library comes from [`OnnxConfig::library_path`], else from
+//! `ORT_DYLIB_PATH` (`make ort` installs it under `.ort/lib/`). One ONNX Runtime
+//! environment serves the whole process; the first library loaded stays.
+//!
+//! Buffers: the voxel and scale input tensors (`max_batch` segments) are allocated once at
+//! load and handed to ONNX Runtime without copying; descriptors are written into the
+//! caller's `&mut [f32]` (`N × dim`); ONNX Runtime allocates its output internally.
+
+use super::voxel::{DEFAULT_GRID, SCALE_DIMS, VoxelError, VoxelGrid, Voxelizer};
+use crate::cloud::Point;
+use ort::session::Session;
+use ort::session::builder::GraphOptimizationLevel;
+use ort::value::{TensorElementType, TensorRef, ValueType};
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
+use std::sync::{Mutex, OnceLock};
+
+/// Input and output names of the models.
+pub const INPUT_VOXELS: &str = "voxels";
+/// The scale input.
+pub const INPUT_SCALES: &str = "scales";
+/// The descriptor output.
+pub const OUTPUT_DESCRIPTOR: &str = "descriptor";
+
+/// How to load a model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OnnxConfig {
+    /// The `.onnx` file.
+    pub model_path: PathBuf,
+    /// The ONNX Runtime shared library; `None`: `ORT_DYLIB_PATH`.
+    pub library_path: Option<PathBuf>,
+    /// Intra-op threads of the session.
+    pub intra_threads: usize,
+    /// Segments per inference call at most (the input buffers hold this many).
+    pub max_batch: usize,
+    /// When set, the model's `oneshot.model_id` must equal it.
+    pub expected_model_id: Option<String>,
+}
+
+impl Default for OnnxConfig {
+    fn default() -> Self {
+        Self {
+            model_path: PathBuf::from("models/edge.onnx"),
+            library_path: None,
+            intra_threads: 1,
+            max_batch: 64,
+            expected_model_id: None,
+        }
+    }
+}
+
+/// Errors of the ONNX describer.
+#[derive(Debug, thiserror::Error)]
+pub enum OnnxError {
+    /// No library path.
+    #[error(
+        "ONNX Runtime library not configured: set onnx.library_path or ORT_DYLIB_PATH \
+         (`make ort` installs .ort/lib/libonnxruntime.so.1.31.1)"
+    )]
+    NoLibrary,
+    /// The library file is missing.
+    #[error("ONNX Runtime library '{0}' does not exist (run `make ort`)")]
+    LibraryMissing(PathBuf),
+    /// Loading the library or creating the environment failed.
+    #[error("cannot load ONNX Runtime from '{path}': {why}")]
+    Library {
+        /// The library.
+        path: PathBuf,
+        /// ONNX Runtime's message.
+        why: String,
+    },
+    /// The model file is missing.
+    #[error("model '{0}' does not exist")]
+    ModelMissing(PathBuf),
+    /// ONNX Runtime rejected the model or a run failed.
+    #[error("model '{path}': {why}")]
+    Runtime {
+        /// The model.
+        path: PathBuf,
+        /// What failed.
+        why: String,
+    },
+    /// The model does not match what the describer feeds it.
+    #[error("model '{path}' does not match: {why}")]
+    Mismatch {
+        /// The model.
+        path: PathBuf,
+        /// What differs.
+        why: String,
+    },
+    /// Bad configuration.
+    #[error("invalid onnx config: {0}")]
+    Config(String),
+    /// Voxelization.
+    #[error(transparent)]
+    Voxel(#[from] VoxelError),
+    /// An output buffer of the wrong length.
+    #[error(
+        "descriptor buffer holds {got} values, {expected} needed ({segments} segments × {dim})"
+    )]
+    Output {
+        /// Its length.
+        got: usize,
+        /// Needed.
+        expected: usize,
+        /// Segments.
+        segments: usize,
+        /// Descriptor size.
+        dim: usize,
+    },
+}
+
+static ENV: OnceLock<ort::environment::Environment> = OnceLock::new();
+static ENV_INIT: Mutex<()> = Mutex::new(());
+
+fn environment(path: &Path) -> Result<&'static ort::environment::Environment, OnnxError> {
+    if let Some(e) = ENV.get() {
+        return Ok(e);
+    }
+    let _guard = ENV_INIT.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some(e) = ENV.get() {
+        return Ok(e);
+    }
+    let lib = |why: String| OnnxError::Library {
+        path: path.to_path_buf(),
+        why,
+    };
+    let env = ort::init_from(path)
+        .map_err(|e| lib(e.to_string()))?
+        .with_name("oneshot")
+        .build()
+        .map_err(|e| lib(e.to_string()))?;
+    Ok(ENV.get_or_init(|| env))
+}
+
+/// The library path: the config's, else `ORT_DYLIB_PATH`; checked to exist.
+pub fn library_path(cfg: &OnnxConfig) -> Result<PathBuf, OnnxError> {
+    let p = match &cfg.library_path {
+        Some(p) => p.clone(),
+        None => match std::env::var_os("ORT_DYLIB_PATH") {
+            Some(p) if !p.is_empty() => PathBuf::from(p),
+            _ => return Err(OnnxError::NoLibrary),
+        },
+    };
+    if !p.is_file() {
+        return Err(OnnxError::LibraryMissing(p));
+    }
+    Ok(p)
+}
+
+/// A loaded model with its input buffers.
+pub struct OnnxDescriber {
+    session: Session,
+    path: PathBuf,
+    voxelizer: Voxelizer,
+    dim: usize,
+    model_id: String,
+    sha256: String,
+    max_batch: usize,
+    voxels: Vec<f32>,
+    scales: Vec<f32>,
+}
+
+impl std::fmt::Debug for OnnxDescriber {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OnnxDescriber")
+            .field("path", &self.path)
+            .field("model_id", &self.model_id)
+            .field("dim", &self.dim)
+            .field("max_batch", &self.max_batch)
+            .finish()
+    }
+}
+
+fn tensor_shape(v: &ValueType) -> Option<(TensorElementType, Vec<i64>)> {
+    match v {
+        ValueType::Tensor { ty, shape, .. } => Some((*ty, shape.to_vec())),
+        _ => None,
+    }
+}
+
+impl OnnxDescriber {
+    /// Loads the model, checks its metadata and allocates the buffers.
+    pub fn load(cfg: &OnnxConfig) -> Result<Self, OnnxError> {
+        if cfg.intra_threads == 0 || cfg.max_batch == 0 {
+            return Err(OnnxError::Config(
+                "intra_threads and max_batch must be >= 1".into(),
+            ));
+        }
+        let lib = library_path(cfg)?;
+        let path = cfg.model_path.clone();
+        let bytes = std::fs::read(&path).map_err(|e| {
+            if e.kind() == std::io::ErrorKind::NotFound {
+                OnnxError::ModelMissing(path.clone())
+            } else {
+                OnnxError::Runtime {
+                    path: path.clone(),
+                    why: format!("cannot read: {e}"),
+                }
+            }
+        })?;
+        let sha256 = Sha256::digest(&bytes)
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect::<String>();
+        let env = environment(&lib)?;
+        let rt = |why: String| OnnxError::Runtime {
+            path: path.clone(),
+            why,
+        };
+        let session = Session::builder(env)
+            .map_err(|e| rt(e.to_string()))?
+            .with_optimization_level(GraphOptimizationLevel::Level3)
+            .map_err(|e| rt(e.to_string()))?
+            .with_intra_threads(cfg.intra_threads)
+            .map_err(|e| rt(e.to_string()))?
+            .with_inter_threads(1)
+            .map_err(|e| rt(e.to_string()))?
+            .commit_from_memory(&bytes)
+            .map_err(|e| rt(e.to_string()))?;
+        let mismatch = |why: String| OnnxError::Mismatch {
+            path: path.clone(),
+            why,
+        };
+        let meta = session.metadata().map_err(|e| rt(e.to_string()))?;
+        let model_id = meta
+            .custom("oneshot.model_id")
+            .ok_or_else(|| mismatch("no oneshot.model_id in metadata_props".into()))?;
+        if let Some(want) = &cfg.expected_model_id
+            && want != &model_id
+        {
+            return Err(mismatch(format!(
+                "model id '{model_id}', expected '{want}'"
+            )));
+        }
+        let dim: usize = meta
+            .custom("oneshot.descriptor_dim")
+            .and_then(|s| s.parse().ok())
+            .filter(|&d| d > 0)
+            .ok_or_else(|| mismatch("no valid oneshot.descriptor_dim in metadata_props".into()))?;
+        let grid_s = meta
+            .custom("oneshot.grid")
+            .ok_or_else(|| mismatch("no oneshot.grid in metadata_props".into()))?;
+        drop(meta);
+        let grid = DEFAULT_GRID;
+        let want_grid = format!("{}x{}x{}", grid.nx, grid.ny, grid.nz);
+        if grid_s != want_grid {
+            return Err(mismatch(format!(
+                "grid {grid_s}, the voxelizer's is {want_grid}"
+            )));
+        }
+        Self::check_io(&session, &grid, dim).map_err(mismatch)?;
+        Ok(Self {
+            session,
+            path,
+            voxelizer: Voxelizer::new(grid)?,
+            dim,
+            model_id,
+            sha256,
+            max_batch: cfg.max_batch,
+            voxels: vec![0.0; cfg.max_batch * grid.cells()],
+            scales: vec![0.0; cfg.max_batch * SCALE_DIMS],
+        })
+    }
+
+    fn check_io(session: &Session, grid: &VoxelGrid, dim: usize) -> Result<(), String> {
+        let find = |outlets: &[ort::value::Outlet], name: &str| {
+            outlets
+                .iter()
+                .find(|o| o.name() == name)
+                .and_then(|o| tensor_shape(o.dtype()))
+                .ok_or_else(|| format!("no tensor named '{name}'"))
+        };
+        let want = [
+            (
+                INPUT_VOXELS,
+                find(session.inputs(), INPUT_VOXELS)?,
+                vec![1, grid.nz as i64, grid.ny as i64, grid.nx as i64],
+            ),
+            (
+                INPUT_SCALES,
+                find(session.inputs(), INPUT_SCALES)?,
+                vec![SCALE_DIMS as i64],
+            ),
+            (
+                OUTPUT_DESCRIPTOR,
+                find(session.outputs(), OUTPUT_DESCRIPTOR)?,
+                vec![dim as i64],
+            ),
+        ];
+        if session.inputs().len() != 2 {
+            return Err(format!("{} inputs, expected 2", session.inputs().len()));
+        }
+        for (name, (ty, shape), rest) in want {
+            if ty != TensorElementType::Float32 {
+                return Err(format!("'{name}' is {ty:?}, expected float32"));
+            }
+            if shape.len() != rest.len() + 1 || shape[1..] != rest[..] || shape[0] > 0 {
+                return Err(format!(
+                    "'{name}' has shape {shape:?}, expected [batch (dynamic), {}]",
+                    rest.iter()
+                        .map(|d| d.to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Descriptor size.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// The model's `oneshot.model_id`.
+    pub fn model_id(&self) -> &str {
+        &self.model_id
+    }
+
+    /// SHA-256 of the model file, lower-case hex.
+    pub fn model_sha256(&self) -> &str {
+        &self.sha256
+    }
+
+    /// Segments per inference call.
+    pub fn max_batch(&self) -> usize {
+        self.max_batch
+    }
+
+    /// The voxelizer feeding the model.
+    pub fn voxelizer(&self) -> &Voxelizer {
+        &self.voxelizer
+    }
+
+    /// Describes segments: descriptor `i` goes to `out[i · dim ..]`; `out` must hold
+    /// `segments.len() × dim` values. Runs in chunks of `max_batch`.
+    pub fn describe(&mut self, segments: &[&[Point]], out: &mut [f32]) -> Result<(), OnnxError> {
+        let need = segments.len() * self.dim;
+        if out.len() != need {
+            return Err(OnnxError::Output {
+                got: out.len(),
+                expected: need,
+                segments: segments.len(),
+                dim: self.dim,
+            });
+        }
+        let cells = self.voxelizer.grid().cells();
+        for (chunk, o) in segments
+            .chunks(self.max_batch)
+            .zip(out.chunks_mut(self.max_batch * self.dim))
+        {
+            let n = chunk.len();
+            self.voxelizer.voxelize_batch(
+                chunk,
+                &mut self.voxels[..n * cells],
+                &mut self.scales[..n * SCALE_DIMS],
+            )?;
+            self.run(n, o)?;
+        }
+        Ok(())
+    }
+
+    /// Runs the model on already voxelized input (`n` segments in `voxels`, `scales`,
+    /// laid out as in [`super::voxel`]); `out` holds `n × dim` values.
+    pub fn describe_voxels(
+        &mut self,
+        voxels: &[f32],
+        scales: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), OnnxError> {
+        let cells = self.voxelizer.grid().cells();
+        let n = scales.len() / SCALE_DIMS;
+        if voxels.len() != n * cells || scales.len() != n * SCALE_DIMS || n > self.max_batch {
+            return Err(OnnxError::Config(format!(
+                "describe_voxels: {} voxels and {} scales for at most {} segments of {cells} cells",
+                voxels.len(),
+                scales.len(),
+                self.max_batch
+            )));
+        }
+        if out.len() != n * self.dim {
+            return Err(OnnxError::Output {
+                got: out.len(),
+                expected: n * self.dim,
+                segments: n,
+                dim: self.dim,
+            });
+        }
+        self.voxels[..voxels.len()].copy_from_slice(voxels);
+        self.scales[..scales.len()].copy_from_slice(scales);
+        self.run(n, out)
+    }
+
+    fn run(&mut self, n: usize, out: &mut [f32]) -> Result<(), OnnxError> {
+        if n == 0 {
+            return Ok(());
+        }
+        let g = *self.voxelizer.grid();
+        let path = &self.path;
+        let rt = |why: String| OnnxError::Runtime {
+            path: path.clone(),
+            why,
+        };
+        let v =
+            TensorRef::from_array_view(([n, 1, g.nz, g.ny, g.nx], &self.voxels[..n * g.cells()]))
+                .map_err(|e| rt(e.to_string()))?;
+        let s = TensorRef::from_array_view(([n, SCALE_DIMS], &self.scales[..n * SCALE_DIMS]))
+            .map_err(|e| rt(e.to_string()))?;
+        let outputs = self
+            .session
+            .run(ort::inputs![INPUT_VOXELS => v, INPUT_SCALES => s])
+            .map_err(|e| rt(e.to_string()))?;
+        let (shape, data) = outputs[OUTPUT_DESCRIPTOR]
+            .try_extract_tensor::<f32>()
+            .map_err(|e| rt(e.to_string()))?;
+        if shape.len() != 2 || shape[0] as usize != n || shape[1] as usize != self.dim {
+            return Err(rt(format!(
+                "output shape {:?}, expected [{n}, {}]",
+                &shape[..],
+                self.dim
+            )));
+        }
+        out[..n * self.dim].copy_from_slice(data);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn repo() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+    }
+
+    /// The installed library, or `None` (with a message) when `make ort` has not run.
+    fn lib() -> Option<PathBuf> {
+        let p = std::env::var_os("ORT_DYLIB_PATH")
+            .map(PathBuf::from)
+            .filter(|p| p.is_file())
+            .unwrap_or_else(|| repo().join(".ort/lib/libonnxruntime.so.1.31.1"));
+        if p.is_file() {
+            Some(p)
+        } else {
+            eprintln!("skipping: ONNX Runtime library not installed (run `make ort`)");
+            None
+        }
+    }
+
+    fn cfg(model: &str, lib: PathBuf) -> OnnxConfig {
+        OnnxConfig {
+            model_path: repo().join("models").join(model),
+            library_path: Some(lib),
+            ..OnnxConfig::default()
+        }
+    }
+
+    fn lattice_box() -> Vec<Point> {
+        let mut v = Vec::new();
+        for i in 0..40 {
+            for j in 0..20 {
+                for k in 0..16 {
+                    v.push(Point {
+                        x: -1.0 + 0.025 + 0.05 * i as f32,
+                        y: -0.5 + 0.025 + 0.05 * j as f32,
+                        z: -0.4 + 0.025 + 0.05 * k as f32,
+                        intensity: 0.0,
+                    });
+                }
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn missing_library_and_model_are_clear_errors() {
+        let c = OnnxConfig {
+            library_path: Some(PathBuf::from("/nonexistent/libonnxruntime.so")),
+            ..OnnxConfig::default()
+        };
+        let e = OnnxDescriber::load(&c).expect_err("no library");
+        assert!(matches!(e, OnnxError::LibraryMissing(_)), "{e}");
+        assert!(e.to_string().contains("make ort"));
+        let Some(lib) = lib() else { return };
+        let e = OnnxDescriber::load(&cfg("nonexistent.onnx", lib)).expect_err("no model");
+        assert!(matches!(e, OnnxError::ModelMissing(_)), "{e}");
+    }
+
+    #[test]
+    fn shipped_models_match_torch_on_the_box() {
+        let Some(lib) = lib() else { return };
+        for (name, id) in [("edge", "edge-v1"), ("segmap", "segmap-v1")] {
+            let file = format!("{name}.onnx");
+            if name == "segmap" && !repo().join("models").join(&file).is_file() {
+                eprintln!("skipping: models/segmap.onnx not shipped");
+                continue;
+            }
+            let mut d = OnnxDescriber::load(&cfg(&file, lib.clone())).expect("load");
+            assert_eq!(d.model_id(), id);
+            assert_eq!(d.dim(), 64);
+            let bytes = std::fs::read(repo().join("models").join(&file)).expect("read");
+            let sha: String = Sha256::digest(&bytes)
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect();
+            assert_eq!(d.model_sha256(), sha);
+            // torch's descriptor of the same box (written at export).
+            let fx: serde_json::Value = serde_json::from_str(
+                &std::fs::read_to_string(
+                    repo().join("models").join(format!("{name}.fixture.json")),
+                )
+                .expect("fixture"),
+            )
+            .expect("json");
+            let want: Vec<f32> = fx["descriptor"]
+                .as_array()
+                .expect("array")
+                .iter()
+                .map(|v| v.as_f64().expect("number") as f32)
+                .collect();
+            let b = lattice_box();
+            // A yawed, shifted copy voxelizes identically: same descriptor.
+            let (s, c) = 0.7f32.sin_cos();
+            let moved: Vec<Point> = b
+                .iter()
+                .map(|p| Point {
+                    x: c * p.x - s * p.y + 9.0,
+                    y: s * p.x + c * p.y - 3.0,
+                    z: p.z + 0.5,
+                    intensity: 0.0,
+                })
+                .collect();
+            let mut out = vec![0.0; 3 * 64];
+            d.describe(&[&b, &moved, &b], &mut out).expect("describe");
+            for k in 0..64 {
+                assert!(
+                    (out[k] - want[k]).abs() < 1e-4,
+                    "{name} [{k}] {} vs {}",
+                    out[k],
+                    want[k]
+                );
+                assert!((out[64 + k] - want[k]).abs() < 1e-4, "{name} moved [{k}]");
+            }
+            assert!(d.describe(&[&b], &mut out).is_err());
+            // Chunks of max_batch give the same as one batch.
+            let many: Vec<&[Point]> = (0..70).map(|_| &b[..]).collect();
+            let mut out = vec![0.0; 70 * 64];
+            d.describe(&many, &mut out).expect("70");
+            assert!((out[69 * 64] - want[0]).abs() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn model_id_mismatch_is_an_error() {
+        let Some(lib) = lib() else { return };
+        let c = OnnxConfig {
+            expected_model_id: Some("segmap-v1".into()),
+            ..cfg("edge.onnx", lib)
+        };
+        let e = OnnxDescriber::load(&c).expect_err("mismatch");
+        assert!(matches!(e, OnnxError::Mismatch { .. }), "{e}");
+        assert!(e.to_string().contains("edge-v1"), "{e}");
+    }
+}
