@@ -12,7 +12,7 @@ ONESHOT     := target/release/oneshot
 # ort loads ONNX Runtime at run time from this path (the `load-dynamic` feature).
 export ORT_DYLIB_PATH := $(ORT_LIB)
 
-.PHONY: all build test demo bench ort lint
+.PHONY: all build test demo bench ort lint model model-test
 
 all: build
 
@@ -32,6 +32,7 @@ lint:
 ## test: every test (formatting and lints first)
 test: ort lint
 	$(CARGO) test --workspace
+	$(MAKE) model-test
 
 ## demo: the main job on the embedded default
 demo: ort build
@@ -42,3 +43,25 @@ demo: ort build
 ## bench: every benchmark, one table
 bench: ort
 	scripts/bench.sh
+
+## model: train both descriptors from scratch (models/edge.onnx, models/segmap.onnx, model cards' data)
+VENV_TRAIN := $(CURDIR)/.venv-train
+MODEL_DATA ?= out/model-data
+$(VENV_TRAIN)/bin/python: models/requirements.txt
+	$(PYTHON) -m venv $(VENV_TRAIN)
+	$(VENV_TRAIN)/bin/pip install -r models/requirements.txt
+	touch $@
+
+model: $(VENV_TRAIN)/bin/python build
+	$(ONESHOT) sim --preset urban-loop --seed 5 --scale 0.3 --out $(MODEL_DATA)/s5
+	$(ONESHOT) sim --preset urban-loop --seed 2 --out $(MODEL_DATA)/s2
+	$(ONESHOT) sim --preset suburb --seed 7 --scale 0.3 --out $(MODEL_DATA)/s7
+	$(ONESHOT) dataset segments --dataset $(MODEL_DATA)/s5/sequences/00 $(MODEL_DATA)/s5/sequences/01 $(MODEL_DATA)/s2/sequences/00 $(MODEL_DATA)/s2/sequences/01 --out $(MODEL_DATA)/train.seg
+	$(ONESHOT) dataset segments --dataset $(MODEL_DATA)/s7/sequences/00 $(MODEL_DATA)/s7/sequences/01 --out $(MODEL_DATA)/val.seg
+	cd models && $(VENV_TRAIN)/bin/python -m oneshot_models.train --arch edge --train ../$(MODEL_DATA)/train.seg --val ../$(MODEL_DATA)/val.seg --out edge.onnx --epochs 12 --steps-per-epoch 150 --warmup-epochs 10 --val-segments 2000
+	cd models && $(VENV_TRAIN)/bin/python -m oneshot_models.train --arch segmap --train ../$(MODEL_DATA)/train.seg --val ../$(MODEL_DATA)/val.seg --out segmap.onnx --epochs 6 --steps-per-epoch 80 --warmup-epochs 5 --val-segments 1000
+
+## model-test: the Python tests (one training step, export, parity), when .venv-train exists
+model-test:
+	@if [ -x $(VENV_TRAIN)/bin/python ]; then cd models && $(VENV_TRAIN)/bin/python -m unittest discover -s tests; \
+	else echo "skipping Python model tests: no .venv-train (make $(VENV_TRAIN)/bin/python)"; fi

@@ -1,0 +1,1 @@
+"""Training, export and checks of oneshot's segment descriptors (see models/README.md)."""

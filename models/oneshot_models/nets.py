@@ -1,0 +1,57 @@
+"""The two descriptor networks. Inputs: `voxels` (B, 1, 16, 32, 32) occupancy (z, y, x) and
+`scales` (B, 3) aligned extent in metres; output `descriptor` (B, 64) (not normalised: compared by Euclidean distance)."""
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+DESCRIPTOR_DIM = 64
+
+
+class SegMapNet(nn.Module):
+    """Paper-faithful SegMap CNN: Conv3d 32/64/64 (3x3x3), two max-pools, dense 512, 64-d."""
+
+    model_id = "segmap-v1"
+
+    def __init__(self):
+        super().__init__()
+        self.c1 = nn.Conv3d(1, 32, 3, padding=1)
+        self.c2 = nn.Conv3d(32, 64, 3, padding=1)
+        self.c3 = nn.Conv3d(64, 64, 3, padding=1)
+        self.fc1 = nn.Linear(64 * 4 * 8 * 8 + 3, 512)
+        self.bn = nn.BatchNorm1d(512)
+        self.fc2 = nn.Linear(512, DESCRIPTOR_DIM)
+
+    def forward(self, voxels, scales):
+        x = F.max_pool3d(F.relu(self.c1(voxels)), 2)
+        x = F.relu(self.c2(x))
+        x = F.max_pool3d(F.relu(self.c3(x)), 2)
+        x = torch.cat([x.flatten(1), scales], 1)
+        x = F.relu(self.bn(self.fc1(x)))
+        return self.fc2(x)
+
+
+class EdgeNet(nn.Module):
+    """Edge CNN: two strided convolutions (16 ch, stride 2 each) take the grid to 4x8x8,
+    then Conv3d 32 and a max-pool (2x4x4x32), dense 256, 64-d. ~6 M multiply-adds."""
+
+    model_id = "edge-v1"
+
+    def __init__(self):
+        super().__init__()
+        self.c1 = nn.Conv3d(1, 16, 3, stride=2, padding=1)
+        self.c2 = nn.Conv3d(16, 16, 3, stride=2, padding=1)
+        self.c3 = nn.Conv3d(16, 32, 3, padding=1)
+        self.fc1 = nn.Linear(32 * 2 * 4 * 4 + 3, 256)
+        self.bn = nn.BatchNorm1d(256)
+        self.fc2 = nn.Linear(256, DESCRIPTOR_DIM)
+
+    def forward(self, voxels, scales):
+        x = F.relu(self.c1(voxels))
+        x = F.relu(self.c2(x))
+        x = F.max_pool3d(F.relu(self.c3(x)), 2)
+        x = torch.cat([x.flatten(1), scales], 1)
+        x = F.relu(self.bn(self.fc1(x)))
+        return self.fc2(x)
+
+
+ARCHS = {"segmap": SegMapNet, "edge": EdgeNet}

@@ -1,0 +1,187 @@
+"""Train a descriptor with the triplet loss and batch-hard mining, then export it.
+
+    python -m oneshot_models.train --arch edge --train TRAIN.seg --val VAL.seg --out edge.onnx
+
+Batches hold P objects x K views. Augmentation on the voxel grid: a random rotation about
+z (nearest-neighbour resampling of the x-y plane), dropout of 0-10% of the occupied voxels,
+and partial occlusion (voxels beyond a random vertical plane removed, up to ~30% of the
+segment). Validation each epoch: descriptors of the validation segments, every segment of
+drive 1 whose object is seen in drive 0 queries drive 0; top-1 and top-10 object retrieval.
+"""
+import argparse
+import json
+import math
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from . import export as ex
+from .data import Segments
+from .nets import ARCHS
+
+
+def augment(v, rng, max_yaw_rad=math.pi / 8):
+    """v: (B, 1, nz, ny, nx) float tensor; returns an augmented copy."""
+    b = v.shape[0]
+    yaw = torch.from_numpy(rng.uniform(-max_yaw_rad, max_yaw_rad, b).astype(np.float32))
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    theta = torch.zeros(b, 3, 4)
+    theta[:, 0, 0], theta[:, 0, 1] = c, -s
+    theta[:, 1, 0], theta[:, 1, 1] = s, c
+    theta[:, 2, 2] = 1.0
+    grid = F.affine_grid(theta, v.shape, align_corners=False)
+    out = F.grid_sample(v, grid, mode="nearest", align_corners=False)
+    # Point dropout: 0-10% of the occupied voxels.
+    p = torch.from_numpy(rng.uniform(0.0, 0.1, (b, 1, 1, 1, 1)).astype(np.float32))
+    out = out * (torch.rand_like(out) >= p).float()
+    # Partial occlusion on half of the batch: a vertical plane at a random direction cuts
+    # off the part beyond 0.4-1.0 of the half-width.
+    nz, ny, nx = v.shape[2:]
+    ys = torch.linspace(-1, 1, ny).view(1, 1, 1, ny, 1)
+    xs = torch.linspace(-1, 1, nx).view(1, 1, 1, 1, nx)
+    a = torch.from_numpy(rng.uniform(0, 2 * math.pi, b).astype(np.float32)).view(b, 1, 1, 1, 1)
+    d = torch.from_numpy(rng.uniform(0.4, 1.0, b).astype(np.float32)).view(b, 1, 1, 1, 1)
+    on = torch.from_numpy((rng.random(b) < 0.5).astype(np.float32)).view(b, 1, 1, 1, 1)
+    cut = ((torch.cos(a) * xs + torch.sin(a) * ys) > d).float() * on
+    return out * (1.0 - cut)
+
+
+def batch_hard_loss(emb, labels, margin):
+    """Batch-hard triplet loss (Hermans et al.): per anchor the farthest positive and the
+    nearest negative; margin > 0: hinge, margin 0: soft margin (softplus)."""
+    d = torch.cdist(emb, emb)
+    same = labels[:, None] == labels[None, :]
+    pos = (d * same.float()).max(1).values
+    neg = (d + same.float() * 1e3).min(1).values
+    gap = pos - neg
+    loss = F.relu(gap + margin) if margin > 0 else F.softplus(gap)
+    return loss.mean(), (pos < neg).float().mean()
+
+
+def batch_all_loss(emb, labels, margin):
+    """Every valid (anchor, positive, negative) triplet of the batch, averaged; the
+    warm-up before batch-hard mining (batch-hard from scratch collapses here)."""
+    d = torch.cdist(emb, emb)
+    same = labels[:, None] == labels[None, :]
+    eye = torch.eye(len(labels), dtype=torch.bool)
+    valid = (same & ~eye)[:, :, None] & (~same)[:, None, :]
+    gap = d[:, :, None] - d[:, None, :]
+    loss = F.relu(gap + margin) if margin > 0 else F.softplus(gap)
+    pos = (d * same.float()).max(1).values
+    neg = (d + same.float() * 1e3).min(1).values
+    return loss[valid].mean(), (pos < neg).float().mean()
+
+
+def describe(model, seg, idx, batch=256):
+    model.eval()
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(idx), batch):
+            j = idx[i:i + batch]
+            out.append(model(torch.from_numpy(seg.voxels(j)), torch.from_numpy(seg.scales[j])))
+    return torch.cat(out).numpy()
+
+
+def retrieval(model, seg, max_segments, rng):
+    """Top-1 / top-10 object retrieval of drive-1 segments against drive-0 segments."""
+    src = seg.source % 2
+    idx = np.arange(seg.count)
+    if len(idx) > max_segments:
+        idx = np.sort(rng.choice(idx, max_segments, replace=False))
+    m, q = idx[src[idx] == 0], idx[src[idx] == 1]
+    q = q[np.isin(seg.object[q], seg.object[m])]
+    if len(m) == 0 or len(q) == 0:
+        return {"top1": float("nan"), "top10": float("nan"), "queries": 0}
+    dm, dq = describe(model, seg, m), describe(model, seg, q)
+    dist = ((dq[:, None, :] - dm[None, :, :]) ** 2).sum(-1)
+    nn = np.argsort(dist, axis=1)[:, :10]
+    hit = seg.object[m][nn] == seg.object[q][:, None]
+    return {"top1": float(hit[:, 0].mean()), "top10": float(hit.any(1).mean()),
+            "queries": int(len(q))}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--arch", choices=sorted(ARCHS), required=True)
+    ap.add_argument("--train", required=True)
+    ap.add_argument("--val", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--epochs", type=int, default=4)
+    ap.add_argument("--steps-per-epoch", type=int, default=400)
+    ap.add_argument("--p", type=int, default=16)
+    ap.add_argument("--k", type=int, default=4)
+    ap.add_argument("--lr", type=float, default=3e-4)
+    ap.add_argument("--margin", type=float, default=0.0, help="0 = soft margin")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--warmup-epochs", type=int, default=2,
+                    help="epochs of batch-all triplets before batch-hard mining")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--val-segments", type=int, default=4000)
+    ap.add_argument("--time-limit-s", type=float, default=0, help="stop training after this (0 = none)")
+    a = ap.parse_args(argv)
+    torch.manual_seed(a.seed)
+    torch.set_num_threads(a.threads)
+    rng = np.random.default_rng(a.seed)
+    tr, va = Segments(a.train), Segments(a.val)
+    objs, inv, counts = np.unique(tr.object, return_inverse=True, return_counts=True)
+    views = [[] for _ in objs]
+    for i, o in enumerate(inv):
+        views[o].append(i)
+    views = [np.array(v) for v in views]
+    usable = np.nonzero(counts >= 2)[0]
+    model = ARCHS[a.arch]()
+    opt = torch.optim.Adam(model.parameters(), lr=a.lr)
+    log = []
+    t0 = time.time()
+    stop = False
+    best = (-1.0, None, -1)
+    for epoch in range(a.epochs):
+        model.train()
+        losses, accs = [], []
+        for step in range(a.steps_per_epoch):
+            ob = rng.choice(usable, a.p, replace=False)
+            idx = np.concatenate([rng.choice(views[o], a.k, replace=len(views[o]) < a.k) for o in ob])
+            lab = torch.from_numpy(np.repeat(np.arange(a.p), a.k))
+            v = augment(torch.from_numpy(tr.voxels(idx)), rng)
+            s = torch.from_numpy(tr.scales[idx])
+            lossf = batch_all_loss if epoch < a.warmup_epochs else batch_hard_loss
+            loss, acc = lossf(model(v, s), lab, a.margin)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(loss.item())
+            accs.append(acc.item())
+            if a.time_limit_s and time.time() - t0 > a.time_limit_s:
+                stop = True
+                break
+        r = retrieval(model, va, a.val_segments, np.random.default_rng(1))
+        e = {"epoch": epoch, "steps": len(losses), "loss": float(np.mean(losses)),
+             "batch_acc": float(np.mean(accs)), "val": r, "elapsed_s": time.time() - t0}
+        log.append(e)
+        print(json.dumps(e), flush=True)
+        if r["top10"] > best[0]:
+            best = (r["top10"], {k: t.clone() for k, t in model.state_dict().items()}, epoch)
+        if stop:
+            break
+    # The epoch with the best validation top-10 retrieval is exported.
+    model.load_state_dict(best[1])
+    sha = ex.export(model, a.out)
+    ex.write_fixture(model, a.out.removesuffix(".onnx") + ".fixture.json")
+    vb = va.voxels(np.arange(min(64, va.count)))
+    diff = ex.parity(model, a.out, vb, va.scales[:len(vb)].copy())
+    summary = {"arch": a.arch, "model_id": model.model_id, "onnx": a.out, "sha256": sha,
+               "parity_max_abs_diff": diff, "train": a.train, "val": a.val,
+               "train_segments": int(tr.count), "train_objects": int(len(usable)),
+               "val_segments": int(va.count), "args": vars(a), "epochs": log,
+               "exported_epoch": best[2], "exported_val_top10": best[0]}
+    with open(a.out + ".train.json", "w") as f:
+        json.dump(summary, f, indent=1)
+    print(json.dumps({k: summary[k] for k in ["sha256", "parity_max_abs_diff"]}))
+    if diff > 1e-4:
+        raise SystemExit(f"parity check failed: max |torch - ort| = {diff}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,97 @@
+"""One training step on a tiny batch, export, parity, and the segment-file reader.
+
+    cd models && ../.venv-train/bin/python -m unittest discover -s tests
+"""
+import json
+import os
+import struct
+import tempfile
+import unittest
+
+import numpy as np
+import torch
+
+from oneshot_models import export as ex
+from oneshot_models.data import Segments
+from oneshot_models.nets import ARCHS
+from oneshot_models.train import augment, batch_all_loss, batch_hard_loss
+
+
+def write_segments(path, n):
+    """A file in the OSSEGS01 layout written by daemon/src/describe/dataset.rs."""
+    header = {"grid": {"nx": 32, "ny": 32, "nz": 16, "voxel_m": 0.1}, "count": n,
+              "sources": [{"dataset": "x", "world": "w"}],
+              "fields": ["scales", "object", "source", "frame", "points", "purity", "class", "voxels"]}
+    h = json.dumps(header).encode()
+    rng = np.random.default_rng(0)
+    vox = (rng.random((n, 16 * 32 * 32)) < 0.05)
+    with open(path, "wb") as f:
+        f.write(b"OSSEGS01" + struct.pack("<I", len(h)) + h)
+        f.write(np.arange(3 * n, dtype="<f4").tobytes())
+        for col in [np.arange(n) // 2, np.zeros(n), np.arange(n), np.full(n, 50), None, np.full(n, 10)]:
+            f.write((np.full(n, 0.9, "<f4") if col is None else col.astype("<u4")).tobytes())
+        f.write(np.packbits(vox, axis=1, bitorder="little").tobytes())
+    return vox
+
+
+class Models(unittest.TestCase):
+    def test_reader(self):
+        with tempfile.TemporaryDirectory() as d:
+            p = os.path.join(d, "s.seg")
+            vox = write_segments(p, 6)
+            s = Segments(p)
+            self.assertEqual(s.count, 6)
+            self.assertEqual(list(s.object), [0, 0, 1, 1, 2, 2])
+            np.testing.assert_array_equal(s.voxels([3])[0, 0].reshape(-1), vox[3].astype(np.float32))
+            self.assertEqual(s.scales[1].tolist(), [3.0, 4.0, 5.0])
+
+    def test_losses_known_answers(self):
+        e = torch.tensor([[0.0, 0.0], [1.0, 0.0], [0.0, 3.0], [0.0, 5.0]])
+        lab = torch.tensor([0, 0, 1, 1])
+        # Anchor 0: farthest positive 1, nearest negative 3 -> hinge(1 - 3 + 1) = 0, etc.
+        loss, acc = batch_hard_loss(e, lab, 1.0)
+        d = torch.cdist(e, e)
+        want = np.mean([max(0, 1 - d[0, 2].item() + 1), max(0, 1 - d[1, 2].item() + 1),
+                        max(0, 2 - d[2, 0].item() + 1), max(0, 2 - d[3, 1].item() + 1)])
+        self.assertAlmostEqual(loss.item(), want, places=5)
+        self.assertEqual(acc.item(), 1.0)
+        la, _ = batch_all_loss(e, lab, 0.0)
+        self.assertGreater(la.item(), 0.0)
+
+    def test_augment_keeps_shape_and_removes_at_most(self):
+        v = torch.zeros(4, 1, 16, 32, 32)
+        v[:, :, 4:12, 11:21, 6:26] = 1
+        out = augment(v, np.random.default_rng(0))
+        self.assertEqual(out.shape, v.shape)
+        self.assertTrue(((out == 0) | (out == 1)).all())
+        self.assertTrue(0 < out.sum() <= v.sum() * 1.05)
+
+    def test_step_export_parity(self):
+        torch.manual_seed(0)
+        for arch in ARCHS:
+            m = ARCHS[arch]()
+            opt = torch.optim.Adam(m.parameters(), lr=1e-3)
+            v = (torch.rand(8, 1, 16, 32, 32) < 0.05).float()
+            s = torch.rand(8, 3)
+            lab = torch.arange(4).repeat_interleave(2)
+            before = [p.clone() for p in m.parameters()]
+            loss, _ = batch_hard_loss(m(v, s), lab, 0.0)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            self.assertTrue(any((a != b).any() for a, b in zip(before, m.parameters())))
+            with tempfile.TemporaryDirectory() as d:
+                p = os.path.join(d, f"{arch}.onnx")
+                sha = ex.export(m, p)
+                self.assertEqual(len(sha), 64)
+                import onnx
+                meta = {q.key: q.value for q in onnx.load(p).metadata_props}
+                self.assertEqual(meta["oneshot.model_id"], m.model_id)
+                self.assertEqual(meta["oneshot.descriptor_dim"], "64")
+                self.assertEqual(meta["oneshot.grid"], "32x32x16")
+                # Batch 3 (dynamic batch) through ONNX Runtime matches torch.
+                self.assertLess(ex.parity(m, p, v[:3].numpy(), s[:3].numpy()), 1e-4)
+
+
+if __name__ == "__main__":
+    unittest.main()
