@@ -2,6 +2,7 @@
 
 pub mod dataset;
 pub mod eval;
+pub mod eval_descriptors;
 pub mod eval_localization;
 pub mod eval_segmentation;
 pub mod sim;

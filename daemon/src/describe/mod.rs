@@ -3,4 +3,5 @@
 
 pub mod dataset;
 pub mod onnx;
+pub mod retrieval;
 pub mod voxel;

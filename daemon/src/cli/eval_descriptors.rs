@@ -1,0 +1,296 @@
+//! `oneshot eval descriptors`: the retrieval protocol (`describe::retrieval`) for a learned
+//! descriptor (`.onnx`) or the eigenvalue baseline (`eigen`) on labelled sequences.
+
+use anyhow::{Context, bail};
+use oneshot::dataset::Sequence;
+use oneshot::describe::dataset::majority_instance;
+use oneshot::describe::onnx::{OnnxConfig, OnnxDescriber};
+use oneshot::describe::retrieval::evaluate;
+use oneshot::segment::{EigenFeatures, SegmentationConfig, Segmenter};
+use oneshot::sensor::SensorModel;
+use std::path::{Path, PathBuf};
+
+/// Arguments.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Map sequence (KITTI layout with labels/).
+    #[arg(long)]
+    pub map: PathBuf,
+    /// Query sequence (may be the map's, with other frames).
+    #[arg(long)]
+    pub query: PathBuf,
+    /// An `.onnx` model, or `eigen` (eigenvalue features, standardised on the map).
+    #[arg(long)]
+    pub model: String,
+    /// Sensor table of the segmenter.
+    #[arg(long, default_value = "vlp16")]
+    pub sensor: String,
+    /// Table the clouds were recorded with (default: hdl64 for hdl64-16).
+    #[arg(long)]
+    pub source_sensor: Option<String>,
+    /// Frames A..B (B exclusive) of both sequences, default all.
+    #[arg(long)]
+    pub frames: Option<String>,
+    /// Map frames: all, even or odd.
+    #[arg(long, default_value = "all", value_parser = ["all", "even", "odd"])]
+    pub map_frames: String,
+    /// Query frames: all, even or odd.
+    #[arg(long, default_value = "all", value_parser = ["all", "even", "odd"])]
+    pub query_frames: String,
+    /// Use every N-th of the selected frames.
+    #[arg(long, default_value_t = 1)]
+    pub every: usize,
+    /// Segments count only with this share of points on their majority instance.
+    #[arg(long, default_value_t = 0.8)]
+    pub min_purity: f32,
+    /// ONNX Runtime library (default: ORT_DYLIB_PATH).
+    #[arg(long)]
+    pub ort_library: Option<PathBuf>,
+    /// Report folder (report.json).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+enum Describer {
+    Eigen,
+    Onnx(Box<OnnxDescriber>),
+}
+
+const EIGEN_DIM: usize = 8;
+
+fn eigen(f: &EigenFeatures) -> [f32; EIGEN_DIM] {
+    [
+        f.linearity,
+        f.planarity,
+        f.scattering,
+        f.omnivariance,
+        f.anisotropy,
+        f.eigenentropy,
+        f.change_of_curvature,
+        f.pointing_up,
+    ]
+}
+
+struct Set {
+    desc: Vec<f32>,
+    obj: Vec<u32>,
+    frames: usize,
+}
+
+fn parse_range(s: &str) -> anyhow::Result<(usize, usize)> {
+    let (a, b) = s
+        .split_once("..")
+        .with_context(|| format!("--frames '{s}': expected A..B"))?;
+    let a: usize = a
+        .trim()
+        .parse()
+        .with_context(|| format!("--frames '{s}'"))?;
+    let b: usize = b
+        .trim()
+        .parse()
+        .with_context(|| format!("--frames '{s}'"))?;
+    if b <= a {
+        bail!("--frames '{s}': B must be greater than A");
+    }
+    Ok((a, b))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn collect(
+    dir: &Path,
+    parity: &str,
+    range: Option<(usize, usize)>,
+    every: usize,
+    min_purity: f32,
+    seg: &mut Segmenter,
+    d: &mut Describer,
+    dim: usize,
+) -> anyhow::Result<Set> {
+    let seq = Sequence::open(dir)?;
+    let frames: Vec<usize> = seq
+        .frames()
+        .iter()
+        .copied()
+        .filter(|f| range.is_none_or(|(a, b)| *f >= a && *f < b))
+        .filter(|f| match parity {
+            "even" => f % 2 == 0,
+            "odd" => f % 2 == 1,
+            _ => true,
+        })
+        .step_by(every)
+        .collect();
+    let mut set = Set {
+        desc: Vec::new(),
+        obj: Vec::new(),
+        frames: 0,
+    };
+    let mut scratch = Vec::new();
+    for frame in frames {
+        let Some(labels) = seq.read_labels(frame)? else {
+            continue;
+        };
+        let points = seq.read_scan(frame)?;
+        if labels.len() != points.len() {
+            bail!(
+                "'{}': {} labels for {} points",
+                seq.labels_path(frame).display(),
+                labels.len(),
+                points.len()
+            );
+        }
+        set.frames += 1;
+        let view = seg
+            .segment(&points, None)
+            .with_context(|| format!("segmenting '{}'", seq.scan_path(frame).display()))?;
+        let mut pts: Vec<&[oneshot::cloud::Point]> = Vec::new();
+        for s in view.iter() {
+            let Some((inst, _, purity)) = majority_instance(&labels, s.indices, &mut scratch)
+            else {
+                continue;
+            };
+            if purity < min_purity || !s.points.iter().any(|p| p.is_finite()) {
+                continue;
+            }
+            set.obj.push(inst as u32);
+            match d {
+                Describer::Eigen => set.desc.extend_from_slice(&eigen(&s.info.features)),
+                Describer::Onnx(_) => pts.push(s.points),
+            }
+        }
+        if let Describer::Onnx(m) = d {
+            let at = set.desc.len();
+            set.desc.resize(at + pts.len() * dim, 0.0);
+            m.describe(&pts, &mut set.desc[at..])?;
+        }
+    }
+    Ok(set)
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.every == 0 {
+        bail!("--every must be >= 1");
+    }
+    let sensor = SensorModel::by_name(&args.sensor)?;
+    let source = match (&args.source_sensor, args.sensor.as_str()) {
+        (Some(s), _) => Some(SensorModel::by_name(s)?),
+        (None, "hdl64-16") => Some(SensorModel::by_name("hdl64")?),
+        _ => None,
+    };
+    let mut cfg = SegmentationConfig::default();
+    if source.as_ref().is_some_and(|s| s.name == "hdl64") || sensor.name == "hdl64" {
+        cfg = Segmenter::with_kitti_hdl64_rings(cfg);
+    }
+    let mut seg = Segmenter::new(&sensor, cfg)?;
+    seg.set_source_sensor(source.as_ref())?;
+    let (mut d, dim, model_id, sha) = if args.model == "eigen" {
+        (Describer::Eigen, EIGEN_DIM, "eigen".to_string(), None)
+    } else {
+        let m = OnnxDescriber::load(&OnnxConfig {
+            model_path: PathBuf::from(&args.model),
+            library_path: args.ort_library.clone(),
+            ..OnnxConfig::default()
+        })?;
+        let (dim, id, sha) = (
+            m.dim(),
+            m.model_id().to_string(),
+            m.model_sha256().to_string(),
+        );
+        (Describer::Onnx(Box::new(m)), dim, id, Some(sha))
+    };
+    let range = args.frames.as_deref().map(parse_range).transpose()?;
+    let t0 = std::time::Instant::now();
+    let mut map = collect(
+        &args.map,
+        &args.map_frames,
+        range,
+        args.every,
+        args.min_purity,
+        &mut seg,
+        &mut d,
+        dim,
+    )?;
+    let mut query = collect(
+        &args.query,
+        &args.query_frames,
+        range,
+        args.every,
+        args.min_purity,
+        &mut seg,
+        &mut d,
+        dim,
+    )?;
+    if map.obj.is_empty() || query.obj.is_empty() {
+        bail!(
+            "no labelled segment in the map ({}) or the query ({})",
+            map.obj.len(),
+            query.obj.len()
+        );
+    }
+    if matches!(d, Describer::Eigen) {
+        // Standardise each feature with the map's mean and deviation.
+        for k in 0..EIGEN_DIM {
+            let n = map.obj.len() as f64;
+            let mean = map
+                .desc
+                .iter()
+                .skip(k)
+                .step_by(EIGEN_DIM)
+                .map(|&v| v as f64)
+                .sum::<f64>()
+                / n;
+            let var = map
+                .desc
+                .iter()
+                .skip(k)
+                .step_by(EIGEN_DIM)
+                .map(|&v| (v as f64 - mean).powi(2))
+                .sum::<f64>()
+                / n;
+            let sd = var.sqrt().max(1e-9);
+            for set in [&mut map, &mut query] {
+                for v in set.desc.iter_mut().skip(k).step_by(EIGEN_DIM) {
+                    *v = ((*v as f64 - mean) / sd) as f32;
+                }
+            }
+        }
+    }
+    let r = evaluate(&map.desc, &map.obj, &query.desc, &query.obj, dim, 1000);
+    let report = serde_json::json!({
+        "map": args.map.display().to_string(),
+        "query": args.query.display().to_string(),
+        "model": args.model,
+        "model_id": model_id,
+        "model_sha256": sha,
+        "sensor": sensor.name,
+        "frames": args.frames,
+        "map_frames": args.map_frames,
+        "query_frames": args.query_frames,
+        "every": args.every,
+        "min_purity": args.min_purity,
+        "map_frames_used": map.frames,
+        "query_frames_used": query.frames,
+        "elapsed_s": t0.elapsed().as_secs_f64(),
+        "retrieval": r,
+        "auc": r.auc,
+        "top10_retrieval": r.top10_retrieval,
+    });
+    let dir = oneshot::io::AtomicDir::new(&args.out)?;
+    oneshot::io::write_atomic(
+        &dir.path().join("report.json"),
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )?;
+    dir.commit()?;
+    println!(
+        "{}: auc {:.4}, top10_retrieval {:.4}, top1 {:.4} ({} map / {} query segments, {} matchable) -> {}",
+        model_id,
+        r.auc,
+        r.top10_retrieval,
+        r.top1_retrieval,
+        r.map_segments,
+        r.query_segments,
+        r.queries_with_match,
+        args.out.display()
+    );
+    Ok(())
+}
