@@ -12,7 +12,7 @@ ONESHOT     := target/release/oneshot
 # ort loads ONNX Runtime at run time from this path (the `load-dynamic` feature).
 export ORT_DYLIB_PATH := $(ORT_LIB)
 
-.PHONY: all build test demo bench ort lint model model-test
+.PHONY: all build test demo bench ort lint model model-test train-env
 
 all: build
 
@@ -47,12 +47,15 @@ bench: ort
 ## model: train both descriptors from scratch (models/edge.onnx, models/segmap.onnx, model cards' data)
 VENV_TRAIN := $(CURDIR)/.venv-train
 MODEL_DATA ?= out/model-data
-$(VENV_TRAIN)/bin/python: models/requirements.txt
+$(VENV_TRAIN)/.installed: models/requirements.txt
 	$(PYTHON) -m venv $(VENV_TRAIN)
 	$(VENV_TRAIN)/bin/pip install -r models/requirements.txt
 	touch $@
 
-model: $(VENV_TRAIN)/bin/python build
+## train-env: the pinned training environment (.venv-train, ~2.8 GB download)
+train-env: $(VENV_TRAIN)/.installed
+
+model: $(VENV_TRAIN)/.installed build
 	$(ONESHOT) sim --preset urban-loop --seed 5 --scale 0.3 --out $(MODEL_DATA)/s5
 	$(ONESHOT) sim --preset urban-loop --seed 2 --out $(MODEL_DATA)/s2
 	$(ONESHOT) sim --preset suburb --seed 7 --scale 0.3 --out $(MODEL_DATA)/s7
@@ -63,5 +66,5 @@ model: $(VENV_TRAIN)/bin/python build
 
 ## model-test: the Python tests (one training step, export, parity), when .venv-train exists
 model-test:
-	@if [ -x $(VENV_TRAIN)/bin/python ]; then cd models && $(VENV_TRAIN)/bin/python -m unittest discover -s tests; \
-	else echo "skipping Python model tests: no .venv-train (make $(VENV_TRAIN)/bin/python)"; fi
+	@if [ -f $(VENV_TRAIN)/.installed ]; then cd models && $(VENV_TRAIN)/bin/python -m unittest discover -s tests; \
+	else echo "skipping Python model tests: no .venv-train (make train-env)"; fi
