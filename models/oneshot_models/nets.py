@@ -31,17 +31,18 @@ class SegMapNet(nn.Module):
 
 
 class EdgeNet(nn.Module):
-    """Edge CNN: two strided convolutions (16 ch, stride 2 each) take the grid to 4x8x8,
-    then Conv3d 32 and a max-pool (2x4x4x32), dense 256, 64-d. ~6 M multiply-adds."""
+    """Edge CNN: two strided convolutions (8 and 16 ch, stride 2 each) take the grid to
+    4x8x8, then Conv3d 24 and a max-pool (2x4x4x24), dense 256, 64-d. ~4 M multiply-adds
+    (edge-v1 had 16/16/32: 0.35 ms per segment, over the 0.3 ms budget)."""
 
-    model_id = "edge-v1"
+    model_id = "edge-v2"
 
     def __init__(self):
         super().__init__()
-        self.c1 = nn.Conv3d(1, 16, 3, stride=2, padding=1)
-        self.c2 = nn.Conv3d(16, 16, 3, stride=2, padding=1)
-        self.c3 = nn.Conv3d(16, 32, 3, padding=1)
-        self.fc1 = nn.Linear(32 * 2 * 4 * 4 + 3, 256)
+        self.c1 = nn.Conv3d(1, 8, 3, stride=2, padding=1)
+        self.c2 = nn.Conv3d(8, 16, 3, stride=2, padding=1)
+        self.c3 = nn.Conv3d(16, 24, 3, padding=1)
+        self.fc1 = nn.Linear(24 * 2 * 4 * 4 + 3, 256)
         self.bn = nn.BatchNorm1d(256)
         self.fc2 = nn.Linear(256, DESCRIPTOR_DIM)
 
