@@ -7,10 +7,17 @@
 //! describer names its model (`model_id`) and the SHA-256 of its weights
 //! (`model_sha256`): a map records both and refuses a describer with other values.
 //!
-//! Describers: [`eigen::EigenDescriber`] (hand-made shape features, no weights). The
-//! learned ONNX describer plugs in behind the same trait.
+//! Describers: [`eigen::EigenDescriber`] (hand-made shape features, no weights), used by
+//! the localizer today; [`onnx::OnnxDescriber`] (SegMap voxelization, [`voxel`], and a
+//! learned 3D CNN run with ONNX Runtime) has the same batched shape and is next to be
+//! put behind this trait. [`dataset`] writes training segments, [`retrieval`] scores
+//! descriptors with the paper's retrieval protocol.
 
+pub mod dataset;
 pub mod eigen;
+pub mod onnx;
+pub mod retrieval;
+pub mod voxel;
 
 use crate::segment::SegmentsView;
 
