@@ -28,7 +28,7 @@ pub struct Args {
     /// Table the clouds were recorded with (default: hdl64 for hdl64-16).
     #[arg(long)]
     pub source_sensor: Option<String>,
-    /// Frames A..B (B exclusive) of both sequences, default all.
+    /// Frames of both sequences: `A..B` (inclusive) or a list `0,2,4`; default all.
     #[arg(long)]
     pub frames: Option<String>,
     /// Map frames: all, even or odd.
@@ -77,29 +77,11 @@ struct Set {
     frames: usize,
 }
 
-fn parse_range(s: &str) -> anyhow::Result<(usize, usize)> {
-    let (a, b) = s
-        .split_once("..")
-        .with_context(|| format!("--frames '{s}': expected A..B"))?;
-    let a: usize = a
-        .trim()
-        .parse()
-        .with_context(|| format!("--frames '{s}'"))?;
-    let b: usize = b
-        .trim()
-        .parse()
-        .with_context(|| format!("--frames '{s}'"))?;
-    if b <= a {
-        bail!("--frames '{s}': B must be greater than A");
-    }
-    Ok((a, b))
-}
-
 #[allow(clippy::too_many_arguments)]
 fn collect(
     dir: &Path,
     parity: &str,
-    range: Option<(usize, usize)>,
+    frames: Option<&str>,
     every: usize,
     min_purity: f32,
     seg: &mut Segmenter,
@@ -107,11 +89,8 @@ fn collect(
     dim: usize,
 ) -> anyhow::Result<Set> {
     let seq = Sequence::open(dir)?;
-    let frames: Vec<usize> = seq
-        .frames()
-        .iter()
-        .copied()
-        .filter(|f| range.is_none_or(|(a, b)| *f >= a && *f < b))
+    let frames: Vec<usize> = super::map::select_frames(&seq, frames)?
+        .into_iter()
         .filter(|f| match parity {
             "even" => f % 2 == 0,
             "odd" => f % 2 == 1,
@@ -198,12 +177,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
         (Describer::Onnx(Box::new(m)), dim, id, Some(sha))
     };
-    let range = args.frames.as_deref().map(parse_range).transpose()?;
     let t0 = std::time::Instant::now();
     let mut map = collect(
         &args.map,
         &args.map_frames,
-        range,
+        args.frames.as_deref(),
         args.every,
         args.min_purity,
         &mut seg,
@@ -213,7 +191,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut query = collect(
         &args.query,
         &args.query_frames,
-        range,
+        args.frames.as_deref(),
         args.every,
         args.min_purity,
         &mut seg,
