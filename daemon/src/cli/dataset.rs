@@ -4,8 +4,6 @@ use anyhow::{Context, bail};
 use oneshot::dataset::Sequence;
 use oneshot::describe::dataset::{Record, SegmentTable, Source, majority_instance};
 use oneshot::describe::voxel::{DEFAULT_GRID, Voxelizer};
-use oneshot::segment::{SegmentationConfig, Segmenter};
-use oneshot::sensor::SensorModel;
 use std::collections::HashMap;
 use std::path::PathBuf;
 
@@ -46,18 +44,7 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
     if args.every == 0 {
         bail!("--every must be >= 1");
     }
-    let sensor = SensorModel::by_name(&args.sensor)?;
-    let source = match (&args.source_sensor, args.sensor.as_str()) {
-        (Some(s), _) => Some(SensorModel::by_name(s)?),
-        (None, "hdl64-16") => Some(SensorModel::by_name("hdl64")?),
-        _ => None,
-    };
-    let mut cfg = SegmentationConfig::default();
-    if source.as_ref().is_some_and(|s| s.name == "hdl64") || sensor.name == "hdl64" {
-        cfg = Segmenter::with_kitti_hdl64_rings(cfg);
-    }
-    let mut seg = Segmenter::new(&sensor, cfg)?;
-    seg.set_source_sensor(source.as_ref())?;
+    let mut seg = super::map::build_segmenter(&args.sensor, args.source_sensor.as_deref())?;
     let vox = Voxelizer::new(DEFAULT_GRID)?;
     let mut table = SegmentTable::new(DEFAULT_GRID);
     let mut ids: HashMap<(String, u16), u32> = HashMap::new();

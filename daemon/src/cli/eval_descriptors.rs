@@ -6,8 +6,7 @@ use oneshot::dataset::Sequence;
 use oneshot::describe::dataset::majority_instance;
 use oneshot::describe::onnx::{OnnxConfig, OnnxDescriber};
 use oneshot::describe::retrieval::evaluate;
-use oneshot::segment::{EigenFeatures, SegmentationConfig, Segmenter};
-use oneshot::sensor::SensorModel;
+use oneshot::segment::{EigenFeatures, Segmenter};
 use std::path::{Path, PathBuf};
 
 /// Arguments.
@@ -150,18 +149,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.every == 0 {
         bail!("--every must be >= 1");
     }
-    let sensor = SensorModel::by_name(&args.sensor)?;
-    let source = match (&args.source_sensor, args.sensor.as_str()) {
-        (Some(s), _) => Some(SensorModel::by_name(s)?),
-        (None, "hdl64-16") => Some(SensorModel::by_name("hdl64")?),
-        _ => None,
-    };
-    let mut cfg = SegmentationConfig::default();
-    if source.as_ref().is_some_and(|s| s.name == "hdl64") || sensor.name == "hdl64" {
-        cfg = Segmenter::with_kitti_hdl64_rings(cfg);
-    }
-    let mut seg = Segmenter::new(&sensor, cfg)?;
-    seg.set_source_sensor(source.as_ref())?;
+    let mut seg = super::map::build_segmenter(&args.sensor, args.source_sensor.as_deref())?;
     let (mut d, dim, model_id, sha) = if args.model == "eigen" {
         (Describer::Eigen, EIGEN_DIM, "eigen".to_string(), None)
     } else {
@@ -240,7 +228,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "model": args.model,
         "model_id": model_id,
         "model_sha256": sha,
-        "sensor": sensor.name,
+        "sensor": seg.sensor().name,
         "frames": args.frames,
         "map_frames": args.map_frames,
         "query_frames": args.query_frames,

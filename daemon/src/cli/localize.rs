@@ -75,7 +75,7 @@ fn localizer(args: &Args) -> anyhow::Result<Localizer> {
         args.sensor.as_str(),
         args.model.as_str(),
     );
-    let (table, source, seg_cfg) = segmenter_for(sensor)?;
+    let (table, source, seg_cfg) = segmenter_for(sensor, None)?;
     let describer = oneshot::describe::by_name(model)?;
     let map = oneshot::map::load(map_path)?;
     oneshot::map::format::check_model(

@@ -41,13 +41,16 @@ pub struct BuildArgs {
 }
 
 /// The segmenter for a `--sensor` name: the table, the table the clouds were recorded
-/// with (hdl64 for hdl64-16) and the config (KITTI's ring recovery for hdl64 clouds).
+/// with (`source_sensor`, else hdl64 for hdl64-16) and the config (KITTI's ring recovery
+/// for hdl64 clouds).
 pub fn segmenter_for(
     sensor: &str,
+    source_sensor: Option<&str>,
 ) -> anyhow::Result<(SensorModel, Option<SensorModel>, SegmentationConfig)> {
     let table = SensorModel::by_name(sensor)?;
-    let source = match sensor {
-        "hdl64-16" => Some(SensorModel::by_name("hdl64")?),
+    let source = match (source_sensor, sensor) {
+        (Some(s), _) => Some(SensorModel::by_name(s)?),
+        (None, "hdl64-16") => Some(SensorModel::by_name("hdl64")?),
         _ => None,
     };
     let cloud_table = source.as_ref().unwrap_or(&table);
@@ -57,6 +60,14 @@ pub fn segmenter_for(
         SegmentationConfig::default()
     };
     Ok((table, source, cfg))
+}
+
+/// A ready segmenter for `--sensor` / `--source-sensor` (see [`segmenter_for`]).
+pub fn build_segmenter(sensor: &str, source_sensor: Option<&str>) -> anyhow::Result<Segmenter> {
+    let (table, source, cfg) = segmenter_for(sensor, source_sensor)?;
+    let mut seg = Segmenter::new(&table, cfg)?;
+    seg.set_source_sensor(source.as_ref())?;
+    Ok(seg)
 }
 
 /// Frames of `seq` selected by `--frames`.
@@ -116,7 +127,7 @@ pub fn progress(len: usize, what: &str) -> ProgressBar {
 /// Runs `oneshot map ...`.
 pub fn run(cmd: MapCommand) -> anyhow::Result<()> {
     let MapCommand::Build(args) = cmd;
-    let (table, source, cfg) = segmenter_for(&args.sensor)?;
+    let (table, source, cfg) = segmenter_for(&args.sensor, None)?;
     let mut describer = oneshot::describe::by_name(&args.model)?;
     let seq = Sequence::open(&args.dataset)?;
     let frames = select_frames(&seq, args.frames.as_deref())?;
