@@ -39,7 +39,7 @@ pub enum DescribeError {
         dim: usize,
     },
     /// No describer of that name is known.
-    #[error("unknown descriptor model '{0}' (known: eigen)")]
+    #[error("unknown descriptor model '{0}' (known: eigen, or an .onnx file)")]
     UnknownModel(String),
     /// The model failed on a batch (learned describers).
     #[error("descriptor model '{model}': {why}")]
@@ -82,10 +82,22 @@ pub fn check_buffer(segments: usize, dim: usize, out: &[f32]) -> Result<(), Desc
     Ok(())
 }
 
-/// The describer for a `--model` name: `eigen` (the default).
+/// The describer for a `--model` name: `eigen` (the default), or the path of an `.onnx`
+/// model (ONNX Runtime from `ORT_DYLIB_PATH`, one thread, batches of 64).
 pub fn by_name(name: &str) -> Result<Box<dyn SegmentDescriber>, DescribeError> {
     match name {
         "eigen" | eigen::MODEL_ID => Ok(Box::new(EigenDescriber::new())),
+        path if path.ends_with(".onnx") => {
+            let cfg = onnx::OnnxConfig {
+                model_path: path.into(),
+                ..onnx::OnnxConfig::default()
+            };
+            let d = onnx::OnnxDescriber::load(&cfg).map_err(|e| DescribeError::Model {
+                model: path.to_string(),
+                why: e.to_string(),
+            })?;
+            Ok(Box::new(d))
+        }
         other => Err(DescribeError::UnknownModel(other.to_string())),
     }
 }

@@ -437,6 +437,75 @@ impl OnnxDescriber {
     }
 }
 
+impl OnnxDescriber {
+    fn model_error(&self, why: String) -> super::DescribeError {
+        super::DescribeError::Model {
+            model: self.model_id.clone(),
+            why,
+        }
+    }
+}
+
+impl super::SegmentDescriber for OnnxDescriber {
+    fn dim(&self) -> usize {
+        self.dim
+    }
+
+    fn model_id(&self) -> &str {
+        &self.model_id
+    }
+
+    fn model_sha256(&self) -> [u8; 32] {
+        let mut out = [0u8; 32];
+        for (i, byte) in out.iter_mut().enumerate() {
+            *byte = self
+                .sha256
+                .get(2 * i..2 * i + 2)
+                .and_then(|h| u8::from_str_radix(h, 16).ok())
+                .unwrap_or(0);
+        }
+        out
+    }
+
+    /// Voxelizes each segment straight into the preallocated batch and runs the model
+    /// per chunk of `max_batch` segments.
+    fn describe(
+        &mut self,
+        segments: &crate::segment::SegmentsView<'_>,
+        out: &mut [f32],
+    ) -> Result<(), super::DescribeError> {
+        let n = segments.len();
+        super::check_buffer(n, self.dim, out)?;
+        let cells = self.voxelizer.grid().cells();
+        let mut start = 0;
+        while start < n {
+            let m = self.max_batch.min(n - start);
+            for j in 0..m {
+                let Some(seg) = segments.get(start + j) else {
+                    return Err(self.model_error(format!("segment {} missing", start + j)));
+                };
+                let mut scale = [0f32; SCALE_DIMS];
+                let r = self.voxelizer.voxelize_into(
+                    seg.points,
+                    start + j,
+                    &mut self.voxels[j * cells..(j + 1) * cells],
+                    &mut scale,
+                );
+                if let Err(e) = r {
+                    return Err(self.model_error(e.to_string()));
+                }
+                self.scales[j * SCALE_DIMS..(j + 1) * SCALE_DIMS].copy_from_slice(&scale);
+            }
+            let r = self.run(m, &mut out[start * self.dim..(start + m) * self.dim]);
+            if let Err(e) = r {
+                return Err(self.model_error(e.to_string()));
+            }
+            start += m;
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -482,6 +551,63 @@ mod tests {
             }
         }
         v
+    }
+
+    #[test]
+    fn segment_describer_trait_matches_the_point_api() {
+        use crate::describe::SegmentDescriber;
+        use crate::segment::synth::{Aabb, scan};
+        use crate::segment::{SegmentationConfig, Segmenter};
+        let Some(lib) = lib() else { return };
+        let sensor = crate::sensor::SensorModel::by_name("vlp16").expect("vlp16");
+        let boxes = [
+            Aabb {
+                min: [6.0, -1.0, -1.73],
+                max: [8.0, 1.0, 0.0],
+            },
+            Aabb {
+                min: [-3.0, 5.0, -1.73],
+                max: [-2.0, 9.0, 1.5],
+            },
+            Aabb {
+                min: [2.0, -9.0, -1.73],
+                max: [2.5, -8.5, 3.0],
+            },
+        ];
+        let (pts, layout) = scan(&sensor, Some(-1.73), &boxes);
+        let mut seg = Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter");
+        let view = seg.segment(&pts, Some(&layout)).expect("segment");
+        assert!(view.len() >= 3, "{} segments", view.len());
+        let mut m = OnnxDescriber::load(&OnnxConfig {
+            max_batch: 2,
+            ..cfg("edge.onnx", lib)
+        })
+        .expect("load edge");
+        let dim = SegmentDescriber::dim(&m);
+        let mut via_trait = vec![0f32; view.len() * dim];
+        SegmentDescriber::describe(&mut m, &view, &mut via_trait).expect("trait");
+        let slices: Vec<&[Point]> = view.iter().map(|s| s.points).collect();
+        let mut via_points = vec![0f32; view.len() * dim];
+        m.describe(&slices, &mut via_points).expect("points");
+        let max_diff = via_trait
+            .iter()
+            .zip(&via_points)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert!(max_diff < 1e-6, "max difference {max_diff}");
+        assert!(via_trait.iter().all(|v| v.is_finite()));
+        assert_eq!(
+            SegmentDescriber::model_sha256(&m)[..],
+            hex_to_bytes(m.model_sha256())[..]
+        );
+        let mut small = vec![0f32; dim];
+        assert!(SegmentDescriber::describe(&mut m, &view, &mut small).is_err());
+    }
+
+    fn hex_to_bytes(h: &str) -> Vec<u8> {
+        (0..h.len() / 2)
+            .map(|i| u8::from_str_radix(&h[2 * i..2 * i + 2], 16).expect("hex"))
+            .collect()
     }
 
     #[test]
