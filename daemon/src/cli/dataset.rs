@@ -68,18 +68,12 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
             world: world.clone(),
         });
         for &frame in seq.frames().iter().step_by(args.every) {
-            let Some(labels) = seq.read_labels(frame)? else {
+            // One label per point, checked by the reader.
+            let fr = seq.read_frame(frame)?;
+            let Some(labels) = fr.labels else {
                 continue;
             };
-            let points = seq.read_scan(frame)?;
-            if labels.len() != points.len() {
-                bail!(
-                    "'{}': {} labels for {} points",
-                    seq.labels_path(frame).display(),
-                    labels.len(),
-                    points.len()
-                );
-            }
+            let points = fr.points;
             let view = seg
                 .segment(&points, None)
                 .with_context(|| format!("segmenting '{}'", seq.scan_path(frame).display()))?;

@@ -104,18 +104,12 @@ fn collect(
     };
     let mut scratch = Vec::new();
     for frame in frames {
-        let Some(labels) = seq.read_labels(frame)? else {
+        // One label per point, checked by the reader.
+        let fr = seq.read_frame(frame)?;
+        let Some(labels) = fr.labels else {
             continue;
         };
-        let points = seq.read_scan(frame)?;
-        if labels.len() != points.len() {
-            bail!(
-                "'{}': {} labels for {} points",
-                seq.labels_path(frame).display(),
-                labels.len(),
-                points.len()
-            );
-        }
+        let points = fr.points;
         set.frames += 1;
         let view = seg
             .segment(&points, None)
