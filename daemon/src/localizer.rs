@@ -139,6 +139,94 @@ impl StageTimes {
     }
 }
 
+/// Why a scan was not localized: a typed value, so the per-scan path formats nothing;
+/// its `Display` gives the text.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Refusal {
+    /// The segmenter found no segment.
+    NoSegments,
+    /// The largest consistent clique is too small.
+    SmallClique {
+        /// Members found.
+        size: usize,
+        /// Members needed (`min_clique`).
+        needed: usize,
+    },
+    /// Kabsch on the clique failed (degenerate centroids).
+    CliquePose(crate::pose::PoseError),
+    /// The clique pose is tilted beyond `max_tilt_deg`.
+    Tilt {
+        /// Tilt of the pose's up axis.
+        tilt_deg: f64,
+        /// The limit.
+        limit_deg: f64,
+    },
+    /// ICP failed.
+    Icp(crate::pose::PoseError),
+    /// ICP gave a non-finite pose.
+    NonFiniteIcp,
+    /// ICP's geometry is degenerate.
+    IcpDegenerate {
+        /// Condition ratio of the information matrix.
+        condition: f64,
+    },
+    /// ICP moved too far from the clique pose.
+    IcpShift {
+        /// The move.
+        shift_m: f64,
+        /// The limit (`max_icp_shift_m`).
+        limit_m: f64,
+    },
+    /// The pose passed every check but its confidence is below the threshold.
+    LowConfidence {
+        /// Its confidence.
+        confidence: f64,
+        /// The threshold.
+        threshold: f64,
+    },
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Refusal::NoSegments => write!(f, "the scan has no segments"),
+            Refusal::SmallClique { size, needed } => {
+                write!(
+                    f,
+                    "largest consistent clique has {size} members, {needed} needed"
+                )
+            }
+            Refusal::CliquePose(e) => write!(f, "clique pose: {e}"),
+            Refusal::Tilt {
+                tilt_deg,
+                limit_deg,
+            } => {
+                write!(
+                    f,
+                    "clique pose tilts {tilt_deg:.1}° from upright (limit {limit_deg}°)"
+                )
+            }
+            Refusal::Icp(e) => write!(f, "ICP: {e}"),
+            Refusal::NonFiniteIcp => write!(f, "ICP gave a non-finite pose"),
+            Refusal::IcpDegenerate { condition } => {
+                write!(f, "ICP geometry is degenerate (condition {condition:.2e})")
+            }
+            Refusal::IcpShift { shift_m, limit_m } => {
+                write!(
+                    f,
+                    "ICP moved {shift_m:.2} m from the clique pose (limit {limit_m} m)"
+                )
+            }
+            Refusal::LowConfidence {
+                confidence,
+                threshold,
+            } => {
+                write!(f, "confidence {confidence:.3} below {threshold}")
+            }
+        }
+    }
+}
+
 /// The outcome of one scan.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LocalizationOutcome {
@@ -159,7 +247,7 @@ pub struct LocalizationOutcome {
     /// ICP fitness (0 when ICP did not run).
     pub icp_fitness: f64,
     /// Why it was refused, when it was.
-    pub reason: Option<String>,
+    pub reason: Option<Refusal>,
     /// Per-stage timings.
     pub stage_ms: StageTimes,
 }
@@ -313,7 +401,7 @@ impl Localizer {
         out.stage_ms.segment = ms(t);
         if view.is_empty() {
             out.status = OutcomeStatus::NoSegments;
-            out.reason = Some("the scan has no segments".to_string());
+            out.reason = Some(Refusal::NoSegments);
             out.stage_ms.total = ms(t_all);
             return Ok(out);
         }
@@ -365,10 +453,10 @@ impl Localizer {
         out.clique = stats.size;
         out.stage_ms.verify = ms(t);
         if stats.size < self.config.min_clique.max(3) {
-            out.reason = Some(format!(
-                "largest consistent clique has {} members, {} needed",
-                stats.size, self.config.min_clique
-            ));
+            out.reason = Some(Refusal::SmallClique {
+                size: stats.size,
+                needed: self.config.min_clique,
+            });
             out.stage_ms.total = ms(t_all);
             return Ok(out);
         }
@@ -380,7 +468,7 @@ impl Localizer {
         let fit = match fit {
             Ok(f) => f,
             Err(e) => {
-                out.reason = Some(format!("clique pose: {e}"));
+                out.reason = Some(Refusal::CliquePose(e));
                 out.stage_ms.total = ms(t_all);
                 return Ok(out);
             }
@@ -389,10 +477,10 @@ impl Localizer {
         let up = fit.t_map_sensor.rotation * nalgebra::Vector3::z();
         let tilt_deg = up.z.clamp(-1.0, 1.0).acos().to_degrees();
         if tilt_deg > self.config.max_tilt_deg {
-            out.reason = Some(format!(
-                "clique pose tilts {tilt_deg:.1}° from upright (limit {}°)",
-                self.config.max_tilt_deg
-            ));
+            out.reason = Some(Refusal::Tilt {
+                tilt_deg,
+                limit_deg: self.config.max_tilt_deg,
+            });
             out.stage_ms.total = ms(t_all);
             return Ok(out);
         }
@@ -406,7 +494,7 @@ impl Localizer {
         let icp = match icp {
             Ok(r) => r,
             Err(e) => {
-                out.reason = Some(format!("ICP: {e}"));
+                out.reason = Some(Refusal::Icp(e));
                 out.stage_ms.total = ms(t_all);
                 return Ok(out);
             }
@@ -425,7 +513,7 @@ impl Localizer {
                 .all(|v| v.is_finite())
             && icp.covariance.iter().all(|v| v.is_finite());
         if !finite {
-            out.reason = Some("ICP gave a non-finite pose".to_string());
+            out.reason = Some(Refusal::NonFiniteIcp);
             out.stage_ms.total = ms(t_all);
             return Ok(out);
         }
@@ -441,17 +529,16 @@ impl Localizer {
             (icp.t_map_sensor.translation.vector - fit.t_map_sensor.translation.vector).norm();
         out.stage_ms.total = ms(t_all);
         if icp.degenerate {
-            out.reason = Some(format!(
-                "ICP geometry is degenerate (condition {:.2e})",
-                icp.condition_ratio
-            ));
+            out.reason = Some(Refusal::IcpDegenerate {
+                condition: icp.condition_ratio,
+            });
             return Ok(out);
         }
         if shift > c.max_icp_shift_m {
-            out.reason = Some(format!(
-                "ICP moved {shift:.2} m from the clique pose (limit {} m)",
-                c.max_icp_shift_m
-            ));
+            out.reason = Some(Refusal::IcpShift {
+                shift_m: shift,
+                limit_m: c.max_icp_shift_m,
+            });
             return Ok(out);
         }
         // Only a pose that passed every check is reported (with its confidence).
@@ -461,10 +548,10 @@ impl Localizer {
         if confidence >= c.confidence_threshold {
             out.status = OutcomeStatus::Localized;
         } else {
-            out.reason = Some(format!(
-                "confidence {confidence:.3} below {}",
-                c.confidence_threshold
-            ));
+            out.reason = Some(Refusal::LowConfidence {
+                confidence,
+                threshold: c.confidence_threshold,
+            });
         }
         Ok(out)
     }
@@ -646,8 +733,8 @@ mod tests {
         }
         assert!(
             o.reason
-                .as_deref()
-                .is_some_and(|r| r.contains("degenerate")),
+                .as_ref()
+                .is_some_and(|r| r.to_string().contains("degenerate")),
             "{:?}",
             o.reason
         );

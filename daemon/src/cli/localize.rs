@@ -128,7 +128,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             o.icp_fitness,
             o.confidence,
             o.reason
-                .as_deref()
+                .as_ref()
                 .map_or(String::new(), |r| format!(" ({r})"))
         );
         println!("{}", to_json_line(&record(0, 0.0, &o))?);

@@ -19,7 +19,7 @@ pub use kabsch::{KabschConfig, RigidFit, fit_clique, fit_rigid};
 pub use map::{PointMap, PointMapConfig};
 
 /// Errors from pose estimation.
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum PoseError {
     /// The correspondences (or the geometry) do not determine a unique rigid motion.
     #[error("degenerate configuration: {why}")]
