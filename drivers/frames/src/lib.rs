@@ -13,6 +13,8 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
+pub mod transport;
+
 /// Capacity of one LiDAR scan: 131,072 points (HDL-64E 120k, OS1-64 at 2048 columns).
 pub const LIDAR_MAX_POINTS: usize = 131_072;
 
