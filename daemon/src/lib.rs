@@ -11,6 +11,7 @@ pub mod cloud;
 pub mod dataset;
 pub mod describe;
 pub mod eval;
+pub mod frames;
 pub mod io;
 pub mod localizer;
 pub mod map;

@@ -28,6 +28,8 @@ enum Command {
     Map(cli::map::MapCommand),
     /// Localize scans in a map.
     Localize(cli::localize::Args),
+    /// The daemon (oneshotd): scans in over shared memory, poses out (see systemd/).
+    Run(cli::run::Args),
 }
 
 fn main() -> ExitCode {
@@ -38,6 +40,7 @@ fn main() -> ExitCode {
         Command::Eval(cmd) => cli::eval::run(cmd),
         Command::Map(cmd) => cli::map::run(cmd),
         Command::Localize(args) => cli::localize::run(args),
+        Command::Run(args) => cli::run::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

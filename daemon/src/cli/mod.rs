@@ -7,4 +7,5 @@ pub mod eval_localization;
 pub mod eval_segmentation;
 pub mod localize;
 pub mod map;
+pub mod run;
 pub mod sim;

@@ -39,6 +39,10 @@ pub mod service {
     pub const LOCALIZATION_POSE: &str = "localization/pose";
     /// Daemon status, payload [`super::StatusV1`].
     pub const LOCALIZATION_STATUS: &str = "localization/status";
+    /// Localization requests, robot → daemon: an event service (no payload). In the
+    /// on-demand mode any notification makes the daemon localize scans again until the
+    /// next confident pose (e.g. "tracking lost").
+    pub const LOCALIZATION_REQUEST: &str = "localization/request";
     /// Suffix of the paired event service.
     pub const EVENT_SUFFIX: &str = "/event";
 }

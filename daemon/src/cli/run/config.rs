@@ -1,0 +1,421 @@
+//! Configuration of `oneshot run`: built-in defaults → `/etc/oneshot/oneshot.toml` (or
+//! `--config FILE`) → `ONESHOT_*` environment variables, `__` between nested keys
+//! (`ONESHOT_SENSOR__TIMEOUT_MS=500` sets `sensor.timeout_ms`). Every key is documented
+//! in `systemd/oneshot.toml`. Validation errors name the key.
+
+use anyhow::{Context, bail};
+use oneshot_frames::transport::ServiceOptions;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// The system-wide configuration file, read when it exists and no `--config` is given.
+pub const SYSTEM_CONFIG: &str = "/etc/oneshot/oneshot.toml";
+
+/// All settings of the daemon.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default)]
+pub struct DaemonConfig {
+    /// iceoryx2 naming.
+    pub service: ServiceSection,
+    /// The LiDAR.
+    pub sensor: SensorSection,
+    /// Map and descriptor model.
+    pub map: MapSection,
+    /// When to localize.
+    pub mode: ModeSection,
+    /// Localizer parameters.
+    pub localizer: LocalizerSection,
+    /// Shared-memory buffer sizes.
+    pub buffers: BuffersSection,
+    /// Status publication.
+    pub status: StatusSection,
+}
+
+/// `[service]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ServiceSection {
+    /// Prefix of every service name (`{prefix}/lidar/points`, ...).
+    pub prefix: String,
+    /// iceoryx2 node name.
+    pub node_name: String,
+}
+
+impl Default for ServiceSection {
+    fn default() -> Self {
+        Self {
+            prefix: oneshot_frames::transport::DEFAULT_PREFIX.to_string(),
+            node_name: "oneshotd".to_string(),
+        }
+    }
+}
+
+/// `[sensor]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SensorSection {
+    /// Beam table of the LiDAR (`vlp16`, `hdl32`, `hdl64`, `os0-32`, `os1-64`, `os1-128`, ...).
+    pub model: String,
+    /// No scan for this long: the status says "sensor timeout". Milliseconds.
+    pub timeout_ms: u64,
+}
+
+impl Default for SensorSection {
+    fn default() -> Self {
+        Self {
+            model: "vlp16".to_string(),
+            timeout_ms: 1000,
+        }
+    }
+}
+
+/// `[map]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MapSection {
+    /// Map file from `oneshot map build`.
+    pub path: PathBuf,
+    /// Descriptor model the map was built with: `eigen` or a `.onnx` path.
+    pub model: String,
+}
+
+impl Default for MapSection {
+    fn default() -> Self {
+        Self {
+            path: PathBuf::from("/var/lib/oneshot/oneshot.map"),
+            model: "eigen".to_string(),
+        }
+    }
+}
+
+/// When scans are localized.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// Every scan received.
+    EveryScan,
+    /// Every scan until the first confident pose (at boot, and again after each request
+    /// on `{prefix}/localization/request`), then one scan per `1 / rate_hz` seconds.
+    OnDemand,
+}
+
+/// `[mode]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ModeSection {
+    /// `every_scan` or `on_demand`.
+    pub kind: Mode,
+    /// In `on_demand`: localizations per second after the first confident pose; 0 = only
+    /// on request.
+    pub rate_hz: f64,
+}
+
+impl Default for ModeSection {
+    fn default() -> Self {
+        Self {
+            kind: Mode::EveryScan,
+            rate_hz: 0.0,
+        }
+    }
+}
+
+/// `[localizer]`: the parameters of `oneshot localize`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct LocalizerSection {
+    /// Map neighbours per query segment.
+    pub k: usize,
+    /// Fewest clique members for a pose.
+    pub min_clique: usize,
+    /// Consistency tolerance, metres.
+    pub epsilon_m: f32,
+    /// Confidence threshold for `localized`.
+    pub confidence_threshold: f64,
+    /// Most segments per scan (sizes the segment and descriptor buffers).
+    pub max_segments: usize,
+}
+
+impl Default for LocalizerSection {
+    fn default() -> Self {
+        let d = oneshot::localizer::LocalizerConfig::default();
+        Self {
+            k: d.k,
+            min_clique: d.min_clique,
+            epsilon_m: d.epsilon_m,
+            confidence_threshold: d.confidence_threshold,
+            max_segments: d.segmentation.max_segments,
+        }
+    }
+}
+
+/// `[buffers]`: shared-memory limits (they size `/dev/shm` use, see the transport docs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct BuffersSection {
+    /// Scans queued for the daemon (latest wins when full).
+    pub lidar_queue: usize,
+    /// Drivers publishing scans at once.
+    pub lidar_max_publishers: usize,
+    /// Subscribers of the scan service (the daemon, a recorder, ...).
+    pub lidar_max_subscribers: usize,
+    /// Points per scan the daemon accepts (at most 131072, the frame capacity).
+    pub max_points: usize,
+    /// Subscribers of the pose and status services.
+    pub output_max_subscribers: usize,
+    /// Poses and statuses queued per subscriber.
+    pub output_queue: usize,
+}
+
+impl Default for BuffersSection {
+    fn default() -> Self {
+        let s = ServiceOptions::default();
+        let o = ServiceOptions::outputs();
+        Self {
+            lidar_queue: s.subscriber_buffer,
+            lidar_max_publishers: s.max_publishers,
+            lidar_max_subscribers: s.max_subscribers,
+            max_points: oneshot_frames::LIDAR_MAX_POINTS,
+            output_max_subscribers: o.max_subscribers,
+            output_queue: o.subscriber_buffer,
+        }
+    }
+}
+
+/// `[status]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct StatusSection {
+    /// The status is published on every change and at least this often. Milliseconds.
+    pub period_ms: u64,
+}
+
+impl Default for StatusSection {
+    fn default() -> Self {
+        Self { period_ms: 1000 }
+    }
+}
+
+impl DaemonConfig {
+    /// The sensor timeout.
+    pub fn sensor_timeout(&self) -> Duration {
+        Duration::from_millis(self.sensor.timeout_ms)
+    }
+
+    /// Options of the scan service.
+    pub fn lidar_options(&self) -> ServiceOptions {
+        ServiceOptions {
+            max_publishers: self.buffers.lidar_max_publishers,
+            max_subscribers: self.buffers.lidar_max_subscribers,
+            subscriber_buffer: self.buffers.lidar_queue,
+            ..ServiceOptions::default()
+        }
+    }
+
+    /// Options of the pose and status services.
+    pub fn output_options(&self) -> ServiceOptions {
+        ServiceOptions {
+            max_subscribers: self.buffers.output_max_subscribers,
+            subscriber_buffer: self.buffers.output_queue,
+            ..ServiceOptions::outputs()
+        }
+    }
+
+    /// Checks every value; the error names the key.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        fn at_least<T: PartialOrd + std::fmt::Display>(
+            key: &str,
+            v: T,
+            min: T,
+        ) -> anyhow::Result<()> {
+            if v < min {
+                bail!("config key {key} = {v}: must be at least {min}");
+            }
+            Ok(())
+        }
+        if self.service.prefix.trim_matches('/').is_empty() {
+            bail!("config key service.prefix is empty");
+        }
+        if self.service.node_name.is_empty() {
+            bail!("config key service.node_name is empty");
+        }
+        oneshot::sensor::SensorModel::by_name(&self.sensor.model)
+            .with_context(|| format!("config key sensor.model = {:?}", self.sensor.model))?;
+        at_least("sensor.timeout_ms", self.sensor.timeout_ms, 10)?;
+        if self.map.path.as_os_str().is_empty() {
+            bail!("config key map.path is empty");
+        }
+        if self.map.model != "eigen" && !self.map.model.ends_with(".onnx") {
+            bail!(
+                "config key map.model = {:?}: must be \"eigen\" or a .onnx file",
+                self.map.model
+            );
+        }
+        if !(self.mode.rate_hz.is_finite() && self.mode.rate_hz >= 0.0) {
+            bail!(
+                "config key mode.rate_hz = {}: must be a finite number ≥ 0",
+                self.mode.rate_hz
+            );
+        }
+        at_least("localizer.k", self.localizer.k, 1)?;
+        at_least("localizer.min_clique", self.localizer.min_clique, 3)?;
+        if !(self.localizer.epsilon_m.is_finite() && self.localizer.epsilon_m > 0.0) {
+            bail!(
+                "config key localizer.epsilon_m = {}: must be > 0",
+                self.localizer.epsilon_m
+            );
+        }
+        if !(0.0..=1.0).contains(&self.localizer.confidence_threshold) {
+            bail!(
+                "config key localizer.confidence_threshold = {}: must be in [0, 1]",
+                self.localizer.confidence_threshold
+            );
+        }
+        at_least("localizer.max_segments", self.localizer.max_segments, 1)?;
+        at_least("buffers.lidar_queue", self.buffers.lidar_queue, 1)?;
+        at_least("buffers.lidar_max_publishers", self.buffers.lidar_max_publishers, 1)?;
+        at_least("buffers.lidar_max_subscribers", self.buffers.lidar_max_subscribers, 1)?;
+        at_least("buffers.max_points", self.buffers.max_points, 1)?;
+        if self.buffers.max_points > oneshot_frames::LIDAR_MAX_POINTS {
+            bail!(
+                "config key buffers.max_points = {}: above the frame capacity {}",
+                self.buffers.max_points,
+                oneshot_frames::LIDAR_MAX_POINTS
+            );
+        }
+        at_least(
+            "buffers.output_max_subscribers",
+            self.buffers.output_max_subscribers,
+            1,
+        )?;
+        at_least("buffers.output_queue", self.buffers.output_queue, 1)?;
+        at_least("status.period_ms", self.status.period_ms, 10)?;
+        Ok(())
+    }
+}
+
+/// Loads and validates the configuration: defaults, then `file` (required when given)
+/// or [`SYSTEM_CONFIG`] (when it exists), then `env` (`None`: the process environment).
+pub fn load(
+    file: Option<&Path>,
+    env: Option<HashMap<String, String>>,
+) -> anyhow::Result<DaemonConfig> {
+    let defaults = config::Config::try_from(&DaemonConfig::default())
+        .context("serialising the default configuration")?;
+    let mut builder = config::Config::builder().add_source(defaults);
+    let file_name = match file {
+        Some(f) => {
+            builder = builder.add_source(config::File::from(f).required(true));
+            Some(f.to_path_buf())
+        }
+        None if Path::new(SYSTEM_CONFIG).exists() => {
+            builder = builder.add_source(config::File::with_name(SYSTEM_CONFIG).required(true));
+            Some(PathBuf::from(SYSTEM_CONFIG))
+        }
+        None => None,
+    };
+    let environment = config::Environment::with_prefix("ONESHOT")
+        .prefix_separator("_")
+        .separator("__")
+        .try_parsing(true)
+        .source(env);
+    let where_ = file_name
+        .as_ref()
+        .map_or("defaults and ONESHOT_* environment".to_string(), |f| {
+            format!("'{}' and ONESHOT_* environment", f.display())
+        });
+    let cfg: DaemonConfig = builder
+        .add_source(environment)
+        .build()
+        .and_then(|c| c.try_deserialize())
+        .with_context(|| format!("configuration from {where_}"))?;
+    cfg.validate()
+        .with_context(|| format!("configuration from {where_}"))?;
+    Ok(cfg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn env(pairs: &[(&str, &str)]) -> Option<HashMap<String, String>> {
+        Some(
+            pairs
+                .iter()
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .collect(),
+        )
+    }
+
+    #[test]
+    fn defaults_then_file_then_environment() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let f = dir.path().join("oneshot.toml");
+        std::fs::write(
+            &f,
+            "[sensor]\ntimeout_ms = 250\nmodel = \"hdl64\"\n[map]\npath = \"/maps/a.map\"\n[mode]\nkind = \"on_demand\"\nrate_hz = 0.5\n",
+        )
+        .expect("write");
+        let c = load(Some(&f), env(&[])).expect("load");
+        assert_eq!(c.sensor.timeout_ms, 250);
+        assert_eq!(c.sensor.model, "hdl64");
+        assert_eq!(c.map.path, PathBuf::from("/maps/a.map"));
+        assert_eq!(c.mode.kind, Mode::OnDemand);
+        assert_eq!(c.mode.rate_hz, 0.5);
+        // Untouched keys keep their defaults.
+        assert_eq!(c.localizer, LocalizerSection::default());
+        assert_eq!(c.service.prefix, "oneshot");
+
+        let c = load(
+            Some(&f),
+            env(&[
+                ("ONESHOT_SENSOR__TIMEOUT_MS", "40"),
+                ("ONESHOT_SERVICE__PREFIX", "robot2"),
+                ("ONESHOT_LOCALIZER__MIN_CLIQUE", "6"),
+            ]),
+        )
+        .expect("load");
+        assert_eq!(c.sensor.timeout_ms, 40);
+        assert_eq!(c.service.prefix, "robot2");
+        assert_eq!(c.localizer.min_clique, 6);
+        assert_eq!(c.sensor.model, "hdl64");
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let e = load(None, env(&[("ONESHOT_SENSOR__TIMEOUT_MS", "5")])).expect_err("small");
+        assert!(format!("{e:#}").contains("sensor.timeout_ms"), "{e:#}");
+        let e = load(None, env(&[("ONESHOT_SENSOR__MODEL", "vlp17")])).expect_err("sensor");
+        assert!(format!("{e:#}").contains("sensor.model"), "{e:#}");
+        let e = load(None, env(&[("ONESHOT_BUFFERS__MAX_POINTS", "200000")])).expect_err("cap");
+        assert!(format!("{e:#}").contains("buffers.max_points"), "{e:#}");
+        let e = load(None, env(&[("ONESHOT_MODE__KIND", "sometimes")])).expect_err("mode");
+        assert!(format!("{e:#}").contains("mode.kind"), "{e:#}");
+        let e = load(None, env(&[("ONESHOT_SENSOR__TIMEOUT_MS", "soon")])).expect_err("type");
+        assert!(format!("{e:#}").contains("timeout_ms"), "{e:#}");
+        let dir = tempfile::tempdir().expect("tmp");
+        let missing = dir.path().join("absent.toml");
+        let e = load(Some(&missing), env(&[])).expect_err("missing");
+        assert!(format!("{e:#}").contains("absent.toml"), "{e:#}");
+    }
+
+    #[test]
+    fn the_documented_example_is_the_defaults() {
+        let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../systemd/oneshot.toml");
+        let c = load(Some(&example), env(&[])).expect("example loads");
+        assert_eq!(c, DaemonConfig::default());
+        // Every key of the defaults appears in the example.
+        let text = std::fs::read_to_string(&example).expect("read");
+        let defaults = serde_json::to_value(DaemonConfig::default()).expect("json");
+        for (section, keys) in defaults.as_object().expect("object") {
+            assert!(text.contains(&format!("[{section}]")), "[{section}] missing");
+            for key in keys.as_object().expect("table").keys() {
+                assert!(
+                    text.lines().any(|l| l.starts_with(&format!("{key} ="))),
+                    "{section}.{key} not documented in systemd/oneshot.toml"
+                );
+            }
+        }
+    }
+}

@@ -1,0 +1,242 @@
+//! The per-frame path of `oneshot run`: one scan frame in shared memory → validated
+//! points → localizer → pose and status frames out. Every buffer is allocated in
+//! [`FrameLoop::new`]; handling a frame allocates nothing here (the allocation test in
+//! `daemon/tests/alloc.rs` includes this file and counts).
+//!
+//! This file uses only the library, `oneshot_frames` and std, so that the daemon's
+//! tests and benchmarks can include it (`#[path]`) and drive the real code; each of
+//! them uses a part of it.
+#![allow(dead_code)]
+
+use oneshot::cloud::Point;
+use oneshot::frames::{
+    MessageBuf, ScanError, error_code, pose_frame, rejected_pose_frame, scan_points,
+};
+use oneshot::localizer::{Localizer, OutcomeStatus};
+use oneshot_frames::transport::{FramePublisher, TransportError, zeroed_frame};
+use oneshot_frames::{DaemonState, LidarScanV1, PoseV1, SensorModelCode, StatusV1};
+use std::fmt::Write as _;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// Nanoseconds since the Unix epoch.
+pub fn now_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos().min(u128::from(u64::MAX)) as u64)
+}
+
+/// When to localize a scan.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Schedule {
+    /// Every scan.
+    EveryScan,
+    /// Every scan while searching (at start and after a request) until a confident
+    /// pose; then one scan per `period` (none when `None`).
+    OnDemand {
+        /// Time between localizations after a confident pose.
+        period: Option<Duration>,
+    },
+}
+
+/// What happened to one scan frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FrameResult {
+    /// Localized; the pose status says how it went.
+    Localized(OutcomeStatus),
+    /// Not localized now (on-demand mode, nothing asked for).
+    Skipped,
+    /// Refused before localization.
+    Rejected(ScanError),
+    /// The localizer failed (its error is in the status message).
+    Failed,
+}
+
+/// The daemon's state between frames: localizer, buffers, counters, output publishers.
+pub struct FrameLoop {
+    localizer: Localizer,
+    sensor: SensorModelCode,
+    points: Vec<Point>,
+    pose: PoseV1,
+    status: StatusV1,
+    error: MessageBuf,
+    last_sequence: Option<u64>,
+    schedule: Schedule,
+    searching: bool,
+    last_localization: Option<Instant>,
+    pose_pub: FramePublisher<PoseV1>,
+    status_pub: FramePublisher<StatusV1>,
+}
+
+impl FrameLoop {
+    /// A loop around `localizer` for scans of `sensor`, accepting at most `max_points`
+    /// points per scan, publishing on `pose_pub` and `status_pub`.
+    pub fn new(
+        localizer: Localizer,
+        sensor: SensorModelCode,
+        max_points: usize,
+        schedule: Schedule,
+        pose_pub: FramePublisher<PoseV1>,
+        status_pub: FramePublisher<StatusV1>,
+    ) -> Self {
+        let mut status: StatusV1 = zeroed_frame();
+        status.state = DaemonState::Ready as u32;
+        status.map_segments = localizer.map().segments.len() as u64;
+        Self {
+            localizer,
+            sensor,
+            points: Vec::with_capacity(max_points),
+            pose: zeroed_frame(),
+            status,
+            error: MessageBuf::default(),
+            last_sequence: None,
+            schedule,
+            searching: true,
+            last_localization: None,
+            pose_pub,
+            status_pub,
+        }
+    }
+
+    /// The localizer.
+    pub fn localizer(&self) -> &Localizer {
+        &self.localizer
+    }
+
+    /// The current status frame (counters, state, message).
+    pub fn status(&self) -> &StatusV1 {
+        &self.status
+    }
+
+    /// Replaces the localizer (a reloaded map), the sensor and the schedule; returns the
+    /// old localizer. The next scans search again (as at boot).
+    pub fn replace_localizer(
+        &mut self,
+        localizer: Localizer,
+        sensor: SensorModelCode,
+        schedule: Schedule,
+    ) -> Localizer {
+        self.status.map_segments = localizer.map().segments.len() as u64;
+        self.sensor = sensor;
+        self.schedule = schedule;
+        self.searching = true;
+        std::mem::replace(&mut self.localizer, localizer)
+    }
+
+    /// A localization request: search again until a confident pose.
+    pub fn request(&mut self) {
+        self.searching = true;
+    }
+
+    fn wants_localization(&self, now: Instant) -> bool {
+        match self.schedule {
+            Schedule::EveryScan => true,
+            Schedule::OnDemand { period } => {
+                self.searching
+                    || period.is_some_and(|p| {
+                        self.last_localization
+                            .is_none_or(|t| now.duration_since(t) >= p)
+                    })
+            }
+        }
+    }
+
+    /// Records an error: code and message (formatted into a fixed buffer) stay in the
+    /// status until the next error.
+    pub fn set_error(&mut self, code: u32, message: std::fmt::Arguments<'_>) {
+        self.status.last_error_code = code;
+        self.error.clear();
+        let _ = self.error.write_fmt(message);
+        self.status.set_message(self.error.as_str());
+    }
+
+    /// Sets the state; with no error recorded, `note` becomes the message.
+    pub fn set_state(&mut self, state: DaemonState, note: &str) {
+        self.status.state = state as u32;
+        if self.status.last_error_code == error_code::NONE {
+            self.status.set_message(note);
+        }
+    }
+
+    /// Publishes the status frame (stamped now).
+    pub fn publish_status(&mut self) -> Result<usize, TransportError> {
+        self.status.stamp_ns = now_ns();
+        self.status_pub.publish_copy(&self.status)
+    }
+
+    /// Handles one scan frame: validates it, localizes it when the schedule says so,
+    /// publishes the pose (a `Rejected` pose for a refused scan) and the status.
+    pub fn handle_scan(
+        &mut self,
+        scan: &LidarScanV1,
+        now: Instant,
+    ) -> Result<FrameResult, TransportError> {
+        self.status.scans_received += 1;
+        if let Some(last) = self.last_sequence
+            && scan.sequence > last + 1
+        {
+            self.status.scans_dropped += scan.sequence - last - 1;
+        }
+        self.last_sequence = Some(scan.sequence);
+        self.status.state = DaemonState::Localizing as u32;
+
+        let wanted = self.wants_localization(now);
+        let points = match scan_points(scan, self.sensor, &mut self.points) {
+            Ok(p) => p,
+            Err(e) => {
+                self.status.scans_rejected += 1;
+                self.set_error(e.code(), format_args!("rejected {e}"));
+                rejected_pose_frame(scan.sequence, scan.stamp_ns, now_ns(), &mut self.pose);
+                self.pose_pub.publish_copy(&self.pose)?;
+                self.publish_status()?;
+                return Ok(FrameResult::Rejected(e));
+            }
+        };
+        if !wanted {
+            if self.status.last_error_code == error_code::NONE {
+                self.status.set_message("waiting for a localization request");
+            }
+            self.status.state = DaemonState::Ready as u32;
+            return Ok(FrameResult::Skipped);
+        }
+        let result = match self.localizer.localize(points) {
+            Ok(outcome) => {
+                self.last_localization = Some(now);
+                if outcome.status == OutcomeStatus::Localized {
+                    self.status.scans_localized += 1;
+                    self.searching = false;
+                }
+                pose_frame(
+                    &outcome,
+                    scan.sequence,
+                    scan.stamp_ns,
+                    now_ns(),
+                    &mut self.pose,
+                );
+                self.pose_pub.publish_copy(&self.pose)?;
+                if self.status.last_error_code == error_code::NONE {
+                    self.status.set_message(outcome.status_str());
+                }
+                FrameResult::Localized(outcome.status)
+            }
+            Err(e) => {
+                self.set_error(
+                    error_code::LOCALIZER,
+                    format_args!("scan {}: localizer: {e}", scan.sequence),
+                );
+                FrameResult::Failed
+            }
+        };
+        self.publish_status()?;
+        Ok(result)
+    }
+
+    /// No scan within the sensor timeout: state and status say so.
+    pub fn sensor_timeout(&mut self, timeout: Duration) -> Result<usize, TransportError> {
+        self.status.state = DaemonState::SensorTimeout as u32;
+        self.set_error(
+            error_code::SENSOR_TIMEOUT,
+            format_args!("sensor timeout: no scan for {} ms", timeout.as_millis()),
+        );
+        self.publish_status()
+    }
+}

@@ -1,0 +1,325 @@
+//! `oneshot run`: the daemon (oneshotd).
+//!
+//! Start: configuration ([`config`]), signal handlers (signal-hook: SIGTERM/SIGINT stop,
+//! SIGHUP reloads), the iceoryx2 node (its own signal handling off, dead nodes' stale
+//! resources removed), the services, then map and model; `READY=1` to systemd.
+//! Loop: a WaitSet on the scan listener with the sensor timeout as deadline, the
+//! request listener and a tick; each scan goes through [`frame_loop::FrameLoop`]. The
+//! tick checks the signal flags, sends `WATCHDOG=1` when systemd asked for it and
+//! publishes the status periodically. Stop: status `stopping`, `STOPPING=1`, ports and
+//! node dropped (their shared memory removed), exit 0.
+
+pub mod config;
+pub mod frame_loop;
+
+use anyhow::Context;
+use config::{DaemonConfig, Mode};
+use frame_loop::{FrameLoop, FrameResult, Schedule};
+use iceoryx2::prelude::*;
+use oneshot::localizer::{Localizer, LocalizerConfig};
+use oneshot_frames::transport::{self, FramePublisher, FrameSubscriber};
+use oneshot_frames::{DaemonState, LidarScanV1, PoseV1, SensorModelCode, StatusV1, service};
+use sd_notify::NotifyState;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Arguments of `oneshot run`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Configuration file (default: /etc/oneshot/oneshot.toml when it exists).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+/// Sends a notification to systemd; a missing or broken socket is logged, not fatal.
+fn notify(state: &[NotifyState]) {
+    if let Err(e) = sd_notify::notify(state) {
+        eprintln!("oneshotd: sd_notify {state:?}: {e} (ignored)");
+    }
+}
+
+/// The localizer of a configuration: map, descriptor model and parameters.
+pub fn build_localizer(cfg: &DaemonConfig) -> anyhow::Result<Localizer> {
+    let (table, source, mut seg_cfg) = crate::cli::map::segmenter_for(&cfg.sensor.model, None)?;
+    seg_cfg.max_segments = cfg.localizer.max_segments;
+    seg_cfg.max_points_per_frame = seg_cfg.max_points_per_frame.max(cfg.buffers.max_points);
+    let describer = oneshot::describe::by_name(&cfg.map.model)
+        .with_context(|| format!("config key map.model = {:?}", cfg.map.model))?;
+    let map = oneshot::map::load(&cfg.map.path)
+        .with_context(|| format!("config key map.path = '{}'", cfg.map.path.display()))?;
+    oneshot::map::format::check_model(
+        &map,
+        &cfg.map.path,
+        describer.model_id(),
+        &describer.model_sha256(),
+        describer.dim(),
+    )?;
+    if map.meta.sensor != table.name {
+        eprintln!(
+            "oneshotd: warning: map '{}' was built with sensor '{}', localizing '{}'",
+            cfg.map.path.display(),
+            map.meta.sensor,
+            table.name
+        );
+    }
+    let d = LocalizerConfig::default();
+    let config = LocalizerConfig {
+        segmentation: seg_cfg,
+        k: cfg.localizer.k,
+        min_clique: cfg.localizer.min_clique,
+        epsilon_m: cfg.localizer.epsilon_m,
+        confidence_threshold: cfg.localizer.confidence_threshold,
+        ..d
+    };
+    Ok(Localizer::new(
+        map,
+        describer,
+        &table,
+        source.as_ref(),
+        config,
+    )?)
+}
+
+/// The sensor code scans must carry for `cfg.sensor.model`.
+fn sensor_code(cfg: &DaemonConfig) -> SensorModelCode {
+    oneshot::frames::sensor_code(&cfg.sensor.model).unwrap_or(SensorModelCode::Custom)
+}
+
+fn schedule(cfg: &DaemonConfig) -> Schedule {
+    match cfg.mode.kind {
+        Mode::EveryScan => Schedule::EveryScan,
+        Mode::OnDemand => Schedule::OnDemand {
+            period: (cfg.mode.rate_hz > 0.0)
+                .then(|| Duration::from_secs_f64(1.0 / cfg.mode.rate_hz)),
+        },
+    }
+}
+
+struct Signals {
+    stop: Arc<AtomicBool>,
+    reload: Arc<AtomicBool>,
+}
+
+fn register_signals() -> anyhow::Result<Signals> {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    let stop = Arc::new(AtomicBool::new(false));
+    let reload = Arc::new(AtomicBool::new(false));
+    for sig in [SIGTERM, SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .with_context(|| format!("installing the handler of signal {sig}"))?;
+    }
+    signal_hook::flag::register(SIGHUP, Arc::clone(&reload))
+        .context("installing the SIGHUP handler")?;
+    Ok(Signals { stop, reload })
+}
+
+/// Reloads configuration and map; on failure keeps the running ones and records why.
+fn reload(args: &Args, cfg: &mut DaemonConfig, fl: &mut FrameLoop) {
+    if let Ok(now) = NotifyState::monotonic_usec_now() {
+        notify(&[NotifyState::Reloading, now]);
+    }
+    let attempt = config::load(args.config.as_deref(), None).and_then(|new| {
+        let loc = build_localizer(&new)?;
+        Ok((new, loc))
+    });
+    match attempt {
+        Ok((new, loc)) => {
+            if new.service != cfg.service || new.buffers != cfg.buffers {
+                eprintln!("oneshotd: [service] and [buffers] changes take effect on restart");
+            }
+            let segments = loc.map().segments.len();
+            drop(fl.replace_localizer(loc, sensor_code(&new), schedule(&new)));
+            eprintln!(
+                "oneshotd: reloaded map '{}' ({segments} segments)",
+                new.map.path.display()
+            );
+            let keep = (cfg.service.clone(), cfg.buffers.clone());
+            *cfg = new;
+            (cfg.service, cfg.buffers) = keep;
+            fl.set_state(DaemonState::Ready, "reloaded");
+        }
+        Err(e) => {
+            eprintln!("oneshotd: reload failed, keeping the running map: {e:#}");
+            fl.set_error(
+                oneshot::frames::error_code::RELOAD,
+                format_args!("reload failed, map kept: {e:#}"),
+            );
+        }
+    }
+    if let Err(e) = fl.publish_status() {
+        eprintln!("oneshotd: publishing status: {e}");
+    }
+    notify(&[NotifyState::Ready, NotifyState::Status("reloaded")]);
+}
+
+/// Runs the daemon until SIGTERM or SIGINT.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut cfg = config::load(args.config.as_deref(), None)?;
+    let signals = register_signals()?;
+    let (node, cleaned) = transport::create_node(&cfg.service.node_name)?;
+    if cleaned.cleanups > 0 || cleaned.failed_cleanups > 0 {
+        eprintln!(
+            "oneshotd: removed {} dead nodes' resources ({} could not be removed)",
+            cleaned.cleanups, cleaned.failed_cleanups
+        );
+    }
+    let prefix = cfg.service.prefix.clone();
+    let outputs = cfg.output_options();
+    let status_pub =
+        FramePublisher::<StatusV1>::new(&node, &prefix, service::LOCALIZATION_STATUS, &outputs)?;
+    let mut starting: StatusV1 = transport::zeroed_frame();
+    starting.state = DaemonState::Starting as u32;
+    starting.stamp_ns = frame_loop::now_ns();
+    starting.set_message("loading map and model");
+    status_pub.publish_copy(&starting)?;
+    notify(&[NotifyState::Status("loading map and model")]);
+
+    let pose_pub =
+        FramePublisher::<PoseV1>::new(&node, &prefix, service::LOCALIZATION_POSE, &outputs)?;
+    let lidar =
+        FrameSubscriber::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &cfg.lidar_options())?;
+    let request_name = transport::service_name(&prefix, service::LOCALIZATION_REQUEST);
+    let request = node
+        .service_builder(&ServiceName::new(&request_name).with_context(|| {
+            format!("service name {request_name:?} (config key service.prefix)")
+        })?)
+        .event()
+        .open_or_create()
+        .with_context(|| format!("opening event service {request_name:?}"))?
+        .listener_builder()
+        .create()
+        .with_context(|| format!("creating the listener of {request_name:?}"))?;
+
+    let t_load = Instant::now();
+    let localizer = build_localizer(&cfg)?;
+    let segments = localizer.map().segments.len();
+    let mut fl = FrameLoop::new(
+        localizer,
+        sensor_code(&cfg),
+        cfg.buffers.max_points,
+        schedule(&cfg),
+        pose_pub,
+        status_pub,
+    );
+    eprintln!(
+        "oneshotd: map '{}' ({segments} segments, model {}) loaded in {:.0} ms; listening on {}",
+        cfg.map.path.display(),
+        cfg.map.model,
+        t_load.elapsed().as_secs_f64() * 1e3,
+        lidar.name()
+    );
+    fl.set_state(DaemonState::Ready, "ready, waiting for scans");
+    fl.publish_status()?;
+    notify(&[NotifyState::Ready, NotifyState::Status("ready")]);
+
+    let watchdog = sd_notify::watchdog_enabled();
+    let watchdog_every = watchdog.map(|w| w / 2);
+    let tick = Duration::from_millis(100).min(watchdog_every.unwrap_or(Duration::MAX));
+    let mut last_watchdog = Instant::now();
+    let mut last_status = Instant::now();
+    let ws = transport::waitset()?;
+
+    'attach: loop {
+        let timeout = cfg.sensor_timeout();
+        let lidar_guard = ws
+            .attach_deadline(lidar.listener(), timeout)
+            .context("attaching the scan listener to the WaitSet")?;
+        let request_guard = ws
+            .attach_notification(&request)
+            .context("attaching the request listener to the WaitSet")?;
+        let _tick_guard = ws
+            .attach_interval(tick)
+            .context("attaching the tick to the WaitSet")?;
+        loop {
+            let (mut scan_event, mut missed, mut requested) = (false, false, false);
+            let waited = ws.wait_and_process_once(|id| {
+                scan_event |= id.has_event_from(&lidar_guard);
+                missed |= id.has_missed_deadline(&lidar_guard);
+                requested |= id.has_event_from(&request_guard);
+                CallbackProgression::Continue
+            });
+            if let Err(e) = waited {
+                // A signal interrupting the wait is expected; anything else is logged.
+                if !signals.stop.load(Ordering::Relaxed) && !signals.reload.load(Ordering::Relaxed)
+                {
+                    eprintln!("oneshotd: WaitSet: {e:?}");
+                }
+            }
+            if signals.stop.load(Ordering::Relaxed) {
+                break 'attach;
+            }
+            if requested {
+                let _ = request.try_wait(|_| {});
+                fl.request();
+            }
+            if scan_event {
+                if let Err(e) = lidar.drain_events() {
+                    eprintln!("oneshotd: {e}");
+                }
+                match lidar.receive_latest() {
+                    Ok(Some((sample, _skipped))) => {
+                        match fl.handle_scan(sample.payload(), Instant::now()) {
+                            Ok(FrameResult::Rejected(e)) => eprintln!("oneshotd: rejected {e}"),
+                            Ok(FrameResult::Failed) => eprintln!(
+                                "oneshotd: {}",
+                                fl.status().message_str()
+                            ),
+                            Ok(_) => {}
+                            Err(e) => eprintln!("oneshotd: {e}"),
+                        }
+                        last_status = Instant::now();
+                    }
+                    Ok(None) => {}
+                    Err(e) => {
+                        fl.set_error(
+                            oneshot::frames::error_code::TRANSPORT,
+                            format_args!("{e}"),
+                        );
+                        eprintln!("oneshotd: {e}");
+                    }
+                }
+            } else if missed {
+                // No scan within the deadline: say so, and clean up after a driver that
+                // may have died (its node's shared memory).
+                if let Err(e) = fl.sensor_timeout(timeout) {
+                    eprintln!("oneshotd: publishing status: {e}");
+                }
+                transport::cleanup_dead_nodes(&node);
+                last_status = Instant::now();
+            }
+            if let Some(every) = watchdog_every
+                && last_watchdog.elapsed() >= every
+            {
+                notify(&[NotifyState::Watchdog]);
+                last_watchdog = Instant::now();
+            }
+            if last_status.elapsed() >= Duration::from_millis(cfg.status.period_ms) {
+                if let Err(e) = fl.publish_status() {
+                    eprintln!("oneshotd: publishing status: {e}");
+                }
+                last_status = Instant::now();
+            }
+            if signals.reload.swap(false, Ordering::Relaxed) {
+                reload(&args, &mut cfg, &mut fl);
+                if cfg.sensor_timeout() != timeout {
+                    continue 'attach;
+                }
+            }
+        }
+    }
+
+    eprintln!("oneshotd: stopping");
+    fl.set_state(DaemonState::Stopping, "stopping");
+    if let Err(e) = fl.publish_status() {
+        eprintln!("oneshotd: publishing status: {e}");
+    }
+    notify(&[NotifyState::Stopping, NotifyState::Status("stopping")]);
+    drop(fl);
+    drop(lidar);
+    drop(request);
+    drop(ws);
+    drop(node);
+    Ok(())
+}

@@ -1,0 +1,473 @@
+//! Conversions between the frame contract (`oneshot_frames`, shared memory) and the
+//! pipeline's types. Pure functions, no IPC, no allocation: the daemon calls them once
+//! per frame.
+//!
+//! - [`scan_points`]: a [`LidarScanV1`] → validated `&[Point]` in a caller buffer, or a
+//!   typed [`ScanError`] (non-finite point, count above capacity, unknown or unexpected
+//!   sensor model);
+//! - [`pose_frame`]: a [`LocalizationOutcome`] → [`PoseV1`];
+//! - [`MessageBuf`]: formats into a fixed buffer (status messages without a `String`).
+
+use crate::cloud::Point;
+use crate::localizer::{LocalizationOutcome, OutcomeStatus};
+use oneshot_frames::{
+    LIDAR_MAX_POINTS, LidarScanV1, POSE_STAGES, PoseStatus, PoseV1, STATUS_MESSAGE_BYTES,
+    SensorModelCode, stage,
+};
+
+/// Why a scan frame was refused before localization.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum ScanError {
+    /// `point_count` exceeds the frame's capacity (or the daemon's buffer).
+    #[error("scan {sequence}: point_count {count} above capacity {capacity}")]
+    TooManyPoints {
+        /// Scan sequence number.
+        sequence: u64,
+        /// Claimed count.
+        count: u32,
+        /// Capacity.
+        capacity: usize,
+    },
+    /// A point has a NaN or infinite coordinate.
+    #[error("scan {sequence}: point {index} is not finite ({x}, {y}, {z})")]
+    NonFinite {
+        /// Scan sequence number.
+        sequence: u64,
+        /// Index of the first bad point.
+        index: usize,
+        /// Its coordinates.
+        x: f32,
+        /// y.
+        y: f32,
+        /// z.
+        z: f32,
+    },
+    /// `sensor_model` is not a code of the contract.
+    #[error("scan {sequence}: unknown sensor_model code {code}")]
+    UnknownSensor {
+        /// Scan sequence number.
+        sequence: u64,
+        /// The code.
+        code: u32,
+    },
+    /// `sensor_model` is known but not the one the daemon's map and segmenter use.
+    #[error("scan {sequence}: sensor_model {code} ({got}), the daemon localizes '{expected}'")]
+    WrongSensor {
+        /// Scan sequence number.
+        sequence: u64,
+        /// The code.
+        code: u32,
+        /// Its table name.
+        got: &'static str,
+        /// The configured table.
+        expected: &'static str,
+    },
+}
+
+impl ScanError {
+    /// The status `last_error_code` of this error (see [`error_code`]).
+    pub fn code(&self) -> u32 {
+        match self {
+            ScanError::TooManyPoints { .. } => error_code::TOO_MANY_POINTS,
+            ScanError::NonFinite { .. } => error_code::NON_FINITE,
+            ScanError::UnknownSensor { .. } => error_code::UNKNOWN_SENSOR,
+            ScanError::WrongSensor { .. } => error_code::WRONG_SENSOR,
+        }
+    }
+}
+
+/// Values of `StatusV1::last_error_code` written by `oneshot run`.
+pub mod error_code {
+    /// No error.
+    pub const NONE: u32 = 0;
+    /// A scan's `point_count` above capacity.
+    pub const TOO_MANY_POINTS: u32 = 1;
+    /// A scan with a NaN or infinite point.
+    pub const NON_FINITE: u32 = 2;
+    /// A scan with an unknown sensor model code.
+    pub const UNKNOWN_SENSOR: u32 = 3;
+    /// A scan of another sensor model than the configured one.
+    pub const WRONG_SENSOR: u32 = 4;
+    /// The localizer failed on a scan.
+    pub const LOCALIZER: u32 = 10;
+    /// No scan within the sensor timeout.
+    pub const SENSOR_TIMEOUT: u32 = 20;
+    /// Reloading configuration or map (SIGHUP) failed; the running map stays.
+    pub const RELOAD: u32 = 30;
+    /// Sending a frame or receiving one failed.
+    pub const TRANSPORT: u32 = 40;
+}
+
+/// Copies the valid points of `scan` into `out` (cleared; never grown beyond its
+/// capacity, so a buffer of [`LIDAR_MAX_POINTS`] reserved at start is never
+/// reallocated) and returns them. `expected` is the sensor the daemon localizes;
+/// `Unknown` (0) in the frame is accepted as "not given".
+pub fn scan_points<'a>(
+    scan: &LidarScanV1,
+    expected: SensorModelCode,
+    out: &'a mut Vec<Point>,
+) -> Result<&'a [Point], ScanError> {
+    let sequence = scan.sequence;
+    let capacity = LIDAR_MAX_POINTS.min(out.capacity());
+    if scan.point_count as usize > capacity {
+        return Err(ScanError::TooManyPoints {
+            sequence,
+            count: scan.point_count,
+            capacity,
+        });
+    }
+    let Some(code) = SensorModelCode::from_u32(scan.sensor_model) else {
+        return Err(ScanError::UnknownSensor {
+            sequence,
+            code: scan.sensor_model,
+        });
+    };
+    if code != SensorModelCode::Unknown && code != expected {
+        return Err(ScanError::WrongSensor {
+            sequence,
+            code: scan.sensor_model,
+            got: code.table_name().unwrap_or("custom"),
+            expected: expected.table_name().unwrap_or("custom"),
+        });
+    }
+    out.clear();
+    let valid = &scan.points[..scan.point_count as usize];
+    for (index, p) in valid.iter().enumerate() {
+        if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+            return Err(ScanError::NonFinite {
+                sequence,
+                index,
+                x: p.x,
+                y: p.y,
+                z: p.z,
+            });
+        }
+        out.push(Point {
+            x: p.x,
+            y: p.y,
+            z: p.z,
+            intensity: p.intensity,
+        });
+    }
+    Ok(out.as_slice())
+}
+
+/// The contract's sensor code of a beam-table name (`vlp16` → `Vlp16`); `None` for
+/// tables the contract has no code for.
+pub fn sensor_code(table: &str) -> Option<SensorModelCode> {
+    use SensorModelCode::*;
+    [Vlp16, Hdl32, Hdl64, Os0_32, Os1_64, Os1_128]
+        .into_iter()
+        .find(|c| c.table_name() == Some(table))
+}
+
+fn us(ms: f64) -> u32 {
+    (ms * 1e3).round().clamp(0.0, f64::from(u32::MAX)) as u32
+}
+
+/// Writes the pose frame of `outcome` for the scan (`sequence`, `stamp_ns`) into `pose`.
+/// Without a pose `t_map_sensor` is the identity and the covariance zero.
+pub fn pose_frame(
+    outcome: &LocalizationOutcome,
+    sequence: u64,
+    stamp_ns: u64,
+    publish_stamp_ns: u64,
+    pose: &mut PoseV1,
+) {
+    pose.source_sequence = sequence;
+    pose.source_stamp_ns = stamp_ns;
+    pose.publish_stamp_ns = publish_stamp_ns;
+    let m = outcome
+        .t_map_sensor
+        .map(|t| t.to_homogeneous())
+        .unwrap_or_else(nalgebra::Matrix4::identity);
+    for r in 0..4 {
+        for c in 0..4 {
+            pose.t_map_sensor[r * 4 + c] = m[(r, c)];
+        }
+    }
+    pose.covariance = [0.0; 36];
+    if let Some(cov) = &outcome.covariance {
+        for r in 0..6 {
+            for c in 0..6 {
+                pose.covariance[r * 6 + c] = cov[(r, c)];
+            }
+        }
+    }
+    pose.confidence = outcome.confidence;
+    pose.status = match outcome.status {
+        OutcomeStatus::Localized => PoseStatus::Localized,
+        OutcomeStatus::NotLocalized => PoseStatus::NotLocalized,
+        OutcomeStatus::NoSegments => PoseStatus::NoSegments,
+    } as u32;
+    pose.segments = outcome.segments.min(u32::MAX as usize) as u32;
+    pose.matches = outcome.candidates.min(u32::MAX as usize) as u32;
+    pose.clique_size = outcome.clique.min(u32::MAX as usize) as u32;
+    let t = &outcome.stage_ms;
+    let mut stages = [0u32; POSE_STAGES];
+    stages[stage::SEGMENT] = us(t.segment);
+    stages[stage::DESCRIBE] = us(t.describe);
+    stages[stage::MATCH] = us(t.matching);
+    stages[stage::VERIFY] = us(t.verify);
+    stages[stage::POSE] = us(t.pose);
+    stages[stage::REFINE] = us(t.icp);
+    stages[stage::TOTAL] = us(t.total);
+    pose.stage_us = stages;
+}
+
+/// Writes a `Rejected` pose frame (identity, confidence 0) for a refused scan.
+pub fn rejected_pose_frame(sequence: u64, stamp_ns: u64, publish_stamp_ns: u64, pose: &mut PoseV1) {
+    pose.source_sequence = sequence;
+    pose.source_stamp_ns = stamp_ns;
+    pose.publish_stamp_ns = publish_stamp_ns;
+    pose.t_map_sensor = [0.0; 16];
+    for i in 0..4 {
+        pose.t_map_sensor[i * 5] = 1.0;
+    }
+    pose.covariance = [0.0; 36];
+    pose.confidence = 0.0;
+    pose.status = PoseStatus::Rejected as u32;
+    pose.segments = 0;
+    pose.matches = 0;
+    pose.clique_size = 0;
+    pose.stage_us = [0; POSE_STAGES];
+}
+
+/// A fixed-capacity text buffer for status messages: `write!` into it formats without
+/// allocating; text beyond the capacity is cut at a character boundary.
+#[derive(Clone, Copy)]
+pub struct MessageBuf {
+    buf: [u8; STATUS_MESSAGE_BYTES - 1],
+    len: usize,
+}
+
+impl Default for MessageBuf {
+    fn default() -> Self {
+        Self {
+            buf: [0; STATUS_MESSAGE_BYTES - 1],
+            len: 0,
+        }
+    }
+}
+
+impl std::fmt::Debug for MessageBuf {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_tuple("MessageBuf").field(&self.as_str()).finish()
+    }
+}
+
+impl MessageBuf {
+    /// Empties the buffer.
+    pub fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    /// The text so far.
+    pub fn as_str(&self) -> &str {
+        // Only whole characters are ever copied in.
+        std::str::from_utf8(&self.buf[..self.len]).unwrap_or_default()
+    }
+}
+
+impl std::fmt::Write for MessageBuf {
+    fn write_str(&mut self, s: &str) -> std::fmt::Result {
+        let room = self.buf.len() - self.len;
+        let mut n = s.len().min(room);
+        while !s.is_char_boundary(n) {
+            n -= 1;
+        }
+        self.buf[self.len..self.len + n].copy_from_slice(&s.as_bytes()[..n]);
+        self.len += n;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::localizer::StageTimes;
+    use nalgebra::{Isometry3, Matrix6, Translation3, UnitQuaternion, Vector3};
+    use oneshot_frames::LidarPointV1;
+    use std::fmt::Write;
+
+    /// A scan on the heap (3 MB: not on the test thread's stack).
+    fn scan(points: &[[f32; 3]]) -> Box<LidarScanV1> {
+        // SAFETY: LidarScanV1 is plain numeric data; all-zero is a valid value.
+        let mut s: Box<LidarScanV1> = unsafe { Box::new_zeroed().assume_init() };
+        s.sequence = 5;
+        s.stamp_ns = 77;
+        s.sensor_model = SensorModelCode::Vlp16 as u32;
+        s.point_count = points.len() as u32;
+        for (i, p) in points.iter().enumerate() {
+            s.points[i] = LidarPointV1 {
+                x: p[0],
+                y: p[1],
+                z: p[2],
+                intensity: i as f32,
+                ..Default::default()
+            };
+        }
+        s
+    }
+
+    #[test]
+    fn valid_points_are_copied_without_growing_the_buffer() {
+        let s = scan(&[[1.0, 2.0, 3.0], [-4.0, 0.5, 0.0]]);
+        let mut out = Vec::with_capacity(LIDAR_MAX_POINTS);
+        let ptr = out.as_ptr();
+        let pts = scan_points(&s, SensorModelCode::Vlp16, &mut out).expect("valid");
+        assert_eq!(
+            pts,
+            &[
+                Point {
+                    x: 1.0,
+                    y: 2.0,
+                    z: 3.0,
+                    intensity: 0.0
+                },
+                Point {
+                    x: -4.0,
+                    y: 0.5,
+                    z: 0.0,
+                    intensity: 1.0
+                }
+            ]
+        );
+        assert_eq!(out.as_ptr(), ptr);
+        // Sensor "unknown" (0) is accepted.
+        let mut s = s;
+        s.sensor_model = 0;
+        assert_eq!(
+            scan_points(&s, SensorModelCode::Vlp16, &mut out)
+                .expect("valid")
+                .len(),
+            2
+        );
+    }
+
+    #[test]
+    fn bad_scans_are_refused_with_the_reason() {
+        let mut out = Vec::with_capacity(LIDAR_MAX_POINTS);
+        let s = scan(&[[1.0, 2.0, 3.0], [f32::NAN, 0.0, 0.0]]);
+        let e = scan_points(&s, SensorModelCode::Vlp16, &mut out).expect_err("nan");
+        assert!(matches!(e, ScanError::NonFinite { index: 1, .. }), "{e}");
+        assert_eq!(e.code(), error_code::NON_FINITE);
+        let s = scan(&[[1.0, f32::INFINITY, 3.0]]);
+        assert!(matches!(
+            scan_points(&s, SensorModelCode::Vlp16, &mut out),
+            Err(ScanError::NonFinite { index: 0, .. })
+        ));
+
+        let mut s = scan(&[[1.0, 2.0, 3.0]]);
+        s.point_count = LIDAR_MAX_POINTS as u32 + 1;
+        let e = scan_points(&s, SensorModelCode::Vlp16, &mut out).expect_err("count");
+        assert_eq!(
+            e,
+            ScanError::TooManyPoints {
+                sequence: 5,
+                count: LIDAR_MAX_POINTS as u32 + 1,
+                capacity: LIDAR_MAX_POINTS
+            }
+        );
+        // A smaller daemon buffer is the capacity.
+        let mut small = Vec::with_capacity(1);
+        let s = scan(&[[1.0, 2.0, 3.0], [1.0, 2.0, 3.0]]);
+        assert!(matches!(
+            scan_points(&s, SensorModelCode::Vlp16, &mut small),
+            Err(ScanError::TooManyPoints { count: 2, capacity: 1, .. })
+        ));
+
+        let mut s = scan(&[[1.0, 2.0, 3.0]]);
+        s.sensor_model = 42;
+        let e = scan_points(&s, SensorModelCode::Vlp16, &mut out).expect_err("code");
+        assert_eq!(e, ScanError::UnknownSensor { sequence: 5, code: 42 });
+        s.sensor_model = SensorModelCode::Os1_64 as u32;
+        let e = scan_points(&s, SensorModelCode::Vlp16, &mut out).expect_err("other");
+        assert_eq!(e.code(), error_code::WRONG_SENSOR);
+        assert!(e.to_string().contains("os1-64") && e.to_string().contains("vlp16"), "{e}");
+    }
+
+    #[test]
+    fn sensor_codes_of_table_names() {
+        assert_eq!(sensor_code("vlp16"), Some(SensorModelCode::Vlp16));
+        assert_eq!(sensor_code("hdl64"), Some(SensorModelCode::Hdl64));
+        assert_eq!(sensor_code("hdl64-16"), None);
+    }
+
+    #[test]
+    fn outcome_becomes_a_pose_frame() {
+        let t = Isometry3::from_parts(
+            Translation3::new(10.0, -2.0, 0.5),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
+        );
+        let mut cov = Matrix6::zeros();
+        cov[(0, 0)] = 0.01;
+        cov[(5, 5)] = 0.002;
+        cov[(0, 5)] = 0.0005;
+        let o = LocalizationOutcome {
+            status: OutcomeStatus::Localized,
+            t_map_sensor: Some(t),
+            confidence: 0.8,
+            covariance: Some(cov),
+            segments: 40,
+            candidates: 900,
+            clique: 12,
+            icp_fitness: 0.9,
+            reason: None,
+            stage_ms: StageTimes {
+                segment: 1.5,
+                describe: 2.0,
+                matching: 0.25,
+                verify: 3.0,
+                pose: 0.001,
+                icp: 4.0,
+                total: 10.751,
+            },
+        };
+        let mut p: PoseV1 = oneshot_frames::transport::zeroed_frame();
+        pose_frame(&o, 9, 1234, 5678, &mut p);
+        assert_eq!((p.source_sequence, p.source_stamp_ns, p.publish_stamp_ns), (9, 1234, 5678));
+        // Rotation of 90° about z: row 0 = (0, -1, 0, 10).
+        let r0 = &p.t_map_sensor[0..4];
+        assert!((r0[0]).abs() < 1e-12 && (r0[1] + 1.0).abs() < 1e-12 && r0[3] == 10.0);
+        assert_eq!(p.t_map_sensor[7], -2.0);
+        assert_eq!(p.t_map_sensor[11], 0.5);
+        assert_eq!(p.t_map_sensor[15], 1.0);
+        assert_eq!(p.covariance[0], 0.01);
+        assert_eq!(p.covariance[5], 0.0005);
+        assert_eq!(p.covariance[35], 0.002);
+        assert_eq!(p.status, PoseStatus::Localized as u32);
+        assert_eq!((p.segments, p.matches, p.clique_size), (40, 900, 12));
+        assert_eq!(p.stage_us, [1500, 2000, 250, 3000, 1, 4000, 10751, 0]);
+
+        let none = LocalizationOutcome {
+            status: OutcomeStatus::NoSegments,
+            t_map_sensor: None,
+            covariance: None,
+            confidence: 0.0,
+            ..o
+        };
+        pose_frame(&none, 10, 0, 0, &mut p);
+        assert_eq!(p.status, PoseStatus::NoSegments as u32);
+        assert_eq!(p.t_map_sensor[0], 1.0);
+        assert_eq!(p.t_map_sensor[3], 0.0);
+        assert!(p.covariance.iter().all(|&v| v == 0.0));
+
+        rejected_pose_frame(11, 1, 2, &mut p);
+        assert_eq!(p.status, PoseStatus::Rejected as u32);
+        assert_eq!(p.t_map_sensor[5], 1.0);
+        assert_eq!(p.t_map_sensor[1], 0.0);
+    }
+
+    #[test]
+    fn message_buffer_cuts_at_a_character_boundary() {
+        let mut m = MessageBuf::default();
+        write!(m, "scan {} rejected", 42).expect("fmt");
+        assert_eq!(m.as_str(), "scan 42 rejected");
+        m.clear();
+        let long = "é".repeat(100); // 200 bytes
+        m.write_str(&long).expect("fmt");
+        assert_eq!(m.as_str().len(), 126);
+        assert!(m.as_str().chars().all(|c| c == 'é'));
+    }
+}
