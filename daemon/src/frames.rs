@@ -374,17 +374,30 @@ mod tests {
         let s = scan(&[[1.0, 2.0, 3.0], [1.0, 2.0, 3.0]]);
         assert!(matches!(
             scan_points(&s, SensorModelCode::Vlp16, &mut small),
-            Err(ScanError::TooManyPoints { count: 2, capacity: 1, .. })
+            Err(ScanError::TooManyPoints {
+                count: 2,
+                capacity: 1,
+                ..
+            })
         ));
 
         let mut s = scan(&[[1.0, 2.0, 3.0]]);
         s.sensor_model = 42;
         let e = scan_points(&s, SensorModelCode::Vlp16, &mut out).expect_err("code");
-        assert_eq!(e, ScanError::UnknownSensor { sequence: 5, code: 42 });
+        assert_eq!(
+            e,
+            ScanError::UnknownSensor {
+                sequence: 5,
+                code: 42
+            }
+        );
         s.sensor_model = SensorModelCode::Os1_64 as u32;
         let e = scan_points(&s, SensorModelCode::Vlp16, &mut out).expect_err("other");
         assert_eq!(e.code(), error_code::WRONG_SENSOR);
-        assert!(e.to_string().contains("os1-64") && e.to_string().contains("vlp16"), "{e}");
+        assert!(
+            e.to_string().contains("os1-64") && e.to_string().contains("vlp16"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -426,7 +439,10 @@ mod tests {
         };
         let mut p: PoseV1 = oneshot_frames::transport::zeroed_frame();
         pose_frame(&o, 9, 1234, 5678, &mut p);
-        assert_eq!((p.source_sequence, p.source_stamp_ns, p.publish_stamp_ns), (9, 1234, 5678));
+        assert_eq!(
+            (p.source_sequence, p.source_stamp_ns, p.publish_stamp_ns),
+            (9, 1234, 5678)
+        );
         // Rotation of 90° about z: row 0 = (0, -1, 0, 10).
         let r0 = &p.t_map_sensor[0..4];
         assert!((r0[0]).abs() < 1e-12 && (r0[1] + 1.0).abs() < 1e-12 && r0[3] == 10.0);

@@ -274,8 +274,16 @@ impl DaemonConfig {
         }
         at_least("localizer.max_segments", self.localizer.max_segments, 1)?;
         at_least("buffers.lidar_queue", self.buffers.lidar_queue, 1)?;
-        at_least("buffers.lidar_max_publishers", self.buffers.lidar_max_publishers, 1)?;
-        at_least("buffers.lidar_max_subscribers", self.buffers.lidar_max_subscribers, 1)?;
+        at_least(
+            "buffers.lidar_max_publishers",
+            self.buffers.lidar_max_publishers,
+            1,
+        )?;
+        at_least(
+            "buffers.lidar_max_subscribers",
+            self.buffers.lidar_max_subscribers,
+            1,
+        )?;
         at_least("buffers.max_points", self.buffers.max_points, 1)?;
         if self.buffers.max_points > oneshot_frames::LIDAR_MAX_POINTS {
             bail!(
@@ -409,7 +417,10 @@ mod tests {
         let text = std::fs::read_to_string(&example).expect("read");
         let defaults = serde_json::to_value(DaemonConfig::default()).expect("json");
         for (section, keys) in defaults.as_object().expect("object") {
-            assert!(text.contains(&format!("[{section}]")), "[{section}] missing");
+            assert!(
+                text.contains(&format!("[{section}]")),
+                "[{section}] missing"
+            );
             for key in keys.as_object().expect("table").keys() {
                 assert!(
                     text.lines().any(|l| l.starts_with(&format!("{key} ="))),

@@ -12,7 +12,7 @@ use oneshot::cloud::Point;
 use oneshot::frames::{
     MessageBuf, ScanError, error_code, pose_frame, rejected_pose_frame, scan_points,
 };
-use oneshot::localizer::{Localizer, OutcomeStatus};
+use oneshot::localizer::{LocalizationOutcome, Localizer, LocalizerError, OutcomeStatus};
 use oneshot_frames::transport::{FramePublisher, TransportError, zeroed_frame};
 use oneshot_frames::{DaemonState, LidarScanV1, PoseV1, SensorModelCode, StatusV1};
 use std::fmt::Write as _;
@@ -51,9 +51,27 @@ pub enum FrameResult {
     Failed,
 }
 
+/// What the loop needs of a localizer: [`Localizer`] in the daemon; the allocation
+/// test wraps it to count the library's share.
+pub trait Localize {
+    /// Localizes one scan.
+    fn localize(&mut self, points: &[Point]) -> Result<LocalizationOutcome, LocalizerError>;
+    /// Segments of the map.
+    fn map_segments(&self) -> usize;
+}
+
+impl Localize for Localizer {
+    fn localize(&mut self, points: &[Point]) -> Result<LocalizationOutcome, LocalizerError> {
+        Localizer::localize(self, points)
+    }
+    fn map_segments(&self) -> usize {
+        self.map().segments.len()
+    }
+}
+
 /// The daemon's state between frames: localizer, buffers, counters, output publishers.
-pub struct FrameLoop {
-    localizer: Localizer,
+pub struct FrameLoop<L: Localize = Localizer> {
+    localizer: L,
     sensor: SensorModelCode,
     points: Vec<Point>,
     pose: PoseV1,
@@ -67,11 +85,11 @@ pub struct FrameLoop {
     status_pub: FramePublisher<StatusV1>,
 }
 
-impl FrameLoop {
+impl<L: Localize> FrameLoop<L> {
     /// A loop around `localizer` for scans of `sensor`, accepting at most `max_points`
     /// points per scan, publishing on `pose_pub` and `status_pub`.
     pub fn new(
-        localizer: Localizer,
+        localizer: L,
         sensor: SensorModelCode,
         max_points: usize,
         schedule: Schedule,
@@ -80,7 +98,7 @@ impl FrameLoop {
     ) -> Self {
         let mut status: StatusV1 = zeroed_frame();
         status.state = DaemonState::Ready as u32;
-        status.map_segments = localizer.map().segments.len() as u64;
+        status.map_segments = localizer.map_segments() as u64;
         Self {
             localizer,
             sensor,
@@ -98,8 +116,13 @@ impl FrameLoop {
     }
 
     /// The localizer.
-    pub fn localizer(&self) -> &Localizer {
+    pub fn localizer(&self) -> &L {
         &self.localizer
+    }
+
+    /// Publishes the last pose frame again.
+    pub fn republish_pose(&mut self) -> Result<usize, TransportError> {
+        self.pose_pub.publish_copy(&self.pose)
     }
 
     /// The current status frame (counters, state, message).
@@ -111,11 +134,11 @@ impl FrameLoop {
     /// old localizer. The next scans search again (as at boot).
     pub fn replace_localizer(
         &mut self,
-        localizer: Localizer,
+        localizer: L,
         sensor: SensorModelCode,
         schedule: Schedule,
-    ) -> Localizer {
-        self.status.map_segments = localizer.map().segments.len() as u64;
+    ) -> L {
+        self.status.map_segments = localizer.map_segments() as u64;
         self.sensor = sensor;
         self.schedule = schedule;
         self.searching = true;
@@ -193,7 +216,8 @@ impl FrameLoop {
         };
         if !wanted {
             if self.status.last_error_code == error_code::NONE {
-                self.status.set_message("waiting for a localization request");
+                self.status
+                    .set_message("waiting for a localization request");
             }
             self.status.state = DaemonState::Ready as u32;
             return Ok(FrameResult::Skipped);

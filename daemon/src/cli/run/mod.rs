@@ -178,8 +178,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     let pose_pub =
         FramePublisher::<PoseV1>::new(&node, &prefix, service::LOCALIZATION_POSE, &outputs)?;
-    let lidar =
-        FrameSubscriber::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &cfg.lidar_options())?;
+    let lidar = FrameSubscriber::<LidarScanV1>::new(
+        &node,
+        &prefix,
+        service::LIDAR_POINTS,
+        &cfg.lidar_options(),
+    )?;
     let request_name = transport::service_name(&prefix, service::LOCALIZATION_REQUEST);
     let request = node
         .service_builder(&ServiceName::new(&request_name).with_context(|| {
@@ -262,10 +266,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     Ok(Some((sample, _skipped))) => {
                         match fl.handle_scan(sample.payload(), Instant::now()) {
                             Ok(FrameResult::Rejected(e)) => eprintln!("oneshotd: rejected {e}"),
-                            Ok(FrameResult::Failed) => eprintln!(
-                                "oneshotd: {}",
-                                fl.status().message_str()
-                            ),
+                            Ok(FrameResult::Failed) => {
+                                eprintln!("oneshotd: {}", fl.status().message_str())
+                            }
                             Ok(_) => {}
                             Err(e) => eprintln!("oneshotd: {e}"),
                         }
@@ -273,10 +276,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     }
                     Ok(None) => {}
                     Err(e) => {
-                        fl.set_error(
-                            oneshot::frames::error_code::TRANSPORT,
-                            format_args!("{e}"),
-                        );
+                        fl.set_error(oneshot::frames::error_code::TRANSPORT, format_args!("{e}"));
                         eprintln!("oneshotd: {e}");
                     }
                 }

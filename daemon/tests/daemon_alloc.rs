@@ -1,0 +1,335 @@
+//! The daemon's per-frame loop allocates nothing on the heap after warm-up.
+//!
+//! A counting global allocator (per thread) around the real loop code of `oneshot run`
+//! (`src/cli/run/frame_loop.rs`, included below) over 1000+ frames of a simulated drive,
+//! received through iceoryx2 shared memory: receive → validate → localize → publish pose
+//! and status, with a NaN frame every 10th. Per frame it counts the allocations of the
+//! whole `handle_scan`, of the library's `Localizer::localize` inside it (the loop's
+//! localizer is wrapped to count), of one iceoryx2 publish of each output (measured
+//! separately) and of iceoryx2's receive; the daemon's own share is
+//! `handle_scan − localize − publishes` and must be zero. The library's and iceoryx2's
+//! shares are printed (`ALLOC` lines), not asserted; for one frame the library's
+//! allocations are attributed to the innermost `oneshot::` function (a backtrace each).
+
+#[path = "../src/cli/run/frame_loop.rs"]
+mod frame_loop;
+
+use frame_loop::{FrameLoop, FrameResult, Schedule};
+use oneshot::dataset::Sequence;
+use oneshot::describe::EigenDescriber;
+use oneshot::localizer::{Localizer, LocalizerConfig};
+use oneshot::sensor::SensorModel;
+use oneshot_frames::transport::{FramePublisher, FrameSubscriber, ServiceOptions, create_node};
+use oneshot_frames::{LIDAR_MAX_POINTS, LidarScanV1, SensorModelCode, service};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::process::Command;
+use std::time::Instant;
+
+struct Counting;
+
+thread_local! {
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
+    /// Record a backtrace per allocation (one diagnostic frame).
+    static TRACE: Cell<bool> = const { Cell::new(false) };
+    /// Inside the tracer: its own allocations are not counted.
+    static IN_TRACE: Cell<bool> = const { Cell::new(false) };
+    static SITES: std::cell::RefCell<Vec<String>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+fn count() {
+    if IN_TRACE.try_with(|t| t.get()).unwrap_or(true) {
+        return;
+    }
+    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+    if TRACE.try_with(|t| t.get()).unwrap_or(false) {
+        IN_TRACE.with(|t| t.set(true));
+        let bt = std::backtrace::Backtrace::force_capture().to_string();
+        // The innermost function of the library below Localizer::localize.
+        let site = bt
+            .lines()
+            .map(str::trim)
+            .filter_map(|l| l.split_once(": ").map(|(_, f)| f))
+            .find(|f| f.starts_with("oneshot::") && !f.starts_with("oneshot::localizer"))
+            .or_else(|| {
+                bt.lines()
+                    .map(str::trim)
+                    .filter_map(|l| l.split_once(": ").map(|(_, f)| f))
+                    .find(|f| f.starts_with("iceoryx2::"))
+            })
+            .unwrap_or("?")
+            .to_string();
+        SITES.with(|s| s.borrow_mut().push(site));
+        IN_TRACE.with(|t| t.set(false));
+    }
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+/// The library's localizer, counting the allocations of each call.
+struct CountingLocalizer {
+    inner: Localizer,
+    last: u64,
+}
+
+impl frame_loop::Localize for CountingLocalizer {
+    fn localize(
+        &mut self,
+        points: &[oneshot::cloud::Point],
+    ) -> Result<oneshot::localizer::LocalizationOutcome, oneshot::localizer::LocalizerError> {
+        let (r, n) = counted(|| self.inner.localize(points));
+        self.last = n;
+        r
+    }
+    fn map_segments(&self) -> usize {
+        self.inner.map().segments.len()
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocs() -> u64 {
+    ALLOCS.with(|c| c.get())
+}
+
+fn counted<R>(f: impl FnOnce() -> R) -> (R, u64) {
+    let a = allocs();
+    let r = f();
+    (r, allocs() - a)
+}
+
+fn run_ok(cmd: &mut Command) {
+    let out = cmd.output().expect("spawn oneshot");
+    assert!(
+        out.status.success(),
+        "{cmd:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[derive(Default, Debug)]
+struct Share {
+    frames: u64,
+    frames_allocating: u64,
+    total: u64,
+    max: u64,
+}
+
+impl Share {
+    fn add(&mut self, n: u64) {
+        self.frames += 1;
+        self.frames_allocating += u64::from(n > 0);
+        self.total += n;
+        self.max = self.max.max(n);
+    }
+    fn print(&self, name: &str) {
+        println!(
+            "ALLOC\t{name}\t{:.2} per frame\tmax {}\t{} of {} frames allocate",
+            self.total as f64 / self.frames.max(1) as f64,
+            self.max,
+            self.frames_allocating,
+            self.frames
+        );
+    }
+}
+
+#[test]
+fn the_per_frame_loop_allocates_nothing_in_the_daemon_code() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let sim = dir.path().join("ul");
+    run_ok(
+        Command::new(env!("CARGO_BIN_EXE_oneshot"))
+            .args([
+                "sim",
+                "--preset",
+                "urban-loop",
+                "--seed",
+                "1",
+                "--scale",
+                "0.1",
+                "--out",
+            ])
+            .arg(&sim),
+    );
+    let map_path = dir.path().join("ul.map");
+    run_ok(
+        Command::new(env!("CARGO_BIN_EXE_oneshot"))
+            .args(["map", "build", "--sensor", "vlp16", "--dataset"])
+            .arg(sim.join("sequences/00"))
+            .arg("--out")
+            .arg(&map_path),
+    );
+    let seq = Sequence::open(&sim.join("sequences/01")).expect("queries");
+    let scans: Vec<Vec<oneshot::cloud::Point>> = seq
+        .frames()
+        .iter()
+        .map(|&f| {
+            let mut p = Vec::new();
+            seq.read_scan_into(f, &mut p).expect("scan");
+            p
+        })
+        .collect();
+
+    let sensor = SensorModel::by_name("vlp16").expect("vlp16");
+    let localizer = Localizer::new(
+        oneshot::map::load(&map_path).expect("map"),
+        Box::new(EigenDescriber::new()),
+        &sensor,
+        None,
+        LocalizerConfig::default(),
+    )
+    .expect("localizer");
+
+    let prefix = format!("alloc-test-{}", std::process::id());
+    let (node, _) = create_node("alloc-test").expect("node");
+    let out = ServiceOptions::outputs();
+    let lidar_opts = ServiceOptions::default();
+    let lidar =
+        FrameSubscriber::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &lidar_opts)
+            .expect("subscriber");
+    let driver =
+        FramePublisher::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &lidar_opts)
+            .expect("driver");
+    let pose_pub =
+        FramePublisher::new(&node, &prefix, service::LOCALIZATION_POSE, &out).expect("pose");
+    let status_pub =
+        FramePublisher::new(&node, &prefix, service::LOCALIZATION_STATUS, &out).expect("status");
+    // A robot-side subscriber, so that publishing really delivers.
+    let poses = FrameSubscriber::<oneshot_frames::PoseV1>::new(
+        &node,
+        &prefix,
+        service::LOCALIZATION_POSE,
+        &out,
+    )
+    .expect("pose subscriber");
+    let mut fl = FrameLoop::new(
+        CountingLocalizer {
+            inner: localizer,
+            last: 0,
+        },
+        SensorModelCode::Vlp16,
+        LIDAR_MAX_POINTS,
+        Schedule::EveryScan,
+        pose_pub,
+        status_pub,
+    );
+
+    let warm_up = 20u64;
+    let frames = 1000u64;
+    let (mut own, mut library, mut iox_publish, mut iox_receive, mut driver_share) = (
+        Share::default(),
+        Share::default(),
+        Share::default(),
+        Share::default(),
+        Share::default(),
+    );
+    let (mut localized, mut rejected) = (0u64, 0u64);
+    for i in 0..warm_up + frames {
+        let points = &scans[i as usize % scans.len()];
+        let nan = i % 10 == 9;
+        let ((), d) = counted(|| {
+            driver
+                .publish(|s| {
+                    s.sequence = i;
+                    s.stamp_ns = i * 100_000_000;
+                    s.sensor_id = 0;
+                    s.sensor_model = SensorModelCode::Vlp16 as u32;
+                    s.point_count = points.len() as u32;
+                    s.rings = 16;
+                    s.columns = 0;
+                    s.layout = 0;
+                    s.reserved = 0;
+                    for (dst, p) in s.points.iter_mut().zip(points) {
+                        dst.x = p.x;
+                        dst.y = if nan { f32::NAN } else { p.y };
+                        dst.z = p.z;
+                        dst.intensity = p.intensity;
+                        dst.ring = 0;
+                        dst.column = 0;
+                        dst.time_offset_ns = 0;
+                    }
+                })
+                .expect("publish scan");
+        });
+        let (received, r) = counted(|| lidar.receive_latest().expect("receive"));
+        let (sample, _) = received.expect("the scan just published");
+        let scan = sample.payload();
+        assert_eq!(scan.sequence, i);
+        let traced = i == warm_up;
+        if traced {
+            TRACE.with(|t| t.set(true));
+        }
+        let (result, h) = counted(|| fl.handle_scan(scan, Instant::now()).expect("handle"));
+        TRACE.with(|t| t.set(false));
+        // The library's share inside handle_scan (counted by the wrapper).
+        let l = match result {
+            FrameResult::Localized(_) => {
+                localized += 1;
+                fl.localizer().last
+            }
+            FrameResult::Rejected(_) => {
+                rejected += 1;
+                0
+            }
+            other => panic!("frame {i}: {other:?}"),
+        };
+        drop(sample);
+        let (_, p_status) = counted(|| fl.publish_status().expect("status"));
+        let (_, p_pose) = counted(|| fl.republish_pose().expect("pose"));
+        while poses.receive_latest().expect("drain").is_some() {}
+        if i < warm_up {
+            continue;
+        }
+        let p = p_status + p_pose;
+        own.add(h.saturating_sub(l + p));
+        assert!(
+            h <= l + p,
+            "frame {i} ({result:?}): handle_scan allocated {h}, localize {l}, publishes {p}"
+        );
+        library.add(l);
+        iox_publish.add(p);
+        iox_receive.add(r);
+        driver_share.add(d);
+    }
+    let mut sites: Vec<(String, usize)> = Vec::new();
+    SITES.with(|s| {
+        for site in s.borrow().iter() {
+            // Drop the hash suffix of the symbol.
+            let name = site
+                .rsplit_once("::h")
+                .map_or(site.as_str(), |(a, _)| a)
+                .to_string();
+            match sites.iter_mut().find(|(n, _)| *n == name) {
+                Some(e) => e.1 += 1,
+                None => sites.push((name, 1)),
+            }
+        }
+    });
+    for (site, n) in &sites {
+        println!("ALLOC_SITE\tframe {warm_up}\t{n}\t{site}");
+    }
+    own.print("daemon_own");
+    library.print("library_localize");
+    iox_publish.print("iceoryx2_publish_pose_status");
+    iox_receive.print("iceoryx2_receive");
+    driver_share.print("driver_publish_scan");
+    assert_eq!(own.total, 0, "{own:?}");
+    assert_eq!(rejected, (warm_up + frames) / 10);
+    assert!(localized > 0);
+    let s = fl.status();
+    assert_eq!(s.scans_received, warm_up + frames);
+    assert_eq!(s.scans_rejected, rejected);
+}
