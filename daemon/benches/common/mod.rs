@@ -1,0 +1,131 @@
+//! Data of the daemon benchmarks: a simulated urban loop (map from sequence 00, queries
+//! from 01) made once with the `oneshot` binary under `target/daemon-bench-data`
+//! (`$ONESHOT_BENCH_DATA` overrides), and helpers.
+#![allow(dead_code)]
+
+use oneshot::cloud::Point;
+use oneshot::dataset::Sequence;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// Map and queries of one model (`eigen` or a `.onnx` path).
+pub struct Data {
+    /// The map file.
+    pub map: PathBuf,
+    /// The query sequence.
+    pub queries: PathBuf,
+}
+
+fn run_ok(cmd: &mut Command) {
+    let out = cmd.output().expect("spawn oneshot");
+    assert!(
+        out.status.success(),
+        "{cmd:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// The bench data folder.
+pub fn data_dir() -> PathBuf {
+    std::env::var_os("ONESHOT_BENCH_DATA").map_or_else(
+        || Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/daemon-bench-data"),
+        PathBuf::from,
+    )
+}
+
+/// The drive (scale 0.3) and its map for `model`, made when missing.
+pub fn data(model: &str) -> Data {
+    let dir = data_dir();
+    let sim = dir.join("ul-0.3");
+    if !sim.join("sequences/01/poses.txt").exists() {
+        run_ok(
+            Command::new(env!("CARGO_BIN_EXE_oneshot"))
+                .args([
+                    "sim",
+                    "--preset",
+                    "urban-loop",
+                    "--seed",
+                    "1",
+                    "--scale",
+                    "0.3",
+                    "--out",
+                ])
+                .arg(&sim),
+        );
+    }
+    let tag = if model == "eigen" { "eigen" } else { "onnx" };
+    let map = dir.join(format!("ul-0.3-{tag}.map"));
+    if !map.exists() {
+        run_ok(
+            Command::new(env!("CARGO_BIN_EXE_oneshot"))
+                .args([
+                    "map",
+                    "build",
+                    "--sensor",
+                    "vlp16",
+                    "--model",
+                    model,
+                    "--dataset",
+                ])
+                .arg(sim.join("sequences/00"))
+                .arg("--out")
+                .arg(&map),
+        );
+    }
+    Data {
+        map,
+        queries: sim.join("sequences/01"),
+    }
+}
+
+/// Every query scan.
+pub fn scans(queries: &Path) -> Vec<Vec<Point>> {
+    let seq = Sequence::open(queries).expect("queries");
+    seq.frames()
+        .iter()
+        .map(|&f| {
+            let mut p = Vec::new();
+            seq.read_scan_into(f, &mut p).expect("scan");
+            p
+        })
+        .collect()
+}
+
+/// Fills a VLP-16 scan frame in place.
+pub fn fill(s: &mut oneshot_frames::LidarScanV1, sequence: u64, stamp_ns: u64, points: &[Point]) {
+    s.sequence = sequence;
+    s.stamp_ns = stamp_ns;
+    s.sensor_id = 0;
+    s.sensor_model = oneshot_frames::SensorModelCode::Vlp16 as u32;
+    s.point_count = points.len() as u32;
+    s.rings = 16;
+    s.columns = 0;
+    s.layout = 0;
+    s.reserved = 0;
+    for (d, p) in s.points.iter_mut().zip(points) {
+        d.x = p.x;
+        d.y = p.y;
+        d.z = p.z;
+        d.intensity = p.intensity;
+        d.ring = 0;
+        d.column = 0;
+        d.time_offset_ns = 0;
+    }
+}
+
+/// Percentile `q` (0..1) of `v` (sorted in place).
+pub fn pct(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Resident set size of this process, bytes.
+pub fn rss_bytes() -> u64 {
+    let statm = std::fs::read_to_string("/proc/self/statm").unwrap_or_default();
+    let pages: u64 = statm
+        .split_whitespace()
+        .nth(1)
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0);
+    pages * 4096
+}

@@ -1,0 +1,289 @@
+//! `oneshot run` figures (BENCH lines):
+//! - `daemon_latency_vlp16_p50/p99`: a VLP-16 scan from the driver's `send` (stamp taken
+//!   after filling the frame) to the daemon side holding validated points: WaitSet
+//!   wake-up on the event, receive, validation into the point buffer (driver and daemon
+//!   in two threads, iceoryx2 IPC services);
+//! - `daemon_overhead_vs_library`: receive + `FrameLoop::handle_scan` (validate,
+//!   localize, publish pose and status) against `Localizer::localize` alone on the same
+//!   scans, mean per scan;
+//! - `daemon_boot_to_first_pose_100k`: spawning the release `oneshot run` with a
+//!   100k-segment map (the simulated map padded with jittered copies 5 km apart, as in
+//!   `benches/localize.rs`) until the first pose arrives, scans offered every 20 ms.
+
+mod common;
+#[path = "../src/cli/run/frame_loop.rs"]
+mod frame_loop;
+
+use frame_loop::{FrameLoop, Schedule};
+use oneshot::describe::EigenDescriber;
+use oneshot::localizer::{Localizer, LocalizerConfig};
+use oneshot::sensor::SensorModel;
+use oneshot_frames::transport::{
+    FramePublisher, FrameSubscriber, ServiceOptions, create_node, waitset,
+};
+use oneshot_frames::{LIDAR_MAX_POINTS, LidarScanV1, PoseV1, SensorModelCode, service};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::time::{Duration, Instant};
+
+fn localizer(map: &std::path::Path) -> Localizer {
+    Localizer::new(
+        oneshot::map::load(map).expect("map"),
+        Box::new(EigenDescriber::new()),
+        &SensorModel::by_name("vlp16").expect("vlp16"),
+        None,
+        LocalizerConfig::default(),
+    )
+    .expect("localizer")
+}
+
+fn latency(scans: &[Vec<oneshot::cloud::Point>]) {
+    use iceoryx2::prelude::CallbackProgression;
+    let prefix = format!("bench-latency-{}", std::process::id());
+    let n = 2000usize;
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let p2 = prefix.clone();
+    let daemon = std::thread::spawn(move || {
+        let (node, _) = create_node("bench-daemon").expect("node");
+        let sub = FrameSubscriber::<LidarScanV1>::new(
+            &node,
+            &p2,
+            service::LIDAR_POINTS,
+            &ServiceOptions::default(),
+        )
+        .expect("sub");
+        let ws = waitset().expect("waitset");
+        let guard = ws
+            .attach_deadline(sub.listener(), Duration::from_secs(2))
+            .expect("attach");
+        let mut points = Vec::with_capacity(LIDAR_MAX_POINTS);
+        let mut lat_us = Vec::with_capacity(n);
+        ready_tx.send(()).expect("ready");
+        while lat_us.len() < n {
+            let mut got = false;
+            let mut missed = false;
+            ws.wait_and_process_once(|id| {
+                got |= id.has_event_from(&guard);
+                missed |= id.has_missed_deadline(&guard);
+                CallbackProgression::Continue
+            })
+            .expect("wait");
+            if missed && !got {
+                break;
+            }
+            sub.drain_events().expect("drain");
+            if let Some((s, _)) = sub.receive_latest().expect("receive") {
+                let scan = s.payload();
+                let pts = oneshot::frames::scan_points(scan, SensorModelCode::Vlp16, &mut points)
+                    .expect("valid");
+                let now = frame_loop::now_ns();
+                std::hint::black_box(pts);
+                lat_us.push(now.saturating_sub(scan.stamp_ns) as f64 / 1e3);
+            }
+        }
+        lat_us
+    });
+    ready_rx.recv().expect("daemon ready");
+    let (node, _) = create_node("bench-driver").expect("node");
+    let publ = FramePublisher::<LidarScanV1>::new(
+        &node,
+        &prefix,
+        service::LIDAR_POINTS,
+        &ServiceOptions::default(),
+    )
+    .expect("pub");
+    std::thread::sleep(Duration::from_millis(50));
+    let points_per_scan = scans[0].len();
+    for i in 0..n + 50 {
+        let pts = &scans[i % scans.len()];
+        publ.publish(|s| {
+            common::fill(s, i as u64, 0, pts);
+            s.stamp_ns = frame_loop::now_ns();
+        })
+        .expect("publish");
+        std::thread::sleep(Duration::from_millis(2));
+        if daemon.is_finished() {
+            break;
+        }
+    }
+    let mut lat = daemon.join().expect("daemon thread");
+    let count = lat.len();
+    let p50 = common::pct(&mut lat, 0.5);
+    let p99 = common::pct(&mut lat, 0.99);
+    let note = format!(
+        "{count} VLP-16 scans (~{points_per_scan} points) driver send → daemon validated points, WaitSet wake-up, 2 threads; target p99 ≤ 200 µs"
+    );
+    println!("BENCH\tdaemon_latency_vlp16_p50\t{p50:.1}\tus\t{note}");
+    println!("BENCH\tdaemon_latency_vlp16_p99\t{p99:.1}\tus\t{note}");
+}
+
+fn overhead(map: &std::path::Path, scans: &[Vec<oneshot::cloud::Point>]) {
+    let prefix = format!("bench-overhead-{}", std::process::id());
+    let (node, _) = create_node("bench-overhead").expect("node");
+    let opts = ServiceOptions::default();
+    let out = ServiceOptions::outputs();
+    let sub = FrameSubscriber::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &opts)
+        .expect("sub");
+    let driver = FramePublisher::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &opts)
+        .expect("driver");
+    let mut fl = FrameLoop::new(
+        localizer(map),
+        SensorModelCode::Vlp16,
+        LIDAR_MAX_POINTS,
+        Schedule::EveryScan,
+        FramePublisher::<PoseV1>::new(&node, &prefix, service::LOCALIZATION_POSE, &out)
+            .expect("pose"),
+        FramePublisher::new(&node, &prefix, service::LOCALIZATION_STATUS, &out).expect("status"),
+    );
+    let mut lib = localizer(map);
+    let frames: Vec<&Vec<oneshot::cloud::Point>> = scans.iter().step_by(3).collect();
+    // Warm-up.
+    for p in frames.iter().take(5) {
+        lib.localize(p).expect("localize");
+    }
+    let (mut t_lib, mut t_daemon) = (Vec::new(), Vec::new());
+    for (i, p) in frames.iter().enumerate() {
+        let t = Instant::now();
+        std::hint::black_box(lib.localize(p).expect("localize"));
+        t_lib.push(t.elapsed().as_secs_f64() * 1e3);
+
+        driver
+            .publish(|s| common::fill(s, i as u64, 0, p))
+            .expect("publish");
+        let t = Instant::now();
+        let (sample, _) = sub.receive_latest().expect("receive").expect("scan");
+        fl.handle_scan(sample.payload(), Instant::now())
+            .expect("handle");
+        drop(sample);
+        t_daemon.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (ml, md) = (mean(&t_lib), mean(&t_daemon));
+    let note = format!(
+        "{} scans, map {} segments: library {ml:.2} ms, daemon {md:.2} ms mean per scan; target ≤ 10%",
+        frames.len(),
+        fl.localizer().map().segments.len()
+    );
+    println!(
+        "BENCH\tdaemon_overhead_vs_library\t{:.1}\t%\t{note}",
+        (md - ml) / ml * 100.0
+    );
+    println!(
+        "BENCH\tdaemon_per_scan_p50\t{:.2}\tms\tlibrary p50 {:.2} ms",
+        common::pct(&mut t_daemon, 0.5),
+        common::pct(&mut t_lib, 0.5)
+    );
+}
+
+fn padded_map(map: &std::path::Path) -> std::path::PathBuf {
+    let out = common::data_dir().join("ul-0.3-eigen-100k.map");
+    if out.exists() {
+        return out;
+    }
+    let mut map = oneshot::map::load(map).expect("map");
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let s = &mut map.segments;
+    let base = s.len();
+    let dim = map.meta.dim;
+    let mut copy = 0;
+    while s.len() < 100_000 {
+        let i = s.len() % base;
+        if i == 0 {
+            copy += 1;
+        }
+        let mut c = s.centroids[i];
+        c[0] += 5000.0 * copy as f32;
+        s.centroids.push(c);
+        s.extents.push(s.extents[i]);
+        for j in 0..dim {
+            let v = s.descriptors[i * dim + j] + rng.random_range(-0.03..0.03);
+            s.descriptors.push(v);
+        }
+        s.source_frames.push(s.source_frames[i]);
+        s.observations.push(s.observations[i]);
+        s.points.push(s.points[i]);
+    }
+    oneshot::map::save(&map, &out).expect("save 100k map");
+    out
+}
+
+fn boot(map: &std::path::Path, scans: &[Vec<oneshot::cloud::Point>]) {
+    let map100k = padded_map(map);
+    let dir = tempfile::tempdir().expect("tmp");
+    let mut times = Vec::new();
+    for run in 0..3 {
+        let prefix = format!("bench-boot-{}-{run}", std::process::id());
+        let config = dir.path().join(format!("boot-{run}.toml"));
+        std::fs::write(
+            &config,
+            format!(
+                "[service]\nprefix = \"{prefix}\"\nnode_name = \"bench-boot-{run}\"\n[map]\npath = \"{}\"\n",
+                map100k.display()
+            ),
+        )
+        .expect("config");
+        let (node, _) = create_node("bench-boot-client").expect("node");
+        let driver = FramePublisher::<LidarScanV1>::new(
+            &node,
+            &prefix,
+            service::LIDAR_POINTS,
+            &ServiceOptions::default(),
+        )
+        .expect("driver");
+        let poses = FrameSubscriber::<PoseV1>::new(
+            &node,
+            &prefix,
+            service::LOCALIZATION_POSE,
+            &ServiceOptions::outputs(),
+        )
+        .expect("poses");
+        let t = Instant::now();
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_oneshot"))
+            .arg("run")
+            .arg("--config")
+            .arg(&config)
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("spawn oneshot run");
+        let mut seq = 0u64;
+        let mut got = None;
+        while t.elapsed() < Duration::from_secs(30) {
+            let pts = &scans[seq as usize % scans.len()];
+            driver
+                .publish(|s| common::fill(s, seq, frame_loop::now_ns(), pts))
+                .expect("publish");
+            seq += 1;
+            if poses.wait(Duration::from_millis(20)).expect("wait")
+                && poses.receive_latest().expect("receive").is_some()
+            {
+                got = Some(t.elapsed());
+                break;
+            }
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+        if let Some(d) = got {
+            times.push(d.as_secs_f64() * 1e3);
+        }
+    }
+    if times.is_empty() {
+        println!("BENCH\tdaemon_boot_to_first_pose_100k\tnan\tms\tno pose within 30 s");
+        return;
+    }
+    let n = times.len();
+    println!(
+        "BENCH\tdaemon_boot_to_first_pose_100k\t{:.0}\tms\tmedian of {n} starts of the release binary, 100k-segment map, eigen descriptors; target ≤ 1000 ms",
+        common::pct(&mut times, 0.5)
+    );
+}
+
+fn main() {
+    if std::env::args().any(|a| a == "--list") {
+        return;
+    }
+    let data = common::data("eigen");
+    let scans = common::scans(&data.queries);
+    latency(&scans);
+    overhead(&data.map, &scans);
+    boot(&data.map, &scans);
+}

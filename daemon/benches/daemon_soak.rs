@@ -1,0 +1,104 @@
+//! Resident memory of the daemon's per-frame loop over many frames (BENCH lines):
+//! `FrameLoop::handle_scan` (the code of `oneshot run`) on the simulated query drive,
+//! received through iceoryx2, with the ONNX descriptor `models/edge.onnx` when present
+//! (so ONNX Runtime's arena is covered; `eigen` otherwise). RSS after 100 warm-up frames
+//! (start), at the end and its maximum; the target is flat within 1 MB.
+//! `ONESHOT_SOAK_FRAMES` (default 10000) sets the frame count.
+
+mod common;
+#[path = "../src/cli/run/frame_loop.rs"]
+mod frame_loop;
+
+use frame_loop::{FrameLoop, Schedule};
+use oneshot::localizer::{Localizer, LocalizerConfig};
+use oneshot::sensor::SensorModel;
+use oneshot_frames::transport::{FramePublisher, FrameSubscriber, ServiceOptions, create_node};
+use oneshot_frames::{LIDAR_MAX_POINTS, LidarScanV1, PoseV1, SensorModelCode, service};
+use std::time::Instant;
+
+fn main() {
+    if std::env::args().any(|a| a == "--list") {
+        return;
+    }
+    let frames: u64 = std::env::var("ONESHOT_SOAK_FRAMES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(10_000);
+    let onnx = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/edge.onnx");
+    let model = if onnx.exists() && std::env::var_os("ORT_DYLIB_PATH").is_some() {
+        onnx.to_string_lossy().into_owned()
+    } else {
+        "eigen".to_string()
+    };
+    let data = common::data(&model);
+    let scans = common::scans(&data.queries);
+    let localizer = Localizer::new(
+        oneshot::map::load(&data.map).expect("map"),
+        oneshot::describe::by_name(&model).expect("model"),
+        &SensorModel::by_name("vlp16").expect("vlp16"),
+        None,
+        LocalizerConfig::default(),
+    )
+    .expect("localizer");
+    let prefix = format!("bench-soak-{}", std::process::id());
+    let (node, _) = create_node("bench-soak").expect("node");
+    let opts = ServiceOptions::default();
+    let out = ServiceOptions::outputs();
+    let sub = FrameSubscriber::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &opts)
+        .expect("sub");
+    let driver = FramePublisher::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &opts)
+        .expect("driver");
+    let poses = FrameSubscriber::<PoseV1>::new(&node, &prefix, service::LOCALIZATION_POSE, &out)
+        .expect("pose subscriber");
+    let mut fl = FrameLoop::new(
+        localizer,
+        SensorModelCode::Vlp16,
+        LIDAR_MAX_POINTS,
+        Schedule::EveryScan,
+        FramePublisher::new(&node, &prefix, service::LOCALIZATION_POSE, &out).expect("pose"),
+        FramePublisher::new(&node, &prefix, service::LOCALIZATION_STATUS, &out).expect("status"),
+    );
+    let warm_up = 100u64;
+    let (mut start, mut max) = (0u64, 0u64);
+    let t = Instant::now();
+    for i in 0..warm_up + frames {
+        let pts = &scans[i as usize % scans.len()];
+        driver
+            .publish(|s| common::fill(s, i, frame_loop::now_ns(), pts))
+            .expect("publish");
+        let (sample, _) = sub.receive_latest().expect("receive").expect("scan");
+        fl.handle_scan(sample.payload(), Instant::now())
+            .expect("handle");
+        drop(sample);
+        while poses.receive_latest().expect("drain").is_some() {}
+        if i + 1 == warm_up {
+            start = common::rss_bytes();
+        }
+        if i >= warm_up {
+            max = max.max(common::rss_bytes());
+        }
+    }
+    let end = common::rss_bytes();
+    let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
+    let s = fl.status();
+    let note = format!(
+        "{frames} frames after {warm_up} warm-up, model {}, {} localized, {:.1} s; RSS start {:.2} MiB end {:.2} MiB max {:.2} MiB; target growth ≤ 1 MiB",
+        if model == "eigen" {
+            "eigen"
+        } else {
+            "edge.onnx"
+        },
+        s.scans_localized,
+        t.elapsed().as_secs_f64(),
+        mib(start),
+        mib(end),
+        mib(max)
+    );
+    println!(
+        "BENCH\tdaemon_soak_rss_growth\t{:.3}\tMiB\t{note}",
+        mib(max.saturating_sub(start))
+    );
+    println!("BENCH\tdaemon_soak_rss_start\t{:.2}\tMiB\t", mib(start));
+    println!("BENCH\tdaemon_soak_rss_end\t{:.2}\tMiB\t", mib(end));
+    println!("BENCH\tdaemon_soak_rss_max\t{:.2}\tMiB\t", mib(max));
+}
