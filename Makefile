@@ -12,7 +12,7 @@ ONESHOT     := target/release/oneshot
 # ort loads ONNX Runtime at run time from this path (the `load-dynamic` feature).
 export ORT_DYLIB_PATH := $(ORT_LIB)
 
-.PHONY: all build test demo bench ort lint model model-test train-env
+.PHONY: all build test demo bench ort lint model model-test train-env driver-env
 
 all: build
 
@@ -29,8 +29,18 @@ lint:
 	$(CARGO) fmt --all --check
 	$(CARGO) clippy --workspace --all-targets -- -D warnings
 
-## test: every test (formatting and lints first)
+## driver-env: the Python driver's venv (.venv-iox, PyPI iceoryx2==0.10.0, git-ignored)
+VENV_IOX := $(CURDIR)/.venv-iox
+$(VENV_IOX)/.installed:
+	$(PYTHON) -m venv $(VENV_IOX)
+	$(VENV_IOX)/bin/pip install --disable-pip-version-check iceoryx2==0.10.0
+	touch $@
+
+driver-env: $(VENV_IOX)/.installed
+
+## test: every test (formatting and lints first; the Python driver test needs driver-env)
 test: ort lint
+	@$(MAKE) driver-env || echo "skipping the Python driver test: could not build .venv-iox"
 	$(CARGO) test --workspace
 	$(MAKE) model-test
 

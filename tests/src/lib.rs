@@ -228,7 +228,7 @@ impl Client {
     pub fn pose_of(&self, sequence: u64, timeout: Duration) -> Option<PoseV1> {
         let t = Instant::now();
         while t.elapsed() < timeout {
-            while let Some((p, _)) = self.poses.receive_latest().expect("receive") {
+            while let Some(p) = self.poses.receive().expect("receive") {
                 if p.payload().source_sequence == sequence {
                     return Some(*p.payload());
                 }
@@ -246,7 +246,7 @@ impl Client {
     ) -> Option<StatusV1> {
         let t = Instant::now();
         while t.elapsed() < timeout {
-            while let Some((s, _)) = self.status.receive_latest().expect("receive") {
+            while let Some(s) = self.status.receive().expect("receive") {
                 if pred(s.payload()) {
                     return Some(*s.payload());
                 }

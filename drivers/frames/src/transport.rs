@@ -488,6 +488,16 @@ impl<T: Frame> FrameSubscriber<T> {
             })
     }
 
+    /// The oldest queued frame (in order, nothing dropped); `None` if nothing is queued.
+    pub fn receive(&self) -> Result<Option<FrameSample<T>>, TransportError> {
+        self.subscriber
+            .receive()
+            .map_err(|source| TransportError::Receive {
+                service: self.service,
+                source,
+            })
+    }
+
     /// The newest queued frame, dropping older ones (latest wins), with the number of
     /// frames skipped; `None` if nothing is queued.
     pub fn receive_latest(&self) -> Result<Option<(FrameSample<T>, u32)>, TransportError> {
