@@ -284,3 +284,49 @@ fn a_bad_configuration_names_the_key_and_exits_2() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("sensor.timeout_ms"), "{err}");
 }
+
+#[test]
+fn on_demand_mode_localizes_until_confident_then_on_request() {
+    use iceoryx2::prelude::*;
+    let d = drive();
+    let prefix = prefix("demand");
+    let client = Client::new(&prefix);
+    let request_name = format!("{prefix}/localization/request");
+    let notifier = client
+        .node
+        .service_builder(&ServiceName::new(&request_name).expect("name"))
+        .event()
+        .open_or_create()
+        .expect("request service")
+        .notifier_builder()
+        .create()
+        .expect("notifier");
+    let _daemon = Daemon::start(
+        &prefix,
+        &d.map,
+        "[mode]\nkind = \"on_demand\"\nrate_hz = 0.0\n",
+        &[],
+    );
+    client.wait_ready(WAIT);
+    let seq = Sequence::open(&d.queries).expect("queries");
+    let (points, _) = query(&seq, 50);
+
+    // At boot: localize until the first confident pose.
+    client.publish(1, &points, |_| {});
+    let p = client.pose_of(1, WAIT).expect("boot localization");
+    assert_eq!(p.status, PoseStatus::Localized as u32);
+    // Then nothing without a request (rate 0); bad frames are still rejected.
+    client.publish(2, &points, |_| {});
+    let s = client
+        .status_where(WAIT, |s| s.scans_received == 2)
+        .expect("status");
+    assert_eq!(s.state, DaemonState::Ready as u32);
+    assert_eq!(s.scans_localized, 1);
+    assert!(client.pose_of(2, Duration::from_millis(300)).is_none());
+    // A request: the next scan is localized.
+    notifier.notify().expect("request");
+    std::thread::sleep(Duration::from_millis(200));
+    client.publish(3, &points, |_| {});
+    let p = client.pose_of(3, WAIT).expect("localized on request");
+    assert_eq!(p.status, PoseStatus::Localized as u32);
+}

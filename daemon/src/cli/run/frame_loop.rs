@@ -220,6 +220,7 @@ impl<L: Localize> FrameLoop<L> {
                     .set_message("waiting for a localization request");
             }
             self.status.state = DaemonState::Ready as u32;
+            self.publish_status()?;
             return Ok(FrameResult::Skipped);
         }
         let result = match self.localizer.localize(points) {
