@@ -194,8 +194,15 @@ fn sighup_with_a_corrupt_map_keeps_the_running_map() {
     // A good map again: reload succeeds.
     std::fs::copy(&d.map, &map).expect("restore");
     daemon.signal("HUP");
+    let s = client
+        .status_where(WAIT, |s| s.last_error_code == error_code::NONE)
+        .expect("a successful reload clears the reload error");
+    assert_eq!(s.message_str(), "reloaded");
     client.publish(3, &points, |_| {});
-    assert!(client.pose_of(3, WAIT).is_some());
+    assert_eq!(
+        client.pose_of(3, WAIT).expect("pose").status,
+        PoseStatus::Localized as u32
+    );
 }
 
 #[test]

@@ -172,6 +172,14 @@ impl<L: Localize> FrameLoop<L> {
         self.status.set_message(self.error.as_str());
     }
 
+    /// Forgets the recorded error if it is of kind `code` (e.g. a reload that now worked).
+    pub fn clear_error(&mut self, code: u32) {
+        if self.status.last_error_code == code {
+            self.status.last_error_code = error_code::NONE;
+            self.error.clear();
+        }
+    }
+
     /// Sets the state; with no error recorded, `note` becomes the message.
     pub fn set_state(&mut self, state: DaemonState, note: &str) {
         self.status.state = state as u32;

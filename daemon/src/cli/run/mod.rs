@@ -138,6 +138,7 @@ fn reload(args: &Args, cfg: &mut DaemonConfig, fl: &mut FrameLoop) {
             let keep = (cfg.service.clone(), cfg.buffers.clone());
             *cfg = new;
             (cfg.service, cfg.buffers) = keep;
+            fl.clear_error(oneshot::frames::error_code::RELOAD);
             fl.set_state(DaemonState::Ready, "reloaded");
         }
         Err(e) => {
