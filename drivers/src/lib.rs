@@ -10,4 +10,5 @@ pub mod counters;
 pub mod frame;
 pub mod net;
 pub mod ouster;
+pub mod runtime;
 pub mod velodyne;
