@@ -5,6 +5,7 @@
 //! (fuzzed in `drivers/fuzz/`). Bad input is a typed error that the caller counts; a frame
 //! is only handed out when it is whole (see [`frame::ScanFrame::complete`]).
 
+pub mod cloud;
 pub mod config;
 pub mod counters;
 pub mod frame;
