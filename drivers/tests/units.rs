@@ -31,7 +31,7 @@ fn units_share_the_user_and_keep_shared_memory_reachable() {
             .map(str::trim)
             .filter(|l| !l.starts_with('#') && l.contains('='))
             .collect();
-        let has = |k: &str| keys.iter().any(|l| *l == k);
+        let has = |k: &str| keys.contains(&k);
         for k in [
             "User=oneshot",
             "Group=oneshot",
