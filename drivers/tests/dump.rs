@@ -133,7 +133,7 @@ fn velodyne_config_file_and_environment() {
         ])
         .output()
         .expect("run");
-    assert!(!out.status.success());
+    assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("cut_azimuth_deg"));
     std::fs::write(&cfg, "[velodyne]\nmodle = \"vlp16\"\n").expect("write");
     let out = Command::new(bin)

@@ -107,7 +107,17 @@ fn times(path: &Path) -> anyhow::Result<Option<Vec<f64>>> {
     Ok(Some(v))
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
+fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     let mut cfg: Config = oneshot_drivers::config::load("CAMERA", args.config.as_deref())?;
     if let Some(f) = &args.folder {

@@ -46,7 +46,17 @@ struct Config {
     metadata: String,
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
+fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     let mut cfg: Config = oneshot_drivers::config::load("OUSTER", args.config.as_deref())?;
     if let Some(r) = args.rate {

@@ -104,7 +104,17 @@ fn model_code(name: &str) -> SensorModelCode {
     }
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
+fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     let mut cfg: Config = oneshot_drivers::config::load("SIM", args.config.as_deref())?;
     let s = &mut cfg.sim;
