@@ -423,3 +423,75 @@ fn sim_and_camera_replay_dumps() {
         "{err}"
     );
 }
+
+#[test]
+fn velodyne_from_a_udp_socket() {
+    let Some(d) = shared("pcap") else {
+        return;
+    };
+    // The capture's payloads, sent over loopback UDP to the driver.
+    let mut src =
+        oneshot_drivers::net::PcapSource::open(&d.join("hdl32_example.pcap")).expect("pcap");
+    let mut payloads = Vec::new();
+    while let Some(Ok(p)) = src.next_packet() {
+        let u = oneshot_drivers::net::udp_payload(src.linktype(), &p.data).expect("udp");
+        payloads.push(u.payload.to_vec());
+    }
+    let port = {
+        let probe = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
+        probe.local_addr().expect("addr").port()
+    };
+    let mut child = Command::new(env!("CARGO_BIN_EXE_oneshot-velodyne"))
+        .arg("--dump")
+        .env(
+            "ONESHOT_VELODYNE__SOURCE__UDP_BIND",
+            format!("127.0.0.1:{port}"),
+        )
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let tx = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
+    // Wait until the driver listens: datagrams sent before are lost.
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    for (i, p) in payloads.iter().enumerate() {
+        tx.send_to(p, ("127.0.0.1", port)).expect("send");
+        if i % 20 == 19 {
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let ok = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .expect("kill");
+    assert!(ok.success());
+    let status = child.wait().expect("wait");
+    assert!(status.success());
+    let mut stdout = String::new();
+    let mut stderr = String::new();
+    use std::io::Read;
+    child
+        .stdout
+        .take()
+        .expect("stdout")
+        .read_to_string(&mut stdout)
+        .expect("read");
+    child
+        .stderr
+        .take()
+        .expect("stderr")
+        .read_to_string(&mut stderr)
+        .expect("read");
+    let l: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("json"))
+        .collect();
+    // Loopback does not lose datagrams at this pace: the same five whole rotations.
+    assert_eq!(
+        points(&l),
+        vec![43_908, 44_157, 44_157, 44_596, 44_535],
+        "{stderr}"
+    );
+    assert!(stderr.contains("packets=976 frames=5"), "{stderr}");
+}
