@@ -451,11 +451,11 @@ pub enum TimeSource {
 pub fn sensor_time_ns(host_ns: u64, toh_us: u32) -> u64 {
     const HOUR_NS: u64 = 3_600_000_000_000;
     let base = host_ns - host_ns % HOUR_NS;
-    let t = base + u64::from(toh_us) * 1000;
+    let t = base.saturating_add(u64::from(toh_us) * 1000);
     if t > host_ns.saturating_add(HOUR_NS / 2) {
         t.saturating_sub(HOUR_NS)
-    } else if t + HOUR_NS / 2 < host_ns {
-        t + HOUR_NS
+    } else if t.saturating_add(HOUR_NS / 2) < host_ns {
+        t.saturating_add(HOUR_NS)
     } else {
         t
     }
