@@ -424,14 +424,15 @@ fn sim_and_camera_replay_dumps() {
     );
 }
 
-#[test]
-fn velodyne_from_a_udp_socket() {
-    let Some(d) = shared("pcap") else {
-        return;
-    };
-    // The capture's payloads, sent over loopback UDP to the driver.
-    let mut src =
-        oneshot_drivers::net::PcapSource::open(&d.join("hdl32_example.pcap")).expect("pcap");
+/// Replays a capture's UDP payloads over loopback to `bin` (listening through
+/// `env_key`), stops it with SIGTERM, returns its dump lines and stderr.
+fn over_udp(
+    bin: &str,
+    pcap: &Path,
+    env_key: &str,
+    extra: &[&str],
+) -> (Vec<serde_json::Value>, String) {
+    let mut src = oneshot_drivers::net::PcapSource::open(pcap).expect("pcap");
     let mut payloads = Vec::new();
     while let Some(Ok(p)) = src.next_packet() {
         let u = oneshot_drivers::net::udp_payload(src.linktype(), &p.data).expect("udp");
@@ -441,12 +442,10 @@ fn velodyne_from_a_udp_socket() {
         let probe = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
         probe.local_addr().expect("addr").port()
     };
-    let mut child = Command::new(env!("CARGO_BIN_EXE_oneshot-velodyne"))
+    let mut child = Command::new(bin)
         .arg("--dump")
-        .env(
-            "ONESHOT_VELODYNE__SOURCE__UDP_BIND",
-            format!("127.0.0.1:{port}"),
-        )
+        .args(extra)
+        .env(env_key, format!("127.0.0.1:{port}"))
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -456,7 +455,7 @@ fn velodyne_from_a_udp_socket() {
     std::thread::sleep(std::time::Duration::from_millis(300));
     for (i, p) in payloads.iter().enumerate() {
         tx.send_to(p, ("127.0.0.1", port)).expect("send");
-        if i % 20 == 19 {
+        if i % 10 == 9 {
             std::thread::sleep(std::time::Duration::from_millis(2));
         }
     }
@@ -483,10 +482,24 @@ fn velodyne_from_a_udp_socket() {
         .expect("stderr")
         .read_to_string(&mut stderr)
         .expect("read");
-    let l: Vec<serde_json::Value> = stdout
+    let l = stdout
         .lines()
         .map(|l| serde_json::from_str(l).expect("json"))
         .collect();
+    (l, stderr)
+}
+
+#[test]
+fn velodyne_and_ouster_from_a_udp_socket() {
+    let Some(d) = shared("pcap") else {
+        return;
+    };
+    let (l, stderr) = over_udp(
+        env!("CARGO_BIN_EXE_oneshot-velodyne"),
+        &d.join("hdl32_example.pcap"),
+        "ONESHOT_VELODYNE__SOURCE__UDP_BIND",
+        &[],
+    );
     // Loopback does not lose datagrams at this pace: the same five whole rotations.
     assert_eq!(
         points(&l),
@@ -494,4 +507,13 @@ fn velodyne_from_a_udp_socket() {
         "{stderr}"
     );
     assert!(stderr.contains("packets=976 frames=5"), "{stderr}");
+    let meta = d.join("ouster_example.json").display().to_string();
+    let (l, stderr) = over_udp(
+        env!("CARGO_BIN_EXE_oneshot-ouster"),
+        &d.join("ouster_example.pcap"),
+        "ONESHOT_OUSTER__SOURCE__UDP_BIND",
+        &["--metadata", &meta],
+    );
+    assert_eq!(points(&l), vec![58_797], "{stderr}");
+    assert!(stderr.contains("packets=100 frames=1"), "{stderr}");
 }
