@@ -5,7 +5,8 @@
 use nalgebra::Matrix4;
 use oneshot::dataset::Sequence;
 use oneshot_e2e::{Client, Daemon, drive, prefix, target_dir};
-use oneshot_frames::{PoseStatus, PoseV1};
+use oneshot_frames::transport::{FrameSubscriber, ServiceOptions};
+use oneshot_frames::{LidarScanV1, PoseStatus, PoseV1, SensorModelCode, layout, service};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
@@ -66,6 +67,35 @@ fn velodyne_capture_into_the_daemon() {
         ],
         &[("ONESHOT_VELODYNE__OUTPUT__PREFIX", &prefix)],
     );
+    // A second subscriber on the scan service sees what the daemon receives: the whole
+    // rotation, every return with its ring and column.
+    let scans = FrameSubscriber::<LidarScanV1>::new(
+        &client.node,
+        &prefix,
+        service::LIDAR_POINTS,
+        &ServiceOptions::default(),
+    )
+    .expect("scan subscriber");
+    let mut seen = 0;
+    let t = std::time::Instant::now();
+    while seen < 2 && t.elapsed() < WAIT {
+        while let Some(f) = scans.receive().expect("receive") {
+            let s = f.payload();
+            assert_eq!(s.point_count, 28_384, "scan {}", s.sequence);
+            assert_eq!(s.sensor_model, SensorModelCode::Vlp16 as u32);
+            assert_eq!(s.rings, 16);
+            assert_ne!(s.layout & layout::RING_COLUMN, 0);
+            let pts = &s.points[..s.point_count as usize];
+            assert!(pts.iter().all(|p| p.ring < 16 && p.column < s.columns));
+            assert!(
+                pts.iter()
+                    .all(|p| p.x.is_finite() && p.y.is_finite() && p.z.is_finite())
+            );
+            seen += 1;
+        }
+        let _ = scans.wait(Duration::from_millis(20));
+    }
+    assert_eq!(seen, 2, "the driver's scans reach a subscriber");
     for seq in 0..3u64 {
         let p = client.pose_of(seq, WAIT).expect("a pose for each scan");
         // A real street against a simulated map: not localized, but accepted.
