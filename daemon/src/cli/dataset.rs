@@ -4,8 +4,27 @@ use anyhow::{Context, bail};
 use oneshot::dataset::Sequence;
 use oneshot::describe::dataset::{Record, SegmentTable, Source, majority_instance};
 use oneshot::describe::voxel::{DEFAULT_GRID, Voxelizer};
+use oneshot::describe::patch::{CameraModel, PatchConfig, PatchExtractor, PatchFile};
 use std::collections::HashMap;
 use std::path::PathBuf;
+
+/// The patch extractor of a sequence's camera 2 (P2, `Tr`), sized from its first image.
+pub fn extractor_for(seq: &Sequence, cfg: PatchConfig) -> anyhow::Result<PatchExtractor> {
+    let calib = seq
+        .calib()
+        .with_context(|| format!("'{}' has no calib.txt", seq.root().display()))?;
+    let first = seq.frames().first().copied().unwrap_or(0);
+    let img = seq
+        .read_image(first)?
+        .with_context(|| format!("no image '{}'", seq.image_path(first).display()))?;
+    let cam = CameraModel::new(
+        img.width(),
+        img.height(),
+        &calib.p[2],
+        &calib.t_cam0_lidar_matrix,
+    );
+    Ok(PatchExtractor::new(cam, cfg)?)
+}
 
 /// What to build.
 #[derive(clap::Subcommand, Debug)]
@@ -36,6 +55,13 @@ pub struct SegmentsArgs {
     /// Output file.
     #[arg(long)]
     pub out: PathBuf,
+    /// Also write camera patches of the segments (sidecar, format OSPATCH1; see
+    /// `describe::patch::PatchFile`). Needs image_2/ and calib.txt.
+    #[arg(long)]
+    pub patches: Option<PathBuf>,
+    /// Side of the patches, pixels.
+    #[arg(long, default_value_t = 64)]
+    pub patch_size: usize,
 }
 
 /// Runs the subcommand.
@@ -51,8 +77,21 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
     let mut grid = vec![0.0f32; DEFAULT_GRID.cells()];
     let mut scratch = Vec::new();
     let (mut seen, mut impure) = (0usize, 0usize);
+    let patch_cfg = PatchConfig {
+        size: args.patch_size,
+        ..PatchConfig::default()
+    };
+    let mut patches = args
+        .patches
+        .as_ref()
+        .map(|_| PatchFile::new(patch_cfg.size));
+    let mut patch = vec![0u8; patch_cfg.size * patch_cfg.size * 3];
     for dir in &args.dataset {
         let seq = Sequence::open(dir)?;
+        let extractor = match &patches {
+            Some(_) => Some(extractor_for(&seq, patch_cfg)?),
+            None => None,
+        };
         let canon = std::fs::canonicalize(dir)
             .with_context(|| format!("cannot resolve '{}'", dir.display()))?;
         let world = canon
@@ -74,6 +113,12 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
                 continue;
             };
             let points = fr.points;
+            let image = match &extractor {
+                Some(_) => Some(seq.read_image(frame)?.with_context(|| {
+                    format!("--patches: no image '{}'", seq.image_path(frame).display())
+                })?),
+                None => None,
+            };
             let view = seg
                 .segment(&points, None)
                 .with_context(|| format!("segmenting '{}'", seq.scan_path(frame).display()))?;
@@ -96,6 +141,10 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
                     .is_err()
                 {
                     continue;
+                }
+                if let (Some(file), Some(ex), Some(img)) = (&mut patches, &extractor, &image) {
+                    let b = ex.extract(img, s.points, &mut patch)?;
+                    file.push(b.as_ref(), &patch);
                 }
                 table.push(
                     &grid,
@@ -120,6 +169,15 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
     }
     let bytes = table.encode()?;
     oneshot::io::write_atomic(&args.out, &bytes)?;
+    if let (Some(file), Some(path)) = (&patches, &args.patches) {
+        oneshot::io::write_atomic(path, &file.encode()?)?;
+        println!(
+            "{} of {} segments in the camera's view -> {}",
+            file.in_view(),
+            file.len(),
+            path.display()
+        );
+    }
     println!(
         "{} segments of {} looked at ({} below purity {}), {} objects -> {}",
         table.records.len(),

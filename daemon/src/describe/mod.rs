@@ -16,6 +16,7 @@
 pub mod dataset;
 pub mod eigen;
 pub mod onnx;
+pub mod patch;
 pub mod retrieval;
 pub mod voxel;
 
