@@ -38,3 +38,35 @@ class Segments:
     def voxels(self, idx):
         b = np.unpackbits(self.bits[idx], axis=-1, bitorder="little")[..., :self.cells]
         return b.reshape((-1, 1) + self.shape).astype(np.float32)
+
+
+PATCH_MAGIC = b"OSPATCH1"
+
+
+class Patches:
+    """A patch sidecar (OSPATCH1, see daemon/src/describe/patch.rs) of a segment file:
+    `in_view` (N,) bool, `boxes` (N, 4) f32, `index` (N,) row of each in-view segment in
+    `rgb` (M, S, S, 3) uint8 (-1 when out of view)."""
+
+    def __init__(self, path):
+        raw = np.fromfile(path, dtype=np.uint8)
+        if raw[:8].tobytes() != PATCH_MAGIC:
+            raise ValueError(f"{path}: not an OSPATCH1 file")
+        hl = int(raw[8:12].view("<u4")[0])
+        self.header = json.loads(raw[12:12 + hl].tobytes())
+        n, m, s = self.header["count"], self.header["in_view"], self.header["size"]
+        self.count, self.size = n, s
+        at = 12 + hl
+        self.in_view = raw[at:at + n].astype(bool)
+        at += n
+        self.boxes = raw[at:at + 16 * n].view("<f4").reshape(n, 4)
+        at += 16 * n
+        if at + m * s * s * 3 != raw.size or int(self.in_view.sum()) != m:
+            raise ValueError(f"{path}: size {raw.size} does not match {n} segments, {m} patches")
+        self.rgb = raw[at:].reshape(m, s, s, 3)
+        self.index = np.full(n, -1, np.int64)
+        self.index[self.in_view] = np.arange(m)
+
+    def chw(self, idx):
+        """Float32 (B, 3, S, S) patches (0-255) of in-view segments `idx`."""
+        return self.rgb[self.index[idx]].transpose(0, 3, 1, 2).astype(np.float32)

@@ -15,6 +15,7 @@
 
 pub mod dataset;
 pub mod eigen;
+pub mod fused;
 pub mod onnx;
 pub mod patch;
 pub mod retrieval;

@@ -1,0 +1,346 @@
+//! The fused LiDAR–vision descriptor and its baselines, run with ONNX Runtime
+//! (`models/fused.onnx`, `models/lidar.onnx`, `models/vision.onnx`; training in
+//! `models/oneshot_models/fusion.py`).
+//!
+//! A model declares its inputs in the ONNX `metadata_props` `oneshot.inputs`:
+//! `voxels,scales,patches` (fused), `voxels,scales` (LiDAR only) or `patches` (vision
+//! only); `oneshot.patch_size` gives the side `S` of `patches` (`B × 3 × S × S` f32, RGB
+//! 0–255, see [`super::patch`]). `voxels` and `scales` are as in [`super::onnx`]. Every
+//! declared input is checked against the session at load, as are `oneshot.model_id`,
+//! `oneshot.descriptor_dim` and the output `descriptor` (`B × dim`).
+//!
+//! Buffers for `max_batch` segments are allocated at load; [`FusedDescriber::describe`]
+//! voxelizes and converts patches into them and writes descriptors into the caller's slice.
+
+use super::onnx::{OnnxConfig, OnnxError, environment, library_path};
+use super::patch::patch_to_chw;
+use super::voxel::{DEFAULT_GRID, SCALE_DIMS, Voxelizer};
+use crate::cloud::Point;
+use ort::session::Session;
+use ort::session::builder::GraphOptimizationLevel;
+use ort::value::{TensorElementType, TensorRef, ValueType};
+use sha2::{Digest, Sha256};
+use std::path::PathBuf;
+
+/// The patch input.
+pub const INPUT_PATCHES: &str = "patches";
+
+/// Which inputs a model takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Inputs {
+    /// `voxels`, `scales`, `patches`.
+    Fused,
+    /// `voxels`, `scales`.
+    Lidar,
+    /// `patches`.
+    Vision,
+}
+
+impl Inputs {
+    /// Uses the LiDAR inputs.
+    pub fn lidar(self) -> bool {
+        self != Inputs::Vision
+    }
+    /// Uses the patches.
+    pub fn image(self) -> bool {
+        self != Inputs::Lidar
+    }
+}
+
+/// A loaded fused (or baseline) model with its input buffers.
+pub struct FusedDescriber {
+    session: Session,
+    path: PathBuf,
+    inputs: Inputs,
+    voxelizer: Voxelizer,
+    dim: usize,
+    patch_size: usize,
+    model_id: String,
+    sha256: String,
+    max_batch: usize,
+    voxels: Vec<f32>,
+    scales: Vec<f32>,
+    patches: Vec<f32>,
+}
+
+impl std::fmt::Debug for FusedDescriber {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FusedDescriber")
+            .field("path", &self.path)
+            .field("model_id", &self.model_id)
+            .field("inputs", &self.inputs)
+            .field("dim", &self.dim)
+            .field("patch_size", &self.patch_size)
+            .finish()
+    }
+}
+
+fn tensor_shape(v: &ValueType) -> Option<(TensorElementType, Vec<i64>)> {
+    match v {
+        ValueType::Tensor { ty, shape, .. } => Some((*ty, shape.to_vec())),
+        _ => None,
+    }
+}
+
+impl FusedDescriber {
+    /// Loads the model and checks its metadata and inputs.
+    pub fn load(cfg: &OnnxConfig) -> Result<Self, OnnxError> {
+        if cfg.intra_threads == 0 || cfg.max_batch == 0 {
+            return Err(OnnxError::Config(
+                "intra_threads and max_batch must be >= 1".into(),
+            ));
+        }
+        let lib = library_path(cfg)?;
+        let path = cfg.model_path.clone();
+        let bytes = std::fs::read(&path).map_err(|e| {
+            if e.kind() == std::io::ErrorKind::NotFound {
+                OnnxError::ModelMissing(path.clone())
+            } else {
+                OnnxError::Runtime {
+                    path: path.clone(),
+                    why: format!("cannot read: {e}"),
+                }
+            }
+        })?;
+        let sha256 = super::hex(&Sha256::digest(&bytes));
+        let env = environment(&lib)?;
+        let rt = |why: String| OnnxError::Runtime {
+            path: path.clone(),
+            why,
+        };
+        let session = Session::builder(env)
+            .map_err(|e| rt(e.to_string()))?
+            .with_optimization_level(GraphOptimizationLevel::Level3)
+            .map_err(|e| rt(e.to_string()))?
+            .with_intra_threads(cfg.intra_threads)
+            .map_err(|e| rt(e.to_string()))?
+            .with_inter_threads(1)
+            .map_err(|e| rt(e.to_string()))?
+            .commit_from_memory(&bytes)
+            .map_err(|e| rt(e.to_string()))?;
+        let mismatch = |why: String| OnnxError::Mismatch {
+            path: path.clone(),
+            why,
+        };
+        let meta = session.metadata().map_err(|e| rt(e.to_string()))?;
+        let get = |key: &str| {
+            meta.custom(key)
+                .ok_or_else(|| mismatch(format!("no {key} in metadata_props")))
+        };
+        let model_id = get("oneshot.model_id")?;
+        if let Some(want) = &cfg.expected_model_id
+            && want != &model_id
+        {
+            return Err(mismatch(format!(
+                "model id '{model_id}', expected '{want}'"
+            )));
+        }
+        let dim: usize = get("oneshot.descriptor_dim")?
+            .parse()
+            .ok()
+            .filter(|&d| d > 0)
+            .ok_or_else(|| mismatch("oneshot.descriptor_dim is not a positive integer".into()))?;
+        let inputs = match get("oneshot.inputs")?.as_str() {
+            "voxels,scales,patches" => Inputs::Fused,
+            "voxels,scales" => Inputs::Lidar,
+            "patches" => Inputs::Vision,
+            other => return Err(mismatch(format!("oneshot.inputs '{other}' is not known"))),
+        };
+        let grid = DEFAULT_GRID;
+        if inputs.lidar() {
+            let g = get("oneshot.grid")?;
+            let want = format!("{}x{}x{}", grid.nx, grid.ny, grid.nz);
+            if g != want {
+                return Err(mismatch(format!("grid {g}, the voxelizer's is {want}")));
+            }
+        }
+        let patch_size: usize = if inputs.image() {
+            get("oneshot.patch_size")?
+                .parse()
+                .ok()
+                .filter(|&s| (1..=1024).contains(&s))
+                .ok_or_else(|| mismatch("oneshot.patch_size is not in 1..=1024".into()))?
+        } else {
+            0
+        };
+        drop(meta);
+        let mut want: Vec<(&str, Vec<i64>, bool)> = Vec::new();
+        if inputs.lidar() {
+            want.push((
+                super::onnx::INPUT_VOXELS,
+                vec![1, grid.nz as i64, grid.ny as i64, grid.nx as i64],
+                true,
+            ));
+            want.push((super::onnx::INPUT_SCALES, vec![SCALE_DIMS as i64], true));
+        }
+        if inputs.image() {
+            let s = patch_size as i64;
+            want.push((INPUT_PATCHES, vec![3, s, s], true));
+        }
+        want.push((super::onnx::OUTPUT_DESCRIPTOR, vec![dim as i64], false));
+        let n_in = want.iter().filter(|w| w.2).count();
+        if session.inputs().len() != n_in {
+            return Err(mismatch(format!(
+                "{} inputs, oneshot.inputs names {n_in}",
+                session.inputs().len()
+            )));
+        }
+        for (name, rest, is_input) in &want {
+            let outlets = if *is_input {
+                session.inputs()
+            } else {
+                session.outputs()
+            };
+            let (ty, shape) = outlets
+                .iter()
+                .find(|o| o.name() == *name)
+                .and_then(|o| tensor_shape(o.dtype()))
+                .ok_or_else(|| mismatch(format!("no tensor named '{name}'")))?;
+            if ty != TensorElementType::Float32 {
+                return Err(mismatch(format!("'{name}' is {ty:?}, expected float32")));
+            }
+            if shape.len() != rest.len() + 1 || shape[1..] != rest[..] || shape[0] > 0 {
+                return Err(mismatch(format!(
+                    "'{name}' has shape {shape:?}, expected [batch (dynamic), {rest:?}]"
+                )));
+            }
+        }
+        let b = cfg.max_batch;
+        Ok(Self {
+            session,
+            path,
+            inputs,
+            voxelizer: Voxelizer::new(grid)?,
+            dim,
+            patch_size,
+            model_id,
+            sha256,
+            max_batch: b,
+            voxels: vec![0.0; if inputs.lidar() { b * grid.cells() } else { 0 }],
+            scales: vec![0.0; if inputs.lidar() { b * SCALE_DIMS } else { 0 }],
+            patches: vec![0.0; b * 3 * patch_size * patch_size],
+        })
+    }
+
+    /// Descriptor size.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// The model's inputs.
+    pub fn inputs(&self) -> Inputs {
+        self.inputs
+    }
+
+    /// Side of the patches it takes (0 for a LiDAR-only model).
+    pub fn patch_size(&self) -> usize {
+        self.patch_size
+    }
+
+    /// The model's `oneshot.model_id`.
+    pub fn model_id(&self) -> &str {
+        &self.model_id
+    }
+
+    /// SHA-256 of the model file, lower-case hex.
+    pub fn model_sha256(&self) -> &str {
+        &self.sha256
+    }
+
+    /// Describes segments: `segments[i]` (its points; unused by a vision-only model) with
+    /// `patches[i · S·S·3 ..]` (RGB `u8`, row-major; unused by a LiDAR-only model, which
+    /// accepts an empty slice); descriptor `i` goes to `out[i · dim ..]`.
+    pub fn describe(
+        &mut self,
+        segments: &[&[Point]],
+        patches: &[u8],
+        out: &mut [f32],
+    ) -> Result<(), OnnxError> {
+        let n = segments.len();
+        if out.len() != n * self.dim {
+            return Err(OnnxError::Output {
+                got: out.len(),
+                expected: n * self.dim,
+                segments: n,
+                dim: self.dim,
+            });
+        }
+        let plen = 3 * self.patch_size * self.patch_size;
+        if self.inputs.image() && patches.len() != n * plen {
+            return Err(OnnxError::Config(format!(
+                "{} patch bytes for {n} segments of {plen}",
+                patches.len()
+            )));
+        }
+        let cells = self.voxelizer.grid().cells();
+        let mb = self.max_batch;
+        for (c, o) in out.chunks_mut(mb * self.dim).enumerate() {
+            let lo = c * mb;
+            let k = o.len() / self.dim;
+            if self.inputs.lidar() {
+                self.voxelizer.voxelize_batch(
+                    &segments[lo..lo + k],
+                    &mut self.voxels[..k * cells],
+                    &mut self.scales[..k * SCALE_DIMS],
+                )?;
+            }
+            if self.inputs.image() {
+                patch_to_chw(
+                    &patches[lo * plen..(lo + k) * plen],
+                    &mut self.patches[..k * plen],
+                )
+                .map_err(|e| OnnxError::Config(e.to_string()))?;
+            }
+            self.run(k, o)?;
+        }
+        Ok(())
+    }
+
+    fn run(&mut self, n: usize, out: &mut [f32]) -> Result<(), OnnxError> {
+        if n == 0 {
+            return Ok(());
+        }
+        let g = *self.voxelizer.grid();
+        let s = self.patch_size;
+        let path = &self.path;
+        let rt = |why: String| OnnxError::Runtime {
+            path: path.clone(),
+            why,
+        };
+        let voxels = || {
+            TensorRef::from_array_view(([n, 1, g.nz, g.ny, g.nx], &self.voxels[..n * g.cells()]))
+                .map_err(|e| rt(e.to_string()))
+        };
+        let scales = || {
+            TensorRef::from_array_view(([n, SCALE_DIMS], &self.scales[..n * SCALE_DIMS]))
+                .map_err(|e| rt(e.to_string()))
+        };
+        let patches = || {
+            TensorRef::from_array_view(([n, 3, s, s], &self.patches[..n * 3 * s * s]))
+                .map_err(|e| rt(e.to_string()))
+        };
+        use super::onnx::{INPUT_SCALES, INPUT_VOXELS, OUTPUT_DESCRIPTOR};
+        let outputs = match self.inputs {
+            Inputs::Fused => self.session.run(ort::inputs![
+                INPUT_VOXELS => voxels()?, INPUT_SCALES => scales()?, INPUT_PATCHES => patches()?
+            ]),
+            Inputs::Lidar => self
+                .session
+                .run(ort::inputs![INPUT_VOXELS => voxels()?, INPUT_SCALES => scales()?]),
+            Inputs::Vision => self.session.run(ort::inputs![INPUT_PATCHES => patches()?]),
+        }
+        .map_err(|e| rt(e.to_string()))?;
+        let (shape, data) = outputs[OUTPUT_DESCRIPTOR]
+            .try_extract_tensor::<f32>()
+            .map_err(|e| rt(e.to_string()))?;
+        if shape.len() != 2 || shape[0] as usize != n || shape[1] as usize != self.dim {
+            return Err(rt(format!(
+                "output shape {:?}, expected [{n}, {}]",
+                &shape[..],
+                self.dim
+            )));
+        }
+        out[..n * self.dim].copy_from_slice(data);
+        Ok(())
+    }
+}

@@ -1,0 +1,302 @@
+"""The fused LiDAR-vision segment descriptor (OneShot's second contribution) and its two
+baselines of the same output size.
+
+    python -m oneshot_models.fusion --train TRAIN.seg --train-patches TRAIN.patch \
+        --val VAL.seg --val-patches VAL.patch --out-dir .
+
+Networks (all output `descriptor` (B, 64), compared by Euclidean distance):
+- `fused`: inputs `voxels` (B, 1, 16, 32, 32), `scales` (B, 3), `patches` (B, 3, S, S)
+  RGB 0-255. The LiDAR branch is edge-v2's convolution trunk (`models/edge.onnx`, frozen),
+  flattened (768) with the scales; the image branch is EfficientNet-Lite0 (ImageNet,
+  frozen) up to stage 5 under a NetVLAD layer trained here (256); both concatenated,
+  dense 256 (BatchNorm, ReLU), dense 64.
+- `lidar`: the same LiDAR features, dense 256, dense 64 (inputs `voxels`, `scales`: the
+  Rust `OnnxDescriber` loads it).
+- `vision`: the same image branch, dense 256, dense 64 (input `patches`).
+
+Training: the backbones are frozen, so their features are computed once per segment and
+only the heads (NetVLAD, dense layers) are trained on them: P objects x K views batches of
+in-view segments, soft-margin triplets, batch-all warm-up then batch-hard mining (as
+train.py). No augmentation (features are precomputed). The epoch with the best validation
+top-10 retrieval (drive 1 against drive 0, in-view segments) is exported.
+"""
+import argparse
+import hashlib
+import json
+import time
+
+import numpy as np
+import onnx
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+from .data import Patches, Segments
+from .nets import EdgeNet
+from .train import batch_all_loss, batch_hard_loss
+from .vision import Backbone, NetVLAD
+
+DIM = 64
+LIDAR_FEATURES = 24 * 2 * 4 * 4 + 3
+STAGE = 5
+
+
+class LidarTrunk(nn.Module):
+    """edge-v2's convolutions (frozen): flattened features and the scales (B, 771)."""
+
+    def __init__(self, edge_onnx=None):
+        super().__init__()
+        e = EdgeNet()
+        if edge_onnx:
+            m = onnx.load(edge_onnx)
+            sd = {i.name: torch.from_numpy(onnx.numpy_helper.to_array(i).copy())
+                  for i in m.graph.initializer}
+            e.load_state_dict(sd)
+        self.c1, self.c2, self.c3 = e.c1, e.c2, e.c3
+        for p in self.parameters():
+            p.requires_grad_(False)
+        self.eval()
+
+    def train(self, mode=True):
+        return super().train(False)
+
+    def forward(self, voxels, scales):
+        x = F.relu(self.c1(voxels))
+        x = F.relu(self.c2(x))
+        x = F.max_pool3d(F.relu(self.c3(x)), 2)
+        return torch.cat([x.flatten(1), scales], 1)
+
+
+class Head(nn.Module):
+    """Trainable part: NetVLAD over the image feature map (when `vision`), concatenated
+    with the LiDAR features (when `lidar`), dense 256 (BatchNorm, ReLU), dense 64."""
+
+    def __init__(self, lidar, vision, channels, clusters=16, vlad_dim=256):
+        super().__init__()
+        self.lidar, self.vision = lidar, vision
+        n = 0
+        if vision:
+            self.vlad = NetVLAD(channels, clusters, vlad_dim)
+            n += vlad_dim
+        if lidar:
+            n += LIDAR_FEATURES
+        self.fc1 = nn.Linear(n, 256)
+        self.bn = nn.BatchNorm1d(256)
+        self.fc2 = nn.Linear(256, DIM)
+
+    def forward(self, lidar_f=None, image_f=None):
+        parts = []
+        if self.lidar:
+            parts.append(lidar_f)
+        if self.vision:
+            parts.append(self.vlad(image_f))
+        x = torch.cat(parts, 1) if len(parts) > 1 else parts[0]
+        return self.fc2(F.relu(self.bn(self.fc1(x))))
+
+
+class Full(nn.Module):
+    """Frozen backbones + a trained head: what is exported."""
+
+    model_ids = {"fused": "fused-v1", "lidar": "fusion-lidar-v1", "vision": "fusion-vision-v1"}
+
+    def __init__(self, kind, head, trunk, backbone):
+        super().__init__()
+        self.kind, self.head = kind, head
+        self.model_id = self.model_ids[kind]
+        self.trunk = trunk if kind != "vision" else None
+        self.backbone = backbone if kind != "lidar" else None
+
+    def inputs(self):
+        return {"fused": ["voxels", "scales", "patches"], "lidar": ["voxels", "scales"],
+                "vision": ["patches"]}[self.kind]
+
+    def forward(self, *args):
+        a = dict(zip(self.inputs(), args))
+        lf = self.trunk(a["voxels"], a["scales"]) if self.trunk is not None else None
+        im = self.backbone(a["patches"]) if self.backbone is not None else None
+        return self.head(lf, im)
+
+
+def export(full, path, patch_size):
+    full.eval()
+    ex = {"voxels": torch.zeros(2, 1, 16, 32, 32), "scales": torch.ones(2, 3),
+          "patches": torch.full((2, 3, patch_size, patch_size), 128.0)}
+    names = full.inputs()
+    dyn = {n: {0: "batch"} for n in names + ["descriptor"]}
+    torch.onnx.export(full, tuple(ex[n] for n in names), path, input_names=names,
+                      output_names=["descriptor"], dynamic_axes=dyn, opset_version=17,
+                      dynamo=False)
+    m = onnx.load(path)
+    meta = {"oneshot.model_id": full.model_id, "oneshot.descriptor_dim": str(DIM),
+            "oneshot.grid": "32x32x16", "oneshot.voxel_m": "0.1",
+            "oneshot.patch_size": str(patch_size), "oneshot.inputs": ",".join(names)}
+    for k, v in meta.items():
+        p = m.metadata_props.add()
+        p.key, p.value = k, v
+    onnx.checker.check_model(m)
+    onnx.save(m, path)
+    return hashlib.sha256(open(path, "rb").read()).hexdigest()
+
+
+def parity(full, path, feeds):
+    import onnxruntime as ort
+    full.eval()
+    with torch.no_grad():
+        ref = full(*[torch.from_numpy(feeds[n]) for n in full.inputs()]).numpy()
+    o = ort.SessionOptions()
+    o.intra_op_num_threads = 1
+    s = ort.InferenceSession(path, o, providers=["CPUExecutionProvider"])
+    got = s.run(["descriptor"], {n: feeds[n] for n in full.inputs()})[0]
+    return float(np.abs(ref - got).max())
+
+
+class Features:
+    """Frozen features of the in-view segments of one file: `lidar` (M, 771) and `image`
+    (M, C, h, w), with `object`, `source` of each."""
+
+    def __init__(self, seg, pat, trunk, backbone, batch=128):
+        self.idx = np.nonzero(pat.in_view)[0]
+        self.object, self.source = seg.object[self.idx], seg.source[self.idx]
+        lf, im = [], []
+        with torch.no_grad():
+            for i in range(0, len(self.idx), batch):
+                j = self.idx[i:i + batch]
+                lf.append(trunk(torch.from_numpy(seg.voxels(j)), torch.from_numpy(seg.scales[j])))
+                im.append(backbone(torch.from_numpy(pat.chw(j))))
+        self.lidar, self.image = torch.cat(lf), torch.cat(im)
+
+
+def describe(head, f, rows, batch=512):
+    head.eval()
+    with torch.no_grad():
+        return torch.cat([head(f.lidar[rows[i:i + batch]], f.image[rows[i:i + batch]])
+                          for i in range(0, len(rows), batch)]).numpy()
+
+
+def retrieval(head, f):
+    """Top-1 / top-10 object retrieval of drive-1 in-view segments against drive 0."""
+    src = f.source % 2
+    m, q = np.nonzero(src == 0)[0], np.nonzero(src == 1)[0]
+    q = q[np.isin(f.object[q], f.object[m])]
+    if len(m) == 0 or len(q) == 0:
+        return {"top1": float("nan"), "top10": float("nan"), "queries": 0}
+    dm, dq = describe(head, f, m), describe(head, f, q)
+    dist = ((dq[:, None, :] - dm[None, :, :]) ** 2).sum(-1)
+    nn_ = np.argsort(dist, axis=1)[:, :10]
+    hit = f.object[m][nn_] == f.object[q][:, None]
+    return {"top1": float(hit[:, 0].mean()), "top10": float(hit.any(1).mean()),
+            "queries": int(len(q))}
+
+
+def train_head(kind, tr, va, channels, a, log_prefix=""):
+    torch.manual_seed(a.seed)
+    rng = np.random.default_rng(a.seed)
+    head = Head(kind != "vision", kind != "lidar", channels)
+    opt = torch.optim.Adam(head.parameters(), lr=a.lr, weight_decay=1e-4)
+    objs, inv, counts = np.unique(tr.object, return_inverse=True, return_counts=True)
+    views = [np.nonzero(inv == o)[0] for o in range(len(objs))]
+    usable = np.nonzero(counts >= 2)[0]
+    best, log = (-1.0, None, -1), []
+    t0 = time.time()
+    for epoch in range(a.epochs):
+        head.train()
+        losses = []
+        for _ in range(a.steps_per_epoch):
+            ob = rng.choice(usable, min(a.p, len(usable)), replace=False)
+            rows = np.concatenate([rng.choice(views[o], a.k, replace=len(views[o]) < a.k)
+                                   for o in ob])
+            lab = torch.from_numpy(np.repeat(np.arange(len(ob)), a.k))
+            lf, im = tr.lidar[rows], tr.image[rows]
+            if a.feature_dropout > 0:
+                lf = F.dropout(lf, a.feature_dropout)
+            lossf = batch_all_loss if epoch < a.warmup_epochs else batch_hard_loss
+            loss, _ = lossf(head(lf, im), lab, 0.0)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(loss.item())
+        r = retrieval(head, va)
+        e = {"kind": kind, "epoch": epoch, "loss": float(np.mean(losses)), "val": r,
+             "elapsed_s": time.time() - t0}
+        log.append(e)
+        print(log_prefix + json.dumps(e), flush=True)
+        if r["top10"] > best[0]:
+            best = (r["top10"], {k: t.clone() for k, t in head.state_dict().items()}, epoch)
+    head.load_state_dict(best[1])
+    head.eval()
+    return head, log, best
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--train", nargs="+", required=True)
+    ap.add_argument("--train-patches", nargs="+", required=True)
+    ap.add_argument("--val", required=True)
+    ap.add_argument("--val-patches", required=True)
+    ap.add_argument("--edge", default="edge.onnx", help="LiDAR trunk weights (edge-v2)")
+    ap.add_argument("--out-dir", default=".")
+    ap.add_argument("--kinds", nargs="+", default=["fused", "lidar", "vision"])
+    ap.add_argument("--epochs", type=int, default=20)
+    ap.add_argument("--steps-per-epoch", type=int, default=100)
+    ap.add_argument("--warmup-epochs", type=int, default=10)
+    ap.add_argument("--p", type=int, default=16)
+    ap.add_argument("--k", type=int, default=4)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--feature-dropout", type=float, default=0.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1)
+    a = ap.parse_args(argv)
+    torch.set_num_threads(a.threads)
+    trunk = LidarTrunk(a.edge)
+    t0 = time.time()
+    feats, size = [], None
+    for sp, pp in zip(a.train, a.train_patches):
+        seg, pat = Segments(sp), Patches(pp)
+        size = pat.size
+        backbone = Backbone((size, size), STAGE)
+        feats.append(Features(seg, pat, trunk, backbone))
+    # Object ids are per file: offset them so files never share ids.
+    off = 0
+    for f in feats:
+        f.object = f.object.astype(np.int64) + off
+        off = int(f.object.max()) + 1 if len(f.object) else off
+    tr = feats[0]
+    if len(feats) > 1:
+        tr.lidar = torch.cat([f.lidar for f in feats])
+        tr.image = torch.cat([f.image for f in feats])
+        tr.object = np.concatenate([f.object for f in feats])
+        tr.source = np.concatenate([f.source for f in feats])
+    vseg, vpat = Segments(a.val), Patches(a.val_patches)
+    if vpat.size != size:
+        raise SystemExit(f"validation patches are {vpat.size} px, training {size}")
+    va = Features(vseg, vpat, trunk, backbone)
+    print(json.dumps({"features_s": time.time() - t0, "train_in_view": len(tr.object),
+                      "val_in_view": len(va.object)}), flush=True)
+    summary = {}
+    for kind in a.kinds:
+        head, log, best = train_head(kind, tr, va, backbone.channels, a)
+        full = Full(kind, head, trunk, backbone)
+        path = f"{a.out_dir}/{kind}.onnx"
+        sha = export(full, path, size)
+        n = min(32, len(va.idx))
+        feeds = {"voxels": vseg.voxels(va.idx[:n]), "scales": vseg.scales[va.idx[:n]].copy(),
+                 "patches": vpat.chw(va.idx[:n])}
+        diff = parity(full, path, feeds)
+        summary[kind] = {"model_id": full.model_id, "onnx": path, "sha256": sha,
+                         "parity_max_abs_diff": diff, "exported_epoch": best[2],
+                         "exported_val_top10": best[0], "epochs": log}
+        print(json.dumps({kind: {k: summary[kind][k] for k in
+                                 ["sha256", "parity_max_abs_diff", "exported_epoch",
+                                  "exported_val_top10"]}}), flush=True)
+        if diff > 1e-3:
+            raise SystemExit(f"{kind}: parity check failed: max |torch - ort| = {diff}")
+    info = {"args": vars(a), "train_in_view": int(len(tr.object)),
+            "train_objects": int(len(np.unique(tr.object))),
+            "val_in_view": int(len(va.object)), "patch_size": size, "stage": STAGE,
+            "models": summary}
+    with open(f"{a.out_dir}/fusion.train.json", "w") as f:
+        json.dump(info, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
