@@ -150,6 +150,27 @@ def parity(full, path, feeds):
     return float(np.abs(ref - got).max())
 
 
+def fixture_patch(size):
+    """The known patch of the Rust test (daemon/src/describe/fused.rs): pixel (r, c) is
+    RGB ((3 r) mod 256, (5 c) mod 256, (7 (r + c)) mod 256); (1, 3, S, S) float32."""
+    r, c = np.meshgrid(np.arange(size), np.arange(size), indexing="ij")
+    rgb = np.stack([(3 * r) % 256, (5 * c) % 256, (7 * (r + c)) % 256]).astype(np.float32)
+    return rgb[None]
+
+
+def write_fixture(full, path, patch_size):
+    """torch's descriptor of the box fixture (export.box_fixture) with the fixture patch."""
+    from .export import box_fixture
+    v, sc = box_fixture()
+    feeds = {"voxels": v, "scales": sc, "patches": fixture_patch(patch_size)}
+    full.eval()
+    with torch.no_grad():
+        d = full(*[torch.from_numpy(feeds[n]) for n in full.inputs()]).numpy()[0]
+    with open(path, "w") as f:
+        json.dump({"input": "box 2.0x1.0x0.8 m (see export.box_fixture) and fixture_patch",
+                   "inputs": full.inputs(), "descriptor": [float(x) for x in d]}, f)
+
+
 class Features:
     """Frozen features of the in-view segments of one file: `lidar` (M, 771) and `image`
     (M, C, h, w), with `object`, `source` of each."""
@@ -173,25 +194,62 @@ def describe(head, f, rows, batch=512):
                           for i in range(0, len(rows), batch)]).numpy()
 
 
+def pr_auc(dist, same, bins=1000):
+    """Area under the precision-recall curve over the distance threshold, as the Rust
+    protocol (`daemon/src/describe/retrieval.rs`) computes it."""
+    d = np.sqrt(np.maximum(dist, 0))
+    dmax = max(float(d.max()), 1e-12)
+    b = np.minimum(np.ceil(d / dmax * (bins - 1)).astype(np.int64), bins - 1)
+    pos = np.bincount(b[same], minlength=bins).cumsum()
+    neg = np.bincount(b[~same], minlength=bins).cumsum()
+    if pos[-1] == 0:
+        return 0.0
+    rec = pos / pos[-1]
+    prec = np.where(pos + neg > 0, pos / np.maximum(pos + neg, 1), 1.0)
+    r0 = np.concatenate([[0.0], rec[:-1]])
+    p0 = np.concatenate([[1.0], prec[:-1]])
+    return float(((rec - r0) * 0.5 * (prec + p0)).sum())
+
+
 def retrieval(head, f):
-    """Top-1 / top-10 object retrieval of drive-1 in-view segments against drive 0."""
+    """AUC (all pairs) and top-1 / top-10 object retrieval of drive-1 in-view segments
+    against drive 0."""
     src = f.source % 2
     m, q = np.nonzero(src == 0)[0], np.nonzero(src == 1)[0]
-    q = q[np.isin(f.object[q], f.object[m])]
     if len(m) == 0 or len(q) == 0:
-        return {"top1": float("nan"), "top10": float("nan"), "queries": 0}
+        return {"auc": float("nan"), "top1": float("nan"), "top10": float("nan"), "queries": 0}
     dm, dq = describe(head, f, m), describe(head, f, q)
     dist = ((dq[:, None, :] - dm[None, :, :]) ** 2).sum(-1)
-    nn_ = np.argsort(dist, axis=1)[:, :10]
-    hit = f.object[m][nn_] == f.object[q][:, None]
-    return {"top1": float(hit[:, 0].mean()), "top10": float(hit.any(1).mean()),
-            "queries": int(len(q))}
+    same = f.object[q][:, None] == f.object[m][None, :]
+    auc = pr_auc(dist, same)
+    has = same.any(1)
+    nn_ = np.argsort(dist[has], axis=1)[:, :10]
+    hit = f.object[m][nn_] == f.object[q][has][:, None]
+    return {"auc": auc, "top1": float(hit[:, 0].mean()), "top10": float(hit.any(1).mean()),
+            "queries": int(has.sum())}
 
 
-def train_head(kind, tr, va, channels, a, log_prefix=""):
+def init_from(fused, lidar, vision=None):
+    """Starts the fused head at the LiDAR head (its dense layers; the image columns of
+    fc1 at zero) and, when given, the vision head's NetVLAD: the fused descriptor begins
+    as the LiDAR-only one and training adds what the image tells."""
+    with torch.no_grad():
+        n = LIDAR_FEATURES
+        fused.fc1.weight.zero_()
+        fused.fc1.weight[:, :n] = lidar.fc1.weight
+        fused.fc1.bias.copy_(lidar.fc1.bias)
+        fused.bn.load_state_dict(lidar.bn.state_dict())
+        fused.fc2.load_state_dict(lidar.fc2.state_dict())
+        if vision is not None:
+            fused.vlad.load_state_dict(vision.vlad.state_dict())
+
+
+def train_head(kind, tr, va, channels, a, log_prefix="", init=None):
     torch.manual_seed(a.seed)
     rng = np.random.default_rng(a.seed)
     head = Head(kind != "vision", kind != "lidar", channels)
+    if init is not None:
+        init_from(head, *init)
     opt = torch.optim.Adam(head.parameters(), lr=a.lr, weight_decay=1e-4)
     objs, inv, counts = np.unique(tr.object, return_inverse=True, return_counts=True)
     views = [np.nonzero(inv == o)[0] for o in range(len(objs))]
@@ -220,7 +278,7 @@ def train_head(kind, tr, va, channels, a, log_prefix=""):
              "elapsed_s": time.time() - t0}
         log.append(e)
         print(log_prefix + json.dumps(e), flush=True)
-        if r["top10"] > best[0]:
+        if r[a.select] > best[0]:
             best = (r["top10"], {k: t.clone() for k, t in head.state_dict().items()}, epoch)
     head.load_state_dict(best[1])
     head.eval()
@@ -235,7 +293,11 @@ def main(argv=None):
     ap.add_argument("--val-patches", required=True)
     ap.add_argument("--edge", default="edge.onnx", help="LiDAR trunk weights (edge-v2)")
     ap.add_argument("--out-dir", default=".")
-    ap.add_argument("--kinds", nargs="+", default=["fused", "lidar", "vision"])
+    ap.add_argument("--kinds", nargs="+", default=["lidar", "vision", "fused"])
+    ap.add_argument("--fused-epochs", type=int, default=12)
+    ap.add_argument("--fused-lr", type=float, default=1e-3)
+    ap.add_argument("--no-init", action="store_true",
+                    help="train the fused head from scratch instead of from the baselines")
     ap.add_argument("--epochs", type=int, default=20)
     ap.add_argument("--steps-per-epoch", type=int, default=100)
     ap.add_argument("--warmup-epochs", type=int, default=10)
@@ -244,6 +306,8 @@ def main(argv=None):
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--feature-dropout", type=float, default=0.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--select", choices=["auc", "top10"], default="auc",
+                    help="validation score that picks the exported epoch")
     ap.add_argument("--threads", type=int, default=1)
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
@@ -272,22 +336,33 @@ def main(argv=None):
     va = Features(vseg, vpat, trunk, backbone)
     print(json.dumps({"features_s": time.time() - t0, "train_in_view": len(tr.object),
                       "val_in_view": len(va.object)}), flush=True)
-    summary = {}
+    summary, heads = {}, {}
     for kind in a.kinds:
-        head, log, best = train_head(kind, tr, va, backbone.channels, a)
+        init = None
+        if kind == "fused" and not a.no_init:
+            if "lidar" not in heads or "vision" not in heads:
+                raise SystemExit("the fused head starts from the baselines: train lidar and vision first")
+            init = (heads["lidar"], heads["vision"])
+            fa = argparse.Namespace(**{**vars(a), "epochs": a.fused_epochs, "warmup_epochs": 0,
+                                       "lr": a.fused_lr})
+            head, log, best = train_head(kind, tr, va, backbone.channels, fa, init=init)
+        else:
+            head, log, best = train_head(kind, tr, va, backbone.channels, a)
+        heads[kind] = head
         full = Full(kind, head, trunk, backbone)
         path = f"{a.out_dir}/{kind}.onnx"
         sha = export(full, path, size)
+        write_fixture(full, f"{a.out_dir}/{kind}.fixture.json", size)
         n = min(32, len(va.idx))
         feeds = {"voxels": vseg.voxels(va.idx[:n]), "scales": vseg.scales[va.idx[:n]].copy(),
                  "patches": vpat.chw(va.idx[:n])}
         diff = parity(full, path, feeds)
         summary[kind] = {"model_id": full.model_id, "onnx": path, "sha256": sha,
                          "parity_max_abs_diff": diff, "exported_epoch": best[2],
-                         "exported_val_top10": best[0], "epochs": log}
+                         "exported_val_" + a.select: best[0], "epochs": log}
         print(json.dumps({kind: {k: summary[kind][k] for k in
                                  ["sha256", "parity_max_abs_diff", "exported_epoch",
-                                  "exported_val_top10"]}}), flush=True)
+                                  "exported_val_" + a.select]}}), flush=True)
         if diff > 1e-3:
             raise SystemExit(f"{kind}: parity check failed: max |torch - ort| = {diff}")
     info = {"args": vars(a), "train_in_view": int(len(tr.object)),

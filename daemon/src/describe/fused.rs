@@ -344,3 +344,119 @@ impl FusedDescriber {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    fn repo() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+    }
+
+    fn lib() -> Option<PathBuf> {
+        let p = std::env::var_os("ORT_DYLIB_PATH")
+            .map(PathBuf::from)
+            .filter(|p| p.is_file())
+            .unwrap_or_else(|| repo().join(".ort/lib/libonnxruntime.so.1.31.1"));
+        if p.is_file() {
+            Some(p)
+        } else {
+            eprintln!("skipping: ONNX Runtime library not installed (run `make ort`)");
+            None
+        }
+    }
+
+    /// The solid 2.0 × 1.0 × 0.8 m box of `describe::onnx`'s test (voxel x 6..=25,
+    /// y 11..=20, z 4..=11), as a point lattice.
+    fn lattice_box() -> Vec<Point> {
+        let mut v = Vec::new();
+        for i in 0..40 {
+            for j in 0..20 {
+                for k in 0..16 {
+                    v.push(Point {
+                        x: -1.0 + 0.025 + 0.05 * i as f32,
+                        y: -0.5 + 0.025 + 0.05 * j as f32,
+                        z: -0.4 + 0.025 + 0.05 * k as f32,
+                        intensity: 0.0,
+                    });
+                }
+            }
+        }
+        v
+    }
+
+    /// `fusion.fixture_patch`: pixel (r, c) = (3r, 5c, 7(r + c)) mod 256, RGB row-major.
+    fn fixture_patch(size: usize) -> Vec<u8> {
+        let mut p = Vec::with_capacity(size * size * 3);
+        for r in 0..size {
+            for c in 0..size {
+                p.push(((3 * r) % 256) as u8);
+                p.push(((5 * c) % 256) as u8);
+                p.push(((7 * (r + c)) % 256) as u8);
+            }
+        }
+        p
+    }
+
+    /// The shipped fused model and its baselines reproduce torch's descriptors of the box
+    /// and the fixture patch (written at export), through the Rust voxelizer and patch
+    /// conversion; batches across `max_batch` give the same; wrong buffers are errors.
+    #[test]
+    fn shipped_fused_models_match_torch() {
+        let Some(lib) = lib() else { return };
+        for (name, id, inputs) in [
+            ("fused", "fused-v1", Inputs::Fused),
+            ("lidar", "fusion-lidar-v1", Inputs::Lidar),
+            ("vision", "fusion-vision-v1", Inputs::Vision),
+        ] {
+            let path = repo().join("models").join(format!("{name}.onnx"));
+            let cfg = OnnxConfig {
+                model_path: path.clone(),
+                library_path: Some(lib.clone()),
+                max_batch: 4,
+                ..OnnxConfig::default()
+            };
+            let mut d = FusedDescriber::load(&cfg).expect("load");
+            assert_eq!((d.model_id(), d.inputs(), d.dim()), (id, inputs, 64));
+            let fx: serde_json::Value = serde_json::from_str(
+                &std::fs::read_to_string(repo().join("models").join(format!("{name}.fixture.json")))
+                    .expect("fixture"),
+            )
+            .expect("json");
+            let want: Vec<f32> = fx["descriptor"]
+                .as_array()
+                .expect("array")
+                .iter()
+                .map(|v| v.as_f64().expect("number") as f32)
+                .collect();
+            let s = d.patch_size().max(1);
+            let b = lattice_box();
+            let n = 6;
+            let segs: Vec<&[Point]> = (0..n).map(|_| &b[..]).collect();
+            let one = if inputs.image() { fixture_patch(s) } else { Vec::new() };
+            let patches: Vec<u8> = (0..n).flat_map(|_| one.iter().copied()).collect();
+            let mut out = vec![0.0; n * 64];
+            d.describe(&segs, &patches, &mut out).expect("describe");
+            for i in 0..n {
+                for k in 0..64 {
+                    let got = out[i * 64 + k];
+                    assert!((got - want[k]).abs() < 1e-3, "{name} [{i}][{k}] {got} vs {}", want[k]);
+                }
+            }
+            let mut short = vec![0.0; 64];
+            assert!(d.describe(&segs, &patches, &mut short).is_err());
+            if inputs.image() {
+                assert!(d.describe(&segs, &patches[1..], &mut out).is_err());
+            }
+        }
+        // The edge model has no oneshot.inputs: refused with a clear error.
+        let cfg = OnnxConfig {
+            model_path: repo().join("models/edge.onnx"),
+            library_path: Some(lib),
+            ..OnnxConfig::default()
+        };
+        let e = FusedDescriber::load(&cfg).expect_err("edge.onnx is not a fused model");
+        assert!(e.to_string().contains("oneshot.inputs"), "{e}");
+    }
+}

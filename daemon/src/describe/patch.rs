@@ -280,29 +280,40 @@ impl PatchExtractor {
         let (w, h) = (image.width() as i64, image.height() as i64);
         let raw = image.as_raw();
         let step = b.side / n as f32;
-        let px = |x: i64, y: i64, c: usize| -> f32 {
+        let at = |x: i64, y: i64| -> [f32; 3] {
             if x < 0 || y < 0 || x >= w || y >= h {
-                0.0
+                [0.0; 3]
             } else {
-                raw[((y * w + x) * 3) as usize + c] as f32
+                let i = ((y * w + x) * 3) as usize;
+                [raw[i] as f32, raw[i + 1] as f32, raw[i + 2] as f32]
             }
         };
         for r in 0..n {
             // Continuous image coordinate of the sample, minus 0.5: pixel centres at k + 0.5.
             let y = b.v0 + (r as f32 + 0.5) * step - 0.5;
-            let y0 = y.floor();
-            let fy = y - y0;
-            let y0 = y0 as i64;
+            let y0f = y.floor();
+            let fy = y - y0f;
+            let y0 = y0f as i64;
+            let row_inside = y0 >= 0 && y0 + 1 < h;
             for c in 0..n {
                 let x = b.u0 + (c as f32 + 0.5) * step - 0.5;
-                let x0 = x.floor();
-                let fx = x - x0;
-                let x0 = x0 as i64;
+                let x0f = x.floor();
+                let fx = x - x0f;
+                let x0 = x0f as i64;
+                let (p00, p10, p01, p11) = if row_inside && x0 >= 0 && x0 + 1 < w {
+                    // Fast path: all four taps inside.
+                    let i = ((y0 * w + x0) * 3) as usize;
+                    let j = i + (w * 3) as usize;
+                    let g = |k: usize| [raw[k] as f32, raw[k + 1] as f32, raw[k + 2] as f32];
+                    (g(i), g(i + 3), g(j), g(j + 3))
+                } else {
+                    (at(x0, y0), at(x0 + 1, y0), at(x0, y0 + 1), at(x0 + 1, y0 + 1))
+                };
                 let o = (r * n + c) * 3;
                 for ch in 0..3 {
-                    let top = px(x0, y0, ch) * (1.0 - fx) + px(x0 + 1, y0, ch) * fx;
-                    let bot = px(x0, y0 + 1, ch) * (1.0 - fx) + px(x0 + 1, y0 + 1, ch) * fx;
-                    out[o + ch] = (top * (1.0 - fy) + bot * fy).round().clamp(0.0, 255.0) as u8;
+                    let top = p00[ch] + (p10[ch] - p00[ch]) * fx;
+                    let bot = p01[ch] + (p11[ch] - p01[ch]) * fx;
+                    out[o + ch] = (top + (bot - top) * fy).round().clamp(0.0, 255.0) as u8;
                 }
             }
         }
