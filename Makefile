@@ -12,7 +12,7 @@ ONESHOT     := target/release/oneshot
 # ort loads ONNX Runtime at run time from this path (the `load-dynamic` feature).
 export ORT_DYLIB_PATH := $(ORT_LIB)
 
-.PHONY: all build test demo bench ort lint model model-test train-env
+.PHONY: all build test demo bench ort lint model model-test train-env fusion-model
 
 all: build
 
@@ -68,6 +68,21 @@ model: $(VENV_TRAIN)/.installed build
 	$(ONESHOT) dataset segments --dataset $(MODEL_DATA)/s7/sequences/00 $(MODEL_DATA)/s7/sequences/01 --out $(MODEL_DATA)/val.seg
 	cd models && $(VENV_TRAIN)/bin/python -m oneshot_models.train --arch edge --train ../$(MODEL_DATA)/train.seg --val ../$(MODEL_DATA)/val.seg --out edge.onnx --epochs 12 --steps-per-epoch 150 --warmup-epochs 10 --val-segments 2000
 	cd models && $(VENV_TRAIN)/bin/python -m oneshot_models.train --arch segmap --train ../$(MODEL_DATA)/train.seg --val ../$(MODEL_DATA)/val.seg --out segmap.onnx --epochs 6 --steps-per-epoch 80 --warmup-epochs 5 --val-segments 1000
+
+## fusion-model: the fused LiDAR-vision descriptor and its baselines from scratch
+## (models/fused.onnx, lidar.onnx, vision.onnx; needs models/edge.onnx, its LiDAR trunk)
+FUSION_DATA ?= out/fusion-data
+fusion-model: $(VENV_TRAIN)/.installed build
+	$(ONESHOT) sim --preset urban-loop --seed 5 --scale 0.1 --camera --out $(FUSION_DATA)/s5
+	$(ONESHOT) sim --preset urban-loop --seed 2 --scale 0.2 --camera --out $(FUSION_DATA)/s2
+	$(ONESHOT) sim --preset urban-loop --seed 3 --scale 0.05 --camera --out $(FUSION_DATA)/s3
+	$(ONESHOT) sim --preset urban-loop --seed 4 --scale 0.2 --camera --out $(FUSION_DATA)/s4
+	for w in s5 s2 s3 s4; do $(ONESHOT) dataset segments --dataset $(FUSION_DATA)/$$w/sequences/00 $(FUSION_DATA)/$$w/sequences/01 \
+	    --out $(FUSION_DATA)/$$w.seg --patches $(FUSION_DATA)/$$w.patch || exit 1; done
+	cd models && $(VENV_TRAIN)/bin/python -m oneshot_models.fusion --train ../$(FUSION_DATA)/s5.seg ../$(FUSION_DATA)/s2.seg ../$(FUSION_DATA)/s3.seg \
+	    --train-patches ../$(FUSION_DATA)/s5.patch ../$(FUSION_DATA)/s2.patch ../$(FUSION_DATA)/s3.patch \
+	    --val ../$(FUSION_DATA)/s4.seg --val-patches ../$(FUSION_DATA)/s4.patch --out-dir . \
+	    --epochs 12 --warmup-epochs 6 --steps-per-epoch 60 --fused-epochs 12 --fused-lr 1e-3
 
 ## model-test: the Python tests (one training step, export, parity), when .venv-train exists
 model-test:

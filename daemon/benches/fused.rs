@@ -65,7 +65,11 @@ impl Pipeline {
         }
         let (nv, no) = (view.len(), other.len());
         self.fused
-            .describe(&view, &self.patches[..nv * plen], &mut self.out_fused[..nv * 64])
+            .describe(
+                &view,
+                &self.patches[..nv * plen],
+                &mut self.out_fused[..nv * 64],
+            )
             .expect("fused");
         self.edge
             .describe(&other, &mut self.out_edge[..no * 64])

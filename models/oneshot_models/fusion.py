@@ -135,7 +135,8 @@ def export(full, path, patch_size):
         p.key, p.value = k, v
     onnx.checker.check_model(m)
     onnx.save(m, path)
-    return hashlib.sha256(open(path, "rb").read()).hexdigest()
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
 
 
 def parity(full, path, feeds):

@@ -3,8 +3,8 @@
 use anyhow::{Context, bail};
 use oneshot::dataset::Sequence;
 use oneshot::describe::dataset::{Record, SegmentTable, Source, majority_instance};
-use oneshot::describe::voxel::{DEFAULT_GRID, Voxelizer};
 use oneshot::describe::patch::{CameraModel, PatchConfig, PatchExtractor, PatchFile};
+use oneshot::describe::voxel::{DEFAULT_GRID, Voxelizer};
 use std::collections::HashMap;
 use std::path::PathBuf;
 

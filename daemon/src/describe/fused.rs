@@ -420,8 +420,10 @@ mod tests {
             let mut d = FusedDescriber::load(&cfg).expect("load");
             assert_eq!((d.model_id(), d.inputs(), d.dim()), (id, inputs, 64));
             let fx: serde_json::Value = serde_json::from_str(
-                &std::fs::read_to_string(repo().join("models").join(format!("{name}.fixture.json")))
-                    .expect("fixture"),
+                &std::fs::read_to_string(
+                    repo().join("models").join(format!("{name}.fixture.json")),
+                )
+                .expect("fixture"),
             )
             .expect("json");
             let want: Vec<f32> = fx["descriptor"]
@@ -434,14 +436,22 @@ mod tests {
             let b = lattice_box();
             let n = 6;
             let segs: Vec<&[Point]> = (0..n).map(|_| &b[..]).collect();
-            let one = if inputs.image() { fixture_patch(s) } else { Vec::new() };
+            let one = if inputs.image() {
+                fixture_patch(s)
+            } else {
+                Vec::new()
+            };
             let patches: Vec<u8> = (0..n).flat_map(|_| one.iter().copied()).collect();
             let mut out = vec![0.0; n * 64];
             d.describe(&segs, &patches, &mut out).expect("describe");
             for i in 0..n {
                 for k in 0..64 {
                     let got = out[i * 64 + k];
-                    assert!((got - want[k]).abs() < 1e-3, "{name} [{i}][{k}] {got} vs {}", want[k]);
+                    assert!(
+                        (got - want[k]).abs() < 1e-3,
+                        "{name} [{i}][{k}] {got} vs {}",
+                        want[k]
+                    );
                 }
             }
             let mut short = vec![0.0; 64];

@@ -124,7 +124,9 @@ pub enum OnnxError {
 static ENV: OnceLock<ort::environment::Environment> = OnceLock::new();
 static ENV_INIT: Mutex<()> = Mutex::new(());
 
-pub(crate) fn environment(path: &Path) -> Result<&'static ort::environment::Environment, OnnxError> {
+pub(crate) fn environment(
+    path: &Path,
+) -> Result<&'static ort::environment::Environment, OnnxError> {
     if let Some(e) = ENV.get() {
         return Ok(e);
     }

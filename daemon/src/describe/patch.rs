@@ -76,7 +76,7 @@ impl CameraModel {
         let m = &self.m_pixel_lidar;
         let (x, y, z) = (p.x as f64, p.y as f64, p.z as f64);
         let w = m[(2, 0)] * x + m[(2, 1)] * y + m[(2, 2)] * z + m[(2, 3)];
-        if !(w >= min_depth_m) {
+        if w.is_nan() || w < min_depth_m {
             return None;
         }
         let u = m[(0, 0)] * x + m[(0, 1)] * y + m[(0, 2)] * z + m[(0, 3)];
@@ -307,7 +307,12 @@ impl PatchExtractor {
                     let g = |k: usize| [raw[k] as f32, raw[k + 1] as f32, raw[k + 2] as f32];
                     (g(i), g(i + 3), g(j), g(j + 3))
                 } else {
-                    (at(x0, y0), at(x0 + 1, y0), at(x0, y0 + 1), at(x0 + 1, y0 + 1))
+                    (
+                        at(x0, y0),
+                        at(x0 + 1, y0),
+                        at(x0, y0 + 1),
+                        at(x0 + 1, y0 + 1),
+                    )
                 };
                 let o = (r * n + c) * 3;
                 for ch in 0..3 {
@@ -323,7 +328,7 @@ impl PatchExtractor {
 /// Converts an RGB `u8` patch (`size × size × 3`) into the model's planar input
 /// (`3 × size × size` `f32`, values 0–255). Both lengths must match.
 pub fn patch_to_chw(patch: &[u8], out: &mut [f32]) -> Result<(), PatchError> {
-    if out.len() != patch.len() || patch.len() % 3 != 0 {
+    if out.len() != patch.len() || !patch.len().is_multiple_of(3) {
         return Err(PatchError::Buffer {
             got: out.len(),
             needed: patch.len(),
@@ -378,7 +383,8 @@ impl PatchFile {
         match b {
             Some(b) => {
                 self.in_view.push(1);
-                self.boxes.extend_from_slice(&[b.u0, b.v0, b.side, b.in_image]);
+                self.boxes
+                    .extend_from_slice(&[b.u0, b.v0, b.side, b.in_image]);
                 self.patches.extend_from_slice(patch);
             }
             None => {
@@ -464,7 +470,10 @@ mod tests {
         let cam = synthetic();
         // (10, 1, -0.5): camera (-1, 0.5, 10): u = 100·(-1)/10 + 50 = 40, v = 100·0.5/10 + 40 = 45.
         let (u, v) = cam.project(&pt(10.0, 1.0, -0.5), 0.5).expect("in front");
-        assert!((u - 40.0).abs() < 1e-9 && (v - 45.0).abs() < 1e-9, "{u} {v}");
+        assert!(
+            (u - 40.0).abs() < 1e-9 && (v - 45.0).abs() < 1e-9,
+            "{u} {v}"
+        );
         // Behind the camera, and nearer than the minimum depth.
         assert!(cam.project(&pt(-5.0, 0.0, 0.0), 0.5).is_none());
         assert!(cam.project(&pt(0.2, 0.0, 0.0), 0.5).is_none());
@@ -481,7 +490,10 @@ mod tests {
         // A point 20 m straight ahead lands near the principal point (607, 185): the
         // LiDAR and camera axes are nearly parallel and ~0.3 m apart.
         let (u, v) = cam.project(&pt(20.0, 0.0, 0.0), 0.5).expect("in front");
-        assert!((u - 607.0).abs() < 15.0 && (v - 185.0).abs() < 40.0, "{u} {v}");
+        assert!(
+            (u - 607.0).abs() < 15.0 && (v - 185.0).abs() < 40.0,
+            "{u} {v}"
+        );
         // A point to the left (y > 0) appears left in the image.
         let (ul, _) = cam.project(&pt(20.0, 5.0, 0.0), 0.5).expect("in front");
         assert!(ul < u - 100.0);
@@ -503,14 +515,19 @@ mod tests {
         let seg = [pt(10.0, 1.0, -0.5), pt(10.0, -1.0, 0.5)];
         let b = ex.patch_box(&seg).expect("in view");
         assert!((b.side - 30.0).abs() < 1e-4, "{b:?}");
-        assert!((b.u0 - 35.0).abs() < 1e-4 && (b.v0 - 25.0).abs() < 1e-4, "{b:?}");
+        assert!(
+            (b.u0 - 35.0).abs() < 1e-4 && (b.v0 - 25.0).abs() < 1e-4,
+            "{b:?}"
+        );
         assert_eq!(b.in_image, 1.0);
         // Behind the camera: skipped.
         assert!(ex.patch_box(&[pt(-10.0, 0.0, 0.0)]).is_none());
         // 1 of 3 points in the image (< 50 %): skipped; 2 of 3: kept.
         let far_left = pt(10.0, 10.0, 0.0); // u = -50
         assert!(ex.patch_box(&[seg[0], far_left, far_left]).is_none());
-        let b = ex.patch_box(&[seg[0], seg[1], far_left]).expect("2/3 in view");
+        let b = ex
+            .patch_box(&[seg[0], seg[1], far_left])
+            .expect("2/3 in view");
         assert!((b.in_image - 2.0 / 3.0).abs() < 1e-6);
         // A single point gives the minimum side.
         assert_eq!(ex.patch_box(&seg[..1]).expect("in view").side, 4.0);
@@ -538,7 +555,10 @@ mod tests {
         // (10, 1, 0.5): u = 40, v = 35; (10, -1, -1.5): u = 60, v = 55.
         let seg = [pt(10.0, 1.0, 0.5), pt(10.0, -1.0, -1.5)];
         let mut out = vec![0u8; 4 * 4 * 3];
-        let b = ex.extract(&img, &seg, &mut out).expect("ok").expect("in view");
+        let b = ex
+            .extract(&img, &seg, &mut out)
+            .expect("ok")
+            .expect("in view");
         assert_eq!((b.u0, b.v0, b.side), (40.0, 35.0, 20.0));
         // Output columns sample u = 42.5, 47.5, 52.5, 57.5: red, red, blue, blue.
         for r in 0..4 {
@@ -612,7 +632,10 @@ mod tests {
             return;
         };
         let calib = seq.calib().expect("calib.txt");
-        let img = seq.read_image(0).expect("readable").expect("image_2/000000.png");
+        let img = seq
+            .read_image(0)
+            .expect("readable")
+            .expect("image_2/000000.png");
         let cam = CameraModel::new(
             img.width(),
             img.height(),
@@ -631,9 +654,8 @@ mod tests {
         let inside = cars
             .iter()
             .filter(|(_, p)| {
-                cam.project(p, 0.5).is_some_and(|(u, v)| {
-                    (0.0..1241.0).contains(&u) && (0.0..376.0).contains(&v)
-                })
+                cam.project(p, 0.5)
+                    .is_some_and(|(u, v)| (0.0..1241.0).contains(&u) && (0.0..376.0).contains(&v))
             })
             .count();
         assert_eq!((cars.len(), inside), (4234, 1483));
