@@ -285,11 +285,13 @@ impl FusedDescriber {
                 )?;
             }
             if self.inputs.image() {
-                patch_to_chw(
-                    &patches[lo * plen..(lo + k) * plen],
-                    &mut self.patches[..k * plen],
-                )
-                .map_err(|e| OnnxError::Config(e.to_string()))?;
+                // One planar patch after the other (`B × 3 × S × S`).
+                for (src, dst) in patches[lo * plen..(lo + k) * plen]
+                    .chunks_exact(plen)
+                    .zip(self.patches[..k * plen].chunks_exact_mut(plen))
+                {
+                    patch_to_chw(src, dst).map_err(|e| OnnxError::Config(e.to_string()))?;
+                }
             }
             self.run(k, o)?;
         }
@@ -406,9 +408,9 @@ mod tests {
     fn shipped_fused_models_match_torch() {
         let Some(lib) = lib() else { return };
         for (name, id, inputs) in [
-            ("fused", "fused-v1", Inputs::Fused),
-            ("lidar", "fusion-lidar-v1", Inputs::Lidar),
             ("vision", "fusion-vision-v1", Inputs::Vision),
+            ("lidar", "fusion-lidar-v1", Inputs::Lidar),
+            ("fused", "fused-v1", Inputs::Fused),
         ] {
             let path = repo().join("models").join(format!("{name}.onnx"));
             let cfg = OnnxConfig {
