@@ -106,6 +106,12 @@ fn main() {
         max_batch: 64,
         expected_model_id: None,
     };
+    for m in ["fused.onnx", "edge.onnx"] {
+        if !repo.join("models").join(m).is_file() {
+            eprintln!("skipping: models/{m} absent");
+            return;
+        }
+    }
     let fused = FusedDescriber::load(&cfg("fused.onnx")).expect("models/fused.onnx");
     let size = fused.patch_size();
     let cam = CameraModel::new(

@@ -280,7 +280,7 @@ def train_head(kind, tr, va, channels, a, log_prefix="", init=None):
         log.append(e)
         print(log_prefix + json.dumps(e), flush=True)
         if r[a.select] > best[0]:
-            best = (r["top10"], {k: t.clone() for k, t in head.state_dict().items()}, epoch)
+            best = (r[a.select], {k: t.clone() for k, t in head.state_dict().items()}, epoch)
     head.load_state_dict(best[1])
     head.eval()
     return head, log, best
