@@ -1,0 +1,138 @@
+//! `oneshot dataset segments --patches` and `oneshot eval descriptors --fused` on a tiny
+//! simulated world with a camera.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn oneshot() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_oneshot"))
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn ort_lib() -> Option<PathBuf> {
+    let p = std::env::var_os("ORT_DYLIB_PATH")
+        .map(PathBuf::from)
+        .filter(|p| p.is_file())
+        .unwrap_or_else(|| repo().join(".ort/lib/libonnxruntime.so.1.31.1"));
+    p.is_file().then_some(p)
+}
+
+fn u32_at(b: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]])
+}
+
+#[test]
+fn patches_sidecar_and_fused_evaluation() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("w");
+    let out = oneshot()
+        .args([
+            "sim",
+            "--preset",
+            "urban-loop",
+            "--seed",
+            "1",
+            "--scale",
+            "0.003",
+        ])
+        .args(["--camera", "--out"])
+        .arg(&world)
+        .output()
+        .expect("run sim");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s0 = world.join("sequences/00");
+    let s1 = world.join("sequences/01");
+    let (seg, pat) = (tmp.path().join("t.seg"), tmp.path().join("t.patch"));
+    let out = oneshot()
+        .args(["dataset", "segments", "--dataset"])
+        .args([&s0, &s1])
+        .arg("--out")
+        .arg(&seg)
+        .arg("--patches")
+        .arg(&pat)
+        .output()
+        .expect("run dataset");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // OSPATCH1: one flag and one box per segment of the OSSEGS01 file, a patch per
+    // in-view segment.
+    let sb = std::fs::read(&seg).expect("seg");
+    let sh: serde_json::Value =
+        serde_json::from_slice(&sb[12..12 + u32_at(&sb, 8) as usize]).expect("seg header");
+    let pb = std::fs::read(&pat).expect("patch");
+    assert_eq!(&pb[..8], b"OSPATCH1");
+    let hl = u32_at(&pb, 8) as usize;
+    let ph: serde_json::Value = serde_json::from_slice(&pb[12..12 + hl]).expect("patch header");
+    let n = ph["count"].as_u64().expect("count") as usize;
+    let m = ph["in_view"].as_u64().expect("in_view") as usize;
+    let size = ph["size"].as_u64().expect("size") as usize;
+    assert_eq!(Some(n as u64), sh["count"].as_u64());
+    assert_eq!(size, 64);
+    assert!(m > 0 && m < n, "{m} of {n} in view");
+    let flags = &pb[12 + hl..12 + hl + n];
+    assert_eq!(flags.iter().filter(|&&f| f == 1).count(), m);
+    assert_eq!(pb.len(), 12 + hl + n + 16 * n + m * size * size * 3);
+
+    if let Some(lib) = ort_lib() {
+        let report = tmp.path().join("eval");
+        let out = oneshot()
+            .args(["eval", "descriptors", "--fused"])
+            .arg(repo().join("models/fused.onnx"))
+            .arg("--map")
+            .arg(&s0)
+            .arg("--query")
+            .arg(&s1)
+            .arg("--ort-library")
+            .arg(&lib)
+            .arg("--out")
+            .arg(&report)
+            .output()
+            .expect("run eval");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let r: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(report.join("report.json")).expect("report.json"),
+        )
+        .expect("json");
+        for k in ["fused", "lidar", "vision"] {
+            let auc = r[k]["auc"].as_f64().expect("auc");
+            let top10 = r[k]["top10_retrieval"].as_f64().expect("top10");
+            assert!(
+                (0.0..=1.0).contains(&auc) && (0.0..=1.0).contains(&top10),
+                "{k}: {auc} {top10}"
+            );
+        }
+        assert_eq!(r["fused"]["model_id"], "fused-v1");
+        let in_view = r["map_segments_in_view"].as_u64().expect("count");
+        assert!(in_view > 0 && in_view <= r["map_segments_labelled"].as_u64().expect("count"));
+    } else {
+        eprintln!("skipping the fused evaluation: ONNX Runtime not installed (make ort)");
+    }
+
+    // Without images, --patches is an error (exit code 2) that names the missing file.
+    std::fs::remove_dir_all(s0.join("image_2")).expect("rm image_2");
+    let out = oneshot()
+        .args(["dataset", "segments", "--dataset"])
+        .arg(&s0)
+        .arg("--out")
+        .arg(&seg)
+        .arg("--patches")
+        .arg(&pat)
+        .output()
+        .expect("run dataset");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("image_2"));
+}
