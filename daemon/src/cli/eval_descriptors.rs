@@ -28,7 +28,8 @@ pub struct Args {
     /// `fused`, `lidar`, `vision`). Needs image_2/ and calib.txt.
     #[arg(long, conflicts_with = "model")]
     pub fused: Option<PathBuf>,
-    /// The LiDAR-only baseline (default: lidar.onnx beside --fused).
+    /// The LiDAR-only baseline (default: lidar.onnx beside --fused; any LiDAR-only model,
+    /// e.g. models/edge.onnx).
     #[arg(long)]
     pub lidar_model: Option<PathBuf>,
     /// The vision-only baseline (default: vision.onnx beside --fused).

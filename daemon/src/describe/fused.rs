@@ -4,7 +4,7 @@
 //!
 //! A model declares its inputs in the ONNX `metadata_props` `oneshot.inputs`:
 //! `voxels,scales,patches` (fused), `voxels,scales` (LiDAR only) or `patches` (vision
-//! only); `oneshot.patch_size` gives the side `S` of `patches` (`B × 3 × S × S` f32, RGB
+//! only); a model without it (`edge.onnx`, `segmap.onnx`) is taken as LiDAR only; `oneshot.patch_size` gives the side `S` of `patches` (`B × 3 × S × S` f32, RGB
 //! 0–255, see [`super::patch`]). `voxels` and `scales` are as in [`super::onnx`]. Every
 //! declared input is checked against the session at load, as are `oneshot.model_id`,
 //! `oneshot.descriptor_dim` and the output `descriptor` (`B × dim`).
@@ -140,11 +140,15 @@ impl FusedDescriber {
             .ok()
             .filter(|&d| d > 0)
             .ok_or_else(|| mismatch("oneshot.descriptor_dim is not a positive integer".into()))?;
-        let inputs = match get("oneshot.inputs")?.as_str() {
-            "voxels,scales,patches" => Inputs::Fused,
-            "voxels,scales" => Inputs::Lidar,
-            "patches" => Inputs::Vision,
-            other => return Err(mismatch(format!("oneshot.inputs '{other}' is not known"))),
+        // Without `oneshot.inputs` (the LiDAR-only models of `describe::onnx`, e.g.
+        // edge.onnx): LiDAR inputs, checked below like any other.
+        let inputs = match meta.custom("oneshot.inputs").as_deref() {
+            Some("voxels,scales,patches") => Inputs::Fused,
+            Some("voxels,scales") | None => Inputs::Lidar,
+            Some("patches") => Inputs::Vision,
+            Some(other) => {
+                return Err(mismatch(format!("oneshot.inputs '{other}' is not known")));
+            }
         };
         let grid = DEFAULT_GRID;
         if inputs.lidar() {
@@ -462,13 +466,33 @@ mod tests {
                 assert!(d.describe(&segs, &patches[1..], &mut out).is_err());
             }
         }
-        // The edge model has no oneshot.inputs: refused with a clear error.
+        // The edge model has no oneshot.inputs: loaded as LiDAR only, it reproduces its
+        // own fixture (torch's descriptor of the same box).
         let cfg = OnnxConfig {
             model_path: repo().join("models/edge.onnx"),
             library_path: Some(lib),
             ..OnnxConfig::default()
         };
-        let e = FusedDescriber::load(&cfg).expect_err("edge.onnx is not a fused model");
-        assert!(e.to_string().contains("oneshot.inputs"), "{e}");
+        let mut d = FusedDescriber::load(&cfg).expect("edge.onnx as a LiDAR-only model");
+        assert_eq!(
+            (d.model_id(), d.inputs(), d.patch_size()),
+            ("edge-v2", Inputs::Lidar, 0)
+        );
+        let fx: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(repo().join("models/edge.fixture.json")).expect("fixture"),
+        )
+        .expect("json");
+        let b = lattice_box();
+        let mut out = vec![0.0; 64];
+        d.describe(&[&b], &[], &mut out).expect("describe");
+        for (k, w) in fx["descriptor"]
+            .as_array()
+            .expect("array")
+            .iter()
+            .enumerate()
+        {
+            let w = w.as_f64().expect("number") as f32;
+            assert!((out[k] - w).abs() < 1e-4, "edge [{k}] {} vs {w}", out[k]);
+        }
     }
 }
