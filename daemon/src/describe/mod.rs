@@ -15,7 +15,9 @@
 
 pub mod dataset;
 pub mod eigen;
+pub mod fused;
 pub mod onnx;
+pub mod patch;
 pub mod retrieval;
 pub mod voxel;
 
