@@ -1,5 +1,5 @@
 //! kNN descriptor matching: brute force (`oneshot::matching::Matcher`) against a `kiddo`
-//! k-d tree, on descriptors from a built map (`$ONESHOT_BENCH_MAP`, default
+//! k-d tree and the localizer's own `oneshot::matching::KdTree`, on descriptors from a built map (`$ONESHOT_BENCH_MAP`, default
 //! /work/out/loc-ul1.map; tiled with jitter to the map size) or, without one, synthetic
 //! clustered descriptors; plus loading a 100k-segment map file.
 //! Prints `BENCH<TAB>name<TAB>value<TAB>unit<TAB>note` lines.
@@ -101,6 +101,29 @@ fn main() {
         let tree_ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
         println!(
             "BENCH\tmatch_kiddo_{n}\t{tree_ms:.2}\tms\t{QUERIES} queries, k={K}; build {build_ms:.0} ms; nearest agrees with brute force on {agree}/{QUERIES}"
+        );
+        // The localizer's allocation-free tree.
+        let t = Instant::now();
+        let index = oneshot::matching::MatchIndex::build(&map, DIM);
+        let build_ms = t.elapsed().as_secs_f64() * 1e3;
+        let mut mt = Matcher::new(K, DIM, QUERIES);
+        mt.knn_indexed(&index, &map, &queries).expect("tree");
+        let t = Instant::now();
+        for _ in 0..reps {
+            mt.knn_indexed(&index, &map, &queries).expect("tree");
+        }
+        let own_ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
+        let same = (0..QUERIES)
+            .filter(|&q| {
+                let (a, b) = (m.neighbours(q), mt.neighbours(q));
+                a.len() == b.len()
+                    && a.iter().zip(b).all(|(x, y)| {
+                        (x.distance_sq - y.distance_sq).abs() <= 1e-4 * x.distance_sq.max(1.0)
+                    })
+            })
+            .count();
+        println!(
+            "BENCH\tmatch_kdtree_{n}\t{own_ms:.2}\tms\t{QUERIES} queries, k={K}; oneshot KdTree (no allocation); build {build_ms:.0} ms; all {K} distances agree with brute force on {same}/{QUERIES}"
         );
     }
     bench_dim64(&mut rng);

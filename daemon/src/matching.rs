@@ -9,18 +9,19 @@
 //! to buffers sized at construction for `max_queries × k`; nothing is allocated per
 //! query.
 //!
-//! [`MatchIndex`] picks the search per map: a `kiddo` k-d tree for the eigen
-//! descriptor's dimension ([`crate::describe::eigen::DIM`] = 15), brute force for any
-//! other dimension (learned descriptors of 32–64 floats, where a k-d tree degrades).
-//! `benches/matching.rs` measured, on the 16k descriptors of the simulated urban-loop
-//! map tiled with ±0.03 jitter to the map size, 100 queries, k = 60 (this 2-core
-//! machine, release): 10k map segments brute force 7.5 ms / k-d tree 4.8 ms, 100k
-//! 65 ms / 11.8 ms, 1M 0.65 s / 22 ms, both exact. Tiled maps are clustered, which
-//! favours the tree (1M distinct real descriptors were not available); at 64 dimensions
-//! on synthetic clusters, 100k: brute force 220 ms, k-d tree 33 ms, so learned
-//! descriptors should be measured on real ones before choosing. The k-d tree query
-//! allocates its result list inside `kiddo`; the
-//! neighbours are copied into the preallocated buffers.
+//! [`MatchIndex`] picks the search per map: a k-d tree ([`KdTree`], exact, queried
+//! without heap allocation) for the eigen descriptor's dimension
+//! ([`crate::describe::eigen::DIM`] = 15), brute force for any other dimension (learned
+//! descriptors of 32–64 floats, where a k-d tree degrades). `benches/matching.rs`
+//! measured, on the 16k descriptors of the simulated urban-loop map tiled with ±0.03
+//! jitter to the map size, 100 queries, k = 60 (this 2-core machine, release): 10k map
+//! segments brute force 7.5 ms / `kiddo` k-d tree 4.8 ms, 100k 65 ms / 11.8 ms, 1M
+//! 0.65 s / 22 ms, all exact; the bench prints [`KdTree`]'s figures beside `kiddo`'s
+//! (README). Tiled maps are clustered, which favours a tree (1M distinct real
+//! descriptors were not available); at 64 dimensions on synthetic clusters, 100k: brute
+//! force 220 ms, k-d tree 33 ms, so learned descriptors should be measured on real ones
+//! before choosing. `kiddo` 6.3's `nearest_n` returns a `Vec` per query, which is why
+//! the localizer uses [`KdTree`] (same distances, bit for bit).
 
 /// One neighbour: map segment index and squared descriptor distance.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -62,7 +63,7 @@ pub enum MatchIndex {
     /// Exact brute force over the row-major array.
     BruteForce,
     /// A k-d tree over the rows (dimension [`KD_DIM`] only).
-    KdTree(Box<kiddo::ImmutableKdTree<f32, KD_DIM>>),
+    KdTree(Box<KdTree>),
 }
 
 impl std::fmt::Debug for MatchIndex {
@@ -78,8 +79,55 @@ impl MatchIndex {
     /// The index that wins for `dim`: a k-d tree for [`KD_DIM`] (when it can be built),
     /// else brute force.
     pub fn build(map: &[f32], dim: usize) -> Self {
+        match KdTree::build(map, dim) {
+            Some(t) => MatchIndex::KdTree(Box::new(t)),
+            None => MatchIndex::BruteForce,
+        }
+    }
+}
+
+/// Points per k-d tree leaf at most.
+const LEAF: usize = 16;
+
+/// Deepest k-d tree: a balanced tree of `u32` rows with leaves of [`LEAF`] is far
+/// shallower; the bound sizes the search's stack-allocated state.
+const MAX_DEPTH: usize = 40;
+
+#[derive(Debug, Clone, Copy)]
+enum KdNode {
+    /// Rows `start..end` of the reordered points.
+    Leaf { start: u32, end: u32 },
+    /// Rows with `x[dim] <= split` in the left child (`index + 1`), `>= split` in `right`.
+    Split { dim: u8, split: f32, right: u32 },
+}
+
+/// A static, balanced k-d tree for exact k-nearest-neighbour queries in
+/// [`KD_DIM`] dimensions, queried without heap allocation.
+///
+/// Built by median splits on the axis of largest spread down to leaves of at most 16
+/// rows; the rows are stored reordered and contiguous. A query walks depth-first, the
+/// nearer child first, and visits a far child only when its lower bound (the
+/// incremental distance to the cell, Arya & Mount) beats the current k-th distance.
+/// Distances are summed axis by axis in order, as `kiddo`'s squared Euclidean metric
+/// does, so both give bit-identical distances.
+#[derive(Debug, Clone)]
+pub struct KdTree {
+    nodes: Vec<KdNode>,
+    points: Vec<[f32; KD_DIM]>,
+    ids: Vec<u32>,
+}
+
+impl KdTree {
+    /// A tree over `map` (row-major, `dim` floats a row); `None` when `dim` is not
+    /// [`KD_DIM`], the map is empty or not a whole number of rows, or has more rows than
+    /// `u32` indexes.
+    pub fn build(map: &[f32], dim: usize) -> Option<KdTree> {
         if dim != KD_DIM || map.is_empty() || !map.len().is_multiple_of(dim) {
-            return MatchIndex::BruteForce;
+            return None;
+        }
+        let n = map.len() / dim;
+        if u32::try_from(n).is_err() {
+            return None;
         }
         let rows: Vec<[f32; KD_DIM]> = map
             .chunks_exact(KD_DIM)
@@ -89,9 +137,162 @@ impl MatchIndex {
                 a
             })
             .collect();
-        match kiddo::ImmutableKdTree::new_from_slice(&rows) {
-            Ok(t) => MatchIndex::KdTree(Box::new(t)),
-            Err(_) => MatchIndex::BruteForce,
+        let mut ids: Vec<u32> = (0..n as u32).collect();
+        let mut nodes = Vec::with_capacity(2 * n / LEAF + 2);
+        Self::split(&rows, &mut ids, 0, &mut nodes, 0);
+        let points = ids.iter().map(|&i| rows[i as usize]).collect();
+        Some(KdTree { nodes, points, ids })
+    }
+
+    fn split(
+        rows: &[[f32; KD_DIM]],
+        ids: &mut [u32],
+        offset: usize,
+        nodes: &mut Vec<KdNode>,
+        depth: usize,
+    ) {
+        let leaf = KdNode::Leaf {
+            start: offset as u32,
+            end: (offset + ids.len()) as u32,
+        };
+        if ids.len() <= LEAF || depth + 1 >= MAX_DEPTH {
+            nodes.push(leaf);
+            return;
+        }
+        // The axis of largest spread.
+        let mut lo = [f32::INFINITY; KD_DIM];
+        let mut hi = [f32::NEG_INFINITY; KD_DIM];
+        for &i in ids.iter() {
+            for (d, &v) in rows[i as usize].iter().enumerate() {
+                lo[d] = lo[d].min(v);
+                hi[d] = hi[d].max(v);
+            }
+        }
+        let (dim, spread) = (0..KD_DIM)
+            .map(|d| (d, hi[d] - lo[d]))
+            .fold((0, f32::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
+        if !(spread > 0.0) {
+            // All rows equal (or not finite) on every axis: one leaf.
+            nodes.push(leaf);
+            return;
+        }
+        let mid = ids.len() / 2;
+        ids.select_nth_unstable_by(mid, |&a, &b| {
+            rows[a as usize][dim].total_cmp(&rows[b as usize][dim])
+        });
+        let split = rows[ids[mid] as usize][dim];
+        let me = nodes.len();
+        nodes.push(KdNode::Split {
+            dim: dim as u8,
+            split,
+            right: 0,
+        });
+        let (left, right) = ids.split_at_mut(mid);
+        Self::split(rows, left, offset, nodes, depth + 1);
+        let right_index = nodes.len() as u32;
+        if let KdNode::Split { right: r, .. } = &mut nodes[me] {
+            *r = right_index;
+        }
+        Self::split(rows, right, offset + mid, nodes, depth + 1);
+    }
+
+    /// Rows in the tree.
+    pub fn len(&self) -> usize {
+        self.ids.len()
+    }
+
+    /// Whether the tree is empty (never, once built).
+    pub fn is_empty(&self) -> bool {
+        self.ids.is_empty()
+    }
+
+    /// The `out.len()` nearest rows of `query` into `out`, nearest first; returns how
+    /// many were found (fewer when the tree is smaller). Rows at a NaN distance are
+    /// never returned.
+    pub fn nearest_into(&self, query: &[f32; KD_DIM], out: &mut [Neighbour]) -> usize {
+        let k = out.len();
+        if k == 0 || self.nodes.is_empty() {
+            return 0;
+        }
+        let mut state = Search {
+            out,
+            count: 0,
+            worst: f32::INFINITY,
+        };
+        let mut off = [0.0f32; KD_DIM];
+        self.search(0, query, 0.0, &mut off, &mut state);
+        state.count
+    }
+
+    fn search(
+        &self,
+        node: usize,
+        q: &[f32; KD_DIM],
+        rd: f32,
+        off: &mut [f32; KD_DIM],
+        s: &mut Search<'_>,
+    ) {
+        match self.nodes[node] {
+            KdNode::Leaf { start, end } => {
+                let (start, end) = (start as usize, end as usize);
+                for (p, &id) in self.points[start..end].iter().zip(&self.ids[start..end]) {
+                    let mut d = 0.0f32;
+                    for a in 0..KD_DIM {
+                        let x = p[a] - q[a];
+                        d += x * x;
+                    }
+                    s.offer(id, d);
+                }
+            }
+            KdNode::Split { dim, split, right } => {
+                let dim = dim as usize;
+                let diff = q[dim] - split;
+                let (near, far) = if diff <= 0.0 {
+                    (node + 1, right as usize)
+                } else {
+                    (right as usize, node + 1)
+                };
+                self.search(near, q, rd, off, s);
+                let old = off[dim];
+                let far_rd = rd - old * old + diff * diff;
+                if s.count < s.out.len() || far_rd < s.worst {
+                    off[dim] = diff;
+                    self.search(far, q, far_rd, off, s);
+                    off[dim] = old;
+                }
+            }
+        }
+    }
+}
+
+/// The running k-best list of one query.
+struct Search<'a> {
+    out: &'a mut [Neighbour],
+    count: usize,
+    worst: f32,
+}
+
+impl Search<'_> {
+    #[inline]
+    fn offer(&mut self, id: u32, d: f32) {
+        let k = self.out.len();
+        if d.is_nan() || (self.count == k && d >= self.worst) {
+            return;
+        }
+        let mut i = if self.count < k { self.count } else { k - 1 };
+        while i > 0 && self.out[i - 1].distance_sq > d {
+            self.out[i] = self.out[i - 1];
+            i -= 1;
+        }
+        self.out[i] = Neighbour {
+            map: id,
+            distance_sq: d,
+        };
+        if self.count < k {
+            self.count += 1;
+        }
+        if self.count == k {
+            self.worst = self.out[k - 1].distance_sq;
         }
     }
 }
@@ -172,24 +373,11 @@ impl Matcher {
                 capacity: self.max_queries,
             });
         }
-        let k = std::num::NonZeroUsize::new(self.k).unwrap_or(std::num::NonZeroUsize::MIN);
         for (q, row) in queries.chunks_exact(dim).enumerate() {
             let mut a = [0.0; KD_DIM];
             a.copy_from_slice(row);
-            let found = tree
-                .query(&a)
-                .nearest_n::<kiddo::SquaredEuclidean<f32>>(k)
-                .execute();
             let out = &mut self.results[q * self.k..(q + 1) * self.k];
-            let mut count = 0;
-            for (o, nb) in out.iter_mut().zip(found.iter()) {
-                *o = Neighbour {
-                    map: nb.item,
-                    distance_sq: nb.distance,
-                };
-                count += 1;
-            }
-            self.counts[q] = count;
+            self.counts[q] = tree.nearest_into(&a, out);
         }
         Ok(nq)
     }
@@ -273,18 +461,36 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     #[test]
-    fn the_kd_tree_agrees_with_brute_force() {
+    fn the_kd_tree_agrees_with_brute_force_and_kiddo() {
+        use kiddo::{ImmutableKdTree, SquaredEuclidean};
         let mut rng = ChaCha8Rng::seed_from_u64(6);
         let dim = KD_DIM;
-        let (nm, nq, k) = (3000, 30, 12);
-        let map: Vec<f32> = (0..nm * dim).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let queries: Vec<f32> = (0..nq * dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+        // Uniform rows, clustered rows and exact duplicates.
+        let (nm, nq, k) = (3000, 40, 12);
+        let mut map: Vec<f32> = (0..nm * dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+        for i in 0..1000 {
+            let c = (i % 10) as f32 * 0.3;
+            for d in 0..dim {
+                map[i * dim + d] = c + rng.random_range(-0.01..0.01);
+            }
+        }
+        let dup: Vec<f32> = map[5 * dim..6 * dim].to_vec();
+        map[7 * dim..8 * dim].copy_from_slice(&dup);
+        let mut queries: Vec<f32> = (0..nq * dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+        queries[..dim].copy_from_slice(&map[20 * dim..21 * dim]);
+        queries[dim..2 * dim].fill(0.3);
         let index = MatchIndex::build(&map, dim);
         assert!(matches!(index, MatchIndex::KdTree(_)));
         let mut a = Matcher::new(k, dim, nq);
         let mut b = Matcher::new(k, dim, nq);
         a.knn(&map, &queries).expect("brute");
         b.knn_indexed(&index, &map, &queries).expect("tree");
+        let rows: Vec<[f32; KD_DIM]> = map
+            .chunks_exact(dim)
+            .map(|c| c.try_into().expect("row"))
+            .collect();
+        let kd: ImmutableKdTree<f32, KD_DIM> =
+            ImmutableKdTree::new_from_slice(&rows).expect("kiddo");
         for q in 0..nq {
             let (x, y) = (a.neighbours(q), b.neighbours(q));
             assert_eq!(x.len(), k);
@@ -293,7 +499,26 @@ mod tests {
                 assert!((u.distance_sq - v.distance_sq).abs() < 1e-4, "{u:?} {v:?}");
             }
             assert_eq!(x[0].map, y[0].map);
+            let qa: [f32; KD_DIM] = queries[q * dim..(q + 1) * dim].try_into().expect("q");
+            let want = kd
+                .query(&qa)
+                .nearest_n::<SquaredEuclidean<f32>>(std::num::NonZeroUsize::new(k).expect("k"))
+                .execute();
+            for (g, w) in y.iter().zip(&want) {
+                assert_eq!(g.distance_sq.to_bits(), w.distance.to_bits(), "query {q}");
+            }
         }
+        assert_eq!(b.neighbours(0)[0].distance_sq, 0.0);
+        // Fewer rows than k, and k = 0.
+        let small = MatchIndex::build(&map[..3 * dim], dim);
+        let MatchIndex::KdTree(t) = &small else {
+            panic!("tree")
+        };
+        let mut out = [Neighbour::default(); 5];
+        assert_eq!(t.nearest_into(&[0.0; KD_DIM], &mut out), 3);
+        assert_eq!(t.nearest_into(&[0.0; KD_DIM], &mut []), 0);
+        assert!(KdTree::build(&map[..dim * 2], 2 * dim).is_none());
+        assert!(KdTree::build(&[], dim).is_none());
     }
 
     #[test]

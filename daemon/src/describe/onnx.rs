@@ -11,18 +11,27 @@
 //! `ORT_DYLIB_PATH` (`make ort` installs it under `.ort/lib/`). One ONNX Runtime
 //! environment serves the whole process; the first library loaded stays.
 //!
-//! Buffers: the voxel and scale input tensors (`max_batch` segments) are allocated once at
-//! load and handed to ONNX Runtime without copying; descriptors are written into the
-//! caller's `&mut [f32]` (`N × dim`); ONNX Runtime allocates its output internally.
+//! Buffers: the voxel and scale inputs and the descriptor output (`max_batch` segments
+//! each) are allocated once at load, and so are ONNX Runtime tensors over them, one set
+//! per batch size (`1..=max_batch`; a tensor is a shape and a pointer, no copy). A run
+//! goes through ONNX Runtime's C `Run` with those inputs and the preallocated output, so
+//! describing allocates nothing on the Rust side (`ort`'s safe `Session::run` builds its
+//! name lists, input wrappers and `SessionOutputs` on the heap every call, ~350
+//! allocations a frame). The descriptors are then copied into the caller's `&mut [f32]`
+//! (`N × dim`). ONNX Runtime's own C++ allocations inside `Run` are not Rust's.
 
 use super::voxel::{DEFAULT_GRID, SCALE_DIMS, VoxelError, VoxelGrid, Voxelizer};
 use crate::cloud::Point;
+use ort::AsPointer;
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
-use ort::value::{TensorElementType, TensorRef, ValueType};
+use ort::sys::{ONNXTensorElementDataType, OrtAllocatorType, OrtMemType, OrtStatusPtr};
+use ort::value::{TensorElementType, ValueType};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
+use std::ffi::CStr;
 use std::path::{Path, PathBuf};
+use std::ptr::null_mut;
 use std::sync::{Mutex, OnceLock};
 
 /// Input and output names of the models.
@@ -31,6 +40,134 @@ pub const INPUT_VOXELS: &str = "voxels";
 pub const INPUT_SCALES: &str = "scales";
 /// The descriptor output.
 pub const OUTPUT_DESCRIPTOR: &str = "descriptor";
+
+const INPUT_NAMES: [&CStr; 2] = [c"voxels", c"scales"];
+const OUTPUT_NAMES: [&CStr; 1] = [c"descriptor"];
+
+/// An ONNX Runtime status: `Ok` for null, else its message (the status is released).
+fn check_status(s: OrtStatusPtr) -> Result<(), String> {
+    if s.0.is_null() {
+        return Ok(());
+    }
+    let api = ort::api();
+    // SAFETY: a non-null status from the C API; its message is a NUL-terminated string
+    // owned by the status, read before the status is released.
+    let msg = unsafe { CStr::from_ptr((api.GetErrorMessage)(s.0)) }
+        .to_string_lossy()
+        .into_owned();
+    // SAFETY: released once, not used afterwards.
+    unsafe { (api.ReleaseStatus)(s.0) };
+    Err(msg)
+}
+
+/// ONNX Runtime tensors over the describer's heap buffers, one `[voxels, scales,
+/// descriptor]` set per batch size (index `n - 1`), created at load.
+///
+/// The tensors borrow the buffers' memory (`CreateTensorWithDataAsOrtValue` copies
+/// nothing). The buffers are `Vec`s that are never resized after load, so their heap
+/// addresses are fixed for the describer's life; ONNX Runtime touches them only inside
+/// `Run`, while the describer holds `&mut self` and no Rust reference into them is live.
+struct BatchTensors {
+    memory: *mut ort::sys::OrtMemoryInfo,
+    values: Vec<[*mut ort::sys::OrtValue; 3]>,
+}
+
+// SAFETY: the tensors are plain shape + pointer headers owned by this value (and the
+// describer that owns their buffers); they move with it and are used from one thread
+// at a time through `&mut OnnxDescriber`.
+unsafe impl Send for BatchTensors {}
+
+impl Drop for BatchTensors {
+    fn drop(&mut self) {
+        let api = ort::api();
+        for set in &self.values {
+            for &v in set {
+                if !v.is_null() {
+                    // SAFETY: created by `CreateTensorWithDataAsOrtValue`, released once.
+                    unsafe { (api.ReleaseValue)(v) };
+                }
+            }
+        }
+        if !self.memory.is_null() {
+            // SAFETY: created by `CreateCpuMemoryInfo`, released once, after its tensors.
+            unsafe { (api.ReleaseMemoryInfo)(self.memory) };
+        }
+    }
+}
+
+impl BatchTensors {
+    /// Tensors for batch sizes `1..=max_batch` over `voxels` (`max_batch × cells`),
+    /// `scales` (`max_batch × 3`) and `output` (`max_batch × dim`).
+    fn new(
+        voxels: &mut [f32],
+        scales: &mut [f32],
+        output: &mut [f32],
+        grid: &VoxelGrid,
+        dim: usize,
+        max_batch: usize,
+    ) -> Result<Self, String> {
+        let api = ort::api();
+        let mut t = BatchTensors {
+            memory: null_mut(),
+            values: Vec::with_capacity(max_batch),
+        };
+        // SAFETY: a valid out-pointer; the result is released in `Drop`.
+        check_status(unsafe {
+            (api.CreateCpuMemoryInfo)(
+                OrtAllocatorType::OrtArenaAllocator,
+                OrtMemType::OrtMemTypeDefault,
+                &mut t.memory,
+            )
+        })?;
+        let cells = grid.cells();
+        if voxels.len() < max_batch * cells
+            || scales.len() < max_batch * SCALE_DIMS
+            || output.len() < max_batch * dim
+        {
+            return Err("tensor buffers smaller than max_batch".into());
+        }
+        let (vp, sp, op) = (
+            voxels.as_mut_ptr(),
+            scales.as_mut_ptr(),
+            output.as_mut_ptr(),
+        );
+        for n in 1..=max_batch {
+            t.values.push([null_mut(); 3]);
+            let i = t.values.len() - 1;
+            let specs: [(*mut f32, usize, [i64; 5], usize); 3] = [
+                (
+                    vp,
+                    n * cells,
+                    [n as i64, 1, grid.nz as i64, grid.ny as i64, grid.nx as i64],
+                    5,
+                ),
+                (
+                    sp,
+                    n * SCALE_DIMS,
+                    [n as i64, SCALE_DIMS as i64, 0, 0, 0],
+                    2,
+                ),
+                (op, n * dim, [n as i64, dim as i64, 0, 0, 0], 2),
+            ];
+            for (slot, (ptr, len, shape, rank)) in specs.into_iter().enumerate() {
+                // SAFETY: `ptr` points to at least `len` f32s (checked above) that
+                // outlive the tensor (see the type's comment); shape has `rank` dims.
+                check_status(unsafe {
+                    (api.CreateTensorWithDataAsOrtValue)(
+                        t.memory,
+                        ptr.cast(),
+                        len * std::mem::size_of::<f32>(),
+                        shape.as_ptr(),
+                        rank,
+                        ONNXTensorElementDataType::ONNX_TENSOR_ELEMENT_DATA_TYPE_FLOAT,
+                        &mut t.values[i][slot],
+                    )
+                })?;
+            }
+        }
+        Ok(t)
+    }
+}
 
 /// How to load a model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -170,6 +307,9 @@ pub struct OnnxDescriber {
     max_batch: usize,
     voxels: Vec<f32>,
     scales: Vec<f32>,
+    output: Vec<f32>,
+    // Declared after the buffers it points into; it never reads them when dropped.
+    tensors: BatchTensors,
 }
 
 impl std::fmt::Debug for OnnxDescriber {
@@ -261,6 +401,18 @@ impl OnnxDescriber {
             )));
         }
         Self::check_io(&session, &grid, dim).map_err(mismatch)?;
+        let mut voxels = vec![0.0; cfg.max_batch * grid.cells()];
+        let mut scales = vec![0.0; cfg.max_batch * SCALE_DIMS];
+        let mut output = vec![0.0; cfg.max_batch * dim];
+        let tensors = BatchTensors::new(
+            &mut voxels,
+            &mut scales,
+            &mut output,
+            &grid,
+            dim,
+            cfg.max_batch,
+        )
+        .map_err(|e| rt(format!("input/output tensors: {e}")))?;
         Ok(Self {
             session,
             path,
@@ -269,8 +421,10 @@ impl OnnxDescriber {
             model_id,
             sha256,
             max_batch: cfg.max_batch,
-            voxels: vec![0.0; cfg.max_batch * grid.cells()],
-            scales: vec![0.0; cfg.max_batch * SCALE_DIMS],
+            voxels,
+            scales,
+            output,
+            tensors,
         })
     }
 
@@ -407,32 +561,50 @@ impl OnnxDescriber {
         if n == 0 {
             return Ok(());
         }
-        let g = *self.voxelizer.grid();
-        let path = &self.path;
         let rt = |why: String| OnnxError::Runtime {
-            path: path.clone(),
+            path: self.path.clone(),
             why,
         };
-        let v =
-            TensorRef::from_array_view(([n, 1, g.nz, g.ny, g.nx], &self.voxels[..n * g.cells()]))
-                .map_err(|e| rt(e.to_string()))?;
-        let s = TensorRef::from_array_view(([n, SCALE_DIMS], &self.scales[..n * SCALE_DIMS]))
-            .map_err(|e| rt(e.to_string()))?;
-        let outputs = self
-            .session
-            .run(ort::inputs![INPUT_VOXELS => v, INPUT_SCALES => s])
-            .map_err(|e| rt(e.to_string()))?;
-        let (shape, data) = outputs[OUTPUT_DESCRIPTOR]
-            .try_extract_tensor::<f32>()
-            .map_err(|e| rt(e.to_string()))?;
-        if shape.len() != 2 || shape[0] as usize != n || shape[1] as usize != self.dim {
+        let Some(&[voxels, scales, descriptor]) = self.tensors.values.get(n - 1) else {
             return Err(rt(format!(
-                "output shape {:?}, expected [{n}, {}]",
-                &shape[..],
-                self.dim
+                "batch of {n} exceeds max_batch {}",
+                self.max_batch
             )));
+        };
+        if out.len() < n * self.dim {
+            return Err(OnnxError::Output {
+                got: out.len(),
+                expected: n * self.dim,
+                segments: n,
+                dim: self.dim,
+            });
         }
-        out[..n * self.dim].copy_from_slice(data);
+        let api = ort::api();
+        let input_names = INPUT_NAMES.map(CStr::as_ptr);
+        let output_names = OUTPUT_NAMES.map(CStr::as_ptr);
+        let inputs = [voxels.cast_const(), scales.cast_const()];
+        let mut outputs = [descriptor];
+        // SAFETY: the session is live; names are NUL-terminated statics; the input and
+        // output tensors were created for batch `n` over this describer's buffers, which
+        // no Rust reference touches during the call (`&mut self`). With a non-null output
+        // value ONNX Runtime writes the result into it rather than allocating one.
+        check_status(unsafe {
+            (api.Run)(
+                self.session.ptr().cast_mut(),
+                std::ptr::null(),
+                input_names.as_ptr(),
+                inputs.as_ptr(),
+                inputs.len(),
+                output_names.as_ptr(),
+                output_names.len(),
+                outputs.as_mut_ptr(),
+            )
+        })
+        .map_err(rt)?;
+        if outputs[0] != descriptor {
+            return Err(rt("ONNX Runtime replaced the preallocated output".into()));
+        }
+        out[..n * self.dim].copy_from_slice(&self.output[..n * self.dim]);
         Ok(())
     }
 }

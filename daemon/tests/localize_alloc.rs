@@ -1,0 +1,184 @@
+//! Zero heap allocations per frame in `Localizer::localize` after warm-up: a counting
+//! global allocator over many localized scans (40 scans of a small simulated urban-loop
+//! query drive, repeated), for the eigen describer and for `models/edge.onnx` (skipped
+//! with a message when the ONNX Runtime library is not installed).
+//!
+//! Scans counted: 1000 per describer in an optimised build (`cargo test --release --test
+//! localize_alloc`), 200 in a debug build (a debug scan costs ~40–60 ms here, which would
+//! make 1000 scans take minutes); `ONESHOT_ALLOC_SCANS` overrides both.
+//!
+//! ONNX Runtime's own C++ allocations do not go through Rust's allocator and are not
+//! counted here.
+
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
+use oneshot::cloud::Point;
+use oneshot::describe::SegmentDescriber;
+use oneshot::describe::onnx::{OnnxConfig, OnnxDescriber};
+use oneshot::localizer::{Localizer, LocalizerConfig, OutcomeStatus};
+use oneshot::map::{Map, MapBuildConfig, MapBuilder};
+use oneshot::segment::{SegmentationConfig, Segmenter};
+use oneshot::sensor::SensorModel;
+use oneshot::sim::{Sim, SimConfig};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::path::{Path, PathBuf};
+
+struct Counting;
+
+thread_local! {
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocs() -> usize {
+    ALLOCS.with(|c| c.get())
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn isometry(m: &nalgebra::Matrix4<f64>) -> Isometry3<f64> {
+    let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
+    Isometry3::from_parts(
+        Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
+    )
+}
+
+/// A small urban-loop: the mapping drive's scans with poses, the query drive's scans.
+struct Drive {
+    map_scans: Vec<(Isometry3<f64>, Vec<Point>)>,
+    queries: Vec<Vec<Point>>,
+}
+
+fn drive() -> Drive {
+    let sim = Sim::new(SimConfig::new("urban-loop", 1, 0.08)).expect("sim");
+    let mut scratch = Default::default();
+    let map_scans = (0..sim.frames(0))
+        .step_by(2)
+        .map(|f| {
+            let pose = isometry(&sim.t_world_lidar(0, f));
+            (pose, sim.scan(0, f, &mut scratch).points)
+        })
+        .collect();
+    let queries = (0..sim.frames(1))
+        .step_by(3)
+        .take(40)
+        .map(|f| sim.scan(1, f, &mut scratch).points)
+        .collect();
+    Drive { map_scans, queries }
+}
+
+fn build_map(d: &Drive, describer: &mut dyn SegmentDescriber) -> Map {
+    let sensor = SensorModel::by_name("vlp16").expect("vlp16");
+    let mut seg = Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter");
+    let mut b = MapBuilder::new(
+        describer.model_id(),
+        describer.model_sha256(),
+        describer.dim(),
+        "vlp16",
+        MapBuildConfig::default(),
+    );
+    let mut scratch = Vec::new();
+    for (i, (pose, pts)) in d.map_scans.iter().enumerate() {
+        b.add_points(&mut seg, describer, &mut scratch, i as u32, pose, pts)
+            .expect("add");
+    }
+    b.finish().expect("map")
+}
+
+/// Localizes every query once (warm-up), then `rounds` more times counting allocations.
+/// Returns (scans localized while counting, allocations, localized share).
+fn count(loc: &mut Localizer, queries: &[Vec<Point>], scans: usize) -> (usize, usize, f64) {
+    for q in queries {
+        loc.localize(q).expect("warm-up");
+    }
+    let mut done = 0;
+    let mut localized = 0;
+    let before = allocs();
+    while done < scans {
+        for q in queries {
+            let o = loc.localize(q).expect("localize");
+            localized += usize::from(o.status == OutcomeStatus::Localized);
+            done += 1;
+        }
+    }
+    let after = allocs();
+    (done, after - before, localized as f64 / done as f64)
+}
+
+fn localizer(map: Map, describer: Box<dyn SegmentDescriber>) -> Localizer {
+    let sensor = SensorModel::by_name("vlp16").expect("vlp16");
+    Localizer::new(map, describer, &sensor, None, LocalizerConfig::default()).expect("localizer")
+}
+
+fn scans_to_count() -> usize {
+    std::env::var("ONESHOT_ALLOC_SCANS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(if cfg!(debug_assertions) { 200 } else { 1000 })
+}
+
+fn lib() -> Option<PathBuf> {
+    let lib = std::env::var_os("ORT_DYLIB_PATH")
+        .map(PathBuf::from)
+        .filter(|p| p.is_file())
+        .unwrap_or_else(|| repo().join(".ort/lib/libonnxruntime.so.1.31.1"));
+    lib.is_file().then_some(lib)
+}
+
+fn check(name: &str, mut describer: Box<dyn SegmentDescriber>) {
+    let d = drive();
+    assert!(d.map_scans.len() >= 10 && d.queries.len() >= 10);
+    let map = build_map(&d, describer.as_mut());
+    let mut loc = localizer(map, describer);
+    let (scans, n, share) = count(&mut loc, &d.queries, scans_to_count());
+    eprintln!("{name}: {scans} scans, {n} allocations, {share:.3} localized");
+    assert_eq!(n, 0, "{name}: {n} heap allocations in {scans} scans");
+    // The scans ran the whole pipeline: most of them localize.
+    assert!(share > 0.5, "{name}: only {share} localized");
+    // The counter works.
+    let before = allocs();
+    let v: Vec<u8> = Vec::with_capacity(16);
+    assert!(allocs() > before);
+    drop(v);
+}
+
+#[test]
+fn localize_with_eigen_allocates_nothing_per_frame_after_warm_up() {
+    check("eigen", Box::new(oneshot::describe::EigenDescriber::new()));
+}
+
+#[test]
+fn localize_with_edge_onnx_allocates_nothing_per_frame_after_warm_up() {
+    let Some(lib) = lib() else {
+        eprintln!("skipping the ONNX case: ONNX Runtime library not installed (run `make ort`)");
+        return;
+    };
+    let cfg = OnnxConfig {
+        model_path: repo().join("models/edge.onnx"),
+        library_path: Some(lib),
+        ..OnnxConfig::default()
+    };
+    check(
+        "edge.onnx",
+        Box::new(OnnxDescriber::load(&cfg).expect("edge.onnx")),
+    );
+}
