@@ -9,9 +9,10 @@
 //! 4. **verify**: the consistency graph over the candidates with tolerance `epsilon_m`
 //!    and its maximum clique ([`CliqueSolver`]); fewer than `min_clique` members →
 //!    `not_localized`;
-//! 5. **pose**: Kabsch on all clique centroids ([`fit_clique`]); a degenerate
-//!    configuration (collinear or coincident centroids), or a pose tilted more than
-//!    `max_tilt_deg` from upright → `not_localized`;
+//! 5. **pose**: Kabsch on all clique centroids ([`fit_clique`]); when the centroids are
+//!    collinear or that pose tilts more than `max_tilt_deg` from upright, the upright fit
+//!    (heading and position, [`fit_clique_upright`]; `upright_fallback`); still
+//!    degenerate (coincident centroids, a vertical line) or tilted → `not_localized`;
 //! 6. **icp**: point-to-plane ICP of the scan against the map's point map from the
 //!    Kabsch pose; too few correspondences, a degenerate result, or a jump farther than
 //!    `max_icp_shift_m` from the Kabsch pose → `not_localized`;
@@ -31,7 +32,9 @@ use crate::cloud::Point;
 use crate::describe::{DescribeError, SegmentDescriber};
 use crate::map::Map;
 use crate::matching::{MatchError, MatchIndex, Matcher};
-use crate::pose::{Icp, IcpConfig, KabschConfig, fit_clique};
+use crate::pose::{
+    Degeneracy, Icp, IcpConfig, KabschConfig, PoseError, fit_clique, fit_clique_upright,
+};
 use crate::segment::{SegmentError, SegmentationConfig, Segmenter};
 use crate::sensor::SensorModel;
 use crate::verify::{Candidate, CliqueSolver, VerifyError};
@@ -68,6 +71,11 @@ pub struct LocalizerConfig {
     /// A clique pose whose up axis tilts farther than this from the map's is refused
     /// (ground vehicles in gravity-aligned maps), degrees; 180 disables the check.
     pub max_tilt_deg: f64,
+    /// When the clique's centroids are collinear, or its full fit tilts beyond
+    /// `max_tilt_deg`, fit an upright pose (heading and position,
+    /// [`fit_clique_upright`]) and let ICP refine all six degrees of freedom (ground
+    /// vehicles in gravity-aligned maps).
+    pub upright_fallback: bool,
 }
 
 impl Default for LocalizerConfig {
@@ -90,6 +98,7 @@ impl Default for LocalizerConfig {
             inlier_share_full: 0.08,
             confidence_threshold: 0.35,
             max_tilt_deg: 30.0,
+            upright_fallback: true,
         }
     }
 }
@@ -161,6 +170,14 @@ pub enum Refusal {
         /// The limit.
         limit_deg: f64,
     },
+    /// The clique lies along one line and another shift along it is as well supported
+    /// (a row of repeated objects): the position along the row is not determined.
+    AmbiguousRow {
+        /// The best-supported other shift along the row, metres.
+        shift_m: f64,
+        /// Clique members with a candidate at that shift.
+        support: usize,
+    },
     /// ICP failed.
     Icp(crate::pose::PoseError),
     /// ICP gave a non-finite pose.
@@ -206,6 +223,11 @@ impl std::fmt::Display for Refusal {
                     "clique pose tilts {tilt_deg:.1}° from upright (limit {limit_deg}°)"
                 )
             }
+            Refusal::AmbiguousRow { shift_m, support } => write!(
+                f,
+                "the clique lies along one line and a shift of {shift_m:.2} m along it is \
+                 supported by {support} members: position along the row undetermined"
+            ),
             Refusal::Icp(e) => write!(f, "ICP: {e}"),
             Refusal::NonFiniteIcp => write!(f, "ICP gave a non-finite pose"),
             Refusal::IcpDegenerate { condition } => {
@@ -308,6 +330,7 @@ pub struct Localizer {
     centroids: Vec<[f32; 3]>,
     candidates: Vec<Candidate>,
     order: Vec<(f32, u32, u32)>,
+    shifts: Vec<(f32, u32)>,
 }
 
 impl std::fmt::Debug for Localizer {
@@ -360,6 +383,7 @@ impl Localizer {
             centroids: Vec::with_capacity(max_seg),
             candidates: Vec::with_capacity(max_seg * k),
             order: Vec::with_capacity(max_seg * k),
+            shifts: Vec::with_capacity(config.max_candidates),
             segmenter,
             map,
             describer,
@@ -375,6 +399,75 @@ impl Localizer {
     /// The configuration.
     pub fn config(&self) -> &LocalizerConfig {
         &self.config
+    }
+
+    /// For a clique along one line with the pose `t`: the best-supported shift along
+    /// the line (map frame) other than zero, and how many clique members have a
+    /// candidate map segment at it (within `epsilon_m` of the member moved by the shift).
+    /// A row of repeated objects matches itself shifted by its spacing, so the clique
+    /// then fixes the position along the row no better than that shifted alternative.
+    fn row_ambiguity(&mut self, t: &Isometry3<f64>) -> Option<(f64, usize)> {
+        let clique = self.solver.clique();
+        let eps = f64::from(self.config.epsilon_m);
+        // The line: principal axis of the clique's map centroids.
+        let v =
+            |a: [f32; 3]| nalgebra::Vector3::new(f64::from(a[0]), f64::from(a[1]), f64::from(a[2]));
+        let n = clique.len() as f64;
+        let mut mu = nalgebra::Vector3::zeros();
+        for &c in clique {
+            mu += v(self.candidates.get(c as usize)?.map_centroid);
+        }
+        mu /= n;
+        let mut scatter = nalgebra::Matrix3::zeros();
+        for &c in clique {
+            let d = v(self.candidates[c as usize].map_centroid) - mu;
+            scatter += d * d.transpose();
+        }
+        let eig = scatter.symmetric_eigen();
+        let (imax, _) = eig
+            .eigenvalues
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))?;
+        let u = eig.eigenvectors.column(imax).into_owned();
+        self.shifts.clear();
+        for (member, &c) in clique.iter().enumerate() {
+            let me = &self.candidates[c as usize];
+            let p = t * nalgebra::Point3::from(v(me.query_centroid));
+            for other in &self.candidates {
+                if other.query != me.query || other.map == me.map {
+                    continue;
+                }
+                let d = v(other.map_centroid) - p.coords;
+                let along = d.dot(&u);
+                if along.abs() <= 2.0 * eps || (d - along * u).norm() > eps {
+                    continue;
+                }
+                if self.shifts.len() < self.shifts.capacity() {
+                    self.shifts.push((along as f32, member as u32));
+                }
+            }
+        }
+        self.shifts.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        // Most distinct members within a window of 2ε of shifts.
+        let mut best: Option<(f64, usize)> = None;
+        let mut lo = 0;
+        for hi in 0..self.shifts.len() {
+            while f64::from(self.shifts[hi].0 - self.shifts[lo].0) > 2.0 * eps {
+                lo += 1;
+            }
+            let window = &self.shifts[lo..=hi];
+            let mut distinct = 0;
+            for (i, a) in window.iter().enumerate() {
+                if window[..i].iter().all(|b| b.1 != a.1) {
+                    distinct += 1;
+                }
+            }
+            if best.is_none_or(|(_, s)| distinct > s) {
+                best = Some((f64::from(self.shifts[hi].0), distinct));
+            }
+        }
+        best
     }
 
     /// Localizes one scan (sensor frame).
@@ -463,7 +556,34 @@ impl Localizer {
 
         // 5. Pose from all clique correspondences.
         let t = Instant::now();
-        let fit = fit_clique(&self.candidates, self.solver.clique(), &self.config.kabsch);
+        let full = fit_clique(&self.candidates, self.solver.clique(), &self.config.kabsch);
+        let tilt = |f: &crate::pose::RigidFit| {
+            let up = f.t_map_sensor.rotation * nalgebra::Vector3::z();
+            up.z.clamp(-1.0, 1.0).acos().to_degrees()
+        };
+        // A clique along one line, or whose full fit is not upright, leaves the rotation
+        // about the line free: for an upright vehicle, fit heading and position only.
+        let mut upright = false;
+        let fit = match full {
+            Ok(f) if tilt(&f) <= self.config.max_tilt_deg => Ok(f),
+            Ok(_) | Err(PoseError::Degenerate(Degeneracy::Collinear { .. }))
+                if self.config.upright_fallback =>
+            {
+                upright = true;
+                fit_clique_upright(&self.candidates, self.solver.clique(), &self.config.kabsch)
+            }
+            other => other,
+        };
+        if upright
+            && let Ok(f) = &fit
+            && let Some((shift_m, support)) = self.row_ambiguity(&f.t_map_sensor)
+            && support >= self.config.min_clique
+        {
+            out.stage_ms.pose = ms(t);
+            out.reason = Some(Refusal::AmbiguousRow { shift_m, support });
+            out.stage_ms.total = ms(t_all);
+            return Ok(out);
+        }
         out.stage_ms.pose = ms(t);
         let fit = match fit {
             Ok(f) => f,
@@ -474,8 +594,7 @@ impl Localizer {
             }
         };
 
-        let up = fit.t_map_sensor.rotation * nalgebra::Vector3::z();
-        let tilt_deg = up.z.clamp(-1.0, 1.0).acos().to_degrees();
+        let tilt_deg = tilt(&fit);
         if tilt_deg > self.config.max_tilt_deg {
             out.reason = Some(Refusal::Tilt {
                 tilt_deg,
@@ -731,10 +850,16 @@ mod tests {
         if let Some(t) = o.t_map_sensor {
             assert!(t.translation.vector.iter().all(|v| v.is_finite()));
         }
+        // The full fit finds the centroids collinear; the upright fit finds the row
+        // matching itself shifted by a multiple of the post spacing (4 m).
         assert!(
-            o.reason
-                .as_ref()
-                .is_some_and(|r| r.to_string().contains("degenerate")),
+            matches!(
+                o.reason,
+                Some(Refusal::AmbiguousRow { shift_m, support })
+                    if shift_m.abs() > 3.0
+                        && (shift_m / 4.0 - (shift_m / 4.0).round()).abs() < 0.2
+                        && support >= 4
+            ),
             "{:?}",
             o.reason
         );

@@ -1,7 +1,7 @@
 //! Weighted Umeyama / Kabsch: the rigid motion (no scale) that best maps source points onto
 //! target points in the least-squares sense, with the reflection fix.
 
-use super::PoseError;
+use super::{Degeneracy, PoseError};
 use crate::verify::Candidate;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
@@ -95,6 +95,110 @@ pub fn fit_clique(
     )
 }
 
+/// Fits an upright `T_map_sensor` to the clique centroids: a rotation about the map's
+/// z axis (heading) and a translation, minimising Σ ‖T·sᵢ − mᵢ‖² over those four degrees
+/// of freedom. For a ground vehicle in a gravity-aligned map roll and pitch are near zero,
+/// so this needs only a horizontal spread of the source points: a clique along one line
+/// (a row of façades or trees beside the road), where the full fit leaves the rotation
+/// about the line free, still fixes heading and position unless the line is vertical.
+/// Allocation-free.
+pub fn fit_clique_upright(
+    candidates: &[Candidate],
+    clique: &[u32],
+    config: &KabschConfig,
+) -> Result<RigidFit, PoseError> {
+    for (member, &c) in clique.iter().enumerate() {
+        if c as usize >= candidates.len() {
+            return Err(PoseError::BadCliqueIndex {
+                member,
+                candidate: c,
+                candidates: candidates.len(),
+            });
+        }
+    }
+    let n = clique.len();
+    let min_points = config.min_points.max(3);
+    if n < min_points {
+        return Err(PoseError::Degenerate(Degeneracy::TooFew {
+            n,
+            needed: min_points,
+        }));
+    }
+    let v = |a: [f32; 3]| Vector3::new(f64::from(a[0]), f64::from(a[1]), f64::from(a[2]));
+    let get = |i: usize| {
+        let c = &candidates[clique[i] as usize];
+        (v(c.query_centroid), v(c.map_centroid))
+    };
+    let mut mu_s = Vector3::zeros();
+    let mut mu_t = Vector3::zeros();
+    for i in 0..n {
+        let (s, t) = get(i);
+        if !s.iter().all(|x| x.is_finite()) {
+            return Err(PoseError::NonFinite {
+                index: i,
+                what: "source",
+            });
+        }
+        if !t.iter().all(|x| x.is_finite()) {
+            return Err(PoseError::NonFinite {
+                index: i,
+                what: "target",
+            });
+        }
+        mu_s += s;
+        mu_t += t;
+    }
+    mu_s /= n as f64;
+    mu_t /= n as f64;
+    let (mut a, mut b) = (0.0, 0.0);
+    let mut scatter = Matrix3::zeros();
+    for i in 0..n {
+        let (s, t) = get(i);
+        let (ds, dt) = (s - mu_s, t - mu_t);
+        a += ds.x * dt.x + ds.y * dt.y;
+        b += ds.x * dt.y - ds.y * dt.x;
+        scatter += ds * ds.transpose();
+    }
+    let mut spread = scatter.symmetric_eigenvalues() / n as f64;
+    spread
+        .as_mut_slice()
+        .sort_unstable_by(|x, y| y.total_cmp(x));
+    let spread_m = [
+        spread[0].max(0.0).sqrt(),
+        spread[1].max(0.0).sqrt(),
+        spread[2].max(0.0).sqrt(),
+    ];
+    // Horizontal spread: the largest eigenvalue of the xy block of the scatter.
+    let (sxx, syy, sxy) = (scatter[(0, 0)], scatter[(1, 1)], scatter[(0, 1)]);
+    let h_max = 0.5 * (sxx + syy) + (0.25 * (sxx - syy).powi(2) + sxy * sxy).sqrt();
+    let h_spread_m = (h_max / n as f64).max(0.0).sqrt();
+    if h_spread_m.is_nan() || h_spread_m < config.min_spread_m {
+        return Err(PoseError::Degenerate(Degeneracy::Vertical {
+            n,
+            spread_m: h_spread_m,
+            min_m: config.min_spread_m,
+        }));
+    }
+    let yaw = b.atan2(a);
+    if !yaw.is_finite() {
+        return Err(PoseError::Degenerate(Degeneracy::NonFiniteRotation));
+    }
+    let rotation = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
+    let translation = mu_t - rotation * mu_s;
+    let t_map_sensor = Isometry3::from_parts(Translation3::from(translation), rotation);
+    let mut sq = 0.0;
+    for i in 0..n {
+        let (s, t) = get(i);
+        sq += (t_map_sensor * nalgebra::Point3::from(s) - nalgebra::Point3::from(t)).norm_squared();
+    }
+    Ok(RigidFit {
+        t_map_sensor,
+        rms_residual_m: (sq / n as f64).sqrt(),
+        count: n,
+        spread_m,
+    })
+}
+
 fn fit_core(
     n: usize,
     get: impl Fn(usize) -> (Vector3<f64>, Vector3<f64>, f64),
@@ -102,9 +206,10 @@ fn fit_core(
 ) -> Result<RigidFit, PoseError> {
     let min_points = config.min_points.max(3);
     if n < min_points {
-        return Err(PoseError::Degenerate {
-            why: format!("{n} correspondences, at least {min_points} are needed"),
-        });
+        return Err(PoseError::Degenerate(Degeneracy::TooFew {
+            n,
+            needed: min_points,
+        }));
     }
     let mut w_sum = 0.0;
     let mut mu_s = Vector3::zeros();
@@ -134,9 +239,7 @@ fn fit_core(
         mu_t += w * t;
     }
     if w_sum <= 0.0 || !w_sum.is_finite() {
-        return Err(PoseError::Degenerate {
-            why: format!("the weights sum to {w_sum}"),
-        });
+        return Err(PoseError::Degenerate(Degeneracy::WeightSum { sum: w_sum }));
     }
     mu_s /= w_sum;
     mu_t /= w_sum;
@@ -159,27 +262,23 @@ fn fit_core(
         spread[2].max(0.0).sqrt(),
     ];
     if spread_m[0].is_nan() || spread_m[0] < config.min_spread_m {
-        return Err(PoseError::Degenerate {
-            why: format!(
-                "the {n} source points are coincident: spread {:.3e} m < {:.3e} m",
-                spread_m[0], config.min_spread_m
-            ),
-        });
+        return Err(PoseError::Degenerate(Degeneracy::Coincident {
+            n,
+            spread_m: spread_m[0],
+            min_m: config.min_spread_m,
+        }));
     }
     let ratio = spread_m[1] / spread_m[0];
     if ratio.is_nan() || ratio < config.min_axis_ratio {
-        return Err(PoseError::Degenerate {
-            why: format!(
-                "the {n} source points are collinear: second/first singular value {ratio:.3e} < {:.3e}",
-                config.min_axis_ratio
-            ),
-        });
+        return Err(PoseError::Degenerate(Degeneracy::Collinear {
+            n,
+            ratio,
+            min_ratio: config.min_axis_ratio,
+        }));
     }
     let svd = h.svd(true, true);
     let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
-        return Err(PoseError::Degenerate {
-            why: "the SVD of the cross-covariance did not converge".into(),
-        });
+        return Err(PoseError::Degenerate(Degeneracy::Svd));
     };
     let v = v_t.transpose();
     // Reflection fix: flip the axis of the smallest singular value when det(V Uᵀ) < 0.
@@ -195,9 +294,7 @@ fn fit_core(
     }
     let r = v * d * u.transpose();
     if !r.iter().all(|x| x.is_finite()) {
-        return Err(PoseError::Degenerate {
-            why: "the rotation is not finite".into(),
-        });
+        return Err(PoseError::Degenerate(Degeneracy::NonFiniteRotation));
     }
     let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
     let translation = mu_t - rotation * mu_s;
@@ -387,14 +484,14 @@ mod tests {
         let a = vec![Vector3::new(0.0, 0.0, 0.0), Vector3::new(1.0, 0.0, 0.0)];
         assert!(matches!(
             fit_rigid(&a, &a, None, &cfg),
-            Err(PoseError::Degenerate { .. })
+            Err(PoseError::Degenerate(_))
         ));
         let line: Vec<_> = (0..8)
             .map(|i| Vector3::new(1.0, 2.0, 3.0) * f64::from(i))
             .collect();
         let e = fit_rigid(&line, &line, None, &cfg);
         assert!(
-            matches!(&e, Err(PoseError::Degenerate { why }) if why.contains("collinear")),
+            matches!(&e, Err(PoseError::Degenerate(Degeneracy::Collinear { .. }))),
             "{e:?}"
         );
         // Nearly collinear: 1 mm off a 20 m line.
@@ -402,17 +499,20 @@ mod tests {
         near[3].y += 1e-3;
         assert!(matches!(
             fit_rigid(&near, &near, None, &cfg),
-            Err(PoseError::Degenerate { .. })
+            Err(PoseError::Degenerate(_))
         ));
         let same = vec![Vector3::new(4.0, 5.0, 6.0); 5];
         let e = fit_rigid(&same, &same, None, &cfg);
         assert!(
-            matches!(&e, Err(PoseError::Degenerate { why }) if why.contains("coincident")),
+            matches!(
+                &e,
+                Err(PoseError::Degenerate(Degeneracy::Coincident { .. }))
+            ),
             "{e:?}"
         );
         assert!(matches!(
             fit_rigid(&[], &[], None, &cfg),
-            Err(PoseError::Degenerate { .. })
+            Err(PoseError::Degenerate(_))
         ));
     }
 
@@ -446,7 +546,7 @@ mod tests {
         ));
         assert!(matches!(
             fit_rigid(&a, &a, Some(&[0.0, 0.0, 0.0]), &cfg),
-            Err(PoseError::Degenerate { .. })
+            Err(PoseError::Degenerate(_))
         ));
     }
 
@@ -487,6 +587,61 @@ mod tests {
                 candidate: 42,
                 ..
             })
+        ));
+    }
+
+    #[test]
+    fn the_upright_fit_recovers_heading_and_position_from_a_row() {
+        // Centroids along one horizontal line (a row of façades): the full fit is
+        // degenerate, the upright one recovers yaw and translation exactly.
+        let truth = Isometry3::from_parts(
+            Translation3::new(12.0, -4.0, 0.3),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 2.4),
+        );
+        let cands: Vec<Candidate> = (0..6)
+            .map(|i| {
+                let s = Vector3::new(3.0 * i as f64 - 7.0, 6.0, 0.5 + 0.01 * i as f64);
+                let m = truth * nalgebra::Point3::from(s);
+                Candidate {
+                    query: i,
+                    map: i,
+                    query_centroid: [s.x as f32, s.y as f32, s.z as f32],
+                    map_centroid: [m.x as f32, m.y as f32, m.z as f32],
+                }
+            })
+            .collect();
+        let clique: Vec<u32> = (0..6).collect();
+        let cfg = KabschConfig {
+            min_points: 3,
+            min_spread_m: 0.5,
+            min_axis_ratio: 0.1,
+        };
+        assert!(matches!(
+            fit_clique(&cands, &clique, &cfg),
+            Err(PoseError::Degenerate(Degeneracy::Collinear { .. }))
+        ));
+        let fit = fit_clique_upright(&cands, &clique, &cfg).expect("upright");
+        let dt = (fit.t_map_sensor.translation.vector - truth.translation.vector).norm();
+        let dr = fit.t_map_sensor.rotation.angle_to(&truth.rotation);
+        assert!(dt < 1e-4 && dr < 1e-5, "{dt} m {dr} rad");
+        assert!(fit.rms_residual_m < 1e-4);
+        // A vertical line has no heading.
+        let vertical: Vec<Candidate> = (0..5)
+            .map(|i| Candidate {
+                query: i,
+                map: i,
+                query_centroid: [1.0, 2.0, i as f32],
+                map_centroid: [5.0, 2.0, i as f32],
+            })
+            .collect();
+        let clique: Vec<u32> = (0..5).collect();
+        assert!(matches!(
+            fit_clique_upright(&vertical, &clique, &cfg),
+            Err(PoseError::Degenerate(Degeneracy::Vertical { .. }))
+        ));
+        assert!(matches!(
+            fit_clique_upright(&vertical, &[0, 9], &cfg),
+            Err(PoseError::BadCliqueIndex { .. })
         ));
     }
 }

@@ -15,18 +15,93 @@ mod kabsch;
 mod map;
 
 pub use icp::{Icp, IcpConfig, IcpResult};
-pub use kabsch::{KabschConfig, RigidFit, fit_clique, fit_rigid};
+pub use kabsch::{KabschConfig, RigidFit, fit_clique, fit_clique_upright, fit_rigid};
 pub use map::{PointMap, PointMapConfig};
+
+/// Why correspondences do not determine a pose: a typed value (no text is formatted until
+/// it is displayed), with the numbers that show it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Degeneracy {
+    /// Too few correspondences.
+    TooFew {
+        /// Given.
+        n: usize,
+        /// Needed.
+        needed: usize,
+    },
+    /// The weights do not sum to a positive finite number.
+    WeightSum {
+        /// Their sum.
+        sum: f64,
+    },
+    /// The source points are (nearly) one point.
+    Coincident {
+        /// Points.
+        n: usize,
+        /// Their spread, metres.
+        spread_m: f64,
+        /// The limit, metres.
+        min_m: f64,
+    },
+    /// The source points are (nearly) on one line.
+    Collinear {
+        /// Points.
+        n: usize,
+        /// Second over first singular value.
+        ratio: f64,
+        /// The limit.
+        min_ratio: f64,
+    },
+    /// The source points are (nearly) on one vertical line: no heading for an upright fit.
+    Vertical {
+        /// Points.
+        n: usize,
+        /// Horizontal spread, metres.
+        spread_m: f64,
+        /// The limit, metres.
+        min_m: f64,
+    },
+    /// The SVD did not converge.
+    Svd,
+    /// The rotation came out non-finite.
+    NonFiniteRotation,
+}
+
+impl std::fmt::Display for Degeneracy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            Degeneracy::TooFew { n, needed } => {
+                write!(f, "{n} correspondences, at least {needed} are needed")
+            }
+            Degeneracy::WeightSum { sum } => write!(f, "the weights sum to {sum}"),
+            Degeneracy::Coincident { n, spread_m, min_m } => write!(
+                f,
+                "the {n} source points are coincident: spread {spread_m:.3e} m < {min_m:.3e} m"
+            ),
+            Degeneracy::Collinear {
+                n,
+                ratio,
+                min_ratio,
+            } => write!(
+                f,
+                "the {n} source points are collinear: second/first singular value {ratio:.3e} < {min_ratio:.3e}"
+            ),
+            Degeneracy::Vertical { n, spread_m, min_m } => write!(
+                f,
+                "the {n} source points are on a vertical line: horizontal spread {spread_m:.3e} m < {min_m:.3e} m"
+            ),
+            Degeneracy::Svd => write!(f, "the SVD of the cross-covariance did not converge"),
+            Degeneracy::NonFiniteRotation => write!(f, "the rotation is not finite"),
+        }
+    }
+}
 
 /// Errors from pose estimation.
 #[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum PoseError {
     /// The correspondences (or the geometry) do not determine a unique rigid motion.
-    #[error("degenerate configuration: {why}")]
-    Degenerate {
-        /// What is degenerate, with the numbers that show it.
-        why: String,
-    },
+    #[error("degenerate configuration: {0}")]
+    Degenerate(Degeneracy),
     /// Source, target and weight lists differ in length.
     #[error(
         "{sources} source points, {targets} target points and {weights} weights: the lengths must agree"
