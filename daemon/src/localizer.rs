@@ -76,7 +76,22 @@ pub struct LocalizerConfig {
     /// [`fit_clique_upright`]) and let ICP refine all six degrees of freedom (ground
     /// vehicles in gravity-aligned maps).
     pub upright_fallback: bool,
+    /// Factor on ICP's covariance σ²(JᵀWJ)⁻¹ in the reported covariance (see
+    /// [`COVARIANCE_SCALE`]).
+    pub covariance_scale: f64,
 }
+
+/// Default [`LocalizerConfig::covariance_scale`]: ICP's σ²(JᵀWJ)⁻¹ treats the N
+/// point-to-plane residuals as independent, but they are not: neighbouring scan points
+/// land on the same map surfaces, whose voxelised points and PCA normals carry one shared
+/// error, and the map's 0.2 m voxel centroids quantise every residual on a surface alike.
+/// With N_eff independent residuals the covariance is (N/N_eff)·σ²(JᵀWJ)⁻¹. N/N_eff was
+/// measured as the mean normalised estimation error squared (NEES, δᵀΣ⁻¹δ, 6 for a
+/// calibrated 6-D Gaussian) divided by 6: on the demo drive (urban-loop seed 1, 676
+/// correct localized scans) the raw covariance gave mean NEES 44.3, i.e. N/N_eff ≈ 7.4;
+/// validated out of sample in the README (urban-loop seed 2) and by
+/// `tests/localize_covariance.rs`.
+pub const COVARIANCE_SCALE: f64 = 7.4;
 
 impl Default for LocalizerConfig {
     fn default() -> Self {
@@ -99,6 +114,7 @@ impl Default for LocalizerConfig {
             confidence_threshold: 0.35,
             max_tilt_deg: 30.0,
             upright_fallback: true,
+            covariance_scale: COVARIANCE_SCALE,
         }
     }
 }
@@ -258,7 +274,8 @@ pub struct LocalizationOutcome {
     pub t_map_sensor: Option<Isometry3<f64>>,
     /// Confidence in [0, 1].
     pub confidence: f64,
-    /// 6×6 covariance of the pose (ICP's, see [`crate::pose::IcpResult::covariance`]).
+    /// 6×6 covariance of the pose: ICP's ([`crate::pose::IcpResult::covariance`]: the
+    /// right-perturbation twist in the sensor frame) times `covariance_scale`.
     pub covariance: Option<Matrix6<f64>>,
     /// Query segments.
     pub segments: usize,
@@ -662,7 +679,7 @@ impl Localizer {
         }
         // Only a pose that passed every check is reported (with its confidence).
         out.t_map_sensor = Some(icp.t_map_sensor);
-        out.covariance = Some(icp.covariance);
+        out.covariance = Some(icp.covariance * c.covariance_scale);
         out.confidence = confidence;
         if confidence >= c.confidence_threshold {
             out.status = OutcomeStatus::Localized;
