@@ -171,7 +171,7 @@ impl KdTree {
         let (dim, spread) = (0..KD_DIM)
             .map(|d| (d, hi[d] - lo[d]))
             .fold((0, f32::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
-        if !(spread > 0.0) {
+        if spread.is_nan() || spread <= 0.0 {
             // All rows equal (or not finite) on every axis: one leaf.
             nodes.push(leaf);
             return;
