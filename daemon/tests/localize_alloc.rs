@@ -1,10 +1,11 @@
 //! Zero heap allocations per frame in `Localizer::localize` after warm-up: a counting
-//! global allocator over many localized scans (40 scans of a small simulated urban-loop
-//! query drive, repeated), for the eigen describer and for `models/edge.onnx` (skipped
+//! global allocator over many scans (40 scans of a small simulated urban-loop query
+//! drive, plus scans of another simulated town and an empty scan, which are refused,
+//! repeated), for the eigen describer and for `models/edge.onnx` (skipped
 //! with a message when the ONNX Runtime library is not installed).
 //!
 //! Scans counted: 1000 per describer in an optimised build (`cargo test --release --test
-//! localize_alloc`), 200 in a debug build (a debug scan costs ~40–60 ms here, which would
+//! localize_alloc`), 100 in a debug build (a debug scan costs ~40–60 ms here, which would
 //! make 1000 scans take minutes); `ONESHOT_ALLOC_SCANS` overrides both.
 //!
 //! ONNX Runtime's own C++ allocations do not go through Rust's allocator and are not
@@ -78,11 +79,20 @@ fn drive() -> Drive {
             (pose, sim.scan(0, f, &mut scratch).points)
         })
         .collect();
-    let queries = (0..sim.frames(1))
+    let mut queries: Vec<Vec<Point>> = (0..sim.frames(1))
         .step_by(3)
         .take(40)
         .map(|f| sim.scan(1, f, &mut scratch).points)
         .collect();
+    // Places the map has never seen, and nothing at all: refused scans.
+    let other = Sim::new(SimConfig::new("urban-loop", 11, 0.08)).expect("sim");
+    queries.extend(
+        (0..other.frames(1))
+            .step_by(17)
+            .take(6)
+            .map(|f| other.scan(1, f, &mut scratch).points),
+    );
+    queries.push(Vec::new());
     Drive { map_scans, queries }
 }
 
@@ -104,7 +114,7 @@ fn build_map(d: &Drive, describer: &mut dyn SegmentDescriber) -> Map {
     b.finish().expect("map")
 }
 
-/// Localizes every query once (warm-up), then `rounds` more times counting allocations.
+/// Localizes every query once (warm-up), then again until `scans` were counted.
 /// Returns (scans localized while counting, allocations, localized share).
 fn count(loc: &mut Localizer, queries: &[Vec<Point>], scans: usize) -> (usize, usize, f64) {
     for q in queries {
@@ -133,7 +143,7 @@ fn scans_to_count() -> usize {
     std::env::var("ONESHOT_ALLOC_SCANS")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(if cfg!(debug_assertions) { 200 } else { 1000 })
+        .unwrap_or(if cfg!(debug_assertions) { 100 } else { 1000 })
 }
 
 fn lib() -> Option<PathBuf> {
@@ -152,8 +162,8 @@ fn check(name: &str, mut describer: Box<dyn SegmentDescriber>) {
     let (scans, n, share) = count(&mut loc, &d.queries, scans_to_count());
     eprintln!("{name}: {scans} scans, {n} allocations, {share:.3} localized");
     assert_eq!(n, 0, "{name}: {n} heap allocations in {scans} scans");
-    // The scans ran the whole pipeline: most of them localize.
-    assert!(share > 0.5, "{name}: only {share} localized");
+    // The scans ran the whole pipeline: most of them localize, the others are refused.
+    assert!(share > 0.5 && share < 1.0, "{name}: {share} localized");
     // The counter works.
     let before = allocs();
     let v: Vec<u8> = Vec::with_capacity(16);
