@@ -348,6 +348,7 @@ pub struct Localizer {
     candidates: Vec<Candidate>,
     order: Vec<(f32, u32, u32)>,
     shifts: Vec<(f32, u32)>,
+    member_counts: Vec<u32>,
 }
 
 impl std::fmt::Debug for Localizer {
@@ -401,6 +402,7 @@ impl Localizer {
             candidates: Vec::with_capacity(max_seg * k),
             order: Vec::with_capacity(max_seg * k),
             shifts: Vec::with_capacity(config.max_candidates),
+            member_counts: Vec::with_capacity(config.max_candidates),
             segmenter,
             map,
             describer,
@@ -466,19 +468,26 @@ impl Localizer {
             }
         }
         self.shifts.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-        // Most distinct members within a window of 2ε of shifts.
+        // Most distinct members within a window of 2ε of shifts (sliding window with a
+        // count per member).
+        self.member_counts.clear();
+        self.member_counts.resize(clique.len(), 0);
+        let mut distinct = 0usize;
         let mut best: Option<(f64, usize)> = None;
         let mut lo = 0;
         for hi in 0..self.shifts.len() {
-            while f64::from(self.shifts[hi].0 - self.shifts[lo].0) > 2.0 * eps {
-                lo += 1;
+            let m = self.shifts[hi].1 as usize;
+            if self.member_counts[m] == 0 {
+                distinct += 1;
             }
-            let window = &self.shifts[lo..=hi];
-            let mut distinct = 0;
-            for (i, a) in window.iter().enumerate() {
-                if window[..i].iter().all(|b| b.1 != a.1) {
-                    distinct += 1;
+            self.member_counts[m] += 1;
+            while f64::from(self.shifts[hi].0 - self.shifts[lo].0) > 2.0 * eps {
+                let m = self.shifts[lo].1 as usize;
+                self.member_counts[m] -= 1;
+                if self.member_counts[m] == 0 {
+                    distinct -= 1;
                 }
+                lo += 1;
             }
             if best.is_none_or(|(_, s)| distinct > s) {
                 best = Some((f64::from(self.shifts[hi].0), distinct));
