@@ -186,8 +186,9 @@ pub enum Refusal {
         /// The limit.
         limit_deg: f64,
     },
-    /// The clique lies along one line and another shift along it is as well supported
-    /// (a row of repeated objects): the position along the row is not determined.
+    /// The clique lies along one line and another shift along it is about as well
+    /// supported (by at least `min_clique` and all but one of the clique's members: a
+    /// row of repeated objects): the position along the row is not determined.
     AmbiguousRow {
         /// The best-supported other shift along the row, metres.
         shift_m: f64,
@@ -603,7 +604,7 @@ impl Localizer {
         if upright
             && let Ok(f) = &fit
             && let Some((shift_m, support)) = self.row_ambiguity(&f.t_map_sensor)
-            && support >= self.config.min_clique
+            && support >= self.config.min_clique.max(stats.size.saturating_sub(1))
         {
             out.stage_ms.pose = ms(t);
             out.reason = Some(Refusal::AmbiguousRow { shift_m, support });
@@ -885,6 +886,58 @@ mod tests {
                     if shift_m.abs() > 3.0
                         && (shift_m / 4.0 - (shift_m / 4.0).round()).abs() < 0.2
                         && support >= 4
+            ),
+            "{:?}",
+            o.reason
+        );
+    }
+
+    #[test]
+    fn a_row_of_different_objects_localizes_with_the_upright_fit() {
+        // Boxes of random sizes at irregular spacing along one side of the road only: the
+        // clique centroids are collinear, the full fit is degenerate, the upright fit
+        // (and no shifted copy of the row) fixes the pose.
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let mut boxes = Vec::new();
+        let mut x = -20.0f32;
+        while x < 90.0 {
+            let w = rng.random_range(0.4..3.0);
+            let d = rng.random_range(0.4..2.0);
+            let h = rng.random_range(0.8..3.5);
+            boxes.push(Aabb {
+                min: [x, 7.0 - d / 2.0, GROUND_Z],
+                max: [x + w, 7.0 + d / 2.0, GROUND_Z + h],
+            });
+            x += w + rng.random_range(2.0..7.0);
+        }
+        let positions: Vec<[f32; 3]> = (0..30).map(|i| [i as f32 * 2.5, 0.0, 0.0]).collect();
+        let (local, truth) = view(&boxes, [33.4, 0.4, 0.0], 0);
+        let (pts, _) = scan(&sensor(), Some(GROUND_Z), &local);
+        let mut loc = localizer(build_map(&boxes, &positions));
+        let o = loc.localize(&pts).expect("localize");
+        assert_eq!(o.status, OutcomeStatus::Localized, "{o:?}");
+        let est = o.t_map_sensor.expect("pose");
+        let dt = (est.translation.vector - truth.translation.vector).norm();
+        assert!(dt < 0.1, "{dt} m");
+        // Without the upright fit the same clique is refused as collinear.
+        let mut strict = Localizer::new(
+            build_map(&boxes, &positions),
+            Box::new(EigenDescriber::new()),
+            &sensor(),
+            None,
+            LocalizerConfig {
+                upright_fallback: false,
+                ..LocalizerConfig::default()
+            },
+        )
+        .expect("localizer");
+        let o = strict.localize(&pts).expect("localize");
+        assert!(
+            matches!(
+                o.reason,
+                Some(Refusal::CliquePose(PoseError::Degenerate(
+                    Degeneracy::Collinear { .. }
+                )))
             ),
             "{:?}",
             o.reason
