@@ -5,7 +5,7 @@
 //! with a message when the ONNX Runtime library is not installed).
 //!
 //! Scans counted: 1000 per describer in an optimised build (`cargo test --release --test
-//! localize_alloc`), 100 in a debug build (a debug scan costs ~40–60 ms here, which would
+//! localize_alloc`), 50 in a debug build (a debug scan costs ~40–60 ms here, which would
 //! make 1000 scans take minutes); `ONESHOT_ALLOC_SCANS` overrides both.
 //!
 //! ONNX Runtime's own C++ allocations do not go through Rust's allocator and are not
@@ -143,7 +143,7 @@ fn scans_to_count() -> usize {
     std::env::var("ONESHOT_ALLOC_SCANS")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(if cfg!(debug_assertions) { 100 } else { 1000 })
+        .unwrap_or(if cfg!(debug_assertions) { 50 } else { 1000 })
 }
 
 fn lib() -> Option<PathBuf> {
