@@ -10,9 +10,10 @@
 //!    and its maximum clique ([`CliqueSolver`]); fewer than `min_clique` members →
 //!    `not_localized`;
 //! 5. **pose**: Kabsch on all clique centroids ([`fit_clique`]); when the centroids are
-//!    collinear or that pose tilts more than `max_tilt_deg` from upright, the upright fit
-//!    (heading and position, [`fit_clique_upright`]; `upright_fallback`); still
-//!    degenerate (coincident centroids, a vertical line) or tilted → `not_localized`;
+//!    collinear, the upright fit (heading and position, [`fit_clique_upright`];
+//!    `upright_fallback`) unless the row matches itself shifted; still degenerate
+//!    (coincident centroids, a vertical line), or tilted more than `max_tilt_deg` →
+//!    `not_localized`;
 //! 6. **icp**: point-to-plane ICP of the scan against the map's point map from the
 //!    Kabsch pose; too few correspondences, a degenerate result, or a jump farther than
 //!    `max_icp_shift_m` from the Kabsch pose → `not_localized`;
@@ -71,8 +72,7 @@ pub struct LocalizerConfig {
     /// A clique pose whose up axis tilts farther than this from the map's is refused
     /// (ground vehicles in gravity-aligned maps), degrees; 180 disables the check.
     pub max_tilt_deg: f64,
-    /// When the clique's centroids are collinear, or its full fit tilts beyond
-    /// `max_tilt_deg`, fit an upright pose (heading and position,
+    /// When the clique's centroids are collinear, fit an upright pose (heading and position,
     /// [`fit_clique_upright`]) and let ICP refine all six degrees of freedom (ground
     /// vehicles in gravity-aligned maps).
     pub upright_fallback: bool,
@@ -588,12 +588,12 @@ impl Localizer {
             let up = f.t_map_sensor.rotation * nalgebra::Vector3::z();
             up.z.clamp(-1.0, 1.0).acos().to_degrees()
         };
-        // A clique along one line, or whose full fit is not upright, leaves the rotation
-        // about the line free: for an upright vehicle, fit heading and position only.
+        // A clique along one line leaves the rotation about the line free: for an upright
+        // vehicle, fit heading and position only. (A well-conditioned full fit that tilts
+        // contradicts the upright vehicle itself and is refused below.)
         let mut upright = false;
         let fit = match full {
-            Ok(f) if tilt(&f) <= self.config.max_tilt_deg => Ok(f),
-            Ok(_) | Err(PoseError::Degenerate(Degeneracy::Collinear { .. }))
+            Err(PoseError::Degenerate(Degeneracy::Collinear { .. }))
                 if self.config.upright_fallback =>
             {
                 upright = true;
