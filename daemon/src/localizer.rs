@@ -9,9 +9,11 @@
 //! 4. **verify**: the consistency graph over the candidates with tolerance `epsilon_m`
 //!    and its maximum clique ([`CliqueSolver`]); fewer than `min_clique` members →
 //!    `not_localized`;
-//! 5. **pose**: Kabsch on all clique centroids ([`fit_clique`]); a degenerate
-//!    configuration (collinear or coincident centroids), or a pose tilted more than
-//!    `max_tilt_deg` from upright → `not_localized`;
+//! 5. **pose**: Kabsch on all clique centroids ([`fit_clique`]); when the centroids are
+//!    collinear, the upright fit (heading and position, [`fit_clique_upright`];
+//!    `upright_fallback`) unless the row matches itself shifted; still degenerate
+//!    (coincident centroids, a vertical line), or tilted more than `max_tilt_deg` →
+//!    `not_localized`;
 //! 6. **icp**: point-to-plane ICP of the scan against the map's point map from the
 //!    Kabsch pose; too few correspondences, a degenerate result, or a jump farther than
 //!    `max_icp_shift_m` from the Kabsch pose → `not_localized`;
@@ -31,7 +33,9 @@ use crate::cloud::Point;
 use crate::describe::{DescribeError, SegmentDescriber};
 use crate::map::Map;
 use crate::matching::{MatchError, MatchIndex, Matcher};
-use crate::pose::{Icp, IcpConfig, KabschConfig, fit_clique};
+use crate::pose::{
+    Degeneracy, Icp, IcpConfig, KabschConfig, PoseError, fit_clique, fit_clique_upright,
+};
 use crate::segment::{SegmentError, SegmentationConfig, Segmenter};
 use crate::sensor::SensorModel;
 use crate::verify::{Candidate, CliqueSolver, VerifyError};
@@ -68,7 +72,26 @@ pub struct LocalizerConfig {
     /// A clique pose whose up axis tilts farther than this from the map's is refused
     /// (ground vehicles in gravity-aligned maps), degrees; 180 disables the check.
     pub max_tilt_deg: f64,
+    /// When the clique's centroids are collinear, fit an upright pose (heading and position,
+    /// [`fit_clique_upright`]) and let ICP refine all six degrees of freedom (ground
+    /// vehicles in gravity-aligned maps).
+    pub upright_fallback: bool,
+    /// Factor on ICP's covariance σ²(JᵀWJ)⁻¹ in the reported covariance (see
+    /// [`COVARIANCE_SCALE`]).
+    pub covariance_scale: f64,
 }
+
+/// Default [`LocalizerConfig::covariance_scale`]: ICP's σ²(JᵀWJ)⁻¹ treats the N
+/// point-to-plane residuals as independent, but they are not: neighbouring scan points
+/// land on the same map surfaces, whose voxelised points and PCA normals carry one shared
+/// error, and the map's 0.2 m voxel centroids quantise every residual on a surface alike.
+/// With N_eff independent residuals the covariance is (N/N_eff)·σ²(JᵀWJ)⁻¹. N/N_eff was
+/// measured as the mean normalised estimation error squared (NEES, δᵀΣ⁻¹δ, 6 for a
+/// calibrated 6-D Gaussian) divided by 6: on the demo drive (urban-loop seed 1, 676
+/// correct localized scans) the raw covariance gave mean NEES 44.3, i.e. N/N_eff ≈ 7.4;
+/// validated out of sample in the README (urban-loop seed 2) and by
+/// `tests/localize_covariance.rs`.
+pub const COVARIANCE_SCALE: f64 = 7.4;
 
 impl Default for LocalizerConfig {
     fn default() -> Self {
@@ -90,6 +113,8 @@ impl Default for LocalizerConfig {
             inlier_share_full: 0.08,
             confidence_threshold: 0.35,
             max_tilt_deg: 30.0,
+            upright_fallback: true,
+            covariance_scale: COVARIANCE_SCALE,
         }
     }
 }
@@ -161,6 +186,15 @@ pub enum Refusal {
         /// The limit.
         limit_deg: f64,
     },
+    /// The clique lies along one line and another shift along it is about as well
+    /// supported (by at least `min_clique` and all but one of the clique's members: a
+    /// row of repeated objects): the position along the row is not determined.
+    AmbiguousRow {
+        /// The best-supported other shift along the row, metres.
+        shift_m: f64,
+        /// Clique members with a candidate at that shift.
+        support: usize,
+    },
     /// ICP failed.
     Icp(crate::pose::PoseError),
     /// ICP gave a non-finite pose.
@@ -206,6 +240,11 @@ impl std::fmt::Display for Refusal {
                     "clique pose tilts {tilt_deg:.1}° from upright (limit {limit_deg}°)"
                 )
             }
+            Refusal::AmbiguousRow { shift_m, support } => write!(
+                f,
+                "the clique lies along one line and a shift of {shift_m:.2} m along it is \
+                 supported by {support} members: position along the row undetermined"
+            ),
             Refusal::Icp(e) => write!(f, "ICP: {e}"),
             Refusal::NonFiniteIcp => write!(f, "ICP gave a non-finite pose"),
             Refusal::IcpDegenerate { condition } => {
@@ -236,7 +275,8 @@ pub struct LocalizationOutcome {
     pub t_map_sensor: Option<Isometry3<f64>>,
     /// Confidence in [0, 1].
     pub confidence: f64,
-    /// 6×6 covariance of the pose (ICP's, see [`crate::pose::IcpResult::covariance`]).
+    /// 6×6 covariance of the pose: ICP's ([`crate::pose::IcpResult::covariance`]: the
+    /// right-perturbation twist in the sensor frame) times `covariance_scale`.
     pub covariance: Option<Matrix6<f64>>,
     /// Query segments.
     pub segments: usize,
@@ -308,6 +348,8 @@ pub struct Localizer {
     centroids: Vec<[f32; 3]>,
     candidates: Vec<Candidate>,
     order: Vec<(f32, u32, u32)>,
+    shifts: Vec<(f32, u32)>,
+    member_counts: Vec<u32>,
 }
 
 impl std::fmt::Debug for Localizer {
@@ -360,6 +402,8 @@ impl Localizer {
             centroids: Vec::with_capacity(max_seg),
             candidates: Vec::with_capacity(max_seg * k),
             order: Vec::with_capacity(max_seg * k),
+            shifts: Vec::with_capacity(config.max_candidates),
+            member_counts: Vec::with_capacity(config.max_candidates),
             segmenter,
             map,
             describer,
@@ -375,6 +419,82 @@ impl Localizer {
     /// The configuration.
     pub fn config(&self) -> &LocalizerConfig {
         &self.config
+    }
+
+    /// For a clique along one line with the pose `t`: the best-supported shift along
+    /// the line (map frame) other than zero, and how many clique members have a
+    /// candidate map segment at it (within `epsilon_m` of the member moved by the shift).
+    /// A row of repeated objects matches itself shifted by its spacing, so the clique
+    /// then fixes the position along the row no better than that shifted alternative.
+    fn row_ambiguity(&mut self, t: &Isometry3<f64>) -> Option<(f64, usize)> {
+        let clique = self.solver.clique();
+        let eps = f64::from(self.config.epsilon_m);
+        // The line: principal axis of the clique's map centroids.
+        let v =
+            |a: [f32; 3]| nalgebra::Vector3::new(f64::from(a[0]), f64::from(a[1]), f64::from(a[2]));
+        let n = clique.len() as f64;
+        let mut mu = nalgebra::Vector3::zeros();
+        for &c in clique {
+            mu += v(self.candidates.get(c as usize)?.map_centroid);
+        }
+        mu /= n;
+        let mut scatter = nalgebra::Matrix3::zeros();
+        for &c in clique {
+            let d = v(self.candidates[c as usize].map_centroid) - mu;
+            scatter += d * d.transpose();
+        }
+        let eig = scatter.symmetric_eigen();
+        let (imax, _) = eig
+            .eigenvalues
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))?;
+        let u = eig.eigenvectors.column(imax).into_owned();
+        self.shifts.clear();
+        for (member, &c) in clique.iter().enumerate() {
+            let me = &self.candidates[c as usize];
+            let p = t * nalgebra::Point3::from(v(me.query_centroid));
+            for other in &self.candidates {
+                if other.query != me.query || other.map == me.map {
+                    continue;
+                }
+                let d = v(other.map_centroid) - p.coords;
+                let along = d.dot(&u);
+                if along.abs() <= 2.0 * eps || (d - along * u).norm() > eps {
+                    continue;
+                }
+                if self.shifts.len() < self.shifts.capacity() {
+                    self.shifts.push((along as f32, member as u32));
+                }
+            }
+        }
+        self.shifts.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        // Most distinct members within a window of 2ε of shifts (sliding window with a
+        // count per member).
+        self.member_counts.clear();
+        self.member_counts.resize(clique.len(), 0);
+        let mut distinct = 0usize;
+        let mut best: Option<(f64, usize)> = None;
+        let mut lo = 0;
+        for hi in 0..self.shifts.len() {
+            let m = self.shifts[hi].1 as usize;
+            if self.member_counts[m] == 0 {
+                distinct += 1;
+            }
+            self.member_counts[m] += 1;
+            while f64::from(self.shifts[hi].0 - self.shifts[lo].0) > 2.0 * eps {
+                let m = self.shifts[lo].1 as usize;
+                self.member_counts[m] -= 1;
+                if self.member_counts[m] == 0 {
+                    distinct -= 1;
+                }
+                lo += 1;
+            }
+            if best.is_none_or(|(_, s)| distinct > s) {
+                best = Some((f64::from(self.shifts[hi].0), distinct));
+            }
+        }
+        best
     }
 
     /// Localizes one scan (sensor frame).
@@ -463,7 +583,34 @@ impl Localizer {
 
         // 5. Pose from all clique correspondences.
         let t = Instant::now();
-        let fit = fit_clique(&self.candidates, self.solver.clique(), &self.config.kabsch);
+        let full = fit_clique(&self.candidates, self.solver.clique(), &self.config.kabsch);
+        let tilt = |f: &crate::pose::RigidFit| {
+            let up = f.t_map_sensor.rotation * nalgebra::Vector3::z();
+            up.z.clamp(-1.0, 1.0).acos().to_degrees()
+        };
+        // A clique along one line leaves the rotation about the line free: for an upright
+        // vehicle, fit heading and position only. (A well-conditioned full fit that tilts
+        // contradicts the upright vehicle itself and is refused below.)
+        let mut upright = false;
+        let fit = match full {
+            Err(PoseError::Degenerate(Degeneracy::Collinear { .. }))
+                if self.config.upright_fallback =>
+            {
+                upright = true;
+                fit_clique_upright(&self.candidates, self.solver.clique(), &self.config.kabsch)
+            }
+            other => other,
+        };
+        if upright
+            && let Ok(f) = &fit
+            && let Some((shift_m, support)) = self.row_ambiguity(&f.t_map_sensor)
+            && support >= self.config.min_clique.max(stats.size.saturating_sub(1))
+        {
+            out.stage_ms.pose = ms(t);
+            out.reason = Some(Refusal::AmbiguousRow { shift_m, support });
+            out.stage_ms.total = ms(t_all);
+            return Ok(out);
+        }
         out.stage_ms.pose = ms(t);
         let fit = match fit {
             Ok(f) => f,
@@ -474,8 +621,7 @@ impl Localizer {
             }
         };
 
-        let up = fit.t_map_sensor.rotation * nalgebra::Vector3::z();
-        let tilt_deg = up.z.clamp(-1.0, 1.0).acos().to_degrees();
+        let tilt_deg = tilt(&fit);
         if tilt_deg > self.config.max_tilt_deg {
             out.reason = Some(Refusal::Tilt {
                 tilt_deg,
@@ -543,7 +689,7 @@ impl Localizer {
         }
         // Only a pose that passed every check is reported (with its confidence).
         out.t_map_sensor = Some(icp.t_map_sensor);
-        out.covariance = Some(icp.covariance);
+        out.covariance = Some(icp.covariance * c.covariance_scale);
         out.confidence = confidence;
         if confidence >= c.confidence_threshold {
             out.status = OutcomeStatus::Localized;
@@ -731,10 +877,68 @@ mod tests {
         if let Some(t) = o.t_map_sensor {
             assert!(t.translation.vector.iter().all(|v| v.is_finite()));
         }
+        // The full fit finds the centroids collinear; the upright fit finds the row
+        // matching itself shifted by a multiple of the post spacing (4 m).
         assert!(
+            matches!(
+                o.reason,
+                Some(Refusal::AmbiguousRow { shift_m, support })
+                    if shift_m.abs() > 3.0
+                        && (shift_m / 4.0 - (shift_m / 4.0).round()).abs() < 0.2
+                        && support >= 4
+            ),
+            "{:?}",
             o.reason
-                .as_ref()
-                .is_some_and(|r| r.to_string().contains("degenerate")),
+        );
+    }
+
+    #[test]
+    fn a_row_of_different_objects_localizes_with_the_upright_fit() {
+        // Boxes of random sizes at irregular spacing along one side of the road only: the
+        // clique centroids are collinear, the full fit is degenerate, the upright fit
+        // (and no shifted copy of the row) fixes the pose.
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let mut boxes = Vec::new();
+        let mut x = -20.0f32;
+        while x < 90.0 {
+            let w = rng.random_range(0.4..3.0);
+            let d = rng.random_range(0.4..2.0);
+            let h = rng.random_range(0.8..3.5);
+            boxes.push(Aabb {
+                min: [x, 7.0 - d / 2.0, GROUND_Z],
+                max: [x + w, 7.0 + d / 2.0, GROUND_Z + h],
+            });
+            x += w + rng.random_range(2.0..7.0);
+        }
+        let positions: Vec<[f32; 3]> = (0..30).map(|i| [i as f32 * 2.5, 0.0, 0.0]).collect();
+        let (local, truth) = view(&boxes, [33.4, 0.4, 0.0], 0);
+        let (pts, _) = scan(&sensor(), Some(GROUND_Z), &local);
+        let mut loc = localizer(build_map(&boxes, &positions));
+        let o = loc.localize(&pts).expect("localize");
+        assert_eq!(o.status, OutcomeStatus::Localized, "{o:?}");
+        let est = o.t_map_sensor.expect("pose");
+        let dt = (est.translation.vector - truth.translation.vector).norm();
+        assert!(dt < 0.1, "{dt} m");
+        // Without the upright fit the same clique is refused as collinear.
+        let mut strict = Localizer::new(
+            build_map(&boxes, &positions),
+            Box::new(EigenDescriber::new()),
+            &sensor(),
+            None,
+            LocalizerConfig {
+                upright_fallback: false,
+                ..LocalizerConfig::default()
+            },
+        )
+        .expect("localizer");
+        let o = strict.localize(&pts).expect("localize");
+        assert!(
+            matches!(
+                o.reason,
+                Some(Refusal::CliquePose(PoseError::Degenerate(
+                    Degeneracy::Collinear { .. }
+                )))
+            ),
             "{:?}",
             o.reason
         );
