@@ -7,8 +7,9 @@
 //! whole `handle_scan`, of the library's `Localizer::localize` inside it (the loop's
 //! localizer is wrapped to count), of one iceoryx2 publish of each output (measured
 //! separately) and of iceoryx2's receive; the daemon's own share is
-//! `handle_scan − localize − publishes` and must be zero. The library's and iceoryx2's
-//! shares are printed (`ALLOC` lines), not asserted; for one frame the library's
+//! `handle_scan − localize − publishes` and must be zero, and so must the library's
+//! (`daemon/tests/localize_alloc.rs` covers it on its own). iceoryx2's shares are
+//! printed (`ALLOC` lines), not asserted; for one frame the library's
 //! allocations are attributed to the innermost `oneshot::` function (a backtrace each).
 
 #[path = "../src/cli/run/frame_loop.rs"]
@@ -327,6 +328,7 @@ fn the_per_frame_loop_allocates_nothing_in_the_daemon_code() {
     iox_receive.print("iceoryx2_receive");
     driver_share.print("driver_publish_scan");
     assert_eq!(own.total, 0, "{own:?}");
+    assert_eq!(library.total, 0, "{library:?}");
     assert_eq!(rejected, (warm_up + frames) / 10);
     assert!(localized > 0);
     let s = fl.status();
