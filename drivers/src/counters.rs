@@ -17,6 +17,8 @@ pub struct Counters {
     pub skipped: u64,
     /// Rejections by kind (`truncated`, `unknown_product`, ...).
     pub by_kind: BTreeMap<&'static str, u64>,
+    /// The last warning logged (empty: none), also in the driver status.
+    pub last_warning: String,
 }
 
 impl Counters {
@@ -27,6 +29,12 @@ impl Counters {
         let n = self.by_kind.entry(kind).or_insert(0);
         *n += 1;
         *n == 1
+    }
+
+    /// Logs `text` on stderr and keeps it as the last warning.
+    pub fn warn(&mut self, text: String) {
+        eprintln!("{text}");
+        self.last_warning = text;
     }
 
     /// One log line: `packets=… frames=… dropped=… malformed=… skipped=… [kind=n …]`.

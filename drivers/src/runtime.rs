@@ -8,7 +8,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use oneshot_frames::transport::{self, FramePublisher, Ipc, ServiceOptions, TransportError};
-use oneshot_frames::{CAMERA_MAX_BYTES, CameraImageV1, LidarScanV1, service};
+use oneshot_frames::{
+    CAMERA_MAX_BYTES, CameraImageV1, DRIVER_KINDS, DriverState, DriverStatusV1, LidarScanV1,
+    service, write_text,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::counters::Counters;
@@ -70,15 +73,15 @@ pub fn now_ns() -> u64 {
 
 /// A publisher that re-opens its service after a failure.
 struct Reopening<T: transport::Frame> {
-    service: &'static str,
+    service: String,
     publisher: Option<FramePublisher<T>>,
     last_attempt: Option<Instant>,
 }
 
 impl<T: transport::Frame> Reopening<T> {
-    fn new(service: &'static str) -> Self {
+    fn new(service: impl Into<String>) -> Self {
         Reopening {
-            service,
+            service: service.into(),
             publisher: None,
             last_attempt: None,
         }
@@ -102,10 +105,18 @@ pub struct Publisher {
     lidar: Reopening<LidarScanV1>,
     camera: Reopening<CameraImageV1>,
     warned: bool,
+    driver: String,
+    sensor_id: u32,
+    started_ns: u64,
+    status: Reopening<DriverStatusV1>,
+    status_warned: bool,
+    last_status: Option<Instant>,
 }
 
 impl Publisher {
-    /// Creates the node `node_name` (dead nodes' resources are removed).
+    /// Creates the node `node_name` (dead nodes' resources are removed). The driver's
+    /// status goes to `drivers/<driver>/status`, `<driver>` being `node_name` without its
+    /// `oneshot-` prefix.
     pub fn new(node_name: &str, out: &OutputConfig) -> Result<Publisher, TransportError> {
         let (node, cleaned) = transport::create_node(node_name)?;
         if cleaned.cleanups > 0 {
@@ -122,7 +133,44 @@ impl Publisher {
             lidar: Reopening::new(service::LIDAR_POINTS),
             camera: Reopening::new(service::CAMERA_IMAGE),
             warned: false,
+            driver: driver_name(node_name).to_string(),
+            sensor_id: out.sensor_id,
+            started_ns: now_ns(),
+            status: Reopening::new(service::driver_status(driver_name(node_name))),
+            status_warned: false,
+            last_status: None,
         })
+    }
+
+    /// The state the status reports while running.
+    fn running_state(&self) -> DriverState {
+        let failed = |open: bool, tried: bool| !open && tried;
+        if failed(
+            self.lidar.publisher.is_some(),
+            self.lidar.last_attempt.is_some(),
+        ) || failed(
+            self.camera.publisher.is_some(),
+            self.camera.last_attempt.is_some(),
+        ) {
+            DriverState::Reopening
+        } else {
+            DriverState::Running
+        }
+    }
+
+    /// Publishes the driver status now.
+    fn publish_status(&mut self, c: &Counters, state: DriverState) -> bool {
+        self.last_status = Some(Instant::now());
+        let (driver, sensor_id, started_ns) = (&self.driver, self.sensor_id, self.started_ns);
+        Publisher::publish(
+            &self.node,
+            &self.prefix,
+            &ServiceOptions::driver_status(),
+            self.reopen,
+            &mut self.status_warned,
+            &mut self.status,
+            |s| fill_status(s, driver, sensor_id, started_ns, c, state),
+        )
     }
 
     fn publish<T: transport::Frame>(
@@ -140,7 +188,7 @@ impl Publisher {
             }
             slot.last_attempt = Some(Instant::now());
             transport::cleanup_dead_nodes(node);
-            match FramePublisher::<T>::new(node, prefix, slot.service, opts) {
+            match FramePublisher::<T>::new(node, prefix, &slot.service, opts) {
                 Ok(p) => {
                     eprintln!("publishing on {}", p.name());
                     *warned = false;
@@ -173,13 +221,81 @@ impl Publisher {
     }
 }
 
+/// `oneshot-velodyne` → `velodyne`.
+fn driver_name(node_name: &str) -> &str {
+    node_name.strip_prefix("oneshot-").unwrap_or(node_name)
+}
+
+/// Writes the status of a driver into `s` (every field).
+pub fn fill_status(
+    s: &mut DriverStatusV1,
+    driver: &str,
+    sensor_id: u32,
+    started_ns: u64,
+    c: &Counters,
+    state: DriverState,
+) {
+    s.stamp_ns = now_ns();
+    s.started_ns = started_ns;
+    s.packets = c.packets;
+    s.frames = c.frames;
+    s.dropped = c.dropped;
+    s.malformed = c.malformed;
+    s.skipped = c.skipped;
+    s.sensor_id = sensor_id;
+    s.state = state as u32;
+    write_text(&mut s.driver, driver);
+    s.kind_count = 0;
+    s.reserved = 0;
+    s.kind_counts = [0; DRIVER_KINDS];
+    for name in s.kind_names.iter_mut() {
+        name.fill(0);
+    }
+    for (i, (kind, n)) in c.by_kind.iter().take(DRIVER_KINDS).enumerate() {
+        s.kind_counts[i] = *n;
+        write_text(&mut s.kind_names[i], kind);
+        s.kind_count += 1;
+    }
+    write_text(&mut s.last_warning, &c.last_warning);
+}
+
+/// Seconds between status publications while a driver runs.
+pub const STATUS_PERIOD: Duration = Duration::from_secs(1);
+
+/// How long a driver stays after its final status (see [`Sink::status_stopped`]).
+pub const STATUS_LINGER: Duration = Duration::from_millis(50);
+
 impl Sink {
+    /// Publishes the driver status (`drivers/<driver>/status`) when [`STATUS_PERIOD`] has
+    /// passed since the last one; with `--dump`, nothing.
+    pub fn status_tick(&mut self, c: &Counters) {
+        if let Sink::Publish(p) = self
+            && p.last_status.is_none_or(|t| t.elapsed() >= STATUS_PERIOD)
+        {
+            let state = p.running_state();
+            p.publish_status(c, state);
+        }
+    }
+
+    /// Publishes the final status (`Stopped`), then waits [`STATUS_LINGER`]: the samples
+    /// of an iceoryx2 publisher are gone once its process exits, so a subscriber woken
+    /// by the final status needs a moment to take it.
+    pub fn status_stopped(&mut self, c: &Counters) {
+        if let Sink::Publish(p) = self
+            && p.publish_status(c, DriverState::Stopped)
+        {
+            std::thread::sleep(STATUS_LINGER);
+        }
+    }
+
     /// `--dump` or publishing.
     pub fn new(dump: bool, node_name: &str, out: &OutputConfig) -> Result<Sink, TransportError> {
         if dump {
             Ok(Sink::Dump)
         } else {
-            Ok(Sink::Publish(Box::new(Publisher::new(node_name, out)?)))
+            let mut p = Publisher::new(node_name, out)?;
+            p.publish_status(&Counters::default(), DriverState::Starting);
+            Ok(Sink::Publish(Box::new(p)))
         }
     }
 
@@ -232,7 +348,9 @@ impl Sink {
         let bytes = img.as_raw();
         if bytes.len() > CAMERA_MAX_BYTES {
             if c.malformed("image_too_large") {
-                eprintln!("warning: image {w}x{h} exceeds {CAMERA_MAX_BYTES} bytes; skipped");
+                c.warn(format!(
+                    "warning: image {w}x{h} exceeds {CAMERA_MAX_BYTES} bytes; skipped"
+                ));
             }
             return false;
         }
@@ -335,8 +453,9 @@ impl CounterLog {
         }
     }
 
-    /// Logs when due.
-    pub fn tick(&mut self, c: &Counters) {
+    /// Logs when due, and publishes the driver status when due (about 1 Hz).
+    pub fn tick(&mut self, c: &Counters, sink: &mut Sink) {
+        sink.status_tick(c);
         if let Some(e) = self.every
             && self.last.elapsed() >= e
         {
@@ -345,18 +464,19 @@ impl CounterLog {
         }
     }
 
-    /// The final line.
-    pub fn last(&self, c: &Counters) {
+    /// The final line, and the final (`Stopped`) status.
+    pub fn last(&self, c: &Counters, sink: &mut Sink) {
         eprintln!("{}: stopped: {}", self.name, c.line());
+        sink.status_stopped(c);
     }
 }
 
 /// Logs a warning the first time a kind of bad input is counted.
 pub fn count_bad(c: &mut Counters, kind: &'static str, what: &dyn std::fmt::Display) {
     if c.malformed(kind) {
-        eprintln!(
+        c.warn(format!(
             "warning: {what} (kind {kind}: counted and skipped; further ones are only counted)"
-        );
+        ));
     }
 }
 
@@ -492,11 +612,11 @@ fn handle_payload(
 
 fn note_overflow(f: &ScanFrame, c: &mut Counters) {
     if f.overflow_points > 0 && c.malformed("points_over_capacity") {
-        eprintln!(
+        c.warn(format!(
             "warning: a frame had {} returns over the {} capacity; they were dropped",
             f.overflow_points,
             oneshot_frames::LIDAR_MAX_POINTS
-        );
+        ));
     }
 }
 
@@ -549,7 +669,7 @@ pub fn run_packets(
                             count_bad(&mut c, "bad_frame", &e);
                         }
                     }
-                    log.tick(&c);
+                    log.tick(&c, sink);
                 }
                 if let Some(f) = dec.finish() {
                     note_overflow(&f, &mut c);
@@ -593,10 +713,10 @@ pub fn run_packets(
                         });
                     }
                 }
-                log.tick(&c);
+                log.tick(&c, sink);
             }
         }
     }
-    log.last(&c);
+    log.last(&c, sink);
     Ok(c)
 }

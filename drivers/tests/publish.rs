@@ -8,7 +8,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use oneshot_frames::transport::{self, FrameSubscriber, ServiceOptions};
-use oneshot_frames::{CameraImageV1, LidarScanV1, layout, service};
+use oneshot_frames::{CameraImageV1, DriverState, DriverStatusV1, LidarScanV1, layout, service};
 
 struct Killed(Child);
 
@@ -168,4 +168,148 @@ fn kitti_replay_publishes_scans_and_images() {
     assert_eq!((rings, columns, model), (16, 2083, 255));
     assert_eq!(image, Some((1241, 376, 1241 * 3, 1241 * 376 * 3, 1)));
     sigterm(&child.0);
+}
+
+/// Runs `bin` to the end of a pcap (`--rate 0`) with a status subscriber on
+/// `drivers/<driver>/status` opened first; returns the statuses received, in order, and
+/// the driver's stderr.
+fn statuses_of_run(
+    bin: &str,
+    driver: &str,
+    env_prefix: &str,
+    args: &[&str],
+) -> (Vec<DriverStatusV1>, String) {
+    let prefix = format!("oneshot-test-status-{driver}-{}", std::process::id());
+    let (node, _) = transport::create_node(&format!("test-status-{driver}")).expect("node");
+    let sub = FrameSubscriber::<DriverStatusV1>::new(
+        &node,
+        &prefix,
+        &service::driver_status(driver),
+        &ServiceOptions::driver_status(),
+    )
+    .expect("status subscriber");
+    assert_eq!(sub.name(), format!("{prefix}/drivers/{driver}/status"));
+    let child = Command::new(bin)
+        .args(args)
+        .env(format!("ONESHOT_{env_prefix}__OUTPUT__PREFIX"), &prefix)
+        .env(format!("ONESHOT_{env_prefix}__OUTPUT__SENSOR_ID"), "5")
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let mut child = Killed(child);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut got: Vec<DriverStatusV1> = Vec::new();
+    while Instant::now() < deadline {
+        sub.wait(Duration::from_millis(100)).expect("wait");
+        while let Some(s) = sub.receive().expect("receive") {
+            got.push(*s.payload());
+        }
+        if got
+            .last()
+            .is_some_and(|s| s.state == DriverState::Stopped as u32)
+        {
+            break;
+        }
+    }
+    let status = child.0.wait().expect("wait");
+    assert!(status.success(), "{status:?}");
+    let mut err = String::new();
+    if let Some(mut e) = child.0.stderr.take() {
+        use std::io::Read;
+        e.read_to_string(&mut err).expect("stderr");
+    }
+    (got, err)
+}
+
+fn pcap_dir() -> Option<std::path::PathBuf> {
+    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/pcap");
+    if d.is_dir() {
+        Some(d)
+    } else {
+        eprintln!("skipping: {} is absent", d.display());
+        None
+    }
+}
+
+#[test]
+fn velodyne_status_counts_the_hdl32_capture() {
+    let Some(d) = pcap_dir() else {
+        return;
+    };
+    let pcap = d.join("hdl32_example.pcap").display().to_string();
+    let (got, err) = statuses_of_run(
+        env!("CARGO_BIN_EXE_oneshot-velodyne"),
+        "velodyne",
+        "VELODYNE",
+        &["--pcap", &pcap, "--rate", "0"],
+    );
+    let last = got.last().expect("a status");
+    // The README's counts: 876 data + 100 position packets, 5 whole rotations, the
+    // partial first and last dropped.
+    assert_eq!(last.state, DriverState::Stopped as u32, "{got:?}");
+    assert_eq!(
+        (
+            last.packets,
+            last.frames,
+            last.dropped,
+            last.malformed,
+            last.skipped
+        ),
+        (976, 5, 2, 0, 100)
+    );
+    assert_eq!(last.driver_str(), "velodyne");
+    assert_eq!((last.sensor_id, last.kind_count), (5, 0));
+    assert_eq!(last.last_warning_str(), "");
+    assert!(last.started_ns > 0 && last.stamp_ns >= last.started_ns);
+    assert!(
+        err.contains("stopped: packets=976 frames=5 dropped=2 malformed=0 skipped=100"),
+        "{err}"
+    );
+    assert_eq!(got[0].state, DriverState::Starting as u32, "{got:?}");
+    assert_eq!(got[0].packets, 0);
+    // Counters only grow from one status to the next.
+    assert!(
+        got.windows(2)
+            .all(|w| w[1].packets >= w[0].packets && w[1].stamp_ns >= w[0].stamp_ns),
+        "{got:?}"
+    );
+}
+
+#[test]
+fn ouster_status_counts_malformed_packets_by_kind() {
+    let Some(d) = pcap_dir() else {
+        return;
+    };
+    let p = |f: &str| d.join(f).display().to_string();
+    // The OS-0 capture with the OS-1 json: every lidar packet has the wrong size.
+    let (pcap, json) = (
+        p("OS-0-32-U1_v2.2.0_1024x10.pcap"),
+        p("ouster_example.json"),
+    );
+    let (got, err) = statuses_of_run(
+        env!("CARGO_BIN_EXE_oneshot-ouster"),
+        "ouster",
+        "OUSTER",
+        &["--pcap", &pcap, "--metadata", &json, "--rate", "0"],
+    );
+    let last = got.last().expect("a status");
+    assert_eq!(last.state, DriverState::Stopped as u32, "{got:?}");
+    // README: 0 frames, 64 x size_mismatch (the 10 IMU packets are skipped).
+    assert_eq!(
+        (last.packets, last.frames, last.malformed, last.skipped),
+        (74, 0, 64, 10)
+    );
+    assert_eq!(last.kind_count, 1);
+    assert_eq!(last.kind("size_mismatch"), 64);
+    assert_eq!(last.kind("bad_size"), 0);
+    assert_eq!(last.driver_str(), "ouster");
+    // The logged warning, cut to the 127 bytes that fit before the NUL.
+    let w = last.last_warning_str();
+    assert!(
+        w.starts_with("warning: packet of 8448 bytes; the metadata"),
+        "{w:?}"
+    );
+    assert_eq!(w.len(), oneshot_frames::DRIVER_WARNING_BYTES - 1);
+    assert!(err.contains(w), "{err}");
+    assert!(err.contains("packets=74 frames=0"), "{err}");
 }

@@ -140,4 +140,35 @@ typedef struct oneshot_StatusV1 {
     char message[ONESHOT_STATUS_MESSAGE_BYTES]; /* NUL-terminated UTF-8 */
 } oneshot_StatusV1;
 
+/* Driver status, on "drivers/<driver>/status", type name "oneshot::DriverStatusV1". */
+#define ONESHOT_DRIVER_NAME_BYTES 32
+#define ONESHOT_DRIVER_KINDS 8
+#define ONESHOT_DRIVER_KIND_NAME_BYTES 24
+#define ONESHOT_DRIVER_WARNING_BYTES 128
+
+enum oneshot_driver_state {
+    ONESHOT_DRIVER_STARTING = 0,
+    ONESHOT_DRIVER_RUNNING = 1,
+    ONESHOT_DRIVER_REOPENING = 2,
+    ONESHOT_DRIVER_STOPPED = 3
+};
+
+typedef struct oneshot_DriverStatusV1 {
+    uint64_t stamp_ns;
+    uint64_t started_ns;
+    uint64_t packets;
+    uint64_t frames;
+    uint64_t dropped;
+    uint64_t malformed;
+    uint64_t skipped;
+    uint32_t sensor_id;
+    uint32_t state;           /* enum oneshot_driver_state */
+    char driver[ONESHOT_DRIVER_NAME_BYTES]; /* NUL-terminated */
+    uint32_t kind_count;      /* valid entries of kind_counts / kind_names */
+    uint32_t reserved;
+    uint64_t kind_counts[ONESHOT_DRIVER_KINDS];
+    char kind_names[ONESHOT_DRIVER_KINDS][ONESHOT_DRIVER_KIND_NAME_BYTES]; /* NUL-terminated */
+    char last_warning[ONESHOT_DRIVER_WARNING_BYTES]; /* NUL-terminated UTF-8 */
+} oneshot_DriverStatusV1;
+
 #endif /* ONESHOT_FRAMES_H */

@@ -21,6 +21,11 @@ LIDAR_MAX_POINTS = 131072
 CAMERA_MAX_BYTES = 1920 * 1200 * 3
 STATUS_MESSAGE_BYTES = 128
 POSE_STAGES = 8
+DRIVER_NAME_BYTES = 32
+DRIVER_KINDS = 8
+DRIVER_KIND_NAME_BYTES = 24
+DRIVER_WARNING_BYTES = 128
+DRIVER_STARTING, DRIVER_RUNNING, DRIVER_REOPENING, DRIVER_STOPPED = 0, 1, 2, 3
 
 LAYOUT_RING_COLUMN = 1
 LAYOUT_TIME_OFFSET = 2
@@ -132,7 +137,32 @@ class StatusV1(ctypes.Structure):
         return "oneshot::StatusV1"
 
 
-TYPES = [LidarPointV1, LidarScanV1, CameraImageV1, PoseV1, StatusV1]
+class DriverStatusV1(ctypes.Structure):
+    """Published by every driver on ``drivers/<driver>/status`` (about 1 Hz and at stop)."""
+    _fields_ = [
+        ("stamp_ns", ctypes.c_uint64),
+        ("started_ns", ctypes.c_uint64),
+        ("packets", ctypes.c_uint64),
+        ("frames", ctypes.c_uint64),
+        ("dropped", ctypes.c_uint64),
+        ("malformed", ctypes.c_uint64),
+        ("skipped", ctypes.c_uint64),
+        ("sensor_id", ctypes.c_uint32),
+        ("state", ctypes.c_uint32),
+        ("driver", ctypes.c_char * DRIVER_NAME_BYTES),
+        ("kind_count", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+        ("kind_counts", ctypes.c_uint64 * DRIVER_KINDS),
+        ("kind_names", (ctypes.c_char * DRIVER_KIND_NAME_BYTES) * DRIVER_KINDS),
+        ("last_warning", ctypes.c_char * DRIVER_WARNING_BYTES),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "oneshot::DriverStatusV1"
+
+
+TYPES = [LidarPointV1, LidarScanV1, CameraImageV1, PoseV1, StatusV1, DriverStatusV1]
 
 
 def layout() -> dict:

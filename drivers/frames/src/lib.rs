@@ -27,6 +27,18 @@ pub const STATUS_MESSAGE_BYTES: usize = 128;
 /// Number of per-stage timings in [`PoseV1`].
 pub const POSE_STAGES: usize = 8;
 
+/// Capacity of the NUL-terminated driver name in [`DriverStatusV1`].
+pub const DRIVER_NAME_BYTES: usize = 32;
+
+/// Number of per-kind malformed counters in [`DriverStatusV1`].
+pub const DRIVER_KINDS: usize = 8;
+
+/// Capacity of one NUL-terminated kind name in [`DriverStatusV1`].
+pub const DRIVER_KIND_NAME_BYTES: usize = 24;
+
+/// Capacity of the NUL-terminated last warning in [`DriverStatusV1`].
+pub const DRIVER_WARNING_BYTES: usize = 128;
+
 /// Services, relative to the configured prefix (default `oneshot/`). Each
 /// publish-subscribe service is paired with an event service of the same name plus
 /// [`EVENT_SUFFIX`], which the publisher notifies after each send.
@@ -43,6 +55,17 @@ pub mod service {
     /// on-demand mode any notification makes the daemon localize scans again until the
     /// next confident pose (e.g. "tracking lost").
     pub const LOCALIZATION_REQUEST: &str = "localization/request";
+    /// Driver status, driver → robot, payload [`super::DriverStatusV1`]: one service per
+    /// driver kind, `drivers/<driver>/status` (see [`driver_status`]). Several instances
+    /// of one driver (two Velodynes) share it and are told apart by `sensor_id`.
+    pub const DRIVER_STATUS_PREFIX: &str = "drivers/";
+    /// Suffix of a driver's status service.
+    pub const DRIVER_STATUS_SUFFIX: &str = "/status";
+    /// The status service of driver `driver` (`velodyne`, `ouster`, `kitti-replay`,
+    /// `sim`, `camera-replay`, or an in-house driver's name): `drivers/<driver>/status`.
+    pub fn driver_status(driver: &str) -> String {
+        format!("{DRIVER_STATUS_PREFIX}{driver}{DRIVER_STATUS_SUFFIX}")
+    }
     /// Suffix of the paired event service.
     pub const EVENT_SUFFIX: &str = "/event";
 }
@@ -305,25 +328,106 @@ pub struct StatusV1 {
 impl StatusV1 {
     /// Writes `text` into `message`, truncated at a character boundary, NUL-terminated.
     pub fn set_message(&mut self, text: &str) {
-        let mut end = text.len().min(STATUS_MESSAGE_BYTES - 1);
-        while !text.is_char_boundary(end) {
-            end -= 1;
-        }
-        self.message = [0; STATUS_MESSAGE_BYTES];
-        self.message[..end].copy_from_slice(&text.as_bytes()[..end]);
+        write_text(&mut self.message, text);
     }
 
     /// The message up to its NUL.
     pub fn message_str(&self) -> &str {
-        let end = self
-            .message
-            .iter()
-            .position(|&b| b == 0)
-            .unwrap_or(STATUS_MESSAGE_BYTES);
-        match std::str::from_utf8(&self.message[..end]) {
-            Ok(s) => s,
-            Err(e) => std::str::from_utf8(&self.message[..e.valid_up_to()]).unwrap_or_default(),
-        }
+        read_text(&self.message)
+    }
+}
+
+/// Writes `text` into `buf`, truncated at a character boundary so that a NUL fits, and
+/// fills the rest with NULs.
+pub fn write_text(buf: &mut [u8], text: &str) {
+    let mut end = text.len().min(buf.len().saturating_sub(1));
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    buf.fill(0);
+    buf[..end].copy_from_slice(&text.as_bytes()[..end]);
+}
+
+/// The UTF-8 text of `buf` up to its first NUL (or its end); invalid UTF-8 is cut at the
+/// first bad byte.
+pub fn read_text(buf: &[u8]) -> &str {
+    let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
+    match std::str::from_utf8(&buf[..end]) {
+        Ok(s) => s,
+        Err(e) => std::str::from_utf8(&buf[..e.valid_up_to()]).unwrap_or_default(),
+    }
+}
+
+/// Values of [`DriverStatusV1::state`].
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DriverState {
+    /// Opening its input and services.
+    Starting = 0,
+    /// Reading its input and publishing frames.
+    Running = 1,
+    /// Publishing frames failed; re-opening the service (a daemon restart).
+    Reopening = 2,
+    /// Stopped (signal or end of input): the last status of this run.
+    Stopped = 3,
+}
+
+/// A driver's status, published about once a second and when it stops, on
+/// `drivers/<driver>/status`. 488 bytes.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("oneshot::DriverStatusV1")]
+pub struct DriverStatusV1 {
+    /// When published, nanoseconds since the Unix epoch.
+    pub stamp_ns: u64,
+    /// When the driver started, nanoseconds since the Unix epoch.
+    pub started_ns: u64,
+    /// Packets (datagrams) or files read.
+    pub packets: u64,
+    /// Frames published.
+    pub frames: u64,
+    /// Frames not published: partial rotations, frames the transport could not send.
+    pub dropped: u64,
+    /// Bad inputs, all kinds together.
+    pub malformed: u64,
+    /// Packets skipped on purpose (GPS position, IMU, non-UDP).
+    pub skipped: u64,
+    /// `output.sensor_id` of the driver (tells instances of one driver apart).
+    pub sensor_id: u32,
+    /// A [`DriverState`].
+    pub state: u32,
+    /// Driver name (`velodyne`, ...), NUL-terminated.
+    pub driver: [u8; DRIVER_NAME_BYTES],
+    /// Valid entries of `kind_counts` / `kind_names`.
+    pub kind_count: u32,
+    /// Zero.
+    pub reserved: u32,
+    /// Bad inputs per kind (the first [`DRIVER_KINDS`] kinds in name order; `malformed`
+    /// counts all of them).
+    pub kind_counts: [u64; DRIVER_KINDS],
+    /// The kinds' names (`bad_size`, `size_mismatch`, ...), NUL-terminated.
+    pub kind_names: [[u8; DRIVER_KIND_NAME_BYTES]; DRIVER_KINDS],
+    /// The last warning logged, NUL-terminated UTF-8 (empty: none).
+    pub last_warning: [u8; DRIVER_WARNING_BYTES],
+}
+
+impl DriverStatusV1 {
+    /// The driver name.
+    pub fn driver_str(&self) -> &str {
+        read_text(&self.driver)
+    }
+
+    /// The last warning.
+    pub fn last_warning_str(&self) -> &str {
+        read_text(&self.last_warning)
+    }
+
+    /// The count of bad inputs of `kind` (0 when not among the published kinds).
+    pub fn kind(&self, kind: &str) -> u64 {
+        let n = (self.kind_count as usize).min(DRIVER_KINDS);
+        (0..n)
+            .find(|&i| read_text(&self.kind_names[i]) == kind)
+            .map_or(0, |i| self.kind_counts[i])
     }
 }
 
@@ -400,6 +504,41 @@ pub fn layout_table() -> Vec<(&'static str, &'static str, usize, usize)> {
         f!(StatusV1, "StatusV1", last_error_code, u32),
         f!(StatusV1, "StatusV1", map_segments, u64),
         f!(StatusV1, "StatusV1", message, [u8; STATUS_MESSAGE_BYTES]),
+        f!(DriverStatusV1, "DriverStatusV1", stamp_ns, u64),
+        f!(DriverStatusV1, "DriverStatusV1", started_ns, u64),
+        f!(DriverStatusV1, "DriverStatusV1", packets, u64),
+        f!(DriverStatusV1, "DriverStatusV1", frames, u64),
+        f!(DriverStatusV1, "DriverStatusV1", dropped, u64),
+        f!(DriverStatusV1, "DriverStatusV1", malformed, u64),
+        f!(DriverStatusV1, "DriverStatusV1", skipped, u64),
+        f!(DriverStatusV1, "DriverStatusV1", sensor_id, u32),
+        f!(DriverStatusV1, "DriverStatusV1", state, u32),
+        f!(
+            DriverStatusV1,
+            "DriverStatusV1",
+            driver,
+            [u8; DRIVER_NAME_BYTES]
+        ),
+        f!(DriverStatusV1, "DriverStatusV1", kind_count, u32),
+        f!(DriverStatusV1, "DriverStatusV1", reserved, u32),
+        f!(
+            DriverStatusV1,
+            "DriverStatusV1",
+            kind_counts,
+            [u64; DRIVER_KINDS]
+        ),
+        f!(
+            DriverStatusV1,
+            "DriverStatusV1",
+            kind_names,
+            [[u8; DRIVER_KIND_NAME_BYTES]; DRIVER_KINDS]
+        ),
+        f!(
+            DriverStatusV1,
+            "DriverStatusV1",
+            last_warning,
+            [u8; DRIVER_WARNING_BYTES]
+        ),
     ]
 }
 
@@ -424,5 +563,10 @@ pub fn size_table() -> Vec<(&'static str, usize, usize)> {
         ),
         ("PoseV1", size_of::<PoseV1>(), align_of::<PoseV1>()),
         ("StatusV1", size_of::<StatusV1>(), align_of::<StatusV1>()),
+        (
+            "DriverStatusV1",
+            size_of::<DriverStatusV1>(),
+            align_of::<DriverStatusV1>(),
+        ),
     ]
 }

@@ -28,7 +28,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 
-use crate::{CameraImageV1, LidarScanV1, PoseV1, StatusV1};
+use crate::{CameraImageV1, DriverStatusV1, LidarScanV1, PoseV1, StatusV1};
 
 /// The iceoryx2 service flavour used everywhere: inter-process, shared memory.
 pub type Ipc = ipc::Service;
@@ -92,7 +92,7 @@ pub enum TransportError {
     #[error("loaning a sample on {service:?}")]
     Loan {
         /// Service, relative to the prefix.
-        service: &'static str,
+        service: String,
         /// Cause.
         #[source]
         source: iceoryx2::port::LoanError,
@@ -101,7 +101,7 @@ pub enum TransportError {
     #[error("sending on {service:?}")]
     Send {
         /// Service, relative to the prefix.
-        service: &'static str,
+        service: String,
         /// Cause.
         #[source]
         source: iceoryx2::port::SendError,
@@ -110,7 +110,7 @@ pub enum TransportError {
     #[error("notifying {service:?}/event")]
     Notify {
         /// Service, relative to the prefix.
-        service: &'static str,
+        service: String,
         /// Cause.
         #[source]
         source: iceoryx2::port::notifier::NotifierNotifyError,
@@ -119,7 +119,7 @@ pub enum TransportError {
     #[error("receiving on {service:?}")]
     Receive {
         /// Service, relative to the prefix.
-        service: &'static str,
+        service: String,
         /// Cause.
         #[source]
         source: iceoryx2::port::ReceiveError,
@@ -128,7 +128,7 @@ pub enum TransportError {
     #[error("waiting on {service:?}/event")]
     Wait {
         /// Service, relative to the prefix.
-        service: &'static str,
+        service: String,
         /// Cause.
         #[source]
         source: iceoryx2::port::listener::ListenerWaitError,
@@ -155,6 +155,8 @@ unsafe impl Frame for CameraImageV1 {}
 unsafe impl Frame for PoseV1 {}
 // SAFETY: as above.
 unsafe impl Frame for StatusV1 {}
+// SAFETY: as above.
+unsafe impl Frame for DriverStatusV1 {}
 
 /// An all-zero small frame (pose, status), a starting value to fill in. Sound for every
 /// [`Frame`]; do not use it for the large scan and image types (they belong in shared
@@ -210,6 +212,15 @@ impl ServiceOptions {
             history: 1,
             max_loaned: 2,
             max_nodes: 16,
+        }
+    }
+
+    /// Options for a driver's status service: like [`Self::outputs`], with room for a
+    /// few instances of one driver (told apart by `sensor_id`) and a restarted one.
+    pub fn driver_status() -> Self {
+        Self {
+            max_publishers: 4,
+            ..Self::outputs()
         }
     }
 }
@@ -327,7 +338,7 @@ fn port_error(service: &str, port: &'static str, e: impl Debug) -> TransportErro
 /// Publishes frames of type `T` on `{prefix}/{service}` and notifies `{...}/event` after
 /// each send.
 pub struct FramePublisher<T: Frame> {
-    service: &'static str,
+    service: String,
     name: String,
     publisher: Publisher<Ipc, T, ()>,
     notifier: Notifier<Ipc>,
@@ -343,11 +354,12 @@ impl<T: Frame> Debug for FramePublisher<T> {
 
 impl<T: Frame> FramePublisher<T> {
     /// Opens (or creates) `{prefix}/{service}` and its event service and makes a publisher
-    /// and a notifier. `service` is one of [`crate::service`].
+    /// and a notifier. `service` is one of [`crate::service`] (or
+    /// [`crate::service::driver_status`]).
     pub fn new(
         node: &Node<Ipc>,
         prefix: &str,
-        service: &'static str,
+        service: &str,
         opts: &ServiceOptions,
     ) -> Result<Self, TransportError> {
         let name = service_name(prefix, service);
@@ -362,7 +374,7 @@ impl<T: Frame> FramePublisher<T> {
             .create()
             .map_err(|e| port_error(&name, "notifier", e))?;
         Ok(Self {
-            service,
+            service: service.to_string(),
             name,
             publisher,
             notifier,
@@ -382,20 +394,20 @@ impl<T: Frame> FramePublisher<T> {
             .publisher
             .loan_uninit()
             .map_err(|source| TransportError::Loan {
-                service: self.service,
+                service: self.service.clone(),
                 source,
             })?;
         // SAFETY: `T: Frame`: every bit pattern of the shared memory is a valid `T`.
         let mut sample = unsafe { sample.assume_init() };
         fill(sample.payload_mut());
         let reached = sample.send().map_err(|source| TransportError::Send {
-            service: self.service,
+            service: self.service.clone(),
             source,
         })?;
         self.notifier
             .notify()
             .map_err(|source| TransportError::Notify {
-                service: self.service,
+                service: self.service.clone(),
                 source,
             })?;
         Ok(reached)
@@ -412,7 +424,7 @@ impl<T: Frame> FramePublisher<T> {
 
 /// Receives frames of type `T` from `{prefix}/{service}` and listens on its event service.
 pub struct FrameSubscriber<T: Frame> {
-    service: &'static str,
+    service: String,
     name: String,
     subscriber: Subscriber<Ipc, T, ()>,
     listener: Listener<Ipc>,
@@ -432,7 +444,7 @@ impl<T: Frame> FrameSubscriber<T> {
     pub fn new(
         node: &Node<Ipc>,
         prefix: &str,
-        service: &'static str,
+        service: &str,
         opts: &ServiceOptions,
     ) -> Result<Self, TransportError> {
         let name = service_name(prefix, service);
@@ -447,7 +459,7 @@ impl<T: Frame> FrameSubscriber<T> {
             .create()
             .map_err(|e| port_error(&name, "listener", e))?;
         Ok(Self {
-            service,
+            service: service.to_string(),
             name,
             subscriber,
             listener,
@@ -471,7 +483,7 @@ impl<T: Frame> FrameSubscriber<T> {
         self.listener
             .try_wait(|_| {})
             .map_err(|source| TransportError::Wait {
-                service: self.service,
+                service: self.service.clone(),
                 source,
             })
     }
@@ -483,7 +495,7 @@ impl<T: Frame> FrameSubscriber<T> {
             .timed_wait(|_| {}, timeout)
             .map(|n| n > 0)
             .map_err(|source| TransportError::Wait {
-                service: self.service,
+                service: self.service.clone(),
                 source,
             })
     }
@@ -493,7 +505,7 @@ impl<T: Frame> FrameSubscriber<T> {
         self.subscriber
             .receive()
             .map_err(|source| TransportError::Receive {
-                service: self.service,
+                service: self.service.clone(),
                 source,
             })
     }
@@ -516,7 +528,7 @@ impl<T: Frame> FrameSubscriber<T> {
                         break;
                     }
                     return Err(TransportError::Receive {
-                        service: self.service,
+                        service: self.service.clone(),
                         source,
                     });
                 }

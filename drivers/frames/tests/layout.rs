@@ -29,6 +29,7 @@ fn layout_v1_is_pinned() {
     assert_eq!(sizes["CameraImageV1"], (48 + CAMERA_MAX_BYTES, 8));
     assert_eq!(sizes["PoseV1"], (496, 8));
     assert_eq!(sizes["StatusV1"], (184, 8));
+    assert_eq!(sizes["DriverStatusV1"], (488, 8));
     assert_eq!((LIDAR_MAX_POINTS, CAMERA_MAX_BYTES), (131_072, 6_912_000));
     let f = rust_fields();
     let at = |t: &str, n: &str| f[&(t.to_string(), n.to_string())].0;
@@ -46,6 +47,13 @@ fn layout_v1_is_pinned() {
     assert_eq!(at("StatusV1", "state"), 40);
     assert_eq!(at("StatusV1", "map_segments"), 48);
     assert_eq!(at("StatusV1", "message"), 56);
+    assert_eq!(at("DriverStatusV1", "sensor_id"), 56);
+    assert_eq!(at("DriverStatusV1", "state"), 60);
+    assert_eq!(at("DriverStatusV1", "driver"), 64);
+    assert_eq!(at("DriverStatusV1", "kind_count"), 96);
+    assert_eq!(at("DriverStatusV1", "kind_counts"), 104);
+    assert_eq!(at("DriverStatusV1", "kind_names"), 168);
+    assert_eq!(at("DriverStatusV1", "last_warning"), 360);
     // Fields are listed in declaration order without gaps the compiler could reorder.
     let mut by_type: BTreeMap<&str, Vec<(usize, usize)>> = BTreeMap::new();
     for (t, _, off, size) in layout_table() {
@@ -71,6 +79,7 @@ fn type_names_are_versioned() {
             <CameraImageV1 as ZeroCopySend>::type_name(),
             <PoseV1 as ZeroCopySend>::type_name(),
             <StatusV1 as ZeroCopySend>::type_name(),
+            <DriverStatusV1 as ZeroCopySend>::type_name(),
         ]
     };
     assert_eq!(
@@ -80,7 +89,8 @@ fn type_names_are_versioned() {
             "oneshot::LidarScanV1",
             "oneshot::CameraImageV1",
             "oneshot::PoseV1",
-            "oneshot::StatusV1"
+            "oneshot::StatusV1",
+            "oneshot::DriverStatusV1"
         ]
     );
 }
@@ -229,4 +239,30 @@ fn status_message_truncates_at_char_boundary() {
         Some("hdl64")
     );
     assert_eq!(SensorModelCode::from_u32(77), None);
+}
+
+#[test]
+fn driver_status_texts_and_kinds() {
+    let mut s: DriverStatusV1 = transport::zeroed_frame();
+    write_text(&mut s.driver, "velodyne");
+    write_text(&mut s.kind_names[0], "bad_size");
+    write_text(&mut s.kind_names[1], "unknown_product");
+    s.kind_counts[..2].copy_from_slice(&[3, 9]);
+    s.kind_count = 2;
+    assert_eq!(s.driver_str(), "velodyne");
+    assert_eq!((s.kind("bad_size"), s.kind("unknown_product")), (3, 9));
+    assert_eq!(s.kind("corrupt_pcap"), 0);
+    // Entries past kind_count are not read.
+    s.kind_count = 1;
+    assert_eq!(s.kind("unknown_product"), 0);
+    // A long name is cut so that its NUL fits; a shorter one overwrites it whole.
+    write_text(&mut s.kind_names[2], &"x".repeat(40));
+    assert_eq!(
+        read_text(&s.kind_names[2]).len(),
+        DRIVER_KIND_NAME_BYTES - 1
+    );
+    write_text(&mut s.kind_names[2], "ab");
+    assert_eq!(read_text(&s.kind_names[2]), "ab");
+    assert_eq!(s.last_warning_str(), "");
+    assert_eq!(service::driver_status("ouster"), "drivers/ouster/status");
 }

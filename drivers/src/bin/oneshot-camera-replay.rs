@@ -193,12 +193,12 @@ fn run() -> anyhow::Result<()> {
             if sink.image(seq, stamp_ns, &img, &cfg.output, &mut c) {
                 seq += 1;
             }
-            log.tick(&c);
+            log.tick(&c, &mut sink);
         }
         if !cfg.replay.r#loop || runtime::stopped(&stop) {
             break;
         }
     }
-    log.last(&c);
+    log.last(&c, &mut sink);
     Ok(())
 }

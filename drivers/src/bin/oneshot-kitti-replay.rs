@@ -174,7 +174,7 @@ fn run() -> anyhow::Result<()> {
                     Err(e) => runtime::count_bad(&mut c, "bad_image", &e),
                 }
             }
-            log.tick(&c);
+            log.tick(&c, &mut sink);
         }
         pass += 1;
         if !cfg.replay.r#loop || runtime::stopped(&stop) {
@@ -182,6 +182,6 @@ fn run() -> anyhow::Result<()> {
         }
     }
     eprintln!("oneshot-kitti-replay: {pass} pass(es), {image_seq} image(s)");
-    log.last(&c);
+    log.last(&c, &mut sink);
     Ok(())
 }

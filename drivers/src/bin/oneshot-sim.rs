@@ -182,12 +182,12 @@ fn run() -> anyhow::Result<()> {
             frame.stamp_ns = runtime::now_ns();
             frame.complete = true;
             sink.scan(&frame, &cfg.output, &mut c);
-            log.tick(&c);
+            log.tick(&c, &mut sink);
         }
         if !s.r#loop || runtime::stopped(&stop) {
             break;
         }
     }
-    log.last(&c);
+    log.last(&c, &mut sink);
     Ok(())
 }
