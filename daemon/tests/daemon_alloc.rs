@@ -7,9 +7,21 @@
 //! whole `handle_scan`, of the library's `Localizer::localize` inside it (the loop's
 //! localizer is wrapped to count), of one iceoryx2 publish of each output (measured
 //! separately) and of iceoryx2's receive; the daemon's own share is
-//! `handle_scan − localize − publishes` and must be zero. The library's and iceoryx2's
-//! shares are printed (`ALLOC` lines), not asserted; for one frame the library's
-//! allocations are attributed to the innermost `oneshot::` function (a backtrace each).
+//! `handle_scan − localize − publishes` and must be zero. The library's share is printed
+//! (`ALLOC` lines), not asserted; for one frame the library's allocations are attributed
+//! to the innermost `oneshot::` function (a backtrace each).
+//!
+//! iceoryx2's share is asserted: exactly one allocation per publish (pose, status, and
+//! the driver's scan) and none per receive. The one is in the loan, unavoidable with
+//! iceoryx2 0.10.0: `Publisher::loan_uninit` → `SampleMutUninit::new` →
+//! `ChunkMutSharedState::new` → `ArcThreadSafetyPolicy::new`, for `ipc::Service` an
+//! `Rc::new` of the sample's shared state (an `Arc` and a mutex for
+//! `ipc_threadsafe::Service`), freed when the sample is sent. `send_copy`, `loan` and
+//! `loan_slice_uninit` share that constructor and a sent sample cannot be reused, so no
+//! other publish API or preloaned sample avoids it; `send` and the event `notify`
+//! allocate nothing (`drivers/frames/tests/publish_alloc.rs` measures loan, send +
+//! notify and receive separately). Avoiding it would take a custom iceoryx2 `Service`
+//! type with an allocation-free `ArcSyncPolicy` in place of `ipc::Service`.
 
 #[path = "../src/cli/run/frame_loop.rs"]
 mod frame_loop;
@@ -327,6 +339,19 @@ fn the_per_frame_loop_allocates_nothing_in_the_daemon_code() {
     iox_receive.print("iceoryx2_receive");
     driver_share.print("driver_publish_scan");
     assert_eq!(own.total, 0, "{own:?}");
+    // iceoryx2: one allocation per loan (pose + status per frame, one per scan), none
+    // per receive.
+    assert_eq!(
+        (iox_publish.total, iox_publish.max, iox_publish.frames_allocating),
+        (2 * frames, 2, frames),
+        "{iox_publish:?}"
+    );
+    assert_eq!(iox_receive.total, 0, "{iox_receive:?}");
+    assert_eq!(
+        (driver_share.total, driver_share.max),
+        (frames, 1),
+        "{driver_share:?}"
+    );
     assert_eq!(rejected, (warm_up + frames) / 10);
     assert!(localized > 0);
     let s = fl.status();
