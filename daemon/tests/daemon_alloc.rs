@@ -342,7 +342,11 @@ fn the_per_frame_loop_allocates_nothing_in_the_daemon_code() {
     // iceoryx2: one allocation per loan (pose + status per frame, one per scan), none
     // per receive.
     assert_eq!(
-        (iox_publish.total, iox_publish.max, iox_publish.frames_allocating),
+        (
+            iox_publish.total,
+            iox_publish.max,
+            iox_publish.frames_allocating
+        ),
         (2 * frames, 2, frames),
         "{iox_publish:?}"
     );
