@@ -552,6 +552,9 @@ pub struct PacketSourceConfig {
     pub rate: f64,
     /// Replay the pcap again and again.
     pub r#loop: bool,
+    /// Kernel receive buffer of the UDP socket, bytes (0 = the system default). The
+    /// kernel caps it at `net.core.rmem_max`; the effective size is logged.
+    pub receive_buffer_bytes: usize,
 }
 
 impl Default for PacketSourceConfig {
@@ -561,6 +564,7 @@ impl Default for PacketSourceConfig {
             pcap_port: 0,
             rate: 1.0,
             r#loop: false,
+            receive_buffer_bytes: 8 << 20,
         }
     }
 }
@@ -587,6 +591,37 @@ pub enum SourceError {
     /// The pcap cannot be opened.
     #[error(transparent)]
     Pcap(#[from] crate::net::PcapError),
+}
+
+/// A UDP socket bound to `addr` with a receive buffer of `buffer_bytes` (0 = the system
+/// default): a sensor sends 0.7–1.8k packets per second, and a larger buffer rides out
+/// the moments the process is not scheduled without losing datagrams.
+fn bind_udp(addr: &str, buffer_bytes: usize) -> Result<std::net::UdpSocket, SourceError> {
+    let bind_err = |source| SourceError::Bind {
+        addr: addr.to_string(),
+        source,
+    };
+    let sa: std::net::SocketAddr = std::net::ToSocketAddrs::to_socket_addrs(addr)
+        .map_err(bind_err)?
+        .next()
+        .ok_or_else(|| {
+            bind_err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                "the address resolves to nothing",
+            ))
+        })?;
+    let sock = socket2::Socket::new(
+        socket2::Domain::for_address(sa),
+        socket2::Type::DGRAM,
+        Some(socket2::Protocol::UDP),
+    )
+    .map_err(bind_err)?;
+    if buffer_bytes > 0 {
+        // Capped by the kernel at net.core.rmem_max: not an error, the size is logged.
+        let _ = sock.set_recv_buffer_size(buffer_bytes);
+    }
+    sock.bind(&sa.into()).map_err(bind_err)?;
+    Ok(sock.into())
 }
 
 fn handle_payload(
@@ -682,17 +717,19 @@ pub fn run_packets(
             }
         }
         None => {
-            let sock =
-                std::net::UdpSocket::bind(&src.udp_bind).map_err(|source| SourceError::Bind {
-                    addr: src.udp_bind.clone(),
-                    source,
-                })?;
+            let sock = bind_udp(&src.udp_bind, src.receive_buffer_bytes)?;
             sock.set_read_timeout(Some(Duration::from_millis(100)))
                 .map_err(|source| SourceError::Bind {
                     addr: src.udp_bind.clone(),
                     source,
                 })?;
-            eprintln!("{name}: listening on UDP {}", src.udp_bind);
+            let rcvbuf = socket2::SockRef::from(&sock)
+                .recv_buffer_size()
+                .unwrap_or(0);
+            eprintln!(
+                "{name}: listening on UDP {} (receive buffer {rcvbuf} bytes)",
+                src.udp_bind
+            );
             let mut buf = vec![0u8; 65_536];
             while !stopped(stop) {
                 match sock.recv(&mut buf) {

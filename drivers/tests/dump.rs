@@ -436,7 +436,7 @@ fn over_udp(
     let mut payloads = Vec::new();
     while let Some(Ok(p)) = src.next_packet() {
         let u = oneshot_drivers::net::udp_payload(src.linktype(), &p.data).expect("udp");
-        payloads.push(u.payload.to_vec());
+        payloads.push((p.stamp_ns, u.payload.to_vec()));
     }
     let port = {
         let probe = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
@@ -453,11 +453,15 @@ fn over_udp(
     let tx = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
     // Wait until the driver listens: datagrams sent before are lost.
     std::thread::sleep(std::time::Duration::from_millis(300));
-    for (i, p) in payloads.iter().enumerate() {
-        tx.send_to(p, ("127.0.0.1", port)).expect("send");
-        if i % 10 == 9 {
-            std::thread::sleep(std::time::Duration::from_millis(2));
+    // At the capture's own pace, as the sensor sent them.
+    let t0 = std::time::Instant::now();
+    let stamp0 = payloads.first().map_or(0, |p| p.0);
+    for (stamp_ns, p) in &payloads {
+        let due = std::time::Duration::from_nanos(stamp_ns.saturating_sub(stamp0));
+        if let Some(wait) = due.checked_sub(t0.elapsed()) {
+            std::thread::sleep(wait);
         }
+        tx.send_to(p, ("127.0.0.1", port)).expect("send");
     }
     std::thread::sleep(std::time::Duration::from_millis(300));
     let ok = Command::new("kill")
@@ -500,7 +504,8 @@ fn velodyne_and_ouster_from_a_udp_socket() {
         "ONESHOT_VELODYNE__SOURCE__UDP_BIND",
         &[],
     );
-    // Loopback does not lose datagrams at this pace: the same five whole rotations.
+    // Loopback at the sensor's pace into an 8 MB receive buffer loses no datagram: the
+    // same five whole rotations.
     assert_eq!(
         points(&l),
         vec![43_908, 44_157, 44_157, 44_596, 44_535],
