@@ -57,6 +57,7 @@ demo: ort build
 
 ## bench: every benchmark, one table
 bench: ort
+	@test -f $(DEMO_DIR)/urban-loop.map || $(MAKE) demo
 	scripts/bench.sh
 
 ## model: train both descriptors from scratch (models/edge.onnx, models/segmap.onnx, model cards' data)

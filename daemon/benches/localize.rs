@@ -1,9 +1,9 @@
 //! One VLP-16 scan localized end to end against a 100k-segment map, per stage.
 //!
 //! Uses the simulated urban-loop map and query drive when present
-//! (`$ONESHOT_BENCH_MAP`, default /work/out/loc-ul1.map, built by `oneshot map build
-//! --dataset /work/out/ul1/sequences/00`; queries from `$ONESHOT_BENCH_QUERIES`, default
-//! /work/out/ul1/sequences/01). The map's segments are padded to 100k with copies of
+//! (`$ONESHOT_BENCH_MAP`, default `out/demo/urban-loop.map`; queries from
+//! `$ONESHOT_BENCH_QUERIES`, default `out/demo/urban-loop/sequences/01`: what `make demo`
+//! makes, and `make bench` runs the demo first when they are missing). The map's segments are padded to 100k with copies of
 //! its own segments (descriptors jittered by ±0.03) moved 5 km away per copy, so the
 //! matcher and verifier see 100k competitors. Prints BENCH lines (p50 over the scans).
 //! The copies are a worst case for recall (every place repeats six times with nearly
@@ -24,13 +24,16 @@ fn p50(v: &mut [f64]) -> f64 {
 }
 
 fn main() {
-    let map_path = PathBuf::from(
-        std::env::var("ONESHOT_BENCH_MAP").unwrap_or_else(|_| "/work/out/loc-ul1.map".into()),
-    );
-    let queries = PathBuf::from(
-        std::env::var("ONESHOT_BENCH_QUERIES")
-            .unwrap_or_else(|_| "/work/out/ul1/sequences/01".into()),
-    );
+    let map_path = PathBuf::from(std::env::var("ONESHOT_BENCH_MAP").unwrap_or_else(|_| {
+        concat!(env!("CARGO_MANIFEST_DIR"), "/../out/demo/urban-loop.map").into()
+    }));
+    let queries = PathBuf::from(std::env::var("ONESHOT_BENCH_QUERIES").unwrap_or_else(|_| {
+        concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../out/demo/urban-loop/sequences/01"
+        )
+        .into()
+    }));
     let (Ok(mut map), Ok(seq)) = (oneshot::map::load(&map_path), Sequence::open(&queries)) else {
         println!(
             "BENCH\tlocalize_100k_total_p50\tnan\tms\tskipped: no map at {} or queries at {}",

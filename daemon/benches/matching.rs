@@ -1,6 +1,7 @@
 //! kNN descriptor matching: brute force (`oneshot::matching::Matcher`) against a `kiddo`
 //! k-d tree and the localizer's own `oneshot::matching::KdTree`, on descriptors from a built map (`$ONESHOT_BENCH_MAP`, default
-//! /work/out/loc-ul1.map; tiled with jitter to the map size) or, without one, synthetic
+//! `out/demo/urban-loop.map`, which `make demo` builds and `make bench` makes when missing;
+//! tiled with jitter to the map size) or, without one, synthetic
 //! clustered descriptors; plus loading a 100k-segment map file.
 //! Prints `BENCH<TAB>name<TAB>value<TAB>unit<TAB>note` lines.
 
@@ -16,8 +17,9 @@ const K: usize = 60;
 const QUERIES: usize = 100;
 
 fn base_descriptors(rng: &mut ChaCha8Rng) -> (Vec<f32>, &'static str) {
-    let path =
-        std::env::var("ONESHOT_BENCH_MAP").unwrap_or_else(|_| "/work/out/loc-ul1.map".into());
+    let path = std::env::var("ONESHOT_BENCH_MAP").unwrap_or_else(|_| {
+        concat!(env!("CARGO_MANIFEST_DIR"), "/../out/demo/urban-loop.map").into()
+    });
     if let Ok(map) = oneshot::map::load(std::path::Path::new(&path))
         && map.meta.dim == DIM
         && !map.segments.is_empty()
