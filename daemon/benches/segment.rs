@@ -1,6 +1,7 @@
 //! Segmentation speed, one thread: median and p99 over many frames.
 //! VLP-16-sized scans (~29k points, synthetic; and a real KITTI scan at `hdl64-16`) and
 //! HDL-64 scans (~120k points: real KITTI when `../shared/data` is present, else synthetic).
+//! `SEGMENT_BENCH_ONLY=NAME` runs only the figures of that name (e.g. `kitti_hdl64`).
 
 use oneshot::cloud::Point;
 use oneshot::dataset::{Sequence, shared_data_dir};
@@ -52,6 +53,15 @@ fn bench(
     layouts: Option<&[Vec<RingColumn>]>,
     reps: usize,
 ) {
+    // `SEGMENT_BENCH_REPS=1` (e.g. under `valgrind --tool=callgrind`) overrides the
+    // repetitions.
+    let reps = std::env::var("SEGMENT_BENCH_REPS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(reps);
+    if std::env::var("SEGMENT_BENCH_ONLY").is_ok_and(|o| o != name) {
+        return;
+    }
     let mut times = Vec::with_capacity(frames.len() * reps);
     let mut stages: [Vec<f64>; 5] = Default::default();
     let mut segments = 0usize;

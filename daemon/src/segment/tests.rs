@@ -417,3 +417,201 @@ fn ring_recovery_on_real_kitti_scans() {
     assert!(kitti > 0.8, "{kitti}");
     assert!(k16 > 0.9, "{k16}");
 }
+
+/// FNV-1a over 32-bit words.
+struct Fnv(u64);
+
+impl Fnv {
+    fn word(&mut self, w: u32) {
+        for b in w.to_le_bytes() {
+            self.0 ^= u64::from(b);
+            self.0 = self.0.wrapping_mul(0x100_0000_01b3);
+        }
+    }
+}
+
+/// Hashes of one frame's output: (point assignments: per point its segment, per segment
+/// its cells and point indices, the counters; summaries: the f32 bits of every centroid,
+/// box and feature).
+fn output_hashes(
+    seg: &mut Segmenter,
+    points: &[Point],
+    layout: Option<&[RingColumn]>,
+) -> (u64, u64) {
+    let v = seg.segment(points, layout).expect("segment");
+    let (mut a, mut s) = (Fnv(0xcbf2_9ce4_8422_2325), Fnv(0xcbf2_9ce4_8422_2325));
+    for &p in v.point_segments() {
+        a.word(p);
+    }
+    for i in 0..points.len() {
+        a.word(u32::from(v.point_used(i)));
+    }
+    let c = v.counters;
+    for w in [
+        c.input_points,
+        c.skipped_non_finite,
+        c.skipped_zero_range,
+        c.skipped_outside_table,
+        c.skipped_dropped_ring,
+        c.cell_collisions,
+        c.ground_cells,
+        c.clusters,
+        c.truncated_points,
+        c.truncated_segments,
+        c.truncated_segment_points,
+    ] {
+        a.word(w as u32);
+    }
+    for segment in v.iter() {
+        let info = segment.info;
+        a.word(info.cells);
+        a.word(segment.indices.len() as u32);
+        for &i in segment.indices {
+            a.word(i);
+        }
+        for (k, p) in segment.points.iter().enumerate() {
+            assert_eq!(*p, points[segment.indices[k] as usize]);
+        }
+        let f = &info.features;
+        for x in info
+            .centroid
+            .iter()
+            .chain(&info.min)
+            .chain(&info.max)
+            .chain(&[
+                f.linearity,
+                f.planarity,
+                f.scattering,
+                f.omnivariance,
+                f.anisotropy,
+                f.eigenentropy,
+                f.change_of_curvature,
+                f.pointing_up,
+            ])
+            .chain(&f.eigenvalues)
+        {
+            s.word(x.to_bits());
+        }
+    }
+    (a.0, s.0)
+}
+
+fn porous() -> SegmentationConfig {
+    serde_json::from_str(include_str!("../../assets/segmentation/merge-porous.json"))
+        .expect("merge-porous.json")
+}
+
+/// A street of walls, cars and poles (as in the benchmark), plus a few points that share
+/// cells with nearer and farther returns.
+fn city(sensor: &SensorModel) -> (Vec<Point>, Vec<RingColumn>) {
+    let mut boxes = vec![
+        Aabb {
+            min: [-40.0, 14.0, -1.73],
+            max: [40.0, 15.0, 30.0],
+        },
+        Aabb {
+            min: [-40.0, -15.0, -1.73],
+            max: [40.0, -14.0, 30.0],
+        },
+        Aabb {
+            min: [39.0, -15.0, -1.73],
+            max: [40.0, 15.0, 30.0],
+        },
+        Aabb {
+            min: [-40.0, -15.0, -1.73],
+            max: [-39.0, 15.0, 30.0],
+        },
+    ];
+    for k in 0..8 {
+        let x = -30.0 + 8.0 * k as f32;
+        let y = if k % 2 == 0 { 6.0 } else { -8.0 };
+        boxes.push(Aabb {
+            min: [x, y, -1.73],
+            max: [x + 4.2, y + 1.8, -0.3],
+        });
+        boxes.push(Aabb {
+            min: [x + 5.0, 12.0, -1.73],
+            max: [x + 5.3, 12.3, 3.0],
+        });
+    }
+    let (mut pts, mut lay) = scan(sensor, Some(-1.73), &boxes);
+    let n = pts.len();
+    for k in (0..n).step_by(97) {
+        let p = pts[k];
+        let f = if k % 2 == 0 { 1.003 } else { 0.9 };
+        pts.push(Point {
+            x: p.x * f,
+            y: p.y * f,
+            z: p.z * f,
+            intensity: p.intensity,
+        });
+        lay.push(lay[k]);
+    }
+    (pts, lay)
+}
+
+/// The output of the segmenter, bit for bit, on simulated scans and (when present) the
+/// real KITTI frames, against the hashes of the reference implementation (commit
+/// 5fa43d6, before the speed work of issue #3): optimisations must not change which
+/// point goes to which segment, nor any summary.
+#[test]
+fn output_is_unchanged_bit_for_bit() {
+    let mut got = Vec::new();
+    let vlp = vlp16();
+    let h64 = SensorModel::by_name("hdl64").expect("hdl64");
+    let h16 = SensorModel::by_name("hdl64-16").expect("hdl64-16");
+    for (sensor, cfg) in [
+        (&vlp, SegmentationConfig::default()),
+        (&vlp, porous()),
+        (&h64, SegmentationConfig::default()),
+    ] {
+        let (pts, lay) = city(sensor);
+        let mut seg = Segmenter::new(sensor, cfg).expect("segmenter");
+        got.push(output_hashes(&mut seg, &pts, Some(&lay)));
+        got.push(output_hashes(&mut seg, &pts, None));
+    }
+    let want_sim: [(u64, u64); 6] = [
+        (0x4f3f_5b8f_7d2d_7d01, 0x23af_9af7_9e83_1f1c),
+        (0x4f3f_5b8f_7d2d_7d01, 0x23af_9af7_9e83_1f1c),
+        (0xb990_0501_2eda_0f45, 0x0ade_62c4_dd4e_d7d8),
+        (0xb990_0501_2eda_0f45, 0x0ade_62c4_dd4e_d7d8),
+        (0xafdc_fa9e_8943_58b8, 0x1a0b_c3e6_379c_d812),
+        (0xafdc_fa9e_8943_58b8, 0x1a0b_c3e6_379c_d812),
+    ];
+    assert_eq!(got, want_sim);
+    let Some(dir) = crate::dataset::shared_data_dir() else {
+        eprintln!("skipped the KITTI part: ../shared/data absent");
+        return;
+    };
+    let mut got = Vec::new();
+    for seq in ["00", "05"] {
+        let Ok(s) = crate::dataset::Sequence::open(&dir.join("kitti/sequences").join(seq)) else {
+            eprintln!("skipped the KITTI part: kitti/sequences/{seq} absent");
+            return;
+        };
+        let kitti = Segmenter::with_kitti_hdl64_rings(SegmentationConfig::default());
+        let mut s64 = Segmenter::new(&h64, kitti.clone()).expect("segmenter");
+        let mut s16 = Segmenter::new(&h16, kitti).expect("segmenter");
+        s16.set_source_sensor(Some(&h64)).expect("source");
+        let mut p16 =
+            Segmenter::new(&h16, Segmenter::with_kitti_hdl64_rings(porous())).expect("segmenter");
+        p16.set_source_sensor(Some(&h64)).expect("source");
+        let (mut h, mut hs) = (Fnv(0xcbf2_9ce4_8422_2325), Fnv(0xcbf2_9ce4_8422_2325));
+        for &f in s.frames() {
+            let pts = s.read_scan(f).expect("scan");
+            for seg in [&mut s64, &mut s16, &mut p16] {
+                let (a, b) = output_hashes(seg, &pts, None);
+                h.word(a as u32);
+                h.word((a >> 32) as u32);
+                hs.word(b as u32);
+                hs.word((b >> 32) as u32);
+            }
+        }
+        got.push((h.0, hs.0));
+    }
+    let want_kitti: [(u64, u64); 2] = [
+        (0x1270_ca2f_dda7_740c, 0xe5d9_5e73_2068_a1d7),
+        (0xc025_3707_ecc1_ba9d, 0x246a_f644_a4e8_70c5),
+    ];
+    assert_eq!(got, want_kitti);
+}
