@@ -75,7 +75,8 @@ impl GroundScratch {
 
 /// Sets `label[cell] = ground_label` for ground cells and returns how many.
 /// `cell_point` holds, per cell (row-major, `rows × cols`), `u32::MAX` when empty;
-/// `cell_xyzh` the cell's x, y, z and horizontal distance. Per column the valid returns
+/// `cell_xyzr` the cell's x, y, z and range (the horizontal distance is computed here,
+/// for the cells that keep a return). Per column the valid returns
 /// are gathered bottom-up, so empty cells drop out (depth_clustering repairs them).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn mark_ground(
@@ -83,7 +84,7 @@ pub(crate) fn mark_ground(
     rows: usize,
     cols: usize,
     cell_point: &[u32],
-    cell_xyzh: &[[f32; 4]],
+    cell_xyzr: &[[f32; 4]],
     scratch: &mut GroundScratch,
     label: &mut [u32],
     ground_label: u32,
@@ -108,10 +109,10 @@ pub(crate) fn mark_ground(
         for row in (0..rows).rev() {
             let cell = row * cols + col;
             if cell_point[cell] != u32::MAX {
-                let p = &cell_xyzh[cell];
+                let p = &cell_xyzr[cell];
                 cells[m] = cell as u32;
                 z[m] = p[2];
-                h[m] = p[3];
+                h[m] = (p[0] * p[0] + p[1] * p[1]).sqrt();
                 m += 1;
             }
         }

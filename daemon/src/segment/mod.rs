@@ -410,9 +410,9 @@ pub struct Segmenter {
     /// for an `hdl64-16` segmenter), and the map from its rings to our rows.
     source: Option<(SensorModel, Vec<Option<u16>>)>,
     cell_point: Vec<u32>,
-    cell_range: Vec<f32>,
-    /// x, y, z and horizontal distance of each cell's return.
-    cell_xyzh: Vec<[f32; 4]>,
+    /// x, y, z and range of each cell's return (one record, so that the labelling's
+    /// joining test reads one cache line per neighbour).
+    cell_xyzr: Vec<[f32; 4]>,
     /// Ring lookup for unordered clouds: `sin(elevation)` bins → our row,
     /// [`LUT_DROPPED`] or [`LUT_OUTSIDE`]; see [`RingLut`].
     lut: RingLut,
@@ -537,8 +537,7 @@ impl Segmenter {
             inv_azimuth_step: 1.0 / step,
             source: None,
             cell_point: vec![EMPTY; cells],
-            cell_range: vec![0.0; cells],
-            cell_xyzh: vec![[0.0; 4]; cells],
+            cell_xyzr: vec![[0.0; 4]; cells],
             // Recovery elevations for another table (e.g. 64 for an `hdl64-16` segmenter)
             // wait for `set_source_sensor`; until then unordered clouds are an error.
             lut: if cfg
@@ -761,11 +760,10 @@ impl Segmenter {
             if cur != EMPTY {
                 c.cell_collisions += 1;
             }
-            if cur == EMPTY || r < self.cell_range[cell] {
+            if cur == EMPTY || r < self.cell_xyzr[cell][3] {
                 self.cell_point[cell] = i as u32;
                 self.cell_label[cell] = LABEL_NONE;
-                self.cell_range[cell] = r;
-                self.cell_xyzh[cell] = [p.x, p.y, p.z, (p.x * p.x + p.y * p.y).sqrt()];
+                self.cell_xyzr[cell] = [p.x, p.y, p.z, r];
             }
         }
         let valid = n - c.skipped_non_finite - c.skipped_zero_range;
@@ -795,7 +793,7 @@ impl Segmenter {
             self.rows,
             self.cols,
             &self.cell_point,
-            &self.cell_xyzh,
+            &self.cell_xyzr,
             &mut self.ground_scratch,
             &mut self.cell_label,
             LABEL_GROUND,
@@ -817,8 +815,7 @@ impl Segmenter {
                 f32::INFINITY
             },
             spacings: self.cfg.join_distance_spacings,
-            cell_range: &self.cell_range,
-            cell_xyzh: &self.cell_xyzh,
+            cell_xyzr: &self.cell_xyzr,
         };
         let labels = &mut self.cell_label[..];
         let queue = &mut self.queue[..];
@@ -948,7 +945,7 @@ impl Segmenter {
                 .map_or(clusters_end, |&v| v as usize);
             let b = &mut self.root_box[root];
             for &cell in &self.queue[s..e] {
-                let p = &self.cell_xyzh[cell as usize];
+                let p = &self.cell_xyzr[cell as usize];
                 for a in 0..3 {
                     b[a] = b[a].min(p[a]);
                     b[a + 3] = b[a + 3].max(p[a]);
@@ -1008,7 +1005,7 @@ impl Segmenter {
                 continue;
             }
             if self.cell_point[cell] as usize != i
-                && (self.point_range[i] - self.cell_range[cell]).abs() > self.cfg.cell_join_m
+                && (self.point_range[i] - self.cell_xyzr[cell][3]).abs() > self.cfg.cell_join_m
             {
                 continue;
             }
@@ -1110,8 +1107,7 @@ impl Segmenter {
             max_cells,
             fragments_only,
             labels: &self.cell_label,
-            xyzh: &self.cell_xyzh,
-            range: &self.cell_range,
+            xyzr: &self.cell_xyzr,
             row_sin: &self.merge_row_sin,
             col_sin: &self.merge_col_sin,
             own: &self.cluster_cells,
@@ -1159,8 +1155,8 @@ struct MergeCtx<'a> {
     max_cells: u32,
     fragments_only: bool,
     labels: &'a [u32],
-    xyzh: &'a [[f32; 4]],
-    range: &'a [f32],
+    /// x, y, z and range per cell.
+    xyzr: &'a [[f32; 4]],
     /// sin of the vertical angle between row r and r+k, at `r * (mr + 1) + k`.
     row_sin: &'a [f32],
     col_sin: &'a [f32],
@@ -1179,8 +1175,8 @@ impl MergeCtx<'_> {
         let cols = self.cols;
         let row = cell / cols;
         let col = cell - row * cols;
-        let a = &self.xyzh[cell];
-        let da = self.range[cell];
+        let a = &self.xyzr[cell];
+        let da = a[3];
         let r_lo = if half {
             row
         } else {
@@ -1220,10 +1216,10 @@ impl MergeCtx<'_> {
                 if self.fragments_only != fragment && self.max_cells != u32::MAX {
                     continue;
                 }
-                let b = &self.xyzh[nb];
+                let b = &self.xyzr[nb];
                 let dist2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
                 if dist2 > self.fixed2 {
-                    let d2 = da.min(self.range[nb]);
+                    let d2 = da.min(b[3]);
                     let sh = self.col_sin[dc.unsigned_abs()];
                     if dist2 > self.sp2 * d2 * d2 * (sv * sv + sh * sh) {
                         continue;
@@ -1249,8 +1245,7 @@ struct Join<'a> {
     tan_theta: f32,
     max_d2: f32,
     spacings: f32,
-    cell_range: &'a [f32],
-    cell_xyzh: &'a [[f32; 4]],
+    cell_xyzr: &'a [[f32; 4]],
 }
 
 impl Join<'_> {
@@ -1275,7 +1270,8 @@ impl Join<'_> {
             LABEL_NONE => {}
             _ => return true,
         }
-        let (d, dn) = (self.cell_range[cell], self.cell_range[nb]);
+        let (a, b) = (&self.cell_xyzr[cell], &self.cell_xyzr[nb]);
+        let (d, dn) = (a[3], b[3]);
         let (d1, d2) = if d > dn { (d, dn) } else { (dn, d) };
         // β = atan2(d₂ sin α, d₁ − d₂ cos α) > θ  ⇔  d₂ sin α > tan θ · (d₁ − d₂ cos α)
         // (or d₁ − d₂ cos α ≤ 0, β ≥ 90°).
@@ -1286,7 +1282,6 @@ impl Join<'_> {
             return true;
         }
         if self.max_d2 != f32::INFINITY {
-            let (a, b) = (&self.cell_xyzh[cell], &self.cell_xyzh[nb]);
             let dist2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
             let spacing = self.spacings * d2 * sin_a;
             if dist2 > self.max_d2 && dist2 > spacing * spacing {
