@@ -635,20 +635,6 @@ impl Segmenter {
         }
     }
 
-    /// Column of an azimuth (radians, atan2(y, x)) in the sensor convention.
-    #[inline]
-    fn column_of(&self, azimuth: f32) -> usize {
-        let c = ((std::f32::consts::PI - azimuth) * self.inv_azimuth_step) as isize;
-        let n = self.cols as isize;
-        (if c >= n {
-            c - n
-        } else if c < 0 {
-            c + n
-        } else {
-            c
-        }) as usize
-    }
-
     /// Segments one scan. `layout`, when given, holds each point's ring and column.
     pub fn segment(
         &mut self,
@@ -702,14 +688,24 @@ impl Segmenter {
             } + self.cfg.ring_tolerance_deg;
         let mut first_outside: Option<(usize, f32)> = None;
         let origin_z = self.cfg.ring_origin_z_m;
+        let lut = &self.lut;
+        let inv_azimuth_step = self.inv_azimuth_step;
+        let (rows, cols) = (self.rows, self.cols);
+        let point_cell = &mut self.point_cell[..n];
+        let point_range = &mut self.point_range[..n];
+        let cell_point = &mut self.cell_point[..rows * cols];
+        let cell_label = &mut self.cell_label[..rows * cols];
+        let cell_xyzr = &mut self.cell_xyzr[..rows * cols];
         for (i, p) in points.iter().enumerate() {
-            if !p.is_finite() {
-                c.skipped_non_finite += 1;
-                continue;
-            }
             let r = p.range_m();
-            if r.is_nan() || r <= 1e-3 || !r.is_finite() {
-                c.skipped_zero_range += 1;
+            // A finite range above 1 mm implies finite coordinates (a NaN or infinite
+            // one makes the range NaN or infinite), so valid points take one test.
+            if !(r > 1e-3 && r < f32::INFINITY) {
+                if !p.is_finite() {
+                    c.skipped_non_finite += 1;
+                } else {
+                    c.skipped_zero_range += 1;
+                }
                 continue;
             }
             let (row, col) = match layout {
@@ -728,7 +724,7 @@ impl Segmenter {
                     };
                     (row, l[i].column as usize)
                 }
-                None => match self.lut.row(if origin_z == 0.0 {
+                None => match lut.row(if origin_z == 0.0 {
                     p.z / r
                 } else {
                     let z = p.z - origin_z;
@@ -746,24 +742,27 @@ impl Segmenter {
                         c.skipped_dropped_ring += 1;
                         continue;
                     }
-                    row => (row as usize, self.column_of(ground::fast_atan2(p.y, p.x))),
+                    row => (
+                        row as usize,
+                        column_of(ground::fast_atan2(p.y, p.x), inv_azimuth_step, cols),
+                    ),
                 },
             };
-            if row >= self.rows || col >= self.cols {
+            if row >= rows || col >= cols {
                 c.skipped_outside_table += 1;
                 continue;
             }
-            let cell = row * self.cols + col;
-            self.point_cell[i] = cell as u32;
-            self.point_range[i] = r;
-            let cur = self.cell_point[cell];
+            let cell = row * cols + col;
+            point_cell[i] = cell as u32;
+            point_range[i] = r;
+            let cur = cell_point[cell];
             if cur != EMPTY {
                 c.cell_collisions += 1;
             }
-            if cur == EMPTY || r < self.cell_xyzr[cell][3] {
-                self.cell_point[cell] = i as u32;
-                self.cell_label[cell] = LABEL_NONE;
-                self.cell_xyzr[cell] = [p.x, p.y, p.z, r];
+            if cur == EMPTY || r < cell_xyzr[cell][3] {
+                cell_point[cell] = i as u32;
+                cell_label[cell] = LABEL_NONE;
+                cell_xyzr[cell] = [p.x, p.y, p.z, r];
             }
         }
         let valid = n - c.skipped_non_finite - c.skipped_zero_range;
@@ -1064,6 +1063,20 @@ impl Segmenter {
             counters: c,
         })
     }
+}
+
+/// Column of an azimuth (radians, atan2(y, x)) in the sensor convention.
+#[inline]
+fn column_of(azimuth: f32, inv_azimuth_step: f32, cols: usize) -> usize {
+    let c = ((std::f32::consts::PI - azimuth) * inv_azimuth_step) as isize;
+    let n = cols as isize;
+    (if c >= n {
+        c - n
+    } else if c < 0 {
+        c + n
+    } else {
+        c
+    }) as usize
 }
 
 /// Union-find root of `l`, halving paths.
@@ -1387,10 +1400,11 @@ impl RingLut {
     #[inline]
     fn row(&self, sin_elev: f32) -> u16 {
         let b = (sin_elev - self.lo) * self.inv_step;
-        if b.is_nan() || b < 0.0 || b >= self.rows.len() as f32 {
+        // `!(b >= 0.0)` also catches NaN.
+        if !(b >= 0.0) {
             return LUT_OUTSIDE;
         }
-        self.rows[b as usize]
+        self.rows.get(b as usize).copied().unwrap_or(LUT_OUTSIDE)
     }
 }
 
