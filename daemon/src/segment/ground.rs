@@ -130,7 +130,7 @@ pub(crate) fn mark_ground(
         #[allow(clippy::needless_range_loop)] // `k` is the filter's centre
         for k in 0..m {
             let acc: f32 = if k >= half && k + half < m {
-                let window = &alpha[k - half..=k + half];
+                let window = &alpha[k - half..k + half + 1];
                 window.iter().zip(weights).map(|(a, w)| a * w).sum()
             } else {
                 let mut acc = 0.0;

@@ -840,7 +840,7 @@ impl Segmenter {
                 let col = cell - row * cols;
                 // Up, down (across rings), left, right (wrapping in azimuth); across up
                 // to `max_gap_*` empty cells.
-                for k in 1..=gr.min(row) {
+                for k in 1..gr.min(row) + 1 {
                     let g = (row - k) * gr + k - 1;
                     let nb = cell - k * cols;
                     if join.visit(
@@ -849,7 +849,7 @@ impl Segmenter {
                         break;
                     }
                 }
-                for k in 1..=gr.min(rows - 1 - row) {
+                for k in 1..gr.min(rows - 1 - row) + 1 {
                     let g = row * gr + k - 1;
                     let nb = cell + k * cols;
                     if join.visit(
@@ -859,7 +859,7 @@ impl Segmenter {
                     }
                 }
                 let base = cell - col;
-                for k in 1..=gc.min(cols - 1) {
+                for k in 1..gc.min(cols - 1) + 1 {
                     let c2 = if col >= k { col - k } else { col + cols - k };
                     if join.visit(
                         cell,
@@ -874,7 +874,7 @@ impl Segmenter {
                         break;
                     }
                 }
-                for k in 1..=gc.min(cols - 1) {
+                for k in 1..gc.min(cols - 1) + 1 {
                     let c2 = if col + k < cols {
                         col + k
                     } else {
@@ -901,7 +901,7 @@ impl Segmenter {
         let t_labelled = std::time::Instant::now();
         // (3b) Merge fragments (union-find over cluster labels; see `merge_distance_m`).
         let nclusters = self.cluster_start.len();
-        for l in 0..=nclusters {
+        for l in 0..nclusters + 1 {
             self.parent[l] = l as u32;
         }
         for k in 0..nclusters {
@@ -921,7 +921,7 @@ impl Segmenter {
         // (4) Filter clusters (merged) by cell count and extent; assign segment ids.
         // `root_cells` holds each root's cell count (the merge keeps it); boxes are
         // only gathered for roots within the count limits.
-        for l in 1..=nclusters {
+        for l in 1..nclusters + 1 {
             self.root_box[l] = [
                 f32::INFINITY,
                 f32::INFINITY,
@@ -952,7 +952,7 @@ impl Segmenter {
             }
         }
         // Roots get their segment id in `root_cells` (u32::MAX = dropped).
-        for l in 1..=nclusters {
+        for l in 1..nclusters + 1 {
             if self.parent[l] as usize != l {
                 continue;
             }
@@ -980,7 +980,7 @@ impl Segmenter {
             }
         }
         self.cluster_keep.clear();
-        for l in 1..=nclusters {
+        for l in 1..nclusters + 1 {
             let root = find(&mut self.parent, l as u32) as usize;
             self.cluster_keep.push(self.root_cells[root]);
         }
@@ -1196,7 +1196,7 @@ impl MergeCtx<'_> {
             row.saturating_sub(self.mr)
         };
         let r_hi = (row + self.mr).min(self.rows - 1);
-        for r2 in r_lo..=r_hi {
+        for r2 in r_lo..r_hi + 1 {
             let sv = if r2 >= row {
                 self.row_sin[row * (self.mr + 1) + (r2 - row)]
             } else {
@@ -1208,7 +1208,7 @@ impl MergeCtx<'_> {
                 -(self.mc as isize)
             };
             let base = r2 * cols;
-            for dc in c_from..=self.mc as isize {
+            for dc in c_from..self.mc as isize + 1 {
                 let c2 = col as isize + dc;
                 let c2 = if c2 < 0 {
                     c2 + cols as isize
