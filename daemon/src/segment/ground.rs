@@ -74,7 +74,7 @@ impl GroundScratch {
 }
 
 /// Sets `label[cell] = ground_label` for ground cells and returns how many.
-/// `cell_point` holds, per cell (row-major, `rows × cols`), `u32::MAX` when empty;
+/// `label` holds, per cell (row-major, `rows × cols`), `empty_label` when empty;
 /// `cell_xyzr` the cell's x, y, z and range (the horizontal distance is computed here,
 /// for the cells that keep a return). Per column the valid returns
 /// are gathered bottom-up, so empty cells drop out (depth_clustering repairs them).
@@ -83,10 +83,10 @@ pub(crate) fn mark_ground(
     cfg: &GroundConfig,
     rows: usize,
     cols: usize,
-    cell_point: &[u32],
     cell_xyzr: &[[f32; 4]],
     scratch: &mut GroundScratch,
     label: &mut [u32],
+    empty_label: u32,
     ground_label: u32,
 ) -> usize {
     if !cfg.enabled || rows < 2 {
@@ -108,7 +108,7 @@ pub(crate) fn mark_ground(
         let mut m = 0;
         for row in (0..rows).rev() {
             let cell = row * cols + col;
-            if cell_point[cell] != u32::MAX {
+            if label[cell] != empty_label {
                 let p = &cell_xyzr[cell];
                 cells[m] = cell as u32;
                 z[m] = p[2];

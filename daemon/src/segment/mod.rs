@@ -409,6 +409,8 @@ pub struct Segmenter {
     /// The table the cloud was recorded with, when it differs from ours (e.g. `hdl64`
     /// for an `hdl64-16` segmenter), and the map from its rings to our rows.
     source: Option<(SensorModel, Vec<Option<u16>>)>,
+    /// Per cell, the input index of its return; valid only where `cell_label` is not
+    /// `LABEL_EMPTY` (not cleared between frames).
     cell_point: Vec<u32>,
     /// x, y, z and range of each cell's return (one record, so that the labelling's
     /// joining test reads one cache line per neighbour).
@@ -664,7 +666,8 @@ impl Segmenter {
         let n = points.len().min(self.cfg.max_points_per_frame);
         c.truncated_points = points.len() - n;
         let points = &points[..n];
-        self.cell_point.fill(EMPTY);
+        // `cell_label` says which cells are empty (`LABEL_EMPTY`), so `cell_point` needs
+        // no clearing: it is read only for cells that got a return this frame.
         self.cell_label.fill(LABEL_EMPTY);
         self.point_cell[..n].fill(EMPTY);
         self.point_segment[..n].fill(POINT_NONE);
@@ -755,11 +758,11 @@ impl Segmenter {
             let cell = row * cols + col;
             point_cell[i] = cell as u32;
             point_range[i] = r;
-            let cur = cell_point[cell];
-            if cur != EMPTY {
+            let empty = cell_label[cell] == LABEL_EMPTY;
+            if !empty {
                 c.cell_collisions += 1;
             }
-            if cur == EMPTY || r < cell_xyzr[cell][3] {
+            if empty || r < cell_xyzr[cell][3] {
                 cell_point[cell] = i as u32;
                 cell_label[cell] = LABEL_NONE;
                 cell_xyzr[cell] = [p.x, p.y, p.z, r];
@@ -791,10 +794,10 @@ impl Segmenter {
             &self.cfg.ground,
             self.rows,
             self.cols,
-            &self.cell_point,
             &self.cell_xyzr,
             &mut self.ground_scratch,
             &mut self.cell_label,
+            LABEL_EMPTY,
             LABEL_GROUND,
         );
 
