@@ -127,9 +127,29 @@ pub(crate) fn mark_ground(
         alpha[0] = if m > 1 { alpha[1] } else { 0.0 };
         // Savitzky–Golay smoothing with mirrored borders (interior without index fixes).
         let inv_norm = 1.0 / norm;
+        // The default window of 5 with its length known to the compiler (unrolled; the
+        // same products summed in the same order as below).
+        let interior_done = match <&[f32; 5]>::try_from(weights) {
+            Ok(w5) if m > 2 * half => {
+                for (o, win) in smooth[half..m - half]
+                    .iter_mut()
+                    .zip(alpha[..m].windows(5))
+                {
+                    if let Ok(win) = <&[f32; 5]>::try_from(win) {
+                        *o = win.iter().zip(w5).map(|(a, w)| a * w).sum::<f32>() * inv_norm;
+                    }
+                }
+                true
+            }
+            _ => false,
+        };
         #[allow(clippy::needless_range_loop)] // `k` is the filter's centre
         for k in 0..m {
-            let acc: f32 = if k >= half && k + half < m {
+            let interior = k >= half && k + half < m;
+            if interior && interior_done {
+                continue;
+            }
+            let acc: f32 = if interior {
                 let window = &alpha[k - half..k + half + 1];
                 window.iter().zip(weights).map(|(a, w)| a * w).sum()
             } else {
