@@ -131,10 +131,7 @@ pub(crate) fn mark_ground(
         // same products summed in the same order as below).
         let interior_done = match <&[f32; 5]>::try_from(weights) {
             Ok(w5) if m > 2 * half => {
-                for (o, win) in smooth[half..m - half]
-                    .iter_mut()
-                    .zip(alpha[..m].windows(5))
-                {
+                for (o, win) in smooth[half..m - half].iter_mut().zip(alpha[..m].windows(5)) {
                     if let Ok(win) = <&[f32; 5]>::try_from(win) {
                         *o = win.iter().zip(w5).map(|(a, w)| a * w).sum::<f32>() * inv_norm;
                     }

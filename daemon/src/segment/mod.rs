@@ -1403,8 +1403,7 @@ impl RingLut {
     #[inline]
     fn row(&self, sin_elev: f32) -> u16 {
         let b = (sin_elev - self.lo) * self.inv_step;
-        // `!(b >= 0.0)` also catches NaN.
-        if !(b >= 0.0) {
+        if b.is_nan() || b < 0.0 {
             return LUT_OUTSIDE;
         }
         self.rows.get(b as usize).copied().unwrap_or(LUT_OUTSIDE)
