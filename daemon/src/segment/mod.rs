@@ -670,7 +670,6 @@ impl Segmenter {
         // no clearing: it is read only for cells that got a return this frame.
         self.cell_label.fill(LABEL_EMPTY);
         self.point_cell[..n].fill(EMPTY);
-        self.point_segment[..n].fill(POINT_NONE);
         self.infos.clear();
 
         // (1) Projection.
@@ -992,29 +991,40 @@ impl Segmenter {
         // (5) Points → segments (counting sort into the arena).
         let nseg = self.infos.len();
         self.seg_count[..nseg].fill(0);
-        for i in 0..n {
-            let cell = self.point_cell[i];
+        // Every point's entry is written here (no clearing beforehand).
+        let cell_join_m = self.cfg.cell_join_m;
+        let (cell_label, cell_point, cell_xyzr) = (
+            &self.cell_label[..],
+            &self.cell_point[..],
+            &self.cell_xyzr[..],
+        );
+        let (cluster_keep, seg_count) = (&self.cluster_keep[..], &mut self.seg_count[..]);
+        for (i, ((out, &cell), &range)) in self.point_segment[..n]
+            .iter_mut()
+            .zip(&self.point_cell[..n])
+            .zip(&self.point_range[..n])
+            .enumerate()
+        {
+            *out = POINT_NONE;
             if cell == EMPTY {
                 continue;
             }
             let cell = cell as usize;
-            let lab = self.cell_label[cell];
+            let lab = cell_label[cell];
             if lab == LABEL_GROUND {
-                self.point_segment[i] = POINT_GROUND;
+                *out = POINT_GROUND;
                 continue;
             }
             if lab == LABEL_NONE || lab == LABEL_EMPTY {
                 continue;
             }
-            if self.cell_point[cell] as usize != i
-                && (self.point_range[i] - self.cell_xyzr[cell][3]).abs() > self.cfg.cell_join_m
-            {
+            if cell_point[cell] as usize != i && (range - cell_xyzr[cell][3]).abs() > cell_join_m {
                 continue;
             }
-            let seg = self.cluster_keep[lab as usize - 1];
+            let seg = cluster_keep[lab as usize - 1];
             if seg != u32::MAX {
-                self.point_segment[i] = seg;
-                self.seg_count[seg as usize] += 1;
+                *out = seg;
+                seg_count[seg as usize] += 1;
             }
         }
         let mut offset = 0usize;
