@@ -1038,20 +1038,22 @@ impl Segmenter {
             self.seg_count[s] = got as u32;
             offset += got;
         }
-        #[allow(clippy::needless_range_loop)] // `i` indexes four buffers
-        for i in 0..n {
-            let seg = self.point_segment[i];
-            if seg >= POINT_GROUND {
+        let (infos, seg_count) = (&mut self.infos[..], &self.seg_count[..]);
+        let (arena_points, arena_indices) =
+            (&mut self.arena_points[..], &mut self.arena_indices[..]);
+        for (i, (seg, p)) in self.point_segment[..n].iter_mut().zip(points).enumerate() {
+            if *seg >= POINT_GROUND {
                 continue;
             }
-            let info = &mut self.infos[seg as usize];
-            if info.len < self.seg_count[seg as usize] {
+            let s = *seg as usize;
+            let info = &mut infos[s];
+            if info.len < seg_count[s] {
                 let at = (info.offset + info.len) as usize;
-                self.arena_points[at] = points[i];
-                self.arena_indices[at] = i as u32;
+                arena_points[at] = *p;
+                arena_indices[at] = i as u32;
                 info.len += 1;
             } else {
-                self.point_segment[i] = POINT_NONE;
+                *seg = POINT_NONE;
             }
         }
         // (6) Centroid, box and features.
