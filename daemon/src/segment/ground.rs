@@ -121,8 +121,12 @@ pub(crate) fn mark_ground(
         }
         // Inclination of each return to the one below it; the lowest takes its
         // neighbour's.
-        for k in 1..m {
-            alpha[k] = atan2_positive((z[k] - z[k - 1]).abs(), (h[k] - h[k - 1]).abs());
+        for ((a, zw), hw) in alpha[1..m]
+            .iter_mut()
+            .zip(z[..m].windows(2))
+            .zip(h[..m].windows(2))
+        {
+            *a = atan2_positive((zw[1] - zw[0]).abs(), (hw[1] - hw[0]).abs());
         }
         alpha[0] = if m > 1 { alpha[1] } else { 0.0 };
         // Savitzky–Golay smoothing with mirrored borders (interior without index fixes).
