@@ -172,22 +172,28 @@ pub(crate) fn mark_ground(
         }
         // Chains from the bottom.
         let mut last_ground_z: Option<f32> = None;
-        for k in 0..m {
+        for (k, (((&sk, &ak), &zk), &cell)) in smooth[..m]
+            .iter()
+            .zip(&alpha[..m])
+            .zip(&z[..m])
+            .zip(&cells[..m])
+            .enumerate()
+        {
             // The smoothed angle of a ground return next to an object's foot is raised by
             // the object's steep angles above it; its own (raw) angle to the return below
             // still says flat. Accept that when it stays close in height.
-            let flat = smooth[k] < max_angle
+            let flat = sk < max_angle
                 || (cfg.raw_rescue_m > 0.0
-                    && alpha[k] < max_angle
-                    && last_ground_z.is_some_and(|g| (z[k] - g).abs() <= cfg.raw_rescue_m));
+                    && ak < max_angle
+                    && last_ground_z.is_some_and(|g| (zk - g).abs() <= cfg.raw_rescue_m));
             let joins = match last_ground_z {
-                Some(g) => (z[k] - g).abs() <= cfg.max_step_m,
-                None => k == 0 && z[k] <= cfg.max_start_z_m,
+                Some(g) => (zk - g).abs() <= cfg.max_step_m,
+                None => k == 0 && zk <= cfg.max_start_z_m,
             };
             if flat && joins {
-                label[cells[k] as usize] = ground_label;
+                label[cell as usize] = ground_label;
                 count += 1;
-                last_ground_z = Some(z[k]);
+                last_ground_z = Some(zk);
             }
         }
     }
