@@ -74,18 +74,19 @@ impl GroundScratch {
 }
 
 /// Sets `label[cell] = ground_label` for ground cells and returns how many.
-/// `cell_point` holds, per cell (row-major, `rows × cols`), `u32::MAX` when empty;
-/// `cell_xyzh` the cell's x, y, z and horizontal distance. Per column the valid returns
+/// `label` holds, per cell (row-major, `rows × cols`), `empty_label` when empty;
+/// `cell_xyzr` the cell's x, y, z and range (the horizontal distance is computed here,
+/// for the cells that keep a return). Per column the valid returns
 /// are gathered bottom-up, so empty cells drop out (depth_clustering repairs them).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn mark_ground(
     cfg: &GroundConfig,
     rows: usize,
     cols: usize,
-    cell_point: &[u32],
-    cell_xyzh: &[[f32; 4]],
+    cell_xyzr: &[[f32; 4]],
     scratch: &mut GroundScratch,
     label: &mut [u32],
+    empty_label: u32,
     ground_label: u32,
 ) -> usize {
     if !cfg.enabled || rows < 2 {
@@ -107,11 +108,11 @@ pub(crate) fn mark_ground(
         let mut m = 0;
         for row in (0..rows).rev() {
             let cell = row * cols + col;
-            if cell_point[cell] != u32::MAX {
-                let p = &cell_xyzh[cell];
+            if label[cell] != empty_label {
+                let p = &cell_xyzr[cell];
                 cells[m] = cell as u32;
                 z[m] = p[2];
-                h[m] = p[3];
+                h[m] = (p[0] * p[0] + p[1] * p[1]).sqrt();
                 m += 1;
             }
         }
@@ -120,16 +121,37 @@ pub(crate) fn mark_ground(
         }
         // Inclination of each return to the one below it; the lowest takes its
         // neighbour's.
-        for k in 1..m {
-            alpha[k] = atan2_positive((z[k] - z[k - 1]).abs(), (h[k] - h[k - 1]).abs());
+        for ((a, zw), hw) in alpha[1..m]
+            .iter_mut()
+            .zip(z[..m].windows(2))
+            .zip(h[..m].windows(2))
+        {
+            *a = atan2_positive((zw[1] - zw[0]).abs(), (hw[1] - hw[0]).abs());
         }
         alpha[0] = if m > 1 { alpha[1] } else { 0.0 };
         // Savitzky–Golay smoothing with mirrored borders (interior without index fixes).
         let inv_norm = 1.0 / norm;
+        // The default window of 5 with its length known to the compiler (unrolled; the
+        // same products summed in the same order as below).
+        let interior_done = match <&[f32; 5]>::try_from(weights) {
+            Ok(w5) if m > 2 * half => {
+                for (o, win) in smooth[half..m - half].iter_mut().zip(alpha[..m].windows(5)) {
+                    if let Ok(win) = <&[f32; 5]>::try_from(win) {
+                        *o = win.iter().zip(w5).map(|(a, w)| a * w).sum::<f32>() * inv_norm;
+                    }
+                }
+                true
+            }
+            _ => false,
+        };
         #[allow(clippy::needless_range_loop)] // `k` is the filter's centre
         for k in 0..m {
-            let acc: f32 = if k >= half && k + half < m {
-                let window = &alpha[k - half..=k + half];
+            let interior = k >= half && k + half < m;
+            if interior && interior_done {
+                continue;
+            }
+            let acc: f32 = if interior {
+                let window = &alpha[k - half..k + half + 1];
                 window.iter().zip(weights).map(|(a, w)| a * w).sum()
             } else {
                 let mut acc = 0.0;
@@ -150,22 +172,28 @@ pub(crate) fn mark_ground(
         }
         // Chains from the bottom.
         let mut last_ground_z: Option<f32> = None;
-        for k in 0..m {
+        for (k, (((&sk, &ak), &zk), &cell)) in smooth[..m]
+            .iter()
+            .zip(&alpha[..m])
+            .zip(&z[..m])
+            .zip(&cells[..m])
+            .enumerate()
+        {
             // The smoothed angle of a ground return next to an object's foot is raised by
             // the object's steep angles above it; its own (raw) angle to the return below
             // still says flat. Accept that when it stays close in height.
-            let flat = smooth[k] < max_angle
+            let flat = sk < max_angle
                 || (cfg.raw_rescue_m > 0.0
-                    && alpha[k] < max_angle
-                    && last_ground_z.is_some_and(|g| (z[k] - g).abs() <= cfg.raw_rescue_m));
+                    && ak < max_angle
+                    && last_ground_z.is_some_and(|g| (zk - g).abs() <= cfg.raw_rescue_m));
             let joins = match last_ground_z {
-                Some(g) => (z[k] - g).abs() <= cfg.max_step_m,
-                None => k == 0 && z[k] <= cfg.max_start_z_m,
+                Some(g) => (zk - g).abs() <= cfg.max_step_m,
+                None => k == 0 && zk <= cfg.max_start_z_m,
             };
             if flat && joins {
-                label[cells[k] as usize] = ground_label;
+                label[cell as usize] = ground_label;
                 count += 1;
-                last_ground_z = Some(z[k]);
+                last_ground_z = Some(zk);
             }
         }
     }

@@ -409,10 +409,12 @@ pub struct Segmenter {
     /// The table the cloud was recorded with, when it differs from ours (e.g. `hdl64`
     /// for an `hdl64-16` segmenter), and the map from its rings to our rows.
     source: Option<(SensorModel, Vec<Option<u16>>)>,
+    /// Per cell, the input index of its return; valid only where `cell_label` is not
+    /// `LABEL_EMPTY` (not cleared between frames).
     cell_point: Vec<u32>,
-    cell_range: Vec<f32>,
-    /// x, y, z and horizontal distance of each cell's return.
-    cell_xyzh: Vec<[f32; 4]>,
+    /// x, y, z and range of each cell's return (one record, so that the labelling's
+    /// joining test reads one cache line per neighbour).
+    cell_xyzr: Vec<[f32; 4]>,
     /// Ring lookup for unordered clouds: `sin(elevation)` bins → our row,
     /// [`LUT_DROPPED`] or [`LUT_OUTSIDE`]; see [`RingLut`].
     lut: RingLut,
@@ -537,8 +539,7 @@ impl Segmenter {
             inv_azimuth_step: 1.0 / step,
             source: None,
             cell_point: vec![EMPTY; cells],
-            cell_range: vec![0.0; cells],
-            cell_xyzh: vec![[0.0; 4]; cells],
+            cell_xyzr: vec![[0.0; 4]; cells],
             // Recovery elevations for another table (e.g. 64 for an `hdl64-16` segmenter)
             // wait for `set_source_sensor`; until then unordered clouds are an error.
             lut: if cfg
@@ -636,20 +637,6 @@ impl Segmenter {
         }
     }
 
-    /// Column of an azimuth (radians, atan2(y, x)) in the sensor convention.
-    #[inline]
-    fn column_of(&self, azimuth: f32) -> usize {
-        let c = ((std::f32::consts::PI - azimuth) * self.inv_azimuth_step) as isize;
-        let n = self.cols as isize;
-        (if c >= n {
-            c - n
-        } else if c < 0 {
-            c + n
-        } else {
-            c
-        }) as usize
-    }
-
     /// Segments one scan. `layout`, when given, holds each point's ring and column.
     pub fn segment(
         &mut self,
@@ -679,10 +666,10 @@ impl Segmenter {
         let n = points.len().min(self.cfg.max_points_per_frame);
         c.truncated_points = points.len() - n;
         let points = &points[..n];
-        self.cell_point.fill(EMPTY);
+        // `cell_label` says which cells are empty (`LABEL_EMPTY`), so `cell_point` needs
+        // no clearing: it is read only for cells that got a return this frame.
         self.cell_label.fill(LABEL_EMPTY);
         self.point_cell[..n].fill(EMPTY);
-        self.point_segment[..n].fill(POINT_NONE);
         self.infos.clear();
 
         // (1) Projection.
@@ -703,14 +690,24 @@ impl Segmenter {
             } + self.cfg.ring_tolerance_deg;
         let mut first_outside: Option<(usize, f32)> = None;
         let origin_z = self.cfg.ring_origin_z_m;
+        let lut = &self.lut;
+        let inv_azimuth_step = self.inv_azimuth_step;
+        let (rows, cols) = (self.rows, self.cols);
+        let point_cell = &mut self.point_cell[..n];
+        let point_range = &mut self.point_range[..n];
+        let cell_point = &mut self.cell_point[..rows * cols];
+        let cell_label = &mut self.cell_label[..rows * cols];
+        let cell_xyzr = &mut self.cell_xyzr[..rows * cols];
         for (i, p) in points.iter().enumerate() {
-            if !p.is_finite() {
-                c.skipped_non_finite += 1;
-                continue;
-            }
             let r = p.range_m();
-            if r.is_nan() || r <= 1e-3 || !r.is_finite() {
-                c.skipped_zero_range += 1;
+            // A finite range above 1 mm implies finite coordinates (a NaN or infinite
+            // one makes the range NaN or infinite), so valid points take one test.
+            if !(r > 1e-3 && r < f32::INFINITY) {
+                if !p.is_finite() {
+                    c.skipped_non_finite += 1;
+                } else {
+                    c.skipped_zero_range += 1;
+                }
                 continue;
             }
             let (row, col) = match layout {
@@ -729,7 +726,7 @@ impl Segmenter {
                     };
                     (row, l[i].column as usize)
                 }
-                None => match self.lut.row(if origin_z == 0.0 {
+                None => match lut.row(if origin_z == 0.0 {
                     p.z / r
                 } else {
                     let z = p.z - origin_z;
@@ -747,25 +744,27 @@ impl Segmenter {
                         c.skipped_dropped_ring += 1;
                         continue;
                     }
-                    row => (row as usize, self.column_of(ground::fast_atan2(p.y, p.x))),
+                    row => (
+                        row as usize,
+                        column_of(ground::fast_atan2(p.y, p.x), inv_azimuth_step, cols),
+                    ),
                 },
             };
-            if row >= self.rows || col >= self.cols {
+            if row >= rows || col >= cols {
                 c.skipped_outside_table += 1;
                 continue;
             }
-            let cell = row * self.cols + col;
-            self.point_cell[i] = cell as u32;
-            self.point_range[i] = r;
-            let cur = self.cell_point[cell];
-            if cur != EMPTY {
+            let cell = row * cols + col;
+            point_cell[i] = cell as u32;
+            point_range[i] = r;
+            let empty = cell_label[cell] == LABEL_EMPTY;
+            if !empty {
                 c.cell_collisions += 1;
             }
-            if cur == EMPTY || r < self.cell_range[cell] {
-                self.cell_point[cell] = i as u32;
-                self.cell_label[cell] = LABEL_NONE;
-                self.cell_range[cell] = r;
-                self.cell_xyzh[cell] = [p.x, p.y, p.z, (p.x * p.x + p.y * p.y).sqrt()];
+            if empty || r < cell_xyzr[cell][3] {
+                cell_point[cell] = i as u32;
+                cell_label[cell] = LABEL_NONE;
+                cell_xyzr[cell] = [p.x, p.y, p.z, r];
             }
         }
         let valid = n - c.skipped_non_finite - c.skipped_zero_range;
@@ -794,10 +793,10 @@ impl Segmenter {
             &self.cfg.ground,
             self.rows,
             self.cols,
-            &self.cell_point,
-            &self.cell_xyzh,
+            &self.cell_xyzr,
             &mut self.ground_scratch,
             &mut self.cell_label,
+            LABEL_EMPTY,
             LABEL_GROUND,
         );
 
@@ -817,8 +816,7 @@ impl Segmenter {
                 f32::INFINITY
             },
             spacings: self.cfg.join_distance_spacings,
-            cell_range: &self.cell_range,
-            cell_xyzh: &self.cell_xyzh,
+            cell_xyzr: &self.cell_xyzr,
         };
         let labels = &mut self.cell_label[..];
         let queue = &mut self.queue[..];
@@ -844,7 +842,7 @@ impl Segmenter {
                 let col = cell - row * cols;
                 // Up, down (across rings), left, right (wrapping in azimuth); across up
                 // to `max_gap_*` empty cells.
-                for k in 1..=gr.min(row) {
+                for k in 1..gr.min(row) + 1 {
                     let g = (row - k) * gr + k - 1;
                     let nb = cell - k * cols;
                     if join.visit(
@@ -853,7 +851,7 @@ impl Segmenter {
                         break;
                     }
                 }
-                for k in 1..=gr.min(rows - 1 - row) {
+                for k in 1..gr.min(rows - 1 - row) + 1 {
                     let g = row * gr + k - 1;
                     let nb = cell + k * cols;
                     if join.visit(
@@ -863,7 +861,7 @@ impl Segmenter {
                     }
                 }
                 let base = cell - col;
-                for k in 1..=gc.min(cols - 1) {
+                for k in 1..gc.min(cols - 1) + 1 {
                     let c2 = if col >= k { col - k } else { col + cols - k };
                     if join.visit(
                         cell,
@@ -878,7 +876,7 @@ impl Segmenter {
                         break;
                     }
                 }
-                for k in 1..=gc.min(cols - 1) {
+                for k in 1..gc.min(cols - 1) + 1 {
                     let c2 = if col + k < cols {
                         col + k
                     } else {
@@ -905,7 +903,7 @@ impl Segmenter {
         let t_labelled = std::time::Instant::now();
         // (3b) Merge fragments (union-find over cluster labels; see `merge_distance_m`).
         let nclusters = self.cluster_start.len();
-        for l in 0..=nclusters {
+        for l in 0..nclusters + 1 {
             self.parent[l] = l as u32;
         }
         for k in 0..nclusters {
@@ -925,7 +923,7 @@ impl Segmenter {
         // (4) Filter clusters (merged) by cell count and extent; assign segment ids.
         // `root_cells` holds each root's cell count (the merge keeps it); boxes are
         // only gathered for roots within the count limits.
-        for l in 1..=nclusters {
+        for l in 1..nclusters + 1 {
             self.root_box[l] = [
                 f32::INFINITY,
                 f32::INFINITY,
@@ -948,7 +946,7 @@ impl Segmenter {
                 .map_or(clusters_end, |&v| v as usize);
             let b = &mut self.root_box[root];
             for &cell in &self.queue[s..e] {
-                let p = &self.cell_xyzh[cell as usize];
+                let p = &self.cell_xyzr[cell as usize];
                 for a in 0..3 {
                     b[a] = b[a].min(p[a]);
                     b[a + 3] = b[a + 3].max(p[a]);
@@ -956,7 +954,7 @@ impl Segmenter {
             }
         }
         // Roots get their segment id in `root_cells` (u32::MAX = dropped).
-        for l in 1..=nclusters {
+        for l in 1..nclusters + 1 {
             if self.parent[l] as usize != l {
                 continue;
             }
@@ -984,7 +982,7 @@ impl Segmenter {
             }
         }
         self.cluster_keep.clear();
-        for l in 1..=nclusters {
+        for l in 1..nclusters + 1 {
             let root = find(&mut self.parent, l as u32) as usize;
             self.cluster_keep.push(self.root_cells[root]);
         }
@@ -993,29 +991,40 @@ impl Segmenter {
         // (5) Points → segments (counting sort into the arena).
         let nseg = self.infos.len();
         self.seg_count[..nseg].fill(0);
-        for i in 0..n {
-            let cell = self.point_cell[i];
+        // Every point's entry is written here (no clearing beforehand).
+        let cell_join_m = self.cfg.cell_join_m;
+        let (cell_label, cell_point, cell_xyzr) = (
+            &self.cell_label[..],
+            &self.cell_point[..],
+            &self.cell_xyzr[..],
+        );
+        let (cluster_keep, seg_count) = (&self.cluster_keep[..], &mut self.seg_count[..]);
+        for (i, ((out, &cell), &range)) in self.point_segment[..n]
+            .iter_mut()
+            .zip(&self.point_cell[..n])
+            .zip(&self.point_range[..n])
+            .enumerate()
+        {
+            *out = POINT_NONE;
             if cell == EMPTY {
                 continue;
             }
             let cell = cell as usize;
-            let lab = self.cell_label[cell];
+            let lab = cell_label[cell];
             if lab == LABEL_GROUND {
-                self.point_segment[i] = POINT_GROUND;
+                *out = POINT_GROUND;
                 continue;
             }
             if lab == LABEL_NONE || lab == LABEL_EMPTY {
                 continue;
             }
-            if self.cell_point[cell] as usize != i
-                && (self.point_range[i] - self.cell_range[cell]).abs() > self.cfg.cell_join_m
-            {
+            if cell_point[cell] as usize != i && (range - cell_xyzr[cell][3]).abs() > cell_join_m {
                 continue;
             }
-            let seg = self.cluster_keep[lab as usize - 1];
+            let seg = cluster_keep[lab as usize - 1];
             if seg != u32::MAX {
-                self.point_segment[i] = seg;
-                self.seg_count[seg as usize] += 1;
+                *out = seg;
+                seg_count[seg as usize] += 1;
             }
         }
         let mut offset = 0usize;
@@ -1029,20 +1038,22 @@ impl Segmenter {
             self.seg_count[s] = got as u32;
             offset += got;
         }
-        #[allow(clippy::needless_range_loop)] // `i` indexes four buffers
-        for i in 0..n {
-            let seg = self.point_segment[i];
-            if seg >= POINT_GROUND {
+        let (infos, seg_count) = (&mut self.infos[..], &self.seg_count[..]);
+        let (arena_points, arena_indices) =
+            (&mut self.arena_points[..], &mut self.arena_indices[..]);
+        for (i, (seg, p)) in self.point_segment[..n].iter_mut().zip(points).enumerate() {
+            if *seg >= POINT_GROUND {
                 continue;
             }
-            let info = &mut self.infos[seg as usize];
-            if info.len < self.seg_count[seg as usize] {
+            let s = *seg as usize;
+            let info = &mut infos[s];
+            if info.len < seg_count[s] {
                 let at = (info.offset + info.len) as usize;
-                self.arena_points[at] = points[i];
-                self.arena_indices[at] = i as u32;
+                arena_points[at] = *p;
+                arena_indices[at] = i as u32;
                 info.len += 1;
             } else {
-                self.point_segment[i] = POINT_NONE;
+                *seg = POINT_NONE;
             }
         }
         // (6) Centroid, box and features.
@@ -1067,6 +1078,20 @@ impl Segmenter {
             counters: c,
         })
     }
+}
+
+/// Column of an azimuth (radians, atan2(y, x)) in the sensor convention.
+#[inline]
+fn column_of(azimuth: f32, inv_azimuth_step: f32, cols: usize) -> usize {
+    let c = ((std::f32::consts::PI - azimuth) * inv_azimuth_step) as isize;
+    let n = cols as isize;
+    (if c >= n {
+        c - n
+    } else if c < 0 {
+        c + n
+    } else {
+        c
+    }) as usize
 }
 
 /// Union-find root of `l`, halving paths.
@@ -1110,8 +1135,7 @@ impl Segmenter {
             max_cells,
             fragments_only,
             labels: &self.cell_label,
-            xyzh: &self.cell_xyzh,
-            range: &self.cell_range,
+            xyzr: &self.cell_xyzr,
             row_sin: &self.merge_row_sin,
             col_sin: &self.merge_col_sin,
             own: &self.cluster_cells,
@@ -1159,8 +1183,8 @@ struct MergeCtx<'a> {
     max_cells: u32,
     fragments_only: bool,
     labels: &'a [u32],
-    xyzh: &'a [[f32; 4]],
-    range: &'a [f32],
+    /// x, y, z and range per cell.
+    xyzr: &'a [[f32; 4]],
     /// sin of the vertical angle between row r and r+k, at `r * (mr + 1) + k`.
     row_sin: &'a [f32],
     col_sin: &'a [f32],
@@ -1179,15 +1203,15 @@ impl MergeCtx<'_> {
         let cols = self.cols;
         let row = cell / cols;
         let col = cell - row * cols;
-        let a = &self.xyzh[cell];
-        let da = self.range[cell];
+        let a = &self.xyzr[cell];
+        let da = a[3];
         let r_lo = if half {
             row
         } else {
             row.saturating_sub(self.mr)
         };
         let r_hi = (row + self.mr).min(self.rows - 1);
-        for r2 in r_lo..=r_hi {
+        for r2 in r_lo..r_hi + 1 {
             let sv = if r2 >= row {
                 self.row_sin[row * (self.mr + 1) + (r2 - row)]
             } else {
@@ -1199,7 +1223,7 @@ impl MergeCtx<'_> {
                 -(self.mc as isize)
             };
             let base = r2 * cols;
-            for dc in c_from..=self.mc as isize {
+            for dc in c_from..self.mc as isize + 1 {
                 let c2 = col as isize + dc;
                 let c2 = if c2 < 0 {
                     c2 + cols as isize
@@ -1220,10 +1244,10 @@ impl MergeCtx<'_> {
                 if self.fragments_only != fragment && self.max_cells != u32::MAX {
                     continue;
                 }
-                let b = &self.xyzh[nb];
+                let b = &self.xyzr[nb];
                 let dist2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
                 if dist2 > self.fixed2 {
-                    let d2 = da.min(self.range[nb]);
+                    let d2 = da.min(b[3]);
                     let sh = self.col_sin[dc.unsigned_abs()];
                     if dist2 > self.sp2 * d2 * d2 * (sv * sv + sh * sh) {
                         continue;
@@ -1249,8 +1273,7 @@ struct Join<'a> {
     tan_theta: f32,
     max_d2: f32,
     spacings: f32,
-    cell_range: &'a [f32],
-    cell_xyzh: &'a [[f32; 4]],
+    cell_xyzr: &'a [[f32; 4]],
 }
 
 impl Join<'_> {
@@ -1275,7 +1298,8 @@ impl Join<'_> {
             LABEL_NONE => {}
             _ => return true,
         }
-        let (d, dn) = (self.cell_range[cell], self.cell_range[nb]);
+        let (a, b) = (&self.cell_xyzr[cell], &self.cell_xyzr[nb]);
+        let (d, dn) = (a[3], b[3]);
         let (d1, d2) = if d > dn { (d, dn) } else { (dn, d) };
         // β = atan2(d₂ sin α, d₁ − d₂ cos α) > θ  ⇔  d₂ sin α > tan θ · (d₁ − d₂ cos α)
         // (or d₁ − d₂ cos α ≤ 0, β ≥ 90°).
@@ -1286,7 +1310,6 @@ impl Join<'_> {
             return true;
         }
         if self.max_d2 != f32::INFINITY {
-            let (a, b) = (&self.cell_xyzh[cell], &self.cell_xyzh[nb]);
             let dist2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
             let spacing = self.spacings * d2 * sin_a;
             if dist2 > self.max_d2 && dist2 > spacing * spacing {
@@ -1392,10 +1415,10 @@ impl RingLut {
     #[inline]
     fn row(&self, sin_elev: f32) -> u16 {
         let b = (sin_elev - self.lo) * self.inv_step;
-        if b.is_nan() || b < 0.0 || b >= self.rows.len() as f32 {
+        if b.is_nan() || b < 0.0 {
             return LUT_OUTSIDE;
         }
-        self.rows[b as usize]
+        self.rows.get(b as usize).copied().unwrap_or(LUT_OUTSIDE)
     }
 }
 
