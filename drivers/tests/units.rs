@@ -150,7 +150,21 @@ fn shipped_config_files_load() {
             }
             _ => {
                 // The file alone must load; without data the driver stops at the missing
-                // input with an error that is not about the configuration.
+                // input with an error that is not about the configuration. (A packet
+                // driver without `--pcap` would listen on its UDP port for ever: give it
+                // a capture that does not exist.)
+                if d == "velodyne" || d == "ouster" {
+                    let missing = std::env::temp_dir().join("oneshot-no-such-capture");
+                    args.extend([
+                        "--pcap".into(),
+                        missing.join("a.pcap").display().to_string(),
+                        "--metadata".into(),
+                        missing.join("a.json").display().to_string(),
+                    ]);
+                    if d == "velodyne" {
+                        args.truncate(args.len() - 2);
+                    }
+                }
                 let out = Command::new(bin(d)).args(&args).output().expect("run");
                 let err = String::from_utf8_lossy(&out.stderr);
                 assert!(!err.contains("configuration"), "{d}: {err}");
