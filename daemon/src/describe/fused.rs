@@ -12,13 +12,13 @@
 //! Buffers for `max_batch` segments are allocated at load; [`FusedDescriber::describe`]
 //! voxelizes and converts patches into them and writes descriptors into the caller's slice.
 
-use super::onnx::{OnnxConfig, OnnxError, environment, library_path};
+use super::onnx::{OnnxConfig, OnnxError, environment, read_model, tensor_shape};
 use super::patch::patch_to_chw;
 use super::voxel::{DEFAULT_GRID, SCALE_DIMS, Voxelizer};
 use crate::cloud::Point;
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
-use ort::value::{TensorElementType, TensorRef, ValueType};
+use ort::value::{TensorElementType, TensorRef};
 use sha2::{Digest, Sha256};
 use std::path::PathBuf;
 
@@ -75,33 +75,10 @@ impl std::fmt::Debug for FusedDescriber {
     }
 }
 
-fn tensor_shape(v: &ValueType) -> Option<(TensorElementType, Vec<i64>)> {
-    match v {
-        ValueType::Tensor { ty, shape, .. } => Some((*ty, shape.to_vec())),
-        _ => None,
-    }
-}
-
 impl FusedDescriber {
     /// Loads the model and checks its metadata and inputs.
     pub fn load(cfg: &OnnxConfig) -> Result<Self, OnnxError> {
-        if cfg.intra_threads == 0 || cfg.max_batch == 0 {
-            return Err(OnnxError::Config(
-                "intra_threads and max_batch must be >= 1".into(),
-            ));
-        }
-        let lib = library_path(cfg)?;
-        let path = cfg.model_path.clone();
-        let bytes = std::fs::read(&path).map_err(|e| {
-            if e.kind() == std::io::ErrorKind::NotFound {
-                OnnxError::ModelMissing(path.clone())
-            } else {
-                OnnxError::Runtime {
-                    path: path.clone(),
-                    why: format!("cannot read: {e}"),
-                }
-            }
-        })?;
+        let (lib, path, bytes) = read_model(cfg)?;
         let sha256 = super::hex(&Sha256::digest(&bytes));
         let env = environment(&lib)?;
         let rt = |why: String| OnnxError::Runtime {

@@ -325,33 +325,41 @@ impl std::fmt::Debug for OnnxDescriber {
     }
 }
 
-fn tensor_shape(v: &ValueType) -> Option<(TensorElementType, Vec<i64>)> {
+/// Element type and shape of a tensor input or output (`None` for other value types).
+pub(crate) fn tensor_shape(v: &ValueType) -> Option<(TensorElementType, Vec<i64>)> {
     match v {
         ValueType::Tensor { ty, shape, .. } => Some((*ty, shape.to_vec())),
         _ => None,
     }
 }
 
+/// Checks the shared settings of `cfg` and reads the model file: (ONNX Runtime library,
+/// model path, model bytes).
+pub(crate) fn read_model(cfg: &OnnxConfig) -> Result<(PathBuf, PathBuf, Vec<u8>), OnnxError> {
+    if cfg.intra_threads == 0 || cfg.max_batch == 0 {
+        return Err(OnnxError::Config(
+            "intra_threads and max_batch must be >= 1".into(),
+        ));
+    }
+    let lib = library_path(cfg)?;
+    let path = cfg.model_path.clone();
+    let bytes = std::fs::read(&path).map_err(|e| {
+        if e.kind() == std::io::ErrorKind::NotFound {
+            OnnxError::ModelMissing(path.clone())
+        } else {
+            OnnxError::Runtime {
+                path: path.clone(),
+                why: format!("cannot read: {e}"),
+            }
+        }
+    })?;
+    Ok((lib, path, bytes))
+}
+
 impl OnnxDescriber {
     /// Loads the model, checks its metadata and allocates the buffers.
     pub fn load(cfg: &OnnxConfig) -> Result<Self, OnnxError> {
-        if cfg.intra_threads == 0 || cfg.max_batch == 0 {
-            return Err(OnnxError::Config(
-                "intra_threads and max_batch must be >= 1".into(),
-            ));
-        }
-        let lib = library_path(cfg)?;
-        let path = cfg.model_path.clone();
-        let bytes = std::fs::read(&path).map_err(|e| {
-            if e.kind() == std::io::ErrorKind::NotFound {
-                OnnxError::ModelMissing(path.clone())
-            } else {
-                OnnxError::Runtime {
-                    path: path.clone(),
-                    why: format!("cannot read: {e}"),
-                }
-            }
-        })?;
+        let (lib, path, bytes) = read_model(cfg)?;
         let sha256 = Sha256::digest(&bytes)
             .iter()
             .map(|b| format!("{b:02x}"))
