@@ -330,25 +330,8 @@ impl FusedDescriber {
 
 #[cfg(test)]
 mod tests {
+    use super::super::onnx::{test_library as lib, test_repo as repo};
     use super::*;
-    use std::path::Path;
-
-    fn repo() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-    }
-
-    fn lib() -> Option<PathBuf> {
-        let p = std::env::var_os("ORT_DYLIB_PATH")
-            .map(PathBuf::from)
-            .filter(|p| p.is_file())
-            .unwrap_or_else(|| repo().join(".ort/lib/libonnxruntime.so.1.31.1"));
-        if p.is_file() {
-            Some(p)
-        } else {
-            eprintln!("skipping: ONNX Runtime library not installed (run `make ort`)");
-            None
-        }
-    }
 
     /// The solid 2.0 × 1.0 × 0.8 m box of `describe::onnx`'s test (voxel x 6..=25,
     /// y 11..=20, z 4..=11), as a point lattice.

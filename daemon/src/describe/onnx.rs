@@ -688,27 +688,33 @@ impl super::SegmentDescriber for OnnxDescriber {
     }
 }
 
+/// The repository root (tests).
+#[cfg(test)]
+pub(crate) fn test_repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The installed ONNX Runtime library, or `None` (with a message) when `make ort` has
+/// not run (tests).
+#[cfg(test)]
+pub(crate) fn test_library() -> Option<PathBuf> {
+    let p = std::env::var_os("ORT_DYLIB_PATH")
+        .map(PathBuf::from)
+        .filter(|p| p.is_file())
+        .unwrap_or_else(|| test_repo().join(".ort/lib/libonnxruntime.so.1.31.1"));
+    if p.is_file() {
+        Some(p)
+    } else {
+        eprintln!("skipping: ONNX Runtime library not installed (run `make ort`)");
+        None
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::test_library as lib;
+    use super::test_repo as repo;
     use super::*;
-
-    fn repo() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-    }
-
-    /// The installed library, or `None` (with a message) when `make ort` has not run.
-    fn lib() -> Option<PathBuf> {
-        let p = std::env::var_os("ORT_DYLIB_PATH")
-            .map(PathBuf::from)
-            .filter(|p| p.is_file())
-            .unwrap_or_else(|| repo().join(".ort/lib/libonnxruntime.so.1.31.1"));
-        if p.is_file() {
-            Some(p)
-        } else {
-            eprintln!("skipping: ONNX Runtime library not installed (run `make ort`)");
-            None
-        }
-    }
 
     fn cfg(model: &str, lib: PathBuf) -> OnnxConfig {
         OnnxConfig {
