@@ -569,6 +569,20 @@ impl Default for PacketSourceConfig {
     }
 }
 
+impl PacketSourceConfig {
+    /// Applies a packet driver's command-line overrides (`--rate`, `--loop`) and its
+    /// default UDP address when the config leaves it empty.
+    pub fn apply_cli(&mut self, rate: Option<f64>, looped: bool, default_udp_bind: &str) {
+        if let Some(r) = rate {
+            self.rate = r;
+        }
+        self.r#loop |= looped;
+        if self.udp_bind.is_empty() {
+            self.udp_bind = default_udp_bind.to_string();
+        }
+    }
+}
+
 /// Errors of the packet loop.
 #[derive(Debug, thiserror::Error)]
 pub enum SourceError {

@@ -59,14 +59,8 @@ fn main() -> std::process::ExitCode {
 fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     let mut cfg: Config = oneshot_drivers::config::load("OUSTER", args.config.as_deref())?;
-    if let Some(r) = args.rate {
-        cfg.source.rate = r;
-    }
-    cfg.source.r#loop |= args.looped;
+    cfg.source.apply_cli(args.rate, args.looped, "0.0.0.0:7502");
     cfg.output.emit_partial |= args.emit_partial;
-    if cfg.source.udp_bind.is_empty() {
-        cfg.source.udp_bind = "0.0.0.0:7502".to_string();
-    }
     let meta_path = args
         .metadata
         .clone()

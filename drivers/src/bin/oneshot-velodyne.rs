@@ -60,10 +60,7 @@ fn main() -> std::process::ExitCode {
 fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     let mut cfg: Config = oneshot_drivers::config::load("VELODYNE", args.config.as_deref())?;
-    if let Some(r) = args.rate {
-        cfg.source.rate = r;
-    }
-    cfg.source.r#loop |= args.looped;
+    cfg.source.apply_cli(args.rate, args.looped, "0.0.0.0:2368");
     cfg.output.emit_partial |= args.emit_partial;
     if let Some(a) = args.cut_azimuth_deg {
         cfg.velodyne.cut_azimuth_deg = a;
@@ -71,9 +68,6 @@ fn run() -> anyhow::Result<()> {
     if let Some(m) = &args.model {
         cfg.velodyne.model = serde_json::from_value(serde_json::Value::String(m.clone()))
             .with_context(|| format!("--model {m}: expected auto, vlp16 or hdl32"))?;
-    }
-    if cfg.source.udp_bind.is_empty() {
-        cfg.source.udp_bind = "0.0.0.0:2368".to_string();
     }
     let mut dec = VelodyneAssembler::new(cfg.velodyne.clone())?;
     let stop = runtime::stop_flag().context("installing signal handlers")?;
