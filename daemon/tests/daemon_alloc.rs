@@ -11,17 +11,14 @@
 //! (`daemon/tests/localize_alloc.rs` covers it on its own); for one frame any library
 //! allocation is attributed to the innermost `oneshot::` function (a backtrace each).
 //!
-//! iceoryx2's share is asserted: exactly one allocation per publish (pose, status, and
-//! the driver's scan) and none per receive. The one is in the loan, unavoidable with
-//! iceoryx2 0.10.0: `Publisher::loan_uninit` → `SampleMutUninit::new` →
-//! `ChunkMutSharedState::new` → `ArcThreadSafetyPolicy::new`, for `ipc::Service` an
-//! `Rc::new` of the sample's shared state (an `Arc` and a mutex for
-//! `ipc_threadsafe::Service`), freed when the sample is sent. `send_copy`, `loan` and
-//! `loan_slice_uninit` share that constructor and a sent sample cannot be reused, so no
-//! other publish API or preloaned sample avoids it; `send` and the event `notify`
-//! allocate nothing (`drivers/frames/tests/publish_alloc.rs` measures loan, send +
-//! notify and receive separately). Avoiding it would take a custom iceoryx2 `Service`
-//! type with an allocation-free `ArcSyncPolicy` in place of `ipc::Service`.
+//! iceoryx2's share is asserted too: zero per publish (pose, status, and the driver's
+//! scan) and per receive. With iceoryx2's own `ipc::Service` every loan would allocate
+//! once (`Publisher::loan_uninit` → `SampleMutUninit::new` → `ChunkMutSharedState::new` →
+//! `ArcThreadSafetyPolicy::new`, an `Rc::new`); the transport's service type
+//! (`oneshot_frames::pooled::Service`) takes that state from a static pool, and the test
+//! checks that no loan fell back to the heap (`drivers/frames/tests/publish_alloc.rs`
+//! measures loan, send + notify and receive separately, and the plain `ipc::Service`
+//! loan for contrast).
 
 #[path = "../src/cli/run/frame_loop.rs"]
 mod frame_loop;
@@ -249,6 +246,7 @@ fn the_per_frame_loop_allocates_nothing_in_the_daemon_code() {
         Share::default(),
     );
     let (mut localized, mut rejected) = (0u64, 0u64);
+    let pool_before = oneshot_frames::pooled::process_pool_stats();
     for i in 0..warm_up + frames {
         let points = &scans[i as usize % scans.len()];
         let nan = i % 10 == 9;
@@ -340,22 +338,19 @@ fn the_per_frame_loop_allocates_nothing_in_the_daemon_code() {
     driver_share.print("driver_publish_scan");
     assert_eq!(own.total, 0, "{own:?}");
     assert_eq!(library.total, 0, "{library:?}");
-    // iceoryx2: one allocation per loan (pose + status per frame, one per scan), none
-    // per receive.
-    assert_eq!(
-        (
-            iox_publish.total,
-            iox_publish.max,
-            iox_publish.frames_allocating
-        ),
-        (2 * frames, 2, frames),
-        "{iox_publish:?}"
-    );
+    // iceoryx2: nothing per publish (pose + status per frame, the driver's scan) or
+    // receive; every loan's shared state came from the pool.
+    assert_eq!(iox_publish.total, 0, "{iox_publish:?}");
     assert_eq!(iox_receive.total, 0, "{iox_receive:?}");
+    assert_eq!(driver_share.total, 0, "{driver_share:?}");
+    let pool_after = oneshot_frames::pooled::process_pool_stats();
     assert_eq!(
-        (driver_share.total, driver_share.max),
-        (frames, 1),
-        "{driver_share:?}"
+        pool_after.heap_exhausted, pool_before.heap_exhausted,
+        "{pool_before:?} {pool_after:?}"
+    );
+    assert!(
+        pool_after.pooled >= pool_before.pooled + 3 * frames,
+        "{pool_before:?} {pool_after:?}"
     );
     assert_eq!(rejected, (warm_up + frames) / 10);
     assert!(localized > 0);

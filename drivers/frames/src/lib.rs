@@ -13,6 +13,7 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
+pub mod pooled;
 pub mod transport;
 
 /// Capacity of one LiDAR scan: 131,072 points (HDL-64E 120k, OS1-64 at 2048 columns).

@@ -30,8 +30,11 @@ use iceoryx2::sample::Sample;
 
 use crate::{CameraImageV1, DriverStatusV1, LidarScanV1, PoseV1, StatusV1};
 
-/// The iceoryx2 service flavour used everywhere: inter-process, shared memory.
-pub type Ipc = ipc::Service;
+/// The iceoryx2 service flavour used everywhere: inter-process, shared memory;
+/// [`crate::pooled::Service`], which is `ipc::Service` (and talks to processes using it)
+/// with the per-sample reference counts in a static pool instead of on the heap, so a
+/// publish allocates nothing. Ports and samples stay on the thread that made them.
+pub type Ipc = crate::pooled::Service;
 
 /// A received frame, borrowed from shared memory until dropped.
 pub type FrameSample<T> = Sample<Ipc, T, ()>;
@@ -618,6 +621,61 @@ mod tests {
         drop(sample);
         assert!(sub.receive_latest().expect("receive").is_none());
         assert!(!sub.wait(Duration::from_millis(10)).expect("wait"));
+    }
+
+    #[test]
+    fn talks_to_plain_ipc_service_processes_both_ways() {
+        // A node of iceoryx2's own ipc::Service (what C, C++ and Python drivers use)
+        // opens the same services and exchanges frames with ours.
+        let prefix = unique_prefix("interop");
+        let (node, _) = create_node("transport-interop").expect("node");
+        let plain = NodeBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .expect("ipc node");
+        let opts = ServiceOptions::outputs();
+        let name = service_name(&prefix, service::LOCALIZATION_POSE);
+        let plain_service = plain
+            .service_builder(&iox_service_name(&name).expect("name"))
+            .publish_subscribe::<PoseV1>()
+            .enable_safe_overflow(true)
+            .max_publishers(opts.max_publishers + 1)
+            .max_subscribers(opts.max_subscribers)
+            .subscriber_max_buffer_size(opts.subscriber_buffer)
+            .subscriber_max_borrowed_samples(opts.subscriber_max_borrowed)
+            .history_size(opts.history)
+            .max_nodes(opts.max_nodes)
+            .open_or_create()
+            .expect("ipc service");
+        let plain_sub = plain_service
+            .subscriber_builder()
+            .buffer_size(opts.subscriber_buffer)
+            .create()
+            .expect("ipc subscriber");
+        let plain_pub = plain_service
+            .publisher_builder()
+            .create()
+            .expect("ipc publisher");
+        let ours = FramePublisher::<PoseV1>::new(&node, &prefix, service::LOCALIZATION_POSE, &opts)
+            .expect("our publisher");
+        let our_sub =
+            FrameSubscriber::<PoseV1>::new(&node, &prefix, service::LOCALIZATION_POSE, &opts)
+                .expect("our subscriber");
+
+        let mut pose: PoseV1 = zeroed_frame();
+        pose.source_sequence = 1234;
+        pose.confidence = 0.75;
+        assert_eq!(ours.publish_copy(&pose).expect("publish"), 2);
+        let got = plain_sub.receive().expect("receive").expect("a pose");
+        assert_eq!(got.payload().source_sequence, 1234);
+        assert_eq!(got.payload().confidence, 0.75);
+        drop(got);
+        assert!(our_sub.receive().expect("receive").is_some());
+
+        pose.source_sequence = 5678;
+        assert_eq!(plain_pub.send_copy(pose).expect("send"), 2);
+        let got = our_sub.receive().expect("receive").expect("a pose");
+        assert_eq!(got.payload().source_sequence, 5678);
     }
 
     #[test]

@@ -1,17 +1,17 @@
 //! Heap allocations of one publish and one receive through `transport`, with a counting
-//! global allocator (per thread), after warm-up.
+//! global allocator (per thread), after warm-up: none at all.
 //!
-//! iceoryx2 0.10.0 allocates exactly once per loan: `Publisher::loan_uninit` →
+//! With iceoryx2's own `ipc::Service` a loan allocates once (`Publisher::loan_uninit` →
 //! `SampleMutUninit::new` → `ChunkMutSharedState::new` → `ArcThreadSafetyPolicy::new`,
-//! which for `ipc::Service` is `SingleThreaded` = `Rc::new` of the sample's shared state
-//! (for `ipc_threadsafe::Service` it is `MutexProtected`, an `Arc` and a mutex: also a
-//! heap allocation). `send_copy`, `loan` and `loan_slice_uninit` go through the same
-//! constructor, and a sent sample cannot be reused, so no typed publish API of 0.10.0
-//! avoids it. `send` (connection update, delivery) and the event `notify` allocate
-//! nothing once the connections exist, nor does `receive`. This test pins those numbers:
-//! the loan's one allocation (and where it happens), zero for the rest.
+//! an `Rc::new` of the sample's shared state). `transport::Ipc` is
+//! `oneshot_frames::pooled::Service`, whose policy takes that state from a static pool:
+//! the test checks that each loan took a pool block (none fell back to the heap) and that
+//! loan, send + notify and receive allocate nothing. For contrast it measures the same
+//! publish on a plain `ipc::Service` node (one allocation per loan), so that this test
+//! would notice if the allocator stopped counting.
 
 use core::time::Duration;
+use oneshot_frames::pooled::process_pool_stats;
 use oneshot_frames::transport::{
     FramePublisher, FrameSubscriber, ServiceOptions, create_node, zeroed_frame,
 };
@@ -94,7 +94,7 @@ fn per_frame<T: oneshot_frames::transport::Frame>(
 }
 
 #[test]
-fn a_publish_allocates_once_in_the_loan_and_nothing_else() {
+fn a_publish_allocates_nothing_and_takes_a_pool_block_per_loan() {
     let prefix = format!("alloc-frames-{}", std::process::id());
     let (node, _) = create_node("alloc-frames").expect("node");
     let out = ServiceOptions::outputs();
@@ -103,11 +103,17 @@ fn a_publish_allocates_once_in_the_loan_and_nothing_else() {
     let publ = FramePublisher::<PoseV1>::new(&node, &prefix, service::LOCALIZATION_POSE, &out)
         .expect("publisher");
     let pose: PoseV1 = zeroed_frame();
+    let before = process_pool_stats();
     let poses = per_frame(&publ, &sub, 200, |slot, i| {
         *slot = pose;
         slot.source_sequence = i;
     });
-    assert!(poses.iter().all(|&n| n == (1, 0, 0)), "{poses:?}");
+    let after = process_pool_stats();
+    assert!(poses.iter().all(|&n| n == (0, 0, 0)), "{poses:?}");
+    // One block per loan (220 with the warm-up), all given back, none on the heap.
+    assert!(after.pooled >= before.pooled + 220, "{before:?} {after:?}");
+    assert_eq!(after.heap_exhausted, before.heap_exhausted);
+    assert_eq!(after.in_use, before.in_use);
 
     let opts = ServiceOptions::default();
     let sub = FrameSubscriber::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &opts)
@@ -118,20 +124,42 @@ fn a_publish_allocates_once_in_the_loan_and_nothing_else() {
         s.sequence = i;
         s.point_count = 0;
     });
-    assert!(scans.iter().all(|&n| n == (1, 0, 0)), "{scans:?}");
+    assert!(scans.iter().all(|&n| n == (0, 0, 0)), "{scans:?}");
 
-    // Where the one allocation happens.
+    // Nothing to trace in a publish.
     TRACE.with(|t| t.set(true));
     publ.publish(|s| s.sequence = 1).expect("publish");
     TRACE.with(|t| t.set(false));
     assert!(sub.wait(Duration::from_millis(100)).expect("wait"));
     let traces = TRACES.with(|t| t.borrow().clone());
-    assert_eq!(traces.len(), 1);
-    let bt = &traces[0];
-    if bt.contains("ChunkMutSharedState") {
-        assert!(bt.contains("loan_uninit"), "{bt}");
-        assert!(bt.contains("arc_sync_policy"), "{bt}");
-    } else {
-        eprintln!("no symbols in the backtrace; the site was not checked:\n{bt}");
+    assert!(traces.is_empty(), "{traces:?}");
+}
+
+#[test]
+fn a_loan_on_plain_ipc_service_allocates_once() {
+    use iceoryx2::prelude::*;
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .expect("ipc node");
+    let name = format!("alloc-frames-plain-{}/pose", std::process::id());
+    let service = node
+        .service_builder(&ServiceName::new(&name).expect("name"))
+        .publish_subscribe::<u64>()
+        .open_or_create()
+        .expect("service");
+    let publ = service.publisher_builder().create().expect("publisher");
+    let sub = service.subscriber_builder().create().expect("subscriber");
+    let mut loans = Vec::new();
+    for i in 0..40u64 {
+        let start = allocs();
+        let sample = publ.loan_uninit().expect("loan");
+        let loaned = allocs();
+        sample.write_payload(i).send().expect("send");
+        drop(sub.receive().expect("receive").expect("sample"));
+        if i >= 20 {
+            loans.push(loaned - start);
+        }
     }
+    assert!(loans.iter().all(|&n| n == 1), "{loans:?}");
 }
