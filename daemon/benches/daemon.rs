@@ -2,7 +2,8 @@
 //! - `daemon_latency_vlp16_p50/p99`: a VLP-16 scan from the driver's `send` (stamp taken
 //!   after filling the frame) to the daemon side holding validated points: WaitSet
 //!   wake-up on the event, receive, validation into the point buffer (driver and daemon
-//!   in two threads, iceoryx2 IPC services);
+//!   in two threads, iceoryx2 IPC services); also the stages (`_wake`: send + notify +
+//!   wake-up, `_receive`, `_validate`) and `_in_hand` (send → sample in hand);
 //! - `daemon_overhead_vs_library`: receive + `FrameLoop::handle_scan` (validate,
 //!   localize, publish pose and status) against `Localizer::localize` alone on the same
 //!   scans, mean per scan;
@@ -57,9 +58,9 @@ fn latency(scans: &[Vec<oneshot::cloud::Point>]) {
             .attach_deadline(sub.listener(), Duration::from_secs(2))
             .expect("attach");
         let mut points = Vec::with_capacity(LIDAR_MAX_POINTS);
-        let mut lat_us = Vec::with_capacity(n);
+        let mut stages = Vec::with_capacity(n);
         ready_tx.send(()).expect("ready");
-        while lat_us.len() < n {
+        while stages.len() < n {
             let mut got = false;
             let mut missed = false;
             ws.wait_and_process_once(|id| {
@@ -68,20 +69,27 @@ fn latency(scans: &[Vec<oneshot::cloud::Point>]) {
                 CallbackProgression::Continue
             })
             .expect("wait");
+            let woke = frame_loop::now_ns();
             if missed && !got {
                 break;
             }
             sub.drain_events().expect("drain");
             if let Some((s, _)) = sub.receive_latest().expect("receive") {
+                let in_hand = frame_loop::now_ns();
                 let scan = s.payload();
                 let pts = oneshot::frames::scan_points(scan, SensorModelCode::Vlp16, &mut points)
                     .expect("valid");
                 let now = frame_loop::now_ns();
                 std::hint::black_box(pts);
-                lat_us.push(now.saturating_sub(scan.stamp_ns) as f64 / 1e3);
+                stages.push(Stages {
+                    sent_ns: scan.stamp_ns,
+                    woke_ns: woke,
+                    in_hand_ns: in_hand,
+                    valid_ns: now,
+                });
             }
         }
-        lat_us
+        stages
     });
     ready_rx.recv().expect("daemon ready");
     let (node, _) = create_node("bench-driver").expect("node");
@@ -106,15 +114,61 @@ fn latency(scans: &[Vec<oneshot::cloud::Point>]) {
             break;
         }
     }
-    let mut lat = daemon.join().expect("daemon thread");
-    let count = lat.len();
-    let p50 = common::pct(&mut lat, 0.5);
-    let p99 = common::pct(&mut lat, 0.99);
-    let note = format!(
-        "{count} VLP-16 scans (~{points_per_scan} points) driver send → daemon validated points, WaitSet wake-up, 2 threads; target p99 ≤ 200 µs"
-    );
-    println!("BENCH\tdaemon_latency_vlp16_p50\t{p50:.1}\tus\t{note}");
-    println!("BENCH\tdaemon_latency_vlp16_p99\t{p99:.1}\tus\t{note}");
+    let stages = daemon.join().expect("daemon thread");
+    let count = stages.len();
+    let us = |a: u64, b: u64| b.saturating_sub(a) as f64 / 1e3;
+    let figure = |name: &str, f: &dyn Fn(&Stages) -> f64, what: &str| {
+        let mut v: Vec<f64> = stages.iter().map(f).collect();
+        let note = format!(
+            "{count} VLP-16 scans (~{points_per_scan} points), {what}, 2 threads, WaitSet wake-up"
+        );
+        let p50 = common::pct(&mut v, 0.5);
+        let p99 = common::pct(&mut v, 0.99);
+        (name.to_string(), p50, p99, note)
+    };
+    let figures = [
+        figure(
+            "daemon_latency_vlp16",
+            &|s| us(s.sent_ns, s.valid_ns),
+            "driver send → daemon validated points; target p99 ≤ 200 µs",
+        ),
+        figure(
+            "daemon_latency_vlp16_in_hand",
+            &|s| us(s.sent_ns, s.in_hand_ns),
+            "driver send → daemon holding the sample (before validation)",
+        ),
+        figure(
+            "daemon_latency_vlp16_wake",
+            &|s| us(s.sent_ns, s.woke_ns),
+            "stage: send + notify + WaitSet wake-up",
+        ),
+        figure(
+            "daemon_latency_vlp16_receive",
+            &|s| us(s.woke_ns, s.in_hand_ns),
+            "stage: drain events + receive_latest",
+        ),
+        figure(
+            "daemon_latency_vlp16_validate",
+            &|s| us(s.in_hand_ns, s.valid_ns),
+            "stage: scan_points, validate + convert into the point buffer",
+        ),
+    ];
+    for (name, p50, p99, note) in figures {
+        println!("BENCH\t{name}_p50\t{p50:.1}\tus\t{note}");
+        println!("BENCH\t{name}_p99\t{p99:.1}\tus\t{note}");
+    }
+}
+
+/// Wall-clock stamps of one scan in the latency bench.
+struct Stages {
+    /// The driver, after filling the frame, before `send`.
+    sent_ns: u64,
+    /// The daemon, back from the WaitSet.
+    woke_ns: u64,
+    /// The daemon, holding the sample.
+    in_hand_ns: u64,
+    /// The daemon, holding validated points.
+    valid_ns: u64,
 }
 
 fn overhead(map: &std::path::Path, scans: &[Vec<oneshot::cloud::Point>]) {
@@ -281,9 +335,21 @@ fn main() {
     if std::env::args().any(|a| a == "--list") {
         return;
     }
+    // `cargo bench --bench daemon -- latency` runs one part (latency, overhead, boot).
+    let only: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with('-'))
+        .collect();
+    let run = |part: &str| only.is_empty() || only.iter().any(|o| o == part);
     let data = common::data("eigen");
     let scans = common::scans(&data.queries);
-    latency(&scans);
-    overhead(&data.map, &scans);
-    boot(&data.map, &scans);
+    if run("latency") {
+        latency(&scans);
+    }
+    if run("overhead") {
+        overhead(&data.map, &scans);
+    }
+    if run("boot") {
+        boot(&data.map, &scans);
+    }
 }

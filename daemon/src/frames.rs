@@ -132,8 +132,27 @@ pub fn scan_points<'a>(
     }
     out.clear();
     let valid = &scan.points[..scan.point_count as usize];
-    for (index, p) in valid.iter().enumerate() {
-        if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+    // One pass over the shared-memory points, without branches so that it vectorises:
+    // convert each point and OR together whether any coordinate is NaN or infinite
+    // (exponent bits all ones). Only a refused scan is looked at again, for the index.
+    let mut non_finite = 0u32;
+    out.extend(valid.iter().map(|p| {
+        non_finite |=
+            u32::from(not_finite(p.x)) | u32::from(not_finite(p.y)) | u32::from(not_finite(p.z));
+        Point {
+            x: p.x,
+            y: p.y,
+            z: p.z,
+            intensity: p.intensity,
+        }
+    }));
+    if non_finite != 0 {
+        out.clear();
+        if let Some((index, p)) = valid
+            .iter()
+            .enumerate()
+            .find(|(_, p)| not_finite(p.x) || not_finite(p.y) || not_finite(p.z))
+        {
             return Err(ScanError::NonFinite {
                 sequence,
                 index,
@@ -142,14 +161,15 @@ pub fn scan_points<'a>(
                 z: p.z,
             });
         }
-        out.push(Point {
-            x: p.x,
-            y: p.y,
-            z: p.z,
-            intensity: p.intensity,
-        });
     }
     Ok(out.as_slice())
+}
+
+/// NaN or ±infinity: all exponent bits set (`!is_finite`, without a branch).
+#[inline(always)]
+fn not_finite(v: f32) -> bool {
+    const EXPONENT: u32 = 0x7f80_0000;
+    v.to_bits() & EXPONENT == EXPONENT
 }
 
 /// The contract's sensor code of a beam-table name (`vlp16` → `Vlp16`); `None` for
@@ -343,6 +363,31 @@ mod tests {
                 .len(),
             2
         );
+    }
+
+    #[test]
+    fn the_first_non_finite_point_is_reported_and_extremes_pass() {
+        let mut out = Vec::with_capacity(LIDAR_MAX_POINTS);
+        // Largest, smallest normal and subnormal, negative zero: finite.
+        let ok = [[f32::MAX, f32::MIN, f32::MIN_POSITIVE], [1e-45, -0.0, 0.0]];
+        let s = scan(&ok);
+        let pts = scan_points(&s, SensorModelCode::Vlp16, &mut out).expect("finite");
+        assert_eq!(pts.len(), 2);
+        assert_eq!(pts[0].y, f32::MIN);
+        assert_eq!(pts[1].x, 1e-45);
+        // Several bad points (-inf in z, NaN with a payload, +inf): the first is named and
+        // the buffer is left empty.
+        let mut pts: Vec<[f32; 3]> = (0..1000).map(|i| [i as f32, 1.0, 2.0]).collect();
+        pts[700] = [1.0, 2.0, f32::NEG_INFINITY];
+        pts[701] = [f32::from_bits(0x7fc0_1234), 0.0, 0.0];
+        pts[900] = [f32::INFINITY, 0.0, 0.0];
+        let s = scan(&pts);
+        let e = scan_points(&s, SensorModelCode::Vlp16, &mut out).expect_err("inf");
+        assert!(
+            matches!(e, ScanError::NonFinite { index: 700, z, .. } if z == f32::NEG_INFINITY),
+            "{e}"
+        );
+        assert!(out.is_empty());
     }
 
     #[test]
