@@ -257,6 +257,27 @@ fn sigterm_exits_0_notifies_systemd_and_removes_shared_memory() {
 }
 
 #[test]
+fn sigterm_while_the_map_loads_stops_without_waiting_for_the_load() {
+    // A map that never finishes loading: a FIFO that nobody writes (opening it blocks),
+    // standing in for a large map or model on slow storage.
+    let dir = tempfile::tempdir().expect("tmp");
+    let fifo = dir.path().join("never.map");
+    let made = Command::new("mkfifo").arg(&fifo).status().expect("mkfifo");
+    assert!(made.success());
+    let prefix = prefix("termload");
+    // The client first, so that the one status published while loading reaches it.
+    let client = Client::new(&prefix);
+    let mut daemon = Daemon::start(&prefix, &fifo, "", &[]);
+    let loading = client.status_where(WAIT, |s| s.state == DaemonState::Starting as u32);
+    assert!(loading.is_some(), "a starting status while loading");
+    daemon.signal("TERM");
+    // Without the loader thread the daemon would block in open(2) for ever.
+    assert_eq!(daemon.wait_exit(WAIT), Some(0));
+    let s = client.status_where(WAIT, |s| s.state == DaemonState::Stopping as u32);
+    assert!(s.is_some(), "stopping status");
+}
+
+#[test]
 fn a_missing_notify_socket_is_not_fatal() {
     let d = drive();
     let prefix = prefix("nosock");

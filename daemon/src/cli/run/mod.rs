@@ -82,6 +82,36 @@ pub fn build_localizer(cfg: &DaemonConfig) -> anyhow::Result<Localizer> {
     )?)
 }
 
+/// [`build_localizer`] on a loader thread, so that SIGTERM/SIGINT while a large map or
+/// model loads stops the daemon within one poll (20 ms) instead of after the load: `None`
+/// when `stop` was raised first (the loader is abandoned; the process is about to exit).
+fn build_localizer_interruptible(
+    cfg: &DaemonConfig,
+    stop: &AtomicBool,
+) -> anyhow::Result<Option<Localizer>> {
+    use std::sync::mpsc::RecvTimeoutError;
+    let cfg = cfg.clone();
+    let (tx, rx) = std::sync::mpsc::sync_channel(1);
+    std::thread::Builder::new()
+        .name("oneshotd-load".into())
+        .spawn(move || {
+            let _ = tx.send(build_localizer(&cfg));
+        })
+        .context("starting the map loader thread")?;
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            return Ok(None);
+        }
+        match rx.recv_timeout(Duration::from_millis(20)) {
+            Ok(built) => return built.map(Some),
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => {
+                anyhow::bail!("the map loader thread ended without a result (it panicked)")
+            }
+        }
+    }
+}
+
 /// The sensor code scans must carry for `cfg.sensor.model`.
 fn sensor_code(cfg: &DaemonConfig) -> SensorModelCode {
     oneshot::frames::sensor_code(&cfg.sensor.model).unwrap_or(SensorModelCode::Custom)
@@ -116,16 +146,18 @@ fn register_signals() -> anyhow::Result<Signals> {
 }
 
 /// Reloads configuration and map; on failure keeps the running ones and records why.
-fn reload(args: &Args, cfg: &mut DaemonConfig, fl: &mut FrameLoop) {
+/// A stop request during the load abandons it (the caller sees `stop` and exits).
+fn reload(args: &Args, cfg: &mut DaemonConfig, fl: &mut FrameLoop, stop: &AtomicBool) {
     if let Ok(now) = NotifyState::monotonic_usec_now() {
         notify(&[NotifyState::Reloading, now]);
     }
     let attempt = config::load(args.config.as_deref(), None).and_then(|new| {
-        let loc = build_localizer(&new)?;
-        Ok((new, loc))
+        let loc = build_localizer_interruptible(&new, stop)?;
+        Ok(loc.map(|loc| (new, loc)))
     });
     match attempt {
-        Ok((new, loc)) => {
+        Ok(None) => return,
+        Ok(Some((new, loc))) => {
             if new.service != cfg.service || new.buffers != cfg.buffers {
                 eprintln!("oneshotd: [service] and [buffers] changes take effect on restart");
             }
@@ -198,7 +230,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .with_context(|| format!("creating the listener of {request_name:?}"))?;
 
     let t_load = Instant::now();
-    let localizer = build_localizer(&cfg)?;
+    let Some(localizer) = build_localizer_interruptible(&cfg, &signals.stop)? else {
+        eprintln!("oneshotd: stopping (while loading map and model)");
+        starting.state = DaemonState::Stopping as u32;
+        starting.stamp_ns = frame_loop::now_ns();
+        starting.set_message("stopping");
+        if let Err(e) = status_pub.publish_copy(&starting) {
+            eprintln!("oneshotd: publishing status: {e}");
+        }
+        notify(&[NotifyState::Stopping, NotifyState::Status("stopping")]);
+        return Ok(());
+    };
     let segments = localizer.map().segments.len();
     let mut fl = FrameLoop::new(
         localizer,
@@ -303,7 +345,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 last_status = Instant::now();
             }
             if signals.reload.swap(false, Ordering::Relaxed) {
-                reload(&args, &mut cfg, &mut fl);
+                reload(&args, &mut cfg, &mut fl, &signals.stop);
+                if signals.stop.load(Ordering::Relaxed) {
+                    break 'attach;
+                }
                 if cfg.sensor_timeout() != timeout {
                     continue 'attach;
                 }
