@@ -206,6 +206,86 @@ fn sighup_with_a_corrupt_map_keeps_the_running_map() {
 }
 
 #[test]
+fn sighup_with_new_service_settings_re_creates_the_services() {
+    let d = drive();
+    let old = prefix("hupsvc");
+    let new = prefix("hupmoved");
+    let seq = Sequence::open(&d.queries).expect("queries");
+    let (points, _) = query(&seq, 30);
+    let mut daemon = Daemon::start(&old, &d.map, "", &[]);
+    let base = std::fs::read_to_string(&daemon.config).expect("config");
+    {
+        let client = Client::new(&old);
+        client.wait_ready(WAIT);
+
+        // A larger scan queue on the same prefix while this client holds the scan service
+        // (created with the old limits): not applicable; the old services are opened
+        // again, the status says why, and scans are still localized.
+        std::fs::write(
+            &daemon.config,
+            format!("{base}[buffers]\nlidar_queue = 3\n"),
+        )
+        .expect("config");
+        daemon.signal("HUP");
+        let s = client
+            .status_where(WAIT, |s| s.last_error_code == error_code::RELOAD)
+            .expect("the refused service change in the status");
+        assert!(
+            s.message_str().contains("not applied"),
+            "{}",
+            s.message_str()
+        );
+        client.publish(1, &points, |_| {});
+        assert_eq!(
+            client.pose_of(1, WAIT).expect("pose").status,
+            PoseStatus::Localized as u32
+        );
+    }
+
+    // A new prefix (and output queue): the services move there.
+    let moved = base.replace(
+        &format!("prefix = \"{old}\""),
+        &format!("prefix = \"{new}\""),
+    );
+    assert_ne!(moved, base);
+    std::fs::write(
+        &daemon.config,
+        format!("{moved}[buffers]\noutput_queue = 6\n"),
+    )
+    .expect("config");
+    daemon.signal("HUP");
+    let t = Instant::now();
+    let status = format!("{new}/localization/status");
+    while t.elapsed() < WAIT && !services_with_prefix(&new).contains(&status) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(services_with_prefix(&new).contains(&status), "no {status}");
+    let client = Client::new(&new);
+    let s = client.wait_ready(WAIT);
+    assert!(
+        s.scans_received >= 1,
+        "counters carried over: {}",
+        s.scans_received
+    );
+    client.publish(2, &points, |_| {});
+    assert_eq!(
+        client
+            .pose_of(2, WAIT)
+            .expect("pose on the new services")
+            .status,
+        PoseStatus::Localized as u32
+    );
+    // Nothing is left under the old prefix.
+    let t = Instant::now();
+    while t.elapsed() < WAIT && !services_with_prefix(&old).is_empty() {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(services_with_prefix(&old), Vec::<String>::new());
+    daemon.signal("TERM");
+    assert_eq!(daemon.wait_exit(WAIT), Some(0));
+}
+
+#[test]
 fn sigterm_exits_0_notifies_systemd_and_removes_shared_memory() {
     use std::os::unix::net::UnixDatagram;
     let d = drive();

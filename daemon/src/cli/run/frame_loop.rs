@@ -85,6 +85,44 @@ pub struct FrameLoop<L: Localize = Localizer> {
     status_pub: FramePublisher<StatusV1>,
 }
 
+/// A [`FrameLoop`] without its publishers and point buffer (see [`FrameLoop::suspend`]).
+pub struct Suspended<L: Localize = Localizer> {
+    localizer: L,
+    sensor: SensorModelCode,
+    pose: PoseV1,
+    status: StatusV1,
+    error: MessageBuf,
+    last_sequence: Option<u64>,
+    schedule: Schedule,
+    searching: bool,
+    last_localization: Option<Instant>,
+}
+
+impl<L: Localize> Suspended<L> {
+    /// The loop again, with a point buffer of `max_points` and new publishers.
+    pub fn resume(
+        self,
+        max_points: usize,
+        pose_pub: FramePublisher<PoseV1>,
+        status_pub: FramePublisher<StatusV1>,
+    ) -> FrameLoop<L> {
+        FrameLoop {
+            localizer: self.localizer,
+            sensor: self.sensor,
+            points: Vec::with_capacity(max_points),
+            pose: self.pose,
+            status: self.status,
+            error: self.error,
+            last_sequence: self.last_sequence,
+            schedule: self.schedule,
+            searching: self.searching,
+            last_localization: self.last_localization,
+            pose_pub,
+            status_pub,
+        }
+    }
+}
+
 impl<L: Localize> FrameLoop<L> {
     /// A loop around `localizer` for scans of `sensor`, accepting at most `max_points`
     /// points per scan, publishing on `pose_pub` and `status_pub`.
@@ -112,6 +150,24 @@ impl<L: Localize> FrameLoop<L> {
             last_localization: None,
             pose_pub,
             status_pub,
+        }
+    }
+
+    /// Takes the loop apart for new output services (a reload that changed `[service]`
+    /// or `[buffers]`): its publishers and point buffer are dropped, everything else
+    /// (localizer, counters, last pose, error, schedule state) is kept for
+    /// [`Suspended::resume`].
+    pub fn suspend(self) -> Suspended<L> {
+        Suspended {
+            localizer: self.localizer,
+            sensor: self.sensor,
+            pose: self.pose,
+            status: self.status,
+            error: self.error,
+            last_sequence: self.last_sequence,
+            schedule: self.schedule,
+            searching: self.searching,
+            last_localization: self.last_localization,
         }
     }
 

@@ -147,7 +147,15 @@ fn register_signals() -> anyhow::Result<Signals> {
 
 /// Reloads configuration and map; on failure keeps the running ones and records why.
 /// A stop request during the load abandons it (the caller sees `stop` and exits).
-fn reload(args: &Args, cfg: &mut DaemonConfig, fl: &mut FrameLoop, stop: &AtomicBool) {
+/// Returns the new configuration when its `[service]` or `[buffers]` differ: the caller
+/// re-creates node and services with it ([`reopen`]); `cfg` keeps the running ones
+/// until then.
+fn reload(
+    args: &Args,
+    cfg: &mut DaemonConfig,
+    fl: &mut FrameLoop,
+    stop: &AtomicBool,
+) -> Option<DaemonConfig> {
     if let Ok(now) = NotifyState::monotonic_usec_now() {
         notify(&[NotifyState::Reloading, now]);
     }
@@ -155,12 +163,10 @@ fn reload(args: &Args, cfg: &mut DaemonConfig, fl: &mut FrameLoop, stop: &Atomic
         let loc = build_localizer_interruptible(&new, stop)?;
         Ok(loc.map(|loc| (new, loc)))
     });
+    let mut reopen_with = None;
     match attempt {
-        Ok(None) => return,
+        Ok(None) => return None,
         Ok(Some((new, loc))) => {
-            if new.service != cfg.service || new.buffers != cfg.buffers {
-                eprintln!("oneshotd: [service] and [buffers] changes take effect on restart");
-            }
             let segments = loc.map().segments.len();
             drop(fl.replace_localizer(loc, sensor_code(&new), schedule(&new)));
             eprintln!(
@@ -168,6 +174,10 @@ fn reload(args: &Args, cfg: &mut DaemonConfig, fl: &mut FrameLoop, stop: &Atomic
                 new.map.path.display()
             );
             let keep = (cfg.service.clone(), cfg.buffers.clone());
+            if new.service != cfg.service || new.buffers != cfg.buffers {
+                eprintln!("oneshotd: [service] or [buffers] changed: re-creating the services");
+                reopen_with = Some(new.clone());
+            }
             *cfg = new;
             (cfg.service, cfg.buffers) = keep;
             fl.clear_error(oneshot::frames::error_code::RELOAD);
@@ -185,12 +195,22 @@ fn reload(args: &Args, cfg: &mut DaemonConfig, fl: &mut FrameLoop, stop: &Atomic
         eprintln!("oneshotd: publishing status: {e}");
     }
     notify(&[NotifyState::Ready, NotifyState::Status("reloaded")]);
+    reopen_with
 }
 
-/// Runs the daemon until SIGTERM or SIGINT.
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut cfg = config::load(args.config.as_deref(), None)?;
-    let signals = register_signals()?;
+/// The daemon's iceoryx2 node and input ports (fields drop in this order: ports, then
+/// the node, which removes its shared memory).
+struct Inputs {
+    lidar: FrameSubscriber<LidarScanV1>,
+    request: iceoryx2::port::listener::Listener<transport::Ipc>,
+    node: Node<transport::Ipc>,
+}
+
+/// Node and services of `cfg` (`[service]`, `[buffers]`): the inputs and the pose and
+/// status publishers.
+fn open_ports(
+    cfg: &DaemonConfig,
+) -> anyhow::Result<(Inputs, FramePublisher<PoseV1>, FramePublisher<StatusV1>)> {
     let (node, cleaned) = transport::create_node(&cfg.service.node_name)?;
     if cleaned.cleanups > 0 || cleaned.failed_cleanups > 0 {
         eprintln!(
@@ -198,26 +218,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             cleaned.cleanups, cleaned.failed_cleanups
         );
     }
-    let prefix = cfg.service.prefix.clone();
+    let prefix = &cfg.service.prefix;
     let outputs = cfg.output_options();
     let status_pub =
-        FramePublisher::<StatusV1>::new(&node, &prefix, service::LOCALIZATION_STATUS, &outputs)?;
-    let mut starting: StatusV1 = transport::zeroed_frame();
-    starting.state = DaemonState::Starting as u32;
-    starting.stamp_ns = frame_loop::now_ns();
-    starting.set_message("loading map and model");
-    status_pub.publish_copy(&starting)?;
-    notify(&[NotifyState::Status("loading map and model")]);
-
+        FramePublisher::<StatusV1>::new(&node, prefix, service::LOCALIZATION_STATUS, &outputs)?;
     let pose_pub =
-        FramePublisher::<PoseV1>::new(&node, &prefix, service::LOCALIZATION_POSE, &outputs)?;
+        FramePublisher::<PoseV1>::new(&node, prefix, service::LOCALIZATION_POSE, &outputs)?;
     let lidar = FrameSubscriber::<LidarScanV1>::new(
         &node,
-        &prefix,
+        prefix,
         service::LIDAR_POINTS,
         &cfg.lidar_options(),
     )?;
-    let request_name = transport::service_name(&prefix, service::LOCALIZATION_REQUEST);
+    let request_name = transport::service_name(prefix, service::LOCALIZATION_REQUEST);
     let request = node
         .service_builder(&ServiceName::new(&request_name).with_context(|| {
             format!("service name {request_name:?} (config key service.prefix)")
@@ -228,6 +241,66 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .listener_builder()
         .create()
         .with_context(|| format!("creating the listener of {request_name:?}"))?;
+    Ok((
+        Inputs {
+            lidar,
+            request,
+            node,
+        },
+        pose_pub,
+        status_pub,
+    ))
+}
+
+/// Re-creates node and services for `new` (a reload changed `[service]` or
+/// `[buffers]`). The old ports go first (a service keeps the limits it was created
+/// with while any port is open, and pose and status allow one publisher). If `new`'s
+/// cannot be opened (e.g. a driver still holds the scan service with smaller limits),
+/// the previous ones are opened again and the status says why; only if that fails too
+/// is it an error (exit 2, systemd restarts the daemon).
+fn reopen(
+    inputs: Inputs,
+    fl: FrameLoop,
+    cfg: &DaemonConfig,
+    new: DaemonConfig,
+) -> anyhow::Result<(Inputs, FrameLoop, DaemonConfig)> {
+    let suspended = fl.suspend();
+    drop(inputs);
+    match open_ports(&new) {
+        Ok((inputs, pose_pub, status_pub)) => {
+            let mut fl = suspended.resume(new.buffers.max_points, pose_pub, status_pub);
+            eprintln!(
+                "oneshotd: services re-created; listening on {}",
+                inputs.lidar.name()
+            );
+            fl.set_state(DaemonState::Ready, "reloaded, services re-created");
+            Ok((inputs, fl, new))
+        }
+        Err(e) => {
+            eprintln!("oneshotd: re-creating the services failed, keeping the old ones: {e:#}");
+            let (inputs, pose_pub, status_pub) =
+                open_ports(cfg).context("opening the previous services again")?;
+            let mut fl = suspended.resume(cfg.buffers.max_points, pose_pub, status_pub);
+            fl.set_error(
+                oneshot::frames::error_code::RELOAD,
+                format_args!("new [service]/[buffers] not applied: {e:#}"),
+            );
+            Ok((inputs, fl, cfg.clone()))
+        }
+    }
+}
+
+/// Runs the daemon until SIGTERM or SIGINT.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut cfg = config::load(args.config.as_deref(), None)?;
+    let signals = register_signals()?;
+    let (mut inputs, pose_pub, status_pub) = open_ports(&cfg)?;
+    let mut starting: StatusV1 = transport::zeroed_frame();
+    starting.state = DaemonState::Starting as u32;
+    starting.stamp_ns = frame_loop::now_ns();
+    starting.set_message("loading map and model");
+    status_pub.publish_copy(&starting)?;
+    notify(&[NotifyState::Status("loading map and model")]);
 
     let t_load = Instant::now();
     let Some(localizer) = build_localizer_interruptible(&cfg, &signals.stop)? else {
@@ -255,7 +328,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         cfg.map.path.display(),
         cfg.map.model,
         t_load.elapsed().as_secs_f64() * 1e3,
-        lidar.name()
+        inputs.lidar.name()
     );
     fl.set_state(DaemonState::Ready, "ready, waiting for scans");
     fl.publish_status()?;
@@ -267,14 +340,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut last_watchdog = Instant::now();
     let mut last_status = Instant::now();
     let ws = transport::waitset()?;
+    // A reload's new configuration whose services are re-created before re-attaching.
+    let mut reopen_with: Option<DaemonConfig> = None;
 
     'attach: loop {
+        if let Some(new) = reopen_with.take() {
+            (inputs, fl, cfg) = reopen(inputs, fl, &cfg, new)?;
+            if let Err(e) = fl.publish_status() {
+                eprintln!("oneshotd: publishing status: {e}");
+            }
+        }
+        let Inputs {
+            lidar,
+            request,
+            node,
+        } = &inputs;
         let timeout = cfg.sensor_timeout();
         let lidar_guard = ws
             .attach_deadline(lidar.listener(), timeout)
             .context("attaching the scan listener to the WaitSet")?;
         let request_guard = ws
-            .attach_notification(&request)
+            .attach_notification(request)
             .context("attaching the request listener to the WaitSet")?;
         let _tick_guard = ws
             .attach_interval(tick)
@@ -329,7 +415,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 if let Err(e) = fl.sensor_timeout(timeout) {
                     eprintln!("oneshotd: publishing status: {e}");
                 }
-                transport::cleanup_dead_nodes(&node);
+                transport::cleanup_dead_nodes(node);
                 last_status = Instant::now();
             }
             if let Some(every) = watchdog_every
@@ -345,11 +431,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 last_status = Instant::now();
             }
             if signals.reload.swap(false, Ordering::Relaxed) {
-                reload(&args, &mut cfg, &mut fl, &signals.stop);
+                reopen_with = reload(&args, &mut cfg, &mut fl, &signals.stop);
                 if signals.stop.load(Ordering::Relaxed) {
                     break 'attach;
                 }
-                if cfg.sensor_timeout() != timeout {
+                if reopen_with.is_some() || cfg.sensor_timeout() != timeout {
                     continue 'attach;
                 }
             }
@@ -363,9 +449,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     notify(&[NotifyState::Stopping, NotifyState::Status("stopping")]);
     drop(fl);
-    drop(lidar);
-    drop(request);
     drop(ws);
-    drop(node);
+    drop(inputs);
     Ok(())
 }
