@@ -82,6 +82,7 @@ fn latency(scans: &[Vec<oneshot::cloud::Point>]) {
                 let now = frame_loop::now_ns();
                 std::hint::black_box(pts);
                 stages.push(Stages {
+                    sequence: scan.sequence,
                     sent_ns: scan.stamp_ns,
                     woke_ns: woke,
                     in_hand_ns: in_hand,
@@ -102,6 +103,8 @@ fn latency(scans: &[Vec<oneshot::cloud::Point>]) {
     .expect("pub");
     std::thread::sleep(Duration::from_millis(50));
     let points_per_scan = scans[0].len();
+    // When each publish (send + notify) returned, by sequence.
+    let mut notified_ns = Vec::with_capacity(n + 50);
     for i in 0..n + 50 {
         let pts = &scans[i % scans.len()];
         publ.publish(|s| {
@@ -109,6 +112,7 @@ fn latency(scans: &[Vec<oneshot::cloud::Point>]) {
             s.stamp_ns = frame_loop::now_ns();
         })
         .expect("publish");
+        notified_ns.push(frame_loop::now_ns());
         std::thread::sleep(Duration::from_millis(2));
         if daemon.is_finished() {
             break;
@@ -143,6 +147,16 @@ fn latency(scans: &[Vec<oneshot::cloud::Point>]) {
             "stage: send + notify + WaitSet wake-up",
         ),
         figure(
+            "daemon_latency_vlp16_send_notify",
+            &|s| us(s.sent_ns, notified_ns[s.sequence as usize]),
+            "stage: the driver's send + notify (until publish returns)",
+        ),
+        figure(
+            "daemon_latency_vlp16_wakeup",
+            &|s| us(notified_ns[s.sequence as usize], s.woke_ns),
+            "stage: notify returned → daemon back from the WaitSet (0 if it woke first)",
+        ),
+        figure(
             "daemon_latency_vlp16_receive",
             &|s| us(s.woke_ns, s.in_hand_ns),
             "stage: drain events + receive_latest",
@@ -161,6 +175,8 @@ fn latency(scans: &[Vec<oneshot::cloud::Point>]) {
 
 /// Wall-clock stamps of one scan in the latency bench.
 struct Stages {
+    /// The scan's sequence number (index of the publish).
+    sequence: u64,
     /// The driver, after filling the frame, before `send`.
     sent_ns: u64,
     /// The daemon, back from the WaitSet.
