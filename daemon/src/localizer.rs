@@ -421,6 +421,22 @@ impl Localizer {
         &self.config
     }
 
+    /// The candidate correspondences of the last [`Localizer::localize`] call (query and
+    /// map segment indices and centroids); empty when that scan had no segments.
+    pub fn last_candidates(&self) -> &[Candidate] {
+        &self.candidates
+    }
+
+    /// The maximum clique of the last [`Localizer::localize`] call: indices into
+    /// [`Localizer::last_candidates`]; empty when there were no candidates.
+    pub fn last_clique(&self) -> &[u32] {
+        if self.candidates.is_empty() {
+            &[]
+        } else {
+            self.solver.clique()
+        }
+    }
+
     /// For a clique along one line with the pose `t`: the best-supported shift along
     /// the line (map frame) other than zero, and how many clique members have a
     /// candidate map segment at it (within `epsilon_m` of the member moved by the shift).
@@ -520,6 +536,7 @@ impl Localizer {
         out.segments = view.len();
         out.stage_ms.segment = ms(t);
         if view.is_empty() {
+            self.candidates.clear();
             out.status = OutcomeStatus::NoSegments;
             out.reason = Some(Refusal::NoSegments);
             out.stage_ms.total = ms(t_all);

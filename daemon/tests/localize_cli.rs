@@ -61,3 +61,28 @@ fn missing_and_corrupt_maps_exit_2_with_their_reason() {
         "{err}"
     );
 }
+
+/// Without the `rerun` feature, `--rerun` is refused first (before the map is read), with
+/// how to build it.
+#[cfg(not(feature = "rerun"))]
+#[test]
+fn rerun_without_the_feature_exits_2_saying_how_to_build() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let rrd = dir.path().join("x.rrd");
+    let (code, err) = oneshot(&[
+        "localize",
+        "--map",
+        "no-such.map",
+        "--scan",
+        "no-such.bin",
+        "--rerun",
+        rrd.to_str().expect("utf8"),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("--rerun needs oneshot built with the `rerun` feature")
+            && err.contains("--features rerun"),
+        "{err}"
+    );
+    assert!(!rrd.exists());
+}

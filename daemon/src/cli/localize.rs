@@ -44,6 +44,72 @@ pub struct Args {
     /// Results file (JSON Lines, written atomically) for --dataset.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Also record every scan, its segments, the matches and the pose for the rerun
+    /// viewer (0.36) in this `.rrd` file; needs a build with `--features rerun`.
+    #[arg(long, value_name = "FILE.rrd")]
+    pub rerun: Option<PathBuf>,
+}
+
+#[cfg(feature = "rerun")]
+use super::rrd::Recorder;
+
+/// Without the `rerun` feature there is no recorder (never constructed).
+#[cfg(not(feature = "rerun"))]
+enum Recorder {}
+
+#[cfg(not(feature = "rerun"))]
+impl Recorder {
+    fn log_scan(
+        &mut self,
+        _frame: u64,
+        _stamp_s: f64,
+        _points: &[oneshot::cloud::Point],
+        _outcome: &LocalizationOutcome,
+        _candidates: &[oneshot::verify::Candidate],
+        _clique: &[u32],
+    ) -> anyhow::Result<()> {
+        match *self {}
+    }
+
+    fn finish(self) -> anyhow::Result<PathBuf> {
+        match self {}
+    }
+}
+
+/// The `--rerun` recorder, with the map logged; segments like `loc`.
+#[cfg(feature = "rerun")]
+fn recorder(args: &Args, loc: &Localizer) -> anyhow::Result<Option<Recorder>> {
+    let Some(path) = &args.rerun else {
+        return Ok(None);
+    };
+    let (table, source, _) = segmenter_for(&args.sensor, None)?;
+    let mut seg = oneshot::segment::Segmenter::new(&table, loc.config().segmentation.clone())?;
+    seg.set_source_sensor(source.as_ref())?;
+    let mut rec = Recorder::create(path, seg)?;
+    rec.log_map(loc.map())?;
+    Ok(Some(rec))
+}
+
+/// The error of `--rerun` in a build without the `rerun` feature.
+pub const NEEDS_RERUN_FEATURE: &str = "--rerun needs oneshot built with the `rerun` feature: \
+     cargo build --release -p oneshot --features rerun";
+
+/// Without the `rerun` feature: none (`run` refuses `--rerun` first).
+#[cfg(not(feature = "rerun"))]
+fn recorder(_args: &Args, _loc: &Localizer) -> anyhow::Result<Option<Recorder>> {
+    Ok(None)
+}
+
+fn finish_recording(rec: Option<Recorder>) -> anyhow::Result<()> {
+    if let Some(rec) = rec {
+        let path = rec.finish()?;
+        eprintln!(
+            "rerun recording → {} (view with `rerun {}`)",
+            path.display(),
+            path.display()
+        );
+    }
+    Ok(())
 }
 
 /// The results-schema record of an outcome.
@@ -113,12 +179,26 @@ fn localizer(args: &Args) -> anyhow::Result<Localizer> {
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.rerun.is_some() && !cfg!(feature = "rerun") {
+        bail!("{NEEDS_RERUN_FEATURE}");
+    }
     let mut loc = localizer(&args)?;
+    let mut rec = recorder(&args, &loc)?;
     if let Some(scan) = &args.scan {
         let points = oneshot::dataset::kitti::read_bin(scan)?;
         let o = loc
             .localize(&points)
             .with_context(|| format!("'{}'", scan.display()))?;
+        if let Some(r) = rec.as_mut() {
+            r.log_scan(
+                0,
+                0.0,
+                &points,
+                &o,
+                loc.last_candidates(),
+                loc.last_clique(),
+            )?;
+        }
         eprintln!(
             "{}: {} segments, {} candidates, clique {}, ICP fitness {:.3}, confidence {:.3}{}",
             o.status_str(),
@@ -132,7 +212,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .map_or(String::new(), |r| format!(" ({r})"))
         );
         println!("{}", to_json_line(&record(0, 0.0, &o))?);
-        return Ok(());
+        return finish_recording(rec);
     }
     let Some(dataset) = &args.dataset else {
         bail!("give --scan FILE.bin, or --dataset SEQ_DIR with --out R.jsonl");
@@ -157,6 +237,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             times.entry(k).or_default().push(v);
         }
         let stamp = seq.time_s(frame).unwrap_or(0.0);
+        if let Some(r) = rec.as_mut() {
+            r.log_scan(
+                frame as u64,
+                stamp,
+                &points,
+                &o,
+                loc.last_candidates(),
+                loc.last_clique(),
+            )?;
+        }
         writer.write(&record(frame as u64, stamp, &o))?;
         pb.inc(1);
     }
@@ -173,5 +263,5 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         line.push_str(&format!(" {k} {:.2}", v[v.len() / 2]));
     }
     println!("{line}");
-    Ok(())
+    finish_recording(rec)
 }

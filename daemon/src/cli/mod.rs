@@ -7,5 +7,7 @@ pub mod eval_localization;
 pub mod eval_segmentation;
 pub mod localize;
 pub mod map;
+#[cfg(feature = "rerun")]
+pub mod rrd;
 pub mod run;
 pub mod sim;
