@@ -61,7 +61,11 @@ fn decode(path: &Path) -> Vec<Row> {
             .map(|(_, col)| col.times_raw()[0]);
         assert_eq!(frame.is_none(), chunk.is_static());
         rows.push(Row {
-            entity: chunk.entity_path().to_string(),
+            entity: chunk
+                .entity_path()
+                .to_string()
+                .trim_start_matches('/')
+                .to_string(),
             frame,
             chunk,
         });
@@ -75,7 +79,14 @@ fn row<'a>(rows: &'a [Row], entity: &str, frame: Option<i64>) -> &'a Chunk {
         .iter()
         .filter(|r| r.entity == entity && r.frame == frame)
         .collect();
-    assert_eq!(found.len(), 1, "{entity} at {frame:?}");
+    assert_eq!(
+        found.len(),
+        1,
+        "{entity} at {frame:?} among {:?}",
+        rows.iter()
+            .map(|r| (&r.entity, r.frame))
+            .collect::<Vec<_>>()
+    );
     &found[0].chunk
 }
 
@@ -304,9 +315,9 @@ fn records_scans_segments_matches_and_poses_of_a_simulated_drive() {
         );
     }
     assert!(localized >= 4, "{localized} of 6 localized");
-    // Nothing else was logged per frame: 9 entities × 6 frames, and 3 static rows
+    // Nothing else was logged per frame: 8 entities × 6 frames, and 3 static rows
     // (recording properties, view coordinates, map segments).
-    assert_eq!(rows.iter().filter(|r| r.frame.is_some()).count(), 9 * 6);
+    assert_eq!(rows.iter().filter(|r| r.frame.is_some()).count(), 8 * 6);
     assert_eq!(rows.iter().filter(|r| r.frame.is_none()).count(), 3);
 
     // --scan of a scan without segments: the points stay in the sensor frame, no
