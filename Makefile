@@ -12,7 +12,7 @@ ONESHOT     := target/release/oneshot
 # ort loads ONNX Runtime at run time from this path (the `load-dynamic` feature).
 export ORT_DYLIB_PATH := $(ORT_LIB)
 
-.PHONY: all build test demo bench ort lint model model-test train-env driver-env fusion-model
+.PHONY: all build test test-rerun demo bench ort lint lint-rerun model model-test train-env driver-env fusion-model
 
 all: build
 
@@ -42,7 +42,16 @@ driver-env: $(VENV_IOX)/.installed
 test: ort lint
 	@$(MAKE) driver-env || echo "skipping the Python driver test: could not build .venv-iox"
 	$(CARGO) test --workspace
+	$(MAKE) test-rerun
 	$(MAKE) model-test
+
+## test-rerun: `oneshot localize --rerun` (feature `rerun`, ~200 extra crates: a cold build took 50 min here)
+test-rerun: ort
+	$(CARGO) test -p oneshot --features rerun --test localize_rerun
+
+## lint-rerun: clippy on the `rerun` feature's code
+lint-rerun:
+	$(CARGO) clippy -p oneshot --features rerun --all-targets -- -D warnings
 
 ## demo: the main job on the embedded default
 demo: ort build
