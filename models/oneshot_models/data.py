@@ -40,6 +40,31 @@ class Segments:
         return b.reshape((-1, 1) + self.shape).astype(np.float32)
 
 
+def concat(paths):
+    """Several segment files as one `Segments`: object ids and source indices offset per
+    file so that files never share an object (each file holds its own worlds)."""
+    parts = [Segments(p) for p in paths]
+    if len(parts) == 1:
+        return parts[0]
+    first = parts[0]
+    if any(p.shape != first.shape for p in parts):
+        raise ValueError(f"{paths}: the files have different grids")
+    out = object.__new__(Segments)
+    out.header = {"grid": first.header["grid"], "count": sum(p.count for p in parts),
+                  "sources": [s for p in parts for s in p.header["sources"]], "files": list(paths)}
+    out.shape, out.voxel_m, out.cells, out.count = first.shape, first.voxel_m, first.cells, out.header["count"]
+    obj_at, src_at, objs, srcs = 0, 0, [], []
+    for p in parts:
+        objs.append(p.object.astype(np.uint32) + obj_at)
+        srcs.append(p.source.astype(np.uint32) + src_at)
+        obj_at += int(p.object.max()) + 1 if p.count else 0
+        src_at += len(p.header["sources"])
+    out.object, out.source = np.concatenate(objs), np.concatenate(srcs)
+    for name in ["scales", "frame", "points", "purity", "cls", "bits"]:
+        setattr(out, name, np.concatenate([getattr(p, name) for p in parts]))
+    return out
+
+
 PATCH_MAGIC = b"OSPATCH1"
 
 

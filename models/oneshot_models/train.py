@@ -18,7 +18,7 @@ import torch
 import torch.nn.functional as F
 
 from . import export as ex
-from .data import Segments
+from .data import concat
 from .nets import ARCHS
 
 
@@ -105,8 +105,9 @@ def retrieval(model, seg, max_segments, rng):
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--arch", choices=sorted(ARCHS), required=True)
-    ap.add_argument("--train", required=True)
-    ap.add_argument("--val", required=True)
+    ap.add_argument("--train", nargs="+", required=True, help="segment files (objects never shared across files)")
+    ap.add_argument("--val", nargs="+", required=True,
+                    help="validation segment files, each its own world; the mean top-10 selects the epoch")
     ap.add_argument("--out", required=True)
     ap.add_argument("--epochs", type=int, default=4)
     ap.add_argument("--steps-per-epoch", type=int, default=400)
@@ -120,11 +121,14 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--val-segments", type=int, default=4000)
     ap.add_argument("--time-limit-s", type=float, default=0, help="stop training after this (0 = none)")
+    ap.add_argument("--cosine", action="store_true",
+                    help="cosine decay of the learning rate to 5%% over epochs x steps-per-epoch")
     a = ap.parse_args(argv)
     torch.manual_seed(a.seed)
     torch.set_num_threads(a.threads)
     rng = np.random.default_rng(a.seed)
-    tr, va = Segments(a.train), Segments(a.val)
+    tr = concat(a.train)
+    vas = [concat([v]) for v in a.val]
     objs, inv, counts = np.unique(tr.object, return_inverse=True, return_counts=True)
     views = [[] for _ in objs]
     for i, o in enumerate(inv):
@@ -133,6 +137,10 @@ def main(argv=None):
     usable = np.nonzero(counts >= 2)[0]
     model = ARCHS[a.arch]()
     opt = torch.optim.Adam(model.parameters(), lr=a.lr)
+    total_steps = a.epochs * a.steps_per_epoch
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda i: 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(i, total_steps) / total_steps))
+        if a.cosine else 1.0)
     log = []
     t0 = time.time()
     stop = False
@@ -151,14 +159,21 @@ def main(argv=None):
             opt.zero_grad()
             loss.backward()
             opt.step()
+            sched.step()
             losses.append(loss.item())
             accs.append(acc.item())
             if a.time_limit_s and time.time() - t0 > a.time_limit_s:
                 stop = True
                 break
-        r = retrieval(model, va, a.val_segments, np.random.default_rng(1))
+        rs = [retrieval(model, va, a.val_segments, np.random.default_rng(1)) for va in vas]
+        r = {"top1": float(np.mean([x["top1"] for x in rs])),
+             "top10": float(np.mean([x["top10"] for x in rs])),
+             "queries": int(sum(x["queries"] for x in rs))}
+        if len(rs) > 1:
+            r["per_file"] = rs
         e = {"epoch": epoch, "steps": len(losses), "loss": float(np.mean(losses)),
-             "batch_acc": float(np.mean(accs)), "val": r, "elapsed_s": time.time() - t0}
+             "batch_acc": float(np.mean(accs)), "lr": opt.param_groups[0]["lr"], "val": r,
+             "elapsed_s": time.time() - t0}
         log.append(e)
         print(json.dumps(e), flush=True)
         if r["top10"] > best[0]:
@@ -169,12 +184,13 @@ def main(argv=None):
     model.load_state_dict(best[1])
     sha = ex.export(model, a.out)
     ex.write_fixture(model, a.out.removesuffix(".onnx") + ".fixture.json")
+    va = vas[0]
     vb = va.voxels(np.arange(min(64, va.count)))
     diff = ex.parity(model, a.out, vb, va.scales[:len(vb)].copy())
     summary = {"arch": a.arch, "model_id": model.model_id, "onnx": a.out, "sha256": sha,
                "parity_max_abs_diff": diff, "train": a.train, "val": a.val,
                "train_segments": int(tr.count), "train_objects": int(len(usable)),
-               "val_segments": int(va.count), "args": vars(a), "epochs": log,
+               "val_segments": [int(v.count) for v in vas], "args": vars(a), "epochs": log,
                "exported_epoch": best[2], "exported_val_top10": best[0]}
     with open(a.out + ".train.json", "w") as f:
         json.dump(summary, f, indent=1)

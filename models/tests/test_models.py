@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from oneshot_models import export as ex
-from oneshot_models.data import Segments
+from oneshot_models.data import Segments, concat
 from oneshot_models.nets import ARCHS
 from oneshot_models.train import augment, batch_all_loss, batch_hard_loss
 
@@ -44,6 +44,19 @@ class Models(unittest.TestCase):
             self.assertEqual(list(s.object), [0, 0, 1, 1, 2, 2])
             np.testing.assert_array_equal(s.voxels([3])[0, 0].reshape(-1), vox[3].astype(np.float32))
             self.assertEqual(s.scales[1].tolist(), [3.0, 4.0, 5.0])
+
+    def test_concat_keeps_files_apart(self):
+        with tempfile.TemporaryDirectory() as d:
+            a, b = os.path.join(d, "a.seg"), os.path.join(d, "b.seg")
+            va, vb = write_segments(a, 4), write_segments(b, 6)
+            s = concat([a, b])
+            self.assertEqual(s.count, 10)
+            # Objects 0, 1 of a; b's 0, 1, 2 become 2, 3, 4.
+            self.assertEqual(list(s.object), [0, 0, 1, 1, 2, 2, 3, 3, 4, 4])
+            self.assertEqual(list(s.source), [0] * 4 + [1] * 6)
+            np.testing.assert_array_equal(s.voxels([5])[0, 0].reshape(-1), vb[1].astype(np.float32))
+            np.testing.assert_array_equal(s.voxels([2])[0, 0].reshape(-1), va[2].astype(np.float32))
+            self.assertEqual(s.scales[4].tolist(), [0.0, 1.0, 2.0])
 
     def test_losses_known_answers(self):
         e = torch.tensor([[0.0, 0.0], [1.0, 0.0], [0.0, 3.0], [0.0, 5.0]])

@@ -1,14 +1,17 @@
 //! `oneshot eval descriptors`: the retrieval protocol (`describe::retrieval`) for a learned
-//! descriptor (`.onnx`) or the eigenvalue baseline (`eigen`) on labelled sequences.
+//! descriptor (`.onnx`) or the eigenvalue baseline (`eigen`: the localizer's
+//! `describe::EigenDescriber`, `eigen-v1`) on labelled sequences, with a per-query
+//! breakdown (class, size, map views, same physical place) in `report.json`.
 
 use anyhow::{Context, bail};
 use oneshot::dataset::Sequence;
+use oneshot::describe::SegmentDescriber;
 use oneshot::describe::dataset::majority_instance;
 use oneshot::describe::fused::FusedDescriber;
 use oneshot::describe::onnx::{OnnxConfig, OnnxDescriber};
 use oneshot::describe::patch::PatchConfig;
-use oneshot::describe::retrieval::evaluate;
-use oneshot::segment::{EigenFeatures, Segmenter};
+use oneshot::describe::retrieval::{evaluate, nearest};
+use oneshot::segment::Segmenter;
 use std::path::{Path, PathBuf};
 
 /// Arguments.
@@ -20,7 +23,7 @@ pub struct Args {
     /// Query sequence (may be the map's, with other frames).
     #[arg(long)]
     pub query: PathBuf,
-    /// An `.onnx` model, or `eigen` (eigenvalue features, standardised on the map).
+    /// An `.onnx` model, or `eigen` (the localizer's `eigen-v1` describer, as it is).
     #[arg(long, required_unless_present = "fused")]
     pub model: Option<String>,
     /// A fused LiDAR-vision model (`models/fused.onnx`): evaluates it and its LiDAR-only
@@ -56,6 +59,10 @@ pub struct Args {
     /// Segments count only with this share of points on their majority instance.
     #[arg(long, default_value_t = 0.8)]
     pub min_purity: f32,
+    /// Diagnostics: a map segment of the query's object counts as the same place when
+    /// their world-frame centroids are within this distance (metres).
+    #[arg(long, default_value_t = 3.0)]
+    pub near_m: f32,
     /// ONNX Runtime library (default: ORT_DYLIB_PATH).
     #[arg(long)]
     pub ort_library: Option<PathBuf>,
@@ -65,28 +72,20 @@ pub struct Args {
 }
 
 enum Describer {
-    Eigen,
+    /// The localizer's eigenvalue describer (`eigen-v1`), run on whole frames.
+    Eigen(oneshot::describe::EigenDescriber),
     Onnx(Box<OnnxDescriber>),
 }
 
-const EIGEN_DIM: usize = 8;
-
-fn eigen(f: &EigenFeatures) -> [f32; EIGEN_DIM] {
-    [
-        f.linearity,
-        f.planarity,
-        f.scattering,
-        f.omnivariance,
-        f.anisotropy,
-        f.eigenentropy,
-        f.change_of_curvature,
-        f.pointing_up,
-    ]
-}
-
+/// The labelled segments of the selected frames: descriptors, object ids, and what the
+/// breakdown of the report needs (class, points, world-frame centroid).
 struct Set {
     desc: Vec<f32>,
     obj: Vec<u32>,
+    class: Vec<u32>,
+    points: Vec<u32>,
+    /// World-frame centroid (sequence poses; NaN without poses).
+    centroid_world_m: Vec<[f32; 3]>,
     frames: usize,
 }
 
@@ -114,9 +113,13 @@ fn collect(
     let mut set = Set {
         desc: Vec::new(),
         obj: Vec::new(),
+        class: Vec::new(),
+        points: Vec::new(),
+        centroid_world_m: Vec::new(),
         frames: 0,
     };
     let mut scratch = Vec::new();
+    let mut frame_desc = Vec::new();
     for frame in frames {
         // One label per point, checked by the reader.
         let fr = seq.read_frame(frame)?;
@@ -125,12 +128,17 @@ fn collect(
         };
         let points = fr.points;
         set.frames += 1;
+        let t_world_lidar = seq.t_world_lidar(frame);
         let view = seg
             .segment(&points, None)
             .with_context(|| format!("segmenting '{}'", seq.scan_path(frame).display()))?;
+        if let Describer::Eigen(e) = d {
+            frame_desc.resize(view.len() * dim, 0.0);
+            e.describe(&view, &mut frame_desc)?;
+        }
         let mut pts: Vec<&[oneshot::cloud::Point]> = Vec::new();
-        for s in view.iter() {
-            let Some((inst, _, purity)) = majority_instance(&labels, s.indices, &mut scratch)
+        for (i, s) in view.iter().enumerate() {
+            let Some((inst, class, purity)) = majority_instance(&labels, s.indices, &mut scratch)
             else {
                 continue;
             };
@@ -138,8 +146,20 @@ fn collect(
                 continue;
             }
             set.obj.push(inst as u32);
+            set.class.push(class as u32);
+            set.points.push(s.points.len() as u32);
+            let c = s.info.centroid;
+            set.centroid_world_m.push(match t_world_lidar {
+                Some(t) => {
+                    let w = t * nalgebra::Point3::new(c[0] as f64, c[1] as f64, c[2] as f64);
+                    [w.x as f32, w.y as f32, w.z as f32]
+                }
+                None => [f32::NAN; 3],
+            });
             match d {
-                Describer::Eigen => set.desc.extend_from_slice(&eigen(&s.info.features)),
+                Describer::Eigen(_) => set
+                    .desc
+                    .extend_from_slice(&frame_desc[i * dim..(i + 1) * dim]),
                 Describer::Onnx(_) => pts.push(s.points),
             }
         }
@@ -162,23 +182,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return run_fused(&args, &fused, &mut seg);
     }
     let model = args.model.clone().unwrap_or_default();
-    let (mut d, dim, model_id, sha) = if model == "eigen" {
-        (Describer::Eigen, EIGEN_DIM, "eigen".to_string(), None)
-    } else {
-        let m = OnnxDescriber::load(&OnnxConfig {
-            model_path: PathBuf::from(&model),
-            library_path: args.ort_library.clone(),
-            ..OnnxConfig::default()
-        })?;
-        let (dim, id, sha) = (
-            m.dim(),
-            m.model_id().to_string(),
-            m.model_sha256().to_string(),
-        );
-        (Describer::Onnx(Box::new(m)), dim, id, Some(sha))
-    };
+    let (mut d, dim, model_id, sha) =
+        if model == "eigen" || model == oneshot::describe::eigen::MODEL_ID {
+            let e = oneshot::describe::EigenDescriber::new();
+            let (dim, id, sha) = (
+                e.dim(),
+                e.model_id().to_string(),
+                oneshot::describe::hex(&e.model_sha256()),
+            );
+            (Describer::Eigen(e), dim, id, Some(sha))
+        } else {
+            let m = OnnxDescriber::load(&OnnxConfig {
+                model_path: PathBuf::from(&model),
+                library_path: args.ort_library.clone(),
+                ..OnnxConfig::default()
+            })?;
+            let (dim, id, sha) = (
+                m.dim(),
+                m.model_id().to_string(),
+                m.model_sha256().to_string(),
+            );
+            (Describer::Onnx(Box::new(m)), dim, id, Some(sha))
+        };
     let t0 = std::time::Instant::now();
-    let mut map = collect(
+    let map = collect(
         &args.map,
         &args.map_frames,
         args.frames.as_deref(),
@@ -188,7 +215,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &mut d,
         dim,
     )?;
-    let mut query = collect(
+    let query = collect(
         &args.query,
         &args.query_frames,
         args.frames.as_deref(),
@@ -204,34 +231,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             map.obj.len(),
             query.obj.len()
         );
-    }
-    if matches!(d, Describer::Eigen) {
-        // Standardise each feature with the map's mean and deviation.
-        for k in 0..EIGEN_DIM {
-            let n = map.obj.len() as f64;
-            let mean = map
-                .desc
-                .iter()
-                .skip(k)
-                .step_by(EIGEN_DIM)
-                .map(|&v| v as f64)
-                .sum::<f64>()
-                / n;
-            let var = map
-                .desc
-                .iter()
-                .skip(k)
-                .step_by(EIGEN_DIM)
-                .map(|&v| (v as f64 - mean).powi(2))
-                .sum::<f64>()
-                / n;
-            let sd = var.sqrt().max(1e-9);
-            for set in [&mut map, &mut query] {
-                for v in set.desc.iter_mut().skip(k).step_by(EIGEN_DIM) {
-                    *v = ((*v as f64 - mean) / sd) as f32;
-                }
-            }
-        }
     }
     let r = evaluate(&map.desc, &map.obj, &query.desc, &query.obj, dim, 1000);
     let report = serde_json::json!({
@@ -252,6 +251,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "retrieval": r,
         "auc": r.auc,
         "top10_retrieval": r.top10_retrieval,
+        "top1_retrieval": r.top1_retrieval,
+        "breakdown": breakdown(&map, &query, dim, args.near_m),
     });
     let dir = oneshot::io::AtomicDir::new(&args.out)?;
     oneshot::io::write_atomic(
@@ -271,6 +272,129 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.out.display()
     );
     Ok(())
+}
+
+/// Per-query diagnostics of the retrieval: hits by class, segment size and number of map
+/// views of the object, and whether the top-10 hits of the query's object are the same
+/// physical place (world-frame centroids within `near_m`). The protocol's figures
+/// (`auc`, `top10_retrieval`) count any map segment of the object as a true match.
+fn breakdown(map: &Set, query: &Set, dim: usize, near_m: f32) -> serde_json::Value {
+    use std::collections::BTreeMap;
+    let top = nearest(&map.desc, &query.desc, dim, 10);
+    let k = if query.obj.is_empty() {
+        0
+    } else {
+        top.len() / query.obj.len()
+    };
+    let mut views: BTreeMap<u32, u32> = BTreeMap::new();
+    for &o in &map.obj {
+        *views.entry(o).or_default() += 1;
+    }
+    let dist = |a: [f32; 3], b: [f32; 3]| {
+        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+    };
+    #[derive(Default)]
+    struct Tally {
+        queries: u64,
+        hit1: u64,
+        hit10: u64,
+    }
+    impl Tally {
+        fn add(&mut self, h1: bool, h10: bool) {
+            self.queries += 1;
+            self.hit1 += u64::from(h1);
+            self.hit10 += u64::from(h10);
+        }
+        fn json(&self) -> serde_json::Value {
+            let s = |h: u64| h as f64 / self.queries.max(1) as f64;
+            serde_json::json!({"queries": self.queries, "top1": s(self.hit1), "top10": s(self.hit10)})
+        }
+    }
+    let points_bin = |n: u32| match n {
+        0..50 => "<50",
+        50..100 => "50-99",
+        100..200 => "100-199",
+        200..500 => "200-499",
+        500..1000 => "500-999",
+        _ => ">=1000",
+    };
+    let views_bin = |n: u32| match n {
+        1 => "1",
+        2..5 => "2-4",
+        5..20 => "5-19",
+        20..100 => "20-99",
+        _ => ">=100",
+    };
+    let mut by_class: BTreeMap<u32, Tally> = BTreeMap::new();
+    let mut by_points: BTreeMap<&str, Tally> = BTreeMap::new();
+    let mut by_views: BTreeMap<&str, Tally> = BTreeMap::new();
+    let (mut near_q, mut near_hit10, mut near_any10) = (0u64, 0u64, 0u64);
+    let (mut obj_hits, mut obj_hits_far) = (0u64, 0u64);
+    let mut nearest_true_m: Vec<f32> = Vec::new();
+    for (qi, &qo) in query.obj.iter().enumerate() {
+        let Some(&nv) = views.get(&qo) else {
+            continue;
+        };
+        let qc = query.centroid_world_m[qi];
+        let row = &top[qi * k..(qi + 1) * k];
+        let h1 = row.first().is_some_and(|&m| map.obj[m] == qo);
+        let h10 = row.iter().any(|&m| map.obj[m] == qo);
+        by_class.entry(query.class[qi]).or_default().add(h1, h10);
+        by_points
+            .entry(points_bin(query.points[qi]))
+            .or_default()
+            .add(h1, h10);
+        by_views.entry(views_bin(nv)).or_default().add(h1, h10);
+        // Same physical place.
+        let d_true = map
+            .obj
+            .iter()
+            .zip(&map.centroid_world_m)
+            .filter(|(o, _)| **o == qo)
+            .map(|(_, c)| dist(qc, *c))
+            .fold(f32::INFINITY, f32::min);
+        if d_true.is_finite() {
+            nearest_true_m.push(d_true);
+        }
+        for &m in row {
+            if map.obj[m] == qo {
+                obj_hits += 1;
+                // NaN (no poses) counts as far.
+                let near = dist(qc, map.centroid_world_m[m]) <= near_m;
+                obj_hits_far += u64::from(!near);
+            }
+        }
+        if d_true <= near_m {
+            near_q += 1;
+            near_hit10 += u64::from(
+                row.iter()
+                    .any(|&m| map.obj[m] == qo && dist(qc, map.centroid_world_m[m]) <= near_m),
+            );
+            near_any10 += u64::from(h10);
+        }
+    }
+    nearest_true_m.sort_unstable_by(f32::total_cmp);
+    let quantile = |q: f64| {
+        nearest_true_m
+            .get(((nearest_true_m.len() as f64 - 1.0) * q).round().max(0.0) as usize)
+            .copied()
+    };
+    let share = |a: u64, b: u64| a as f64 / b.max(1) as f64;
+    serde_json::json!({
+        "by_class": by_class.iter().map(|(c, t)| (c.to_string(), t.json())).collect::<serde_json::Map<_, _>>(),
+        "by_points": by_points.iter().map(|(c, t)| (c.to_string(), t.json())).collect::<serde_json::Map<_, _>>(),
+        "by_map_views_of_object": by_views.iter().map(|(c, t)| (c.to_string(), t.json())).collect::<serde_json::Map<_, _>>(),
+        "same_place": {
+            "near_m": near_m,
+            "queries_with_near_match": near_q,
+            "top10_same_place": share(near_hit10, near_q),
+            "top10_retrieval_of_those": share(near_any10, near_q),
+            "object_hits_in_top10": obj_hits,
+            "object_hits_farther_than_near_m": share(obj_hits_far, obj_hits),
+            "nearest_true_match_m_p50": quantile(0.5),
+            "nearest_true_match_m_p90": quantile(0.9),
+        },
+    })
 }
 
 /// The in-view segments of the selected frames: object ids, points, patches.

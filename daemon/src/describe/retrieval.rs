@@ -142,6 +142,31 @@ pub fn evaluate(
     }
 }
 
+/// The `k` nearest map descriptors of every query (Euclidean), nearest first: `nq × k'`
+/// map indices, `k' = min(k, map segments)`, row-major.
+pub fn nearest(map: &[f32], query: &[f32], dim: usize, k: usize) -> Vec<usize> {
+    let nm = map.len().checked_div(dim).unwrap_or(0);
+    let k = k.min(nm);
+    let mut out = Vec::with_capacity(k * query.len().checked_div(dim).unwrap_or(0));
+    if k == 0 {
+        return out;
+    }
+    let mut near: Vec<(f32, usize)> = Vec::with_capacity(nm);
+    for q in query.chunks_exact(dim) {
+        near.clear();
+        near.extend(
+            map.chunks_exact(dim)
+                .enumerate()
+                .map(|(i, m)| (dist2(q, m), i)),
+        );
+        near.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0));
+        let top = &mut near[..k];
+        top.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        out.extend(top.iter().map(|t| t.1));
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -164,5 +189,14 @@ mod tests {
         let r = evaluate(&map, &obj, &[0.0, 5.0], &[1, 9], 1, 11);
         assert_eq!(r.queries_with_match, 1);
         assert_eq!(r.top1_retrieval, 1.0);
+    }
+
+    #[test]
+    fn nearest_lists_map_indices_nearest_first() {
+        let map = [0.0, 10.0, 20.0, 11.0];
+        assert_eq!(nearest(&map, &[10.4, -3.0], 1, 2), vec![1, 3, 0, 1]);
+        // k beyond the map: every map segment.
+        assert_eq!(nearest(&map, &[19.0], 1, 10), vec![2, 3, 1, 0]);
+        assert!(nearest(&[], &[1.0], 1, 10).is_empty());
     }
 }
