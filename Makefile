@@ -74,11 +74,17 @@ train-env: $(VENV_TRAIN)/.installed
 model: $(VENV_TRAIN)/.installed build
 	$(ONESHOT) sim --preset urban-loop --seed 5 --scale 0.3 --out $(MODEL_DATA)/s5
 	$(ONESHOT) sim --preset urban-loop --seed 2 --out $(MODEL_DATA)/s2
+	$(ONESHOT) sim --preset urban-loop --seed 3 --scale 0.5 --out $(MODEL_DATA)/s3
+	$(ONESHOT) sim --preset suburb --seed 6 --scale 0.5 --out $(MODEL_DATA)/s6
 	$(ONESHOT) sim --preset suburb --seed 7 --scale 0.3 --out $(MODEL_DATA)/s7
-	$(ONESHOT) dataset segments --dataset $(MODEL_DATA)/s5/sequences/00 $(MODEL_DATA)/s5/sequences/01 $(MODEL_DATA)/s2/sequences/00 $(MODEL_DATA)/s2/sequences/01 --out $(MODEL_DATA)/train.seg
-	$(ONESHOT) dataset segments --dataset $(MODEL_DATA)/s7/sequences/00 $(MODEL_DATA)/s7/sequences/01 --out $(MODEL_DATA)/val.seg
-	cd models && $(VENV_TRAIN)/bin/python -m oneshot_models.train --arch edge --train ../$(MODEL_DATA)/train.seg --val ../$(MODEL_DATA)/val.seg --out edge.onnx --epochs 12 --steps-per-epoch 150 --warmup-epochs 10 --val-segments 2000
-	cd models && $(VENV_TRAIN)/bin/python -m oneshot_models.train --arch segmap --train ../$(MODEL_DATA)/train.seg --val ../$(MODEL_DATA)/val.seg --out segmap.onnx --epochs 6 --steps-per-epoch 80 --warmup-epochs 5 --val-segments 1000
+	$(ONESHOT) sim --preset urban-loop --seed 11 --scale 0.3 --out $(MODEL_DATA)/v11
+	for w in s5 s2 s3 s6 s7 v11; do $(ONESHOT) dataset segments --dataset $(MODEL_DATA)/$$w/sequences/00 $(MODEL_DATA)/$$w/sequences/01 \
+	    --out $(MODEL_DATA)/$$w.seg || exit 1; done
+	cd models && $(VENV_TRAIN)/bin/python -m oneshot_models.train --arch edge --train ../$(MODEL_DATA)/s5.seg ../$(MODEL_DATA)/s2.seg \
+	    ../$(MODEL_DATA)/s3.seg ../$(MODEL_DATA)/s6.seg --val ../$(MODEL_DATA)/v11.seg ../$(MODEL_DATA)/s7.seg --out edge.onnx \
+	    --epochs 14 --steps-per-epoch 200 --warmup-epochs 11 --p 32 --k 4 --lr 5e-4 --cosine --val-segments 3000 --time-limit-s 2280
+	cd models && $(VENV_TRAIN)/bin/python -m oneshot_models.train --arch segmap --train ../$(MODEL_DATA)/s5.seg ../$(MODEL_DATA)/s2.seg \
+	    --val ../$(MODEL_DATA)/s7.seg --out segmap.onnx --epochs 6 --steps-per-epoch 80 --warmup-epochs 5 --val-segments 1000 --time-limit-s 600
 
 ## fusion-model: the fused LiDAR-vision descriptor and its baselines from scratch
 ## (models/fused.onnx, lidar.onnx, vision.onnx; needs models/edge.onnx, its LiDAR trunk)

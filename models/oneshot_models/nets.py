@@ -33,9 +33,9 @@ class SegMapNet(nn.Module):
 class EdgeNet(nn.Module):
     """Edge CNN: two strided convolutions (8 and 16 ch, stride 2 each) take the grid to
     4x8x8, then Conv3d 24 and a max-pool (2x4x4x24), dense 256, 64-d. ~4 M multiply-adds
-    (edge-v1 had 16/16/32: 0.35 ms per segment, over the 0.3 ms budget)."""
+    (edge-v1 had 16/16/32: 0.35 ms per segment, over the 0.3 ms budget; edge-v3 is edge-v2 retrained on more worlds, longer)."""
 
-    model_id = "edge-v2"
+    model_id = "edge-v3"
 
     def __init__(self):
         super().__init__()

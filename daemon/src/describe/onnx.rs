@@ -2,7 +2,7 @@
 //!
 //! A model takes `voxels` (`B × 1 × nz × ny × nx` f32, see [`super::voxel`]) and `scales`
 //! (`B × 3` f32) and returns `descriptor` (`B × dim` f32), with a dynamic batch axis. Its
-//! ONNX `metadata_props` must name it: `oneshot.model_id` (e.g. `edge-v2`),
+//! ONNX `metadata_props` must name it: `oneshot.model_id` (e.g. `edge-v3`),
 //! `oneshot.descriptor_dim` and `oneshot.grid` (`NXxNYxNZ`). All are checked against the
 //! session's inputs and outputs and the voxel grid at load, so a wrong file is an error
 //! there and never a wrong descriptor later.
@@ -815,7 +815,7 @@ mod tests {
     #[test]
     fn shipped_models_match_torch_on_the_box() {
         let Some(lib) = lib() else { return };
-        for (name, id) in [("edge", "edge-v2"), ("segmap", "segmap-v1")] {
+        for (name, id) in [("edge", "edge-v3"), ("segmap", "segmap-v1")] {
             let file = format!("{name}.onnx");
             if name == "segmap" && !repo().join("models").join(&file).is_file() {
                 eprintln!("skipping: models/segmap.onnx not shipped");
@@ -885,6 +885,6 @@ mod tests {
         };
         let e = OnnxDescriber::load(&c).expect_err("mismatch");
         assert!(matches!(e, OnnxError::Mismatch { .. }), "{e}");
-        assert!(e.to_string().contains("edge-v2"), "{e}");
+        assert!(e.to_string().contains("edge-v3"), "{e}");
     }
 }
