@@ -1,0 +1,87 @@
+//! `oneshot eval descriptors --model eigen` on a tiny simulated world: the baseline is the
+//! localizer's `eigen-v1` describer, and the per-query breakdown has known answers when
+//! the query frames are the map frames.
+
+use std::path::Path;
+use std::process::Command;
+
+fn oneshot() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_oneshot"))
+}
+
+fn eval(map: &Path, query: &Path, out: &Path) -> serde_json::Value {
+    let o = oneshot()
+        .args(["eval", "descriptors", "--model", "eigen", "--map"])
+        .arg(map)
+        .arg("--query")
+        .arg(query)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .expect("run eval");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&std::fs::read(out.join("report.json")).expect("report")).expect("json")
+}
+
+#[test]
+fn eigen_baseline_is_the_localizers_describer_with_a_breakdown() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("w");
+    let o = oneshot()
+        .args([
+            "sim",
+            "--preset",
+            "urban-loop",
+            "--seed",
+            "3",
+            "--scale",
+            "0.003",
+        ])
+        .arg("--out")
+        .arg(&world)
+        .output()
+        .expect("run sim");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (s0, s1) = (world.join("sequences/00"), world.join("sequences/01"));
+
+    // Query = map: every query finds itself at distance 0, in the same place.
+    let r = eval(&s0, &s0, &tmp.path().join("self"));
+    assert_eq!(r["model_id"], oneshot::describe::eigen::MODEL_ID);
+    assert_eq!(
+        r["model_sha256"].as_str(),
+        Some(oneshot::describe::hex(&oneshot::describe::eigen::MODEL_SHA256).as_str())
+    );
+    let n = r["retrieval"]["query_segments"].as_u64().expect("count");
+    assert!(n > 10, "{n} segments");
+    assert_eq!(r["retrieval"]["queries_with_match"].as_u64(), Some(n));
+    assert_eq!(r["top10_retrieval"].as_f64(), Some(1.0));
+    let sp = &r["breakdown"]["same_place"];
+    assert_eq!(sp["queries_with_near_match"].as_u64(), Some(n));
+    assert_eq!(sp["top10_same_place"].as_f64(), Some(1.0));
+    assert_eq!(sp["nearest_true_match_m_p90"].as_f64(), Some(0.0));
+    let by_class: u64 = r["breakdown"]["by_class"]
+        .as_object()
+        .expect("by_class")
+        .values()
+        .map(|t| t["queries"].as_u64().expect("queries"))
+        .sum();
+    assert_eq!(by_class, n);
+
+    // The other drive: fewer matchable queries, each breakdown adds up to them.
+    let r = eval(&s0, &s1, &tmp.path().join("other"));
+    let m = r["retrieval"]["queries_with_match"]
+        .as_u64()
+        .expect("count");
+    assert!(m > 0);
+    for k in ["by_class", "by_points", "by_map_views_of_object"] {
+        let sum: u64 = r["breakdown"][k]
+            .as_object()
+            .expect(k)
+            .values()
+            .map(|t| t["queries"].as_u64().expect("queries"))
+            .sum();
+        assert_eq!(sum, m, "{k}");
+    }
+    let t10 = r["top10_retrieval"].as_f64().expect("top10");
+    assert!((0.0..=1.0).contains(&t10));
+}
