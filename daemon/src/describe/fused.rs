@@ -436,7 +436,7 @@ mod tests {
         let mut d = FusedDescriber::load(&cfg).expect("edge.onnx as a LiDAR-only model");
         assert_eq!(
             (d.model_id(), d.inputs(), d.patch_size()),
-            ("edge-v2", Inputs::Lidar, 0)
+            ("edge-v3", Inputs::Lidar, 0)
         );
         let fx: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(repo().join("models/edge.fixture.json")).expect("fixture"),
