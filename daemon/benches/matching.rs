@@ -224,6 +224,7 @@ fn bench_load(rng: &mut ChaCha8Rng) {
         },
         segments,
         point_map: oneshot::pose::PointMap::from_parts(points, normals).expect("points"),
+        fused: None,
     };
     let dir = tempfile::tempdir().expect("tmp");
     let path = dir.path().join("m.map");

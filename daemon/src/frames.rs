@@ -423,6 +423,7 @@ mod tests {
             confidence: 0.8,
             covariance: Some(cov),
             segments: 40,
+            fused_segments: 0,
             candidates: 900,
             clique: 12,
             icp_fitness: 0.9,

@@ -27,9 +27,24 @@
 //! but falls below the threshold is reported with its confidence as `not_localized`;
 //! every other refusal has confidence 0 and no pose.
 //!
-//! Every buffer is allocated in [`Localizer::new`].
+//! **Camera fusion** ([`Localizer::set_fused`], [`Localizer::localize_with_camera`]): with
+//! a camera image of the scan and a map built with fused descriptors, the segments in the
+//! camera's view ([`crate::describe::fused::patches_in_view`]) are described with the
+//! fused LiDAR–vision model only and matched against the map's fused descriptors; the
+//! others with the LiDAR model against the LiDAR descriptors. Both sets of candidates go
+//! into one consistency graph. The two descriptor spaces have different distance scales,
+//! so before the nearest `max_candidates` are kept, each candidate's squared distance is
+//! divided by the mean squared distance of its space's candidates in this scan (only
+//! when both spaces have candidates). Without a camera image, or with no segment in view,
+//! the scan goes exactly the LiDAR-only way of [`Localizer::localize`]. A camera image
+//! with a map without fused descriptors falls back to LiDAR only (a warning on stderr,
+//! once).
+//!
+//! Every buffer is allocated in [`Localizer::new`] (and [`Localizer::set_fused`]).
 
 use crate::cloud::Point;
+use crate::describe::fused::{CameraFrame, FusedDescriber, Inputs, patches_in_view};
+use crate::describe::onnx::OnnxError;
 use crate::describe::{DescribeError, SegmentDescriber};
 use crate::map::Map;
 use crate::matching::{MatchError, MatchIndex, Matcher};
@@ -280,6 +295,8 @@ pub struct LocalizationOutcome {
     pub covariance: Option<Matrix6<f64>>,
     /// Query segments.
     pub segments: usize,
+    /// Query segments described with the fused model (in the camera's view).
+    pub fused_segments: usize,
     /// Candidate correspondences.
     pub candidates: usize,
     /// Clique size.
@@ -318,6 +335,37 @@ pub enum LocalizerError {
     /// Verification failed.
     #[error(transparent)]
     Verify(#[from] VerifyError),
+    /// The fused describer or a camera image failed.
+    #[error(transparent)]
+    Fused(#[from] OnnxError),
+    /// The fused describer does not fit the map's fused descriptors.
+    #[error(
+        "fused model '{model}' (sha256 {sha}, dim {dim}) does not match the map's fused \
+         descriptors of '{map_model}' (sha256 {map_sha}, dim {map_dim}): rebuild the map with \
+         this fused model or localize with the map's"
+    )]
+    FusedModelMismatch {
+        /// Describer model.
+        model: String,
+        /// Its SHA-256, hex.
+        sha: String,
+        /// Its dimension.
+        dim: usize,
+        /// The map's fused model.
+        map_model: String,
+        /// Its SHA-256, hex.
+        map_sha: String,
+        /// The map's fused dimension.
+        map_dim: usize,
+    },
+    /// The model given as fused model does not take LiDAR and image inputs.
+    #[error("model '{model}' is not a fused LiDAR–vision model (inputs {inputs:?})")]
+    NotFused {
+        /// The model.
+        model: String,
+        /// Its inputs.
+        inputs: Inputs,
+    },
     /// The describer does not fit the map.
     #[error(
         "descriptor model '{model}' (dim {dim}) does not match the map's '{map_model}' (dim {map_dim})"
@@ -350,6 +398,33 @@ pub struct Localizer {
     order: Vec<(f32, u32, u32)>,
     shifts: Vec<(f32, u32)>,
     member_counts: Vec<u32>,
+    fused: FusedState,
+}
+
+/// The fused path's model, index and buffers.
+struct FusedPath {
+    describer: FusedDescriber,
+    index: MatchIndex,
+    matcher: Matcher,
+    /// Fused descriptors of the segments in view (in `in_view` order).
+    descriptors: Vec<f32>,
+    /// LiDAR descriptors of the other segments, contiguous (in `others` order).
+    lidar_queries: Vec<f32>,
+    patches: Vec<u8>,
+    in_view: Vec<u32>,
+    others: Vec<u32>,
+    skip: Vec<bool>,
+}
+
+enum FusedState {
+    /// No fused model set.
+    Off,
+    /// A fused model was set but the map has no fused descriptors (`warned`: the
+    /// fall-back was reported).
+    MapHasNone {
+        warned: bool,
+    },
+    Ready(Box<FusedPath>),
 }
 
 impl std::fmt::Debug for Localizer {
@@ -404,11 +479,65 @@ impl Localizer {
             order: Vec::with_capacity(max_seg * k),
             shifts: Vec::with_capacity(config.max_candidates),
             member_counts: Vec::with_capacity(config.max_candidates),
+            fused: FusedState::Off,
             segmenter,
             map,
             describer,
             config,
         })
+    }
+
+    /// Uses `describer` (a fused LiDAR–vision model, [`Inputs::Fused`]) for the segments
+    /// in a camera's view in [`Localizer::localize_with_camera`]. Returns whether fusion
+    /// is active: `false` when the map has no fused descriptors (queries with a camera then
+    /// go the LiDAR-only way). A map whose fused descriptors come from another model (id,
+    /// SHA-256 or dimension) is an error, as is a model that is not fused.
+    pub fn set_fused(&mut self, describer: FusedDescriber) -> Result<bool, LocalizerError> {
+        if describer.inputs() != Inputs::Fused {
+            return Err(LocalizerError::NotFused {
+                model: describer.model_id().to_string(),
+                inputs: describer.inputs(),
+            });
+        }
+        let Some(mf) = &self.map.fused else {
+            self.fused = FusedState::MapHasNone { warned: false };
+            return Ok(false);
+        };
+        let m = &mf.meta;
+        if m.model_id != describer.model_id()
+            || crate::describe::hex(&m.model_sha256) != describer.model_sha256()
+            || m.dim != describer.dim()
+        {
+            return Err(LocalizerError::FusedModelMismatch {
+                model: describer.model_id().to_string(),
+                sha: describer.model_sha256().to_string(),
+                dim: describer.dim(),
+                map_model: m.model_id.clone(),
+                map_sha: crate::describe::hex(&m.model_sha256),
+                map_dim: m.dim,
+            });
+        }
+        let max_seg = self.config.segmentation.max_segments;
+        let fdim = describer.dim();
+        let plen = 3 * describer.patch_size() * describer.patch_size();
+        let dim = self.describer.dim();
+        self.fused = FusedState::Ready(Box::new(FusedPath {
+            index: MatchIndex::build(&mf.descriptors, fdim),
+            matcher: Matcher::new(self.config.k.max(1), fdim, max_seg),
+            descriptors: vec![0.0; max_seg * fdim],
+            lidar_queries: vec![0.0; max_seg * dim],
+            patches: vec![0; max_seg * plen],
+            in_view: Vec::with_capacity(max_seg),
+            others: Vec::with_capacity(max_seg),
+            skip: vec![false; max_seg],
+            describer,
+        }));
+        Ok(true)
+    }
+
+    /// True when scans with a camera image use the fused model.
+    pub fn fusion_active(&self) -> bool {
+        matches!(self.fused, FusedState::Ready(_))
     }
 
     /// The map.
@@ -499,6 +628,16 @@ impl Localizer {
 
     /// Localizes one scan (sensor frame).
     pub fn localize(&mut self, points: &[Point]) -> Result<LocalizationOutcome, LocalizerError> {
+        self.localize_with_camera(points, None)
+    }
+
+    /// Localizes one scan (sensor frame) with, when given, the camera image taken with it
+    /// (see the module documentation; `None` is [`Localizer::localize`]).
+    pub fn localize_with_camera(
+        &mut self,
+        points: &[Point],
+        camera: Option<&CameraFrame<'_>>,
+    ) -> Result<LocalizationOutcome, LocalizerError> {
         let t_all = Instant::now();
         let mut out = LocalizationOutcome {
             status: OutcomeStatus::NotLocalized,
@@ -506,6 +645,7 @@ impl Localizer {
             confidence: 0.0,
             covariance: None,
             segments: 0,
+            fused_segments: 0,
             candidates: 0,
             clique: 0,
             icp_fitness: 0.0,
@@ -528,26 +668,131 @@ impl Localizer {
         self.centroids.clear();
         self.centroids.extend(view.iter().map(|s| s.info.centroid));
 
-        // 2. Describe.
-        let t = Instant::now();
         let n = view.len();
-        self.describer
-            .describe(&view, &mut self.descriptors[..n * dim])?;
-        out.stage_ms.describe = ms(t);
-
-        // 3. Match.
+        if camera.is_some()
+            && let FusedState::MapHasNone { warned } = &mut self.fused
+            && !*warned
+        {
+            *warned = true;
+            eprintln!(
+                "warning: the map has no fused descriptors (built without --camera): \
+                 localizing with LiDAR descriptors only"
+            );
+        }
+        // Segments in the camera's view, with their patches.
         let t = Instant::now();
-        self.matcher.knn_indexed(
-            &self.index,
-            &self.map.segments.descriptors,
-            &self.descriptors[..n * dim],
-        )?;
-        self.order.clear();
-        for q in 0..n {
-            for nb in self.matcher.neighbours(q) {
-                self.order.push((nb.distance_sq, q as u32, nb.map));
+        let mut fused_path = None;
+        if let (Some(cam), FusedState::Ready(f)) = (camera, &mut self.fused) {
+            let size = f.describer.patch_size();
+            patches_in_view(size, cam, &view, &mut f.in_view, &mut f.patches)?;
+            if !f.in_view.is_empty() {
+                fused_path = Some(f);
             }
         }
+
+        let t = if let Some(f) = fused_path {
+            // 2. Describe: in view with the fused model, the others with the LiDAR one.
+            let nv = f.in_view.len();
+            out.fused_segments = nv;
+            let fdim = f.describer.dim();
+            f.skip[..n].fill(false);
+            for &i in &f.in_view {
+                f.skip[i as usize] = true;
+            }
+            self.describer.describe_except(
+                &view,
+                &f.skip[..n],
+                &mut self.descriptors[..n * dim],
+            )?;
+            let plen = 3 * f.describer.patch_size() * f.describer.patch_size();
+            f.describer.describe_view(
+                &view,
+                &f.in_view,
+                &f.patches[..nv * plen],
+                &mut f.descriptors[..nv * fdim],
+            )?;
+            f.others.clear();
+            for i in 0..n {
+                if !f.skip[i] {
+                    let k = f.others.len();
+                    f.others.push(i as u32);
+                    f.lidar_queries[k * dim..(k + 1) * dim]
+                        .copy_from_slice(&self.descriptors[i * dim..(i + 1) * dim]);
+                }
+            }
+            out.stage_ms.describe = ms(t);
+
+            // 3. Match each set in its own space; distances divided by the mean of
+            // their space's.
+            let t = Instant::now();
+            let no = f.others.len();
+            self.order.clear();
+            let mut lidar_sum = 0.0f64;
+            if no > 0 {
+                self.matcher.knn_indexed(
+                    &self.index,
+                    &self.map.segments.descriptors,
+                    &f.lidar_queries[..no * dim],
+                )?;
+                for (q, &seg) in f.others.iter().enumerate() {
+                    for nb in self.matcher.neighbours(q) {
+                        lidar_sum += f64::from(nb.distance_sq);
+                        self.order.push((nb.distance_sq, seg, nb.map));
+                    }
+                }
+            }
+            let n_lidar = self.order.len();
+            let mut fused_sum = 0.0f64;
+            if let Some(mf) = &self.map.fused {
+                f.matcher
+                    .knn_indexed(&f.index, &mf.descriptors, &f.descriptors[..nv * fdim])?;
+                for (q, &seg) in f.in_view.iter().enumerate() {
+                    for nb in f.matcher.neighbours(q) {
+                        let Some(&m) = mf.segments.get(nb.map as usize) else {
+                            continue;
+                        };
+                        fused_sum += f64::from(nb.distance_sq);
+                        self.order.push((nb.distance_sq, seg, m));
+                    }
+                }
+            }
+            let n_fused = self.order.len() - n_lidar;
+            if n_lidar > 0 && n_fused > 0 {
+                let scale = |sum: f64, count: usize| {
+                    let mean = sum / count as f64;
+                    if mean > 0.0 && mean.is_finite() {
+                        (1.0 / mean) as f32
+                    } else {
+                        1.0
+                    }
+                };
+                let (sl, sf) = (scale(lidar_sum, n_lidar), scale(fused_sum, n_fused));
+                for (i, o) in self.order.iter_mut().enumerate() {
+                    o.0 *= if i < n_lidar { sl } else { sf };
+                }
+            }
+            t
+        } else {
+            // 2. Describe.
+            self.describer
+                .describe(&view, &mut self.descriptors[..n * dim])?;
+            out.stage_ms.describe = ms(t);
+
+            // 3. Match.
+            let t = Instant::now();
+            self.matcher.knn_indexed(
+                &self.index,
+                &self.map.segments.descriptors,
+                &self.descriptors[..n * dim],
+            )?;
+            self.order.clear();
+            for q in 0..n {
+                for nb in self.matcher.neighbours(q) {
+                    self.order.push((nb.distance_sq, q as u32, nb.map));
+                }
+            }
+            t
+        };
         if self.order.len() > self.config.max_candidates {
             self.order
                 .select_nth_unstable_by(self.config.max_candidates, |a, b| a.0.total_cmp(&b.0));

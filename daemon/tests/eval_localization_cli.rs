@@ -206,6 +206,7 @@ fn real_kitti_sequence_wakeup_distance() {
             confidence: if f == 9 { 0.99 } else { 0.0 },
             stage_ms: None,
             covariance: None,
+            fused_segments: None,
         })
         .collect();
     let r = tmp.path().join("r.jsonl");

@@ -1,6 +1,6 @@
 //! `oneshot localize`: one scan, or every scan of a sequence, against a map.
 
-use super::map::{progress, segmenter_for, select_frames};
+use super::map::{load_fused, progress, read_camera, segmenter_for, select_frames};
 use anyhow::{Context, bail};
 use oneshot::dataset::Sequence;
 use oneshot::eval::results::{LocalizationResult, ResultsWriter, Status, to_json_line};
@@ -29,6 +29,14 @@ pub struct Args {
     /// Descriptor model (must be the map's).
     #[arg(long, default_value = "eigen")]
     pub model: String,
+    /// Use the camera (the sequence's image_2/ and calib.txt, --dataset only): segments in
+    /// view are described with the map's fused model (the map must be built with
+    /// --camera; a map without fused descriptors falls back to LiDAR only).
+    #[arg(long)]
+    pub camera: bool,
+    /// The fused model for --camera (must be the map's).
+    #[arg(long, default_value = "models/fused.onnx")]
+    pub fused_model: PathBuf,
     /// Map neighbours per query segment (default: the localizer's).
     #[arg(long)]
     pub k: Option<usize>,
@@ -46,8 +54,14 @@ pub struct Args {
     pub out: Option<PathBuf>,
 }
 
-/// The results-schema record of an outcome.
-pub fn record(frame: u64, stamp_s: f64, o: &LocalizationOutcome) -> LocalizationResult {
+/// The results-schema record of an outcome (`fused`: the scan was localized with
+/// `--camera`, so its record says how many segments used the fused model).
+pub fn record(
+    frame: u64,
+    stamp_s: f64,
+    o: &LocalizationOutcome,
+    fused: bool,
+) -> LocalizationResult {
     LocalizationResult {
         frame,
         stamp_s,
@@ -66,6 +80,7 @@ pub fn record(frame: u64, stamp_s: f64, o: &LocalizationOutcome) -> Localization
                 .collect::<BTreeMap<_, _>>(),
         ),
         covariance: o.covariance,
+        fused_segments: fused.then_some(o.fused_segments as u64),
     }
 }
 
@@ -102,17 +117,21 @@ fn localizer(args: &Args) -> anyhow::Result<Localizer> {
         confidence_threshold: args.threshold.unwrap_or(d.confidence_threshold),
         ..d
     };
-    Ok(Localizer::new(
-        map,
-        describer,
-        &table,
-        source.as_ref(),
-        config,
-    )?)
+    let mut loc = Localizer::new(map, describer, &table, source.as_ref(), config)?;
+    if args.camera {
+        let f = load_fused(&args.fused_model)?;
+        // A map without fused descriptors: the localizer warns once and uses LiDAR only.
+        loc.set_fused(f)
+            .with_context(|| format!("map '{}'", map_path.display()))?;
+    }
+    Ok(loc)
 }
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.camera && args.scan.is_some() {
+        bail!("--camera needs --dataset (the image and calibration come from the sequence)");
+    }
     let mut loc = localizer(&args)?;
     if let Some(scan) = &args.scan {
         let points = oneshot::dataset::kitti::read_bin(scan)?;
@@ -131,7 +150,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .as_ref()
                 .map_or(String::new(), |r| format!(" ({r})"))
         );
-        println!("{}", to_json_line(&record(0, 0.0, &o))?);
+        println!("{}", to_json_line(&record(0, 0.0, &o, false))?);
         return Ok(());
     }
     let Some(dataset) = &args.dataset else {
@@ -146,18 +165,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let pb = progress(frames.len(), "localize");
     let mut points = Vec::new();
     let mut localized = 0usize;
+    let (mut with_image, mut fused_scans, mut fused_segments) = (0usize, 0usize, 0usize);
     let mut times: BTreeMap<&'static str, Vec<f64>> = BTreeMap::new();
     for &frame in &frames {
         seq.read_scan_into(frame, &mut points)?;
+        let cam = if args.camera {
+            read_camera(&seq, frame)?
+        } else {
+            None
+        };
+        with_image += usize::from(cam.is_some());
+        let cam_frame = cam
+            .as_ref()
+            .map(|(image, camera)| oneshot::describe::fused::CameraFrame { image, camera });
         let o = loc
-            .localize(&points)
+            .localize_with_camera(&points, cam_frame.as_ref())
             .with_context(|| format!("'{}'", seq.scan_path(frame).display()))?;
         localized += usize::from(o.status == OutcomeStatus::Localized);
+        fused_scans += usize::from(o.fused_segments > 0);
+        fused_segments += o.fused_segments;
         for (k, v) in o.stage_ms.named() {
             times.entry(k).or_default().push(v);
         }
         let stamp = seq.time_s(frame).unwrap_or(0.0);
-        writer.write(&record(frame as u64, stamp, &o))?;
+        writer.write(&record(frame as u64, stamp, &o, args.camera))?;
         pb.inc(1);
     }
     pb.finish_and_clear();
@@ -171,6 +202,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for (k, mut v) in times {
         v.sort_by(f64::total_cmp);
         line.push_str(&format!(" {k} {:.2}", v[v.len() / 2]));
+    }
+    if args.camera {
+        line.push_str(&format!(
+            "; camera: {with_image} scans with an image, {fused_scans} used fusion \
+             ({fused_segments} segments in view)"
+        ));
     }
     println!("{line}");
     Ok(())

@@ -32,6 +32,13 @@ pub struct BuildArgs {
     /// Descriptor model.
     #[arg(long, default_value = "eigen")]
     pub model: String,
+    /// Also store fused LiDAR–vision descriptors of the segments seen in the camera
+    /// (the sequence's image_2/ and the P2 and Tr of calib.txt).
+    #[arg(long)]
+    pub camera: bool,
+    /// The fused model for --camera.
+    #[arg(long, default_value = "models/fused.onnx")]
+    pub fused_model: PathBuf,
     /// Merge radius for repeated observations, metres.
     #[arg(long, default_value_t = MapBuildConfig::default().merge_radius_m)]
     pub merge_radius_m: f32,
@@ -111,6 +118,50 @@ pub fn select_frames(seq: &Sequence, spec: Option<&str>) -> anyhow::Result<Vec<u
     Ok(wanted)
 }
 
+/// The fused LiDAR–vision model (ONNX Runtime from `ORT_DYLIB_PATH`, one thread).
+pub fn load_fused(
+    path: &std::path::Path,
+) -> anyhow::Result<oneshot::describe::fused::FusedDescriber> {
+    let cfg = oneshot::describe::onnx::OnnxConfig {
+        model_path: path.to_path_buf(),
+        ..oneshot::describe::onnx::OnnxConfig::default()
+    };
+    let f = oneshot::describe::fused::FusedDescriber::load(&cfg)
+        .with_context(|| format!("fused model '{}'", path.display()))?;
+    if f.inputs() != oneshot::describe::fused::Inputs::Fused {
+        bail!(
+            "'{}' is not a fused LiDAR–vision model (inputs {:?})",
+            path.display(),
+            f.inputs()
+        );
+    }
+    Ok(f)
+}
+
+/// The camera image of `frame` (image_2/) and its camera (P2 and Tr of calib.txt), or
+/// `None` when the frame has no image.
+pub fn read_camera(
+    seq: &Sequence,
+    frame: usize,
+) -> anyhow::Result<Option<(image::RgbImage, oneshot::describe::patch::CameraModel)>> {
+    let Some(image) = seq.read_image(frame)? else {
+        return Ok(None);
+    };
+    let Some(calib) = seq.calib() else {
+        bail!(
+            "--camera: '{}' has no calib.txt (P2 and Tr are needed)",
+            seq.root().display()
+        );
+    };
+    let camera = oneshot::describe::patch::CameraModel::new(
+        image.width(),
+        image.height(),
+        &calib.p[2],
+        &calib.t_cam0_lidar_matrix,
+    );
+    Ok(Some((image, camera)))
+}
+
 /// A progress bar on stderr when it is a terminal.
 pub fn progress(len: usize, what: &str) -> ProgressBar {
     if !std::io::stderr().is_terminal() {
@@ -144,28 +195,79 @@ pub fn run(cmd: MapCommand) -> anyhow::Result<()> {
         &table.name,
         config,
     );
+    let mut fused = if args.camera {
+        let f = load_fused(&args.fused_model)?;
+        let mut sha = [0u8; 32];
+        for (i, b) in sha.iter_mut().enumerate() {
+            *b = u8::from_str_radix(&f.model_sha256()[2 * i..2 * i + 2], 16)?;
+        }
+        builder = builder.with_fused(f.model_id(), sha, f.dim());
+        Some(f)
+    } else {
+        None
+    };
     let pb = progress(frames.len(), "map");
     let mut scratch = Vec::new();
+    let mut cam_scratch = oneshot::map::CameraScratch::default();
     let mut points = Vec::new();
     let mut observed = 0usize;
+    let (mut in_view, mut images) = (0usize, 0usize);
     for &frame in &frames {
         let Some(t) = seq.t_world_lidar(frame) else {
             bail!("'{}': frame {frame} has no pose", args.dataset.display());
         };
         seq.read_scan_into(frame, &mut points)?;
-        observed += builder
-            .add_points(
-                &mut seg,
-                describer.as_mut(),
-                &mut scratch,
-                frame as u32,
-                &t,
-                &points,
-            )
-            .with_context(|| format!("'{}'", seq.scan_path(frame).display()))?;
+        let ctx = || format!("'{}'", seq.scan_path(frame).display());
+        if let Some(f) = fused.as_mut() {
+            let cam = read_camera(&seq, frame)?;
+            images += usize::from(cam.is_some());
+            let frame_ref = cam
+                .as_ref()
+                .map(|(image, camera)| oneshot::describe::fused::CameraFrame { image, camera });
+            let (n, nv) = builder
+                .add_points_with_camera(
+                    &mut seg,
+                    describer.as_mut(),
+                    f,
+                    frame_ref.as_ref(),
+                    &mut cam_scratch,
+                    frame as u32,
+                    &t,
+                    &points,
+                )
+                .with_context(ctx)?;
+            observed += n;
+            in_view += nv;
+        } else {
+            observed += builder
+                .add_points(
+                    &mut seg,
+                    describer.as_mut(),
+                    &mut scratch,
+                    frame as u32,
+                    &t,
+                    &points,
+                )
+                .with_context(ctx)?;
+        }
         pb.inc(1);
     }
     pb.finish_and_clear();
+    if args.camera {
+        if images == 0 {
+            bail!(
+                "--camera: no image_2/ image in '{}' for the selected frames",
+                args.dataset.display()
+            );
+        }
+        println!(
+            "camera: {images} of {} scans with an image, {in_view} segment observations in \
+             view, {} map segments with a fused descriptor ({})",
+            frames.len(),
+            builder.fused_segments(),
+            args.fused_model.display()
+        );
+    }
     let map = builder.finish().context("building the point map")?;
     oneshot::map::save(&map, &args.out)?;
     let bytes = std::fs::metadata(&args.out).map(|m| m.len()).unwrap_or(0);

@@ -13,9 +13,11 @@
 //! voxelizes and converts patches into them and writes descriptors into the caller's slice.
 
 use super::onnx::{OnnxConfig, OnnxError, environment, read_model, tensor_shape};
-use super::patch::patch_to_chw;
+use super::patch::{CameraModel, PatchConfig, PatchError, PatchExtractor, patch_to_chw};
 use super::voxel::{DEFAULT_GRID, SCALE_DIMS, Voxelizer};
 use crate::cloud::Point;
+use crate::segment::SegmentsView;
+use image::RgbImage;
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::value::{TensorElementType, TensorRef};
@@ -24,6 +26,53 @@ use std::path::PathBuf;
 
 /// The patch input.
 pub const INPUT_PATCHES: &str = "patches";
+
+/// A camera image synchronised with a scan, and its calibration.
+#[derive(Debug, Clone, Copy)]
+pub struct CameraFrame<'a> {
+    /// The image (RGB).
+    pub image: &'a RgbImage,
+    /// Its camera: size and the LiDAR → pixel projection.
+    pub camera: &'a CameraModel,
+}
+
+/// Cuts the patches (`size × size`, the default [`PatchConfig`] otherwise) of the
+/// segments of `view` that are in the camera's view: their indices go to `in_view`
+/// (cleared first, ascending), patch `j` to `patches[j · size² · 3 ..]`. Segments beyond
+/// the room of `patches` are taken as out of view. Allocates nothing when `in_view` has
+/// room for the segments.
+pub fn patches_in_view(
+    size: usize,
+    camera: &CameraFrame<'_>,
+    view: &SegmentsView<'_>,
+    in_view: &mut Vec<u32>,
+    patches: &mut [u8],
+) -> Result<(), OnnxError> {
+    let ex = PatchExtractor::new(
+        camera.camera.clone(),
+        PatchConfig {
+            size,
+            ..PatchConfig::default()
+        },
+    )
+    .map_err(|e: PatchError| OnnxError::Config(e.to_string()))?;
+    in_view.clear();
+    let plen = ex.patch_len();
+    for (i, seg) in view.iter().enumerate() {
+        let k = in_view.len();
+        let Some(slot) = patches.get_mut(k * plen..(k + 1) * plen) else {
+            break;
+        };
+        if ex
+            .extract(camera.image, seg.points, slot)
+            .map_err(|e| OnnxError::Config(e.to_string()))?
+            .is_some()
+        {
+            in_view.push(i as u32);
+        }
+    }
+    Ok(())
+}
 
 /// Which inputs a model takes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -237,7 +286,38 @@ impl FusedDescriber {
         patches: &[u8],
         out: &mut [f32],
     ) -> Result<(), OnnxError> {
-        let n = segments.len();
+        self.describe_by(segments.len(), |i| segments.get(i).copied(), patches, out)
+    }
+
+    /// As [`FusedDescriber::describe`] for the segments `which` of `view` (patch `j` and
+    /// descriptor `j` belong to segment `which[j]`); allocates nothing.
+    pub fn describe_view(
+        &mut self,
+        view: &SegmentsView<'_>,
+        which: &[u32],
+        patches: &[u8],
+        out: &mut [f32],
+    ) -> Result<(), OnnxError> {
+        self.describe_by(
+            which.len(),
+            |j| {
+                which
+                    .get(j)
+                    .and_then(|&i| view.get(i as usize))
+                    .map(|s| s.points)
+            },
+            patches,
+            out,
+        )
+    }
+
+    fn describe_by<'p>(
+        &mut self,
+        n: usize,
+        segment: impl Fn(usize) -> Option<&'p [Point]>,
+        patches: &[u8],
+        out: &mut [f32],
+    ) -> Result<(), OnnxError> {
         if out.len() != n * self.dim {
             return Err(OnnxError::Output {
                 got: out.len(),
@@ -259,11 +339,18 @@ impl FusedDescriber {
             let lo = c * mb;
             let k = o.len() / self.dim;
             if self.inputs.lidar() {
-                self.voxelizer.voxelize_batch(
-                    &segments[lo..lo + k],
-                    &mut self.voxels[..k * cells],
-                    &mut self.scales[..k * SCALE_DIMS],
-                )?;
+                for j in 0..k {
+                    let pts = segment(lo + j)
+                        .ok_or_else(|| OnnxError::Config(format!("segment {} missing", lo + j)))?;
+                    let mut scale = [0f32; SCALE_DIMS];
+                    self.voxelizer.voxelize_into(
+                        pts,
+                        lo + j,
+                        &mut self.voxels[j * cells..(j + 1) * cells],
+                        &mut scale,
+                    )?;
+                    self.scales[j * SCALE_DIMS..(j + 1) * SCALE_DIMS].copy_from_slice(&scale);
+                }
             }
             if self.inputs.image() {
                 // One planar patch after the other (`B × 3 × S × S`).

@@ -68,6 +68,18 @@ pub trait SegmentDescriber: Send {
         segments: &SegmentsView<'_>,
         out: &mut [f32],
     ) -> Result<(), DescribeError>;
+    /// As [`SegmentDescriber::describe`], but the rows of the segments with `skip[i]`
+    /// true need not be written (the localizer describes those with the fused model).
+    /// The default describes every segment.
+    fn describe_except(
+        &mut self,
+        segments: &SegmentsView<'_>,
+        skip: &[bool],
+        out: &mut [f32],
+    ) -> Result<(), DescribeError> {
+        let _ = skip;
+        self.describe(segments, out)
+    }
 }
 
 /// Checks the buffer size for a batch of `segments` descriptors of `dim` floats.

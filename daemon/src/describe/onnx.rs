@@ -571,16 +571,6 @@ impl OnnxDescriber {
         if n == 0 {
             return Ok(());
         }
-        let rt = |why: String| OnnxError::Runtime {
-            path: self.path.clone(),
-            why,
-        };
-        let Some(&[voxels, scales, descriptor]) = self.tensors.values.get(n - 1) else {
-            return Err(rt(format!(
-                "batch of {n} exceeds max_batch {}",
-                self.max_batch
-            )));
-        };
         if out.len() < n * self.dim {
             return Err(OnnxError::Output {
                 got: out.len(),
@@ -589,6 +579,26 @@ impl OnnxDescriber {
                 dim: self.dim,
             });
         }
+        self.infer(n)?;
+        out[..n * self.dim].copy_from_slice(&self.output[..n * self.dim]);
+        Ok(())
+    }
+
+    /// Runs the model on the first `n` segments of the input buffers; the descriptors
+    /// are in `self.output[..n · dim]`.
+    fn infer(&mut self, n: usize) -> Result<(), OnnxError> {
+        let rt = |why: String| OnnxError::Runtime {
+            path: self.path.clone(),
+            why,
+        };
+        let Some(&[voxels, scales, descriptor]) =
+            n.checked_sub(1).and_then(|i| self.tensors.values.get(i))
+        else {
+            return Err(rt(format!(
+                "batch of {n} is not in 1..=max_batch {}",
+                self.max_batch
+            )));
+        };
         let api = ort::api();
         let input_names = INPUT_NAMES.map(CStr::as_ptr);
         let output_names = OUTPUT_NAMES.map(CStr::as_ptr);
@@ -614,7 +624,6 @@ impl OnnxDescriber {
         if outputs[0] != descriptor {
             return Err(rt("ONNX Runtime replaced the preallocated output".into()));
         }
-        out[..n * self.dim].copy_from_slice(&self.output[..n * self.dim]);
         Ok(())
     }
 }
@@ -683,6 +692,61 @@ impl super::SegmentDescriber for OnnxDescriber {
                 return Err(self.model_error(e.to_string()));
             }
             start += m;
+        }
+        Ok(())
+    }
+
+    /// Voxelizes and runs only the segments not skipped (batches of `max_batch`), and
+    /// writes their rows; skipped rows are left as they are.
+    fn describe_except(
+        &mut self,
+        segments: &crate::segment::SegmentsView<'_>,
+        skip: &[bool],
+        out: &mut [f32],
+    ) -> Result<(), super::DescribeError> {
+        let n = segments.len();
+        super::check_buffer(n, self.dim, out)?;
+        let cells = self.voxelizer.grid().cells();
+        let dim = self.dim;
+        let mut next = 0;
+        while next < n {
+            // Gather up to max_batch segments that are described; `first..next` spans them.
+            let first = next;
+            let mut m = 0;
+            while next < n && m < self.max_batch {
+                if !skip.get(next).copied().unwrap_or(false) {
+                    let Some(seg) = segments.get(next) else {
+                        return Err(self.model_error(format!("segment {next} missing")));
+                    };
+                    let mut scale = [0f32; SCALE_DIMS];
+                    let r = self.voxelizer.voxelize_into(
+                        seg.points,
+                        next,
+                        &mut self.voxels[m * cells..(m + 1) * cells],
+                        &mut scale,
+                    );
+                    if let Err(e) = r {
+                        return Err(self.model_error(e.to_string()));
+                    }
+                    self.scales[m * SCALE_DIMS..(m + 1) * SCALE_DIMS].copy_from_slice(&scale);
+                    m += 1;
+                }
+                next += 1;
+            }
+            if m == 0 {
+                continue;
+            }
+            if let Err(e) = self.infer(m) {
+                return Err(self.model_error(e.to_string()));
+            }
+            let mut row = 0;
+            for i in first..next {
+                if !skip.get(i).copied().unwrap_or(false) {
+                    out[i * dim..(i + 1) * dim]
+                        .copy_from_slice(&self.output[row * dim..(row + 1) * dim]);
+                    row += 1;
+                }
+            }
         }
         Ok(())
     }

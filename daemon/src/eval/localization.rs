@@ -629,6 +629,7 @@ mod tests {
             confidence: conf,
             stage_ms: None,
             covariance: None,
+            fused_segments: None,
         }
     }
 

@@ -103,6 +103,9 @@ pub struct LocalizationResult {
     pub stage_ms: Option<BTreeMap<String, f64>>,
     /// 6×6 pose covariance.
     pub covariance: Option<Matrix6<f64>>,
+    /// Query segments described with the fused LiDAR–vision model (`oneshot localize
+    /// --camera`; absent without a camera).
+    pub fused_segments: Option<u64>,
 }
 
 /// The record as it is on the wire.
@@ -118,6 +121,8 @@ struct RawRecord {
     stage_ms: Option<BTreeMap<String, f64>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     covariance: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    fused_segments: Option<u64>,
 }
 
 /// Errors reading or writing a results stream.
@@ -283,6 +288,7 @@ impl RawRecord {
             confidence: self.confidence,
             stage_ms: self.stage_ms,
             covariance,
+            fused_segments: self.fused_segments,
         })
     }
 
@@ -293,6 +299,7 @@ impl RawRecord {
             status: r.status.clone(),
             t_map_sensor: r.t_map_sensor.map(|t| isometry_to_row_major(&t).to_vec()),
             confidence: r.confidence,
+            fused_segments: r.fused_segments,
             stage_ms: r.stage_ms.clone(),
             covariance: r.covariance.map(|c| {
                 let mut v = Vec::with_capacity(36);
@@ -446,6 +453,7 @@ mod tests {
             confidence: 0.8,
             stage_ms: Some(stages),
             covariance: Some(Matrix6::from_fn(|r, c| (r * 6 + c) as f64 * 1e-3)),
+            fused_segments: Some(12),
         }
     }
 
@@ -460,16 +468,19 @@ mod tests {
             confidence: 0.0,
             stage_ms: None,
             covariance: None,
+            fused_segments: None,
         };
         let text = results_to_string(&[a.clone(), b.clone()]).expect("write");
         assert_eq!(text.lines().count(), 2);
         assert!(text.contains("\"T_map_sensor\":null"), "{text}");
         assert!(text.contains("\"status\":\"not_localized\""), "{text}");
+        assert_eq!(text.matches("\"fused_segments\":12").count(), 1, "{text}");
         let back = read_results_from(text.as_bytes(), p()).expect("read");
         assert_eq!(back.len(), 2);
         assert_eq!(back[1], b);
         assert_eq!(back[0].frame, 7);
         assert_eq!(back[0].stage_ms, a.stage_ms);
+        assert_eq!(back[0].fused_segments, Some(12));
         // serde_json's default float parser may be off by one ulp.
         let (c0, c1) = (back[0].covariance.expect("cov"), a.covariance.expect("cov"));
         assert!((c0 - c1).abs().max() < 1e-15);

@@ -1,10 +1,10 @@
-//! The map file, version 1. All numbers little-endian; the file is read whole and
-//! validated before anything is used.
+//! The map file, version 2 (version 1 is still read). All numbers little-endian; the
+//! file is read whole and validated before anything is used.
 //!
 //! ```text
 //! offset  size  field
 //! 0       8     magic  b"OSHOTMAP"
-//! 8       4     version u32 = 1
+//! 8       4     version u32 = 2
 //! 12      4     descriptor dim u32
 //! 16      8     segment count u64
 //! 24      8     point count u64 (point map)
@@ -14,28 +14,44 @@
 //! 52      32    descriptor model SHA-256
 //! 84      2     model id length u16, then the model id (UTF-8)
 //! ..      2     sensor name length u16, then the sensor name (UTF-8)
+//! ..      4     fused descriptor dim u32 (0: the map has no fused descriptors)     [v2]
+//! ..      8     fused row count u64 (segments with a fused descriptor)              [v2]
+//! ..      32    fused model SHA-256 (zeros without fused descriptors)               [v2]
+//! ..      2     fused model id length u16, then the id (UTF-8; empty without)       [v2]
 //! ..            segments section, one record per segment:
 //!                 centroid 3×f32 (map frame, m), extent 3×f32 (m), source frame u32,
 //!                 observations u32, points u32, descriptor dim×f32
+//! ..            fused section, one record per fused row:                            [v2]
+//!                 map segment index u32 (distinct, < segment count),
+//!                 fused descriptor (fused dim)×f32
 //! ..            point map section, one record per point: point 3×f32 (map frame, m),
 //!                 unit normal 3×f32
 //! end−4   4     CRC-32 (IEEE, `crc32fast`) of every byte before it
 //! ```
 //!
+//! Version 1 is version 2 without the fields marked `[v2]` (no fused descriptors);
+//! [`load`] reads both, [`save`] writes version 2. The fused descriptors are those of
+//! the segments seen in the camera when the map was built with `--camera`
+//! ([`super::MapFused`]); the fused model's id and SHA-256 let the localizer refuse
+//! another fused model.
+//!
 //! [`load`] refuses, each with its own [`MapFileError`]: a file shorter than the fixed
 //! header, another magic, another version, a checksum mismatch, section lengths that do
 //! not add up to the file length (truncated or padded), non-UTF-8 names, non-finite
-//! numbers. [`check_model`] refuses a describer other than the one the map was built
-//! with. [`save`] writes through [`crate::io::write_atomic`].
+//! numbers, fused rows naming a segment that does not exist or twice, a fused dim of 0
+//! with fused rows. [`check_model`] refuses a describer other than the one the map was
+//! built with. [`save`] writes through [`crate::io::write_atomic`].
 
-use super::{Map, MapMeta, MapSegments};
+use super::{FusedMeta, Map, MapFused, MapMeta, MapSegments};
 use crate::pose::PointMap;
 use std::path::{Path, PathBuf};
 
 /// The magic bytes.
 pub const MAGIC: [u8; 8] = *b"OSHOTMAP";
-/// The format version written and read.
-pub const VERSION: u32 = 1;
+/// The format version written (and the newest read).
+pub const VERSION: u32 = 2;
+/// The oldest version read (no fused descriptors).
+pub const VERSION_V1: u32 = 1;
 const FIXED_HEADER: usize = 84;
 
 /// Errors reading or writing a map file.
@@ -66,7 +82,9 @@ pub enum MapFileError {
         found: String,
     },
     /// A map of another format version.
-    #[error("map '{path}' has format version {found}; this build reads version {VERSION}")]
+    #[error(
+        "map '{path}' has format version {found}; this build reads versions {VERSION_V1} to {VERSION}"
+    )]
     BadVersion {
         /// The file.
         path: PathBuf,
@@ -123,15 +141,20 @@ pub enum MapFileError {
     },
 }
 
-/// The file bytes of `map`.
+/// The file bytes of `map` (version [`VERSION`]).
 pub fn encode(map: &Map) -> Vec<u8> {
+    encode_version(map, VERSION)
+}
+
+/// The file bytes of `map` in format `version` (1 drops the fused descriptors).
+fn encode_version(map: &Map, version: u32) -> Vec<u8> {
     let s = &map.segments;
     let dim = map.meta.dim;
     let pm = &map.point_map;
     let mut b =
         Vec::with_capacity(FIXED_HEADER + 64 + s.len() * (36 + 4 * dim) + pm.len() * 24 + 4);
     b.extend_from_slice(&MAGIC);
-    b.extend_from_slice(&VERSION.to_le_bytes());
+    b.extend_from_slice(&version.to_le_bytes());
     b.extend_from_slice(&(dim as u32).to_le_bytes());
     b.extend_from_slice(&(s.len() as u64).to_le_bytes());
     b.extend_from_slice(&(pm.len() as u64).to_le_bytes());
@@ -141,6 +164,17 @@ pub fn encode(map: &Map) -> Vec<u8> {
     b.extend_from_slice(&map.meta.model_sha256);
     for name in [&map.meta.model_id, &map.meta.sensor] {
         let bytes = &name.as_bytes()[..name.len().min(u16::MAX as usize)];
+        b.extend_from_slice(&(bytes.len() as u16).to_le_bytes());
+        b.extend_from_slice(bytes);
+    }
+    let fused = map.fused.as_ref().filter(|_| version >= 2);
+    if version >= 2 {
+        let (fdim, rows) = fused.map_or((0, 0), |f| (f.meta.dim, f.len()));
+        b.extend_from_slice(&(fdim as u32).to_le_bytes());
+        b.extend_from_slice(&(rows as u64).to_le_bytes());
+        b.extend_from_slice(&fused.map_or([0; 32], |f| f.meta.model_sha256));
+        let id = fused.map_or("", |f| f.meta.model_id.as_str());
+        let bytes = &id.as_bytes()[..id.len().min(u16::MAX as usize)];
         b.extend_from_slice(&(bytes.len() as u16).to_le_bytes());
         b.extend_from_slice(bytes);
     }
@@ -157,6 +191,15 @@ pub fn encode(map: &Map) -> Vec<u8> {
         b.extend_from_slice(&s.points.get(i).copied().unwrap_or(0).to_le_bytes());
         for x in &s.descriptors[i * dim..(i + 1) * dim] {
             b.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    if let Some(f) = fused {
+        let fdim = f.meta.dim;
+        for (j, seg) in f.segments.iter().enumerate() {
+            b.extend_from_slice(&seg.to_le_bytes());
+            for x in &f.descriptors[j * fdim..(j + 1) * fdim] {
+                b.extend_from_slice(&x.to_le_bytes());
+            }
         }
     }
     for (p, n) in pm.points().iter().zip(pm.normals()) {
@@ -256,7 +299,7 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Map, MapFileError> {
         });
     }
     let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
-    if version != VERSION {
+    if !(VERSION_V1..=VERSION).contains(&version) {
         return Err(MapFileError::BadVersion {
             path: p(),
             found: version,
@@ -281,19 +324,38 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Map, MapFileError> {
     let model_sha256: [u8; 32] = r.arr("model sha256")?;
     let model_id = r.name("model id")?;
     let sensor = r.name("sensor name")?;
+    let (fdim, n_fused, fused_sha, fused_id) = if version >= 2 {
+        let fdim = r.u32("fused descriptor dim")? as usize;
+        let n = r.u64("fused row count")?;
+        let sha: [u8; 32] = r.arr("fused model sha256")?;
+        let id = r.name("fused model id")?;
+        (fdim, n, sha, id)
+    } else {
+        (0, 0, [0; 32], String::new())
+    };
+    if fdim == 0 && n_fused > 0 {
+        return Err(MapFileError::Invalid {
+            path: p(),
+            offset: r.at,
+            why: format!("{n_fused} fused rows of dimension 0"),
+        });
+    }
     // Section sizes must add up exactly (checked before the checksum so that a cut file
     // says "truncated").
     let seg_bytes = 36u64 + 4 * dim as u64;
+    let fused_bytes = 4u64 + 4 * fdim as u64;
     let expected = (r.at as u64)
         .checked_add(n_seg.saturating_mul(seg_bytes))
+        .and_then(|v| v.checked_add(n_fused.checked_mul(fused_bytes)?))
         .and_then(|v| v.checked_add(n_pts.checked_mul(24)?));
     if expected != Some(body.len() as u64) {
         return Err(MapFileError::Truncated {
             path: p(),
             offset: bytes.len(),
             why: format!(
-                "header declares {n_seg} segments of {dim} floats and {n_pts} points ({} bytes \
-                 with the checksum), the file has {} bytes",
+                "header declares {n_seg} segments of {dim} floats, {n_fused} fused rows of \
+                 {fdim} floats and {n_pts} points ({} bytes with the checksum), the file has \
+                 {} bytes",
                 expected.map_or("too many".to_string(), |e| (e + 4).to_string()),
                 bytes.len()
             ),
@@ -326,6 +388,43 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Map, MapFileError> {
             s.descriptors.push(r.f32("descriptor")?);
         }
     }
+    let fused = if fdim > 0 {
+        let n_fused = n_fused as usize;
+        let mut f = MapFused {
+            meta: FusedMeta {
+                model_id: fused_id,
+                model_sha256: fused_sha,
+                dim: fdim,
+            },
+            segments: Vec::with_capacity(n_fused),
+            descriptors: Vec::with_capacity(n_fused * fdim),
+        };
+        let mut seen = vec![false; n_seg];
+        for _ in 0..n_fused {
+            let at = r.at;
+            let seg = r.u32("fused segment index")?;
+            match seen.get_mut(seg as usize) {
+                Some(s) if !*s => *s = true,
+                _ => {
+                    return Err(MapFileError::Invalid {
+                        path: p(),
+                        offset: at,
+                        why: format!(
+                            "fused row names segment {seg} (of {n_seg}) that does not exist \
+                             or has a fused row already"
+                        ),
+                    });
+                }
+            }
+            f.segments.push(seg);
+            for _ in 0..fdim {
+                f.descriptors.push(r.f32("fused descriptor")?);
+            }
+        }
+        Some(f)
+    } else {
+        None
+    };
     let mut points = Vec::with_capacity(n_pts);
     let mut normals = Vec::with_capacity(n_pts);
     for _ in 0..n_pts {
@@ -350,6 +449,7 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Map, MapFileError> {
         },
         segments: s,
         point_map,
+        fused,
     })
 }
 
@@ -419,6 +519,7 @@ mod tests {
                 points: vec![120, 40],
             },
             point_map: PointMap::from_parts(points, normals).expect("point map"),
+            fused: None,
         }
     }
 
@@ -457,10 +558,10 @@ mod tests {
             Err(MapFileError::BadMagic { .. })
         ));
         let mut bad = bytes.clone();
-        bad[8] = 2;
+        bad[8] = 3;
         assert!(matches!(
             decode(&bad, path),
-            Err(MapFileError::BadVersion { found: 2, .. })
+            Err(MapFileError::BadVersion { found: 3, .. })
         ));
         // A flipped bit in a descriptor.
         let mut bad = bytes.clone();
@@ -477,5 +578,74 @@ mod tests {
         assert!(matches!(e, MapFileError::ModelMismatch { .. }));
         let e = load(Path::new("/nonexistent/m.map")).expect_err("missing");
         assert!(matches!(e, MapFileError::Read { .. }));
+    }
+
+    fn with_fused(mut map: Map) -> Map {
+        map.fused = Some(MapFused {
+            meta: FusedMeta {
+                model_id: "fused-v1".to_string(),
+                model_sha256: [9; 32],
+                dim: 2,
+            },
+            segments: vec![1],
+            descriptors: vec![0.25, -0.5],
+        });
+        map
+    }
+
+    #[test]
+    fn fused_descriptors_round_trip_and_version_1_still_loads() {
+        let path = Path::new("f.map");
+        let map = with_fused(small_map("eigen-v1"));
+        let bytes = encode(&map);
+        assert_eq!(bytes[8..12], 2u32.to_le_bytes());
+        let back = decode(&bytes, path).expect("v2");
+        assert_eq!(back.fused, map.fused);
+        assert_eq!(
+            (back.meta, back.segments),
+            (map.meta.clone(), map.segments.clone())
+        );
+        // Version 2 without fused descriptors: 4 + 8 + 32 + 2 bytes more than version 1.
+        let plain = small_map("eigen-v1");
+        let v2 = encode(&plain);
+        let v1 = encode_version(&plain, 1);
+        assert_eq!(v1[8..12], 1u32.to_le_bytes());
+        assert_eq!(v2.len(), v1.len() + 46);
+        assert_eq!(
+            encode_version(&map, 1),
+            v1,
+            "version 1 has no fused descriptors"
+        );
+        for b in [&v1, &v2] {
+            let m = decode(b, path).expect("load");
+            assert_eq!(m.fused, None);
+            assert_eq!(m.segments, plain.segments);
+            assert_eq!(m.point_map.points(), plain.point_map.points());
+        }
+        // Every cut of the fused map is refused as truncated.
+        for cut in [bytes.len() - 1, bytes.len() - 100 * 24 - 6, 140, 120] {
+            let e = decode(&bytes[..cut], path).expect_err("truncated");
+            assert!(
+                matches!(e, MapFileError::Truncated { .. }),
+                "cut {cut}: {e}"
+            );
+        }
+    }
+
+    #[test]
+    fn fused_rows_must_name_distinct_existing_segments() {
+        let path = Path::new("f.map");
+        let mut map = with_fused(small_map("eigen-v1"));
+        for (segments, descriptors) in [(vec![2], vec![0.0, 0.0]), (vec![0, 0], vec![0.0; 4])] {
+            if let Some(f) = map.fused.as_mut() {
+                f.segments = segments.clone();
+                f.descriptors = descriptors;
+            }
+            let e = decode(&encode(&map), path).expect_err("bad row");
+            assert!(
+                matches!(&e, MapFileError::Invalid { why, .. } if why.contains("fused row")),
+                "{segments:?}: {e}"
+            );
+        }
     }
 }

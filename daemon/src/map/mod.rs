@@ -11,6 +11,14 @@
 //! segment. So the map grows with the distance driven, not with the scans. Scan points
 //! within `max_point_range_m` go into a 0.2 m voxel grid (one centroid per voxel) that
 //! becomes the [`PointMap`].
+//!
+//! Fused descriptors ([`MapFused`], `oneshot map build --camera`): when a scan comes with
+//! its camera image ([`MapBuilder::add_points_with_camera`]), the segments in the camera's
+//! view are also described with the fused LiDAR–vision model
+//! ([`crate::describe::fused`]). A map segment keeps, beside its LiDAR descriptor, the
+//! fused descriptor of its in-view observation with the most points (which may be
+//! another observation than the one its LiDAR descriptor and centroid come from); a
+//! segment never seen in the camera has none. Merging decides on the LiDAR descriptor.
 
 pub mod format;
 
@@ -37,6 +45,40 @@ pub struct MapMeta {
     pub trajectory_m: f64,
     /// Voxel edge of the point map, metres.
     pub voxel_m: f32,
+}
+
+/// The fused model a map's fused descriptors were made with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FusedMeta {
+    /// `oneshot.model_id` of the fused model (e.g. `fused-v1`).
+    pub model_id: String,
+    /// SHA-256 of the fused model file.
+    pub model_sha256: [u8; 32],
+    /// Fused descriptor length.
+    pub dim: usize,
+}
+
+/// Fused descriptors of the map segments that were seen in the camera.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MapFused {
+    /// The model.
+    pub meta: FusedMeta,
+    /// Map segment of each row (distinct, each `< segments.len()`).
+    pub segments: Vec<u32>,
+    /// Descriptors, `segments.len() × meta.dim` row-major.
+    pub descriptors: Vec<f32>,
+}
+
+impl MapFused {
+    /// Rows (segments with a fused descriptor).
+    pub fn len(&self) -> usize {
+        self.segments.len()
+    }
+
+    /// True when no segment has one.
+    pub fn is_empty(&self) -> bool {
+        self.segments.is_empty()
+    }
 }
 
 /// The segments of a map, structure of arrays.
@@ -77,6 +119,8 @@ pub struct Map {
     pub segments: MapSegments,
     /// The point map for ICP.
     pub point_map: PointMap,
+    /// Fused descriptors (maps built with a camera; `None` for LiDAR-only maps).
+    pub fused: Option<MapFused>,
 }
 
 impl Map {
@@ -125,7 +169,15 @@ pub struct MapBuilder {
     last_position: Option<[f64; 3]>,
     /// Last frame that observed each segment (two segments of one scan never merge).
     last_frame: Vec<u32>,
+    /// Fused descriptors, when built with a camera.
+    fused: Option<MapFused>,
+    /// Per map segment, its row in `fused` (`NO_ROW`: none yet).
+    fused_row: Vec<u32>,
+    /// Per fused row, the points of the observation it came from.
+    fused_points: Vec<u32>,
 }
+
+const NO_ROW: u32 = u32::MAX;
 
 fn cell(p: &[f32; 3], inv: f32) -> [i32; 3] {
     [
@@ -165,7 +217,31 @@ impl MapBuilder {
             voxels: HashMap::new(),
             last_position: None,
             last_frame: Vec::new(),
+            fused: None,
+            fused_row: Vec::new(),
+            fused_points: Vec::new(),
         }
+    }
+
+    /// Also stores fused descriptors of `dim` floats made with the fused model
+    /// `model_id` / `model_sha256` (given per scan to [`MapBuilder::add_scan_fused`] or
+    /// [`MapBuilder::add_points_with_camera`]).
+    pub fn with_fused(mut self, model_id: &str, model_sha256: [u8; 32], dim: usize) -> Self {
+        self.fused = Some(MapFused {
+            meta: FusedMeta {
+                model_id: model_id.to_string(),
+                model_sha256,
+                dim,
+            },
+            segments: Vec::new(),
+            descriptors: Vec::new(),
+        });
+        self
+    }
+
+    /// Map segments with a fused descriptor so far.
+    pub fn fused_segments(&self) -> usize {
+        self.fused.as_ref().map_or(0, MapFused::len)
     }
 
     /// Segments so far.
@@ -186,7 +262,38 @@ impl MapBuilder {
         descriptors: &[f32],
         points: &[crate::cloud::Point],
     ) {
+        self.add_scan_fused(
+            frame,
+            t_world_lidar,
+            centroids,
+            extents,
+            point_counts,
+            descriptors,
+            &[],
+            &[],
+            points,
+        );
+    }
+
+    /// As [`MapBuilder::add_scan`], with the fused descriptors of the scan's segments in
+    /// the camera's view: segment `fused_segments[j]` (ascending) has the descriptor
+    /// `fused_descriptors[j · fused dim ..]`. Ignored unless the builder was made
+    /// [`MapBuilder::with_fused`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn add_scan_fused(
+        &mut self,
+        frame: u32,
+        t_world_lidar: &Isometry3<f64>,
+        centroids: &[[f32; 3]],
+        extents: &[[f32; 3]],
+        point_counts: &[u32],
+        descriptors: &[f32],
+        fused_segments: &[u32],
+        fused_descriptors: &[f32],
+        points: &[crate::cloud::Point],
+    ) {
         let dim = self.meta.dim;
+        let fdim = self.fused.as_ref().map_or(0, |f| f.meta.dim);
         let pos = t_world_lidar.translation.vector;
         if let Some(last) = self.last_position {
             let d = [pos.x - last[0], pos.y - last[1], pos.z - last[2]];
@@ -235,7 +342,15 @@ impl MapBuilder {
             }
             let count = point_counts.get(i).copied().unwrap_or(0);
             let extent = extents.get(i).copied().unwrap_or([0.0; 3]);
-            match best {
+            let fdesc = if fdim == 0 {
+                None
+            } else {
+                fused_segments
+                    .binary_search(&(i as u32))
+                    .ok()
+                    .and_then(|j| fused_descriptors.get(j * fdim..(j + 1) * fdim))
+            };
+            let m = match best {
                 Some((m, _)) => {
                     let m = m as usize;
                     self.segments.observations[m] += 1;
@@ -255,6 +370,7 @@ impl MapBuilder {
                         self.segments.source_frames[m] = frame;
                         self.segments.descriptors[m * dim..(m + 1) * dim].copy_from_slice(desc);
                     }
+                    m
                 }
                 None => {
                     let m = self.segments.len() as u32;
@@ -265,7 +381,26 @@ impl MapBuilder {
                     self.segments.observations.push(1);
                     self.segments.points.push(count);
                     self.last_frame.push(frame);
+                    self.fused_row.push(NO_ROW);
                     self.grid.entry(key).or_default().push(m);
+                    m as usize
+                }
+            };
+            // The fused descriptor of the in-view observation with the most points.
+            if let (Some(fd), Some(f)) = (fdesc, self.fused.as_mut()) {
+                match self.fused_row[m] {
+                    NO_ROW => {
+                        self.fused_row[m] = f.segments.len() as u32;
+                        f.segments.push(m as u32);
+                        f.descriptors.extend_from_slice(fd);
+                        self.fused_points.push(count);
+                    }
+                    r if count > self.fused_points[r as usize] => {
+                        let r = r as usize;
+                        f.descriptors[r * fdim..(r + 1) * fdim].copy_from_slice(fd);
+                        self.fused_points[r] = count;
+                    }
+                    _ => {}
                 }
             }
         }
@@ -297,6 +432,7 @@ impl MapBuilder {
             meta: self.meta,
             segments: self.segments,
             point_map,
+            fused: self.fused,
         })
     }
 }
@@ -310,6 +446,19 @@ pub enum MapBuildError {
     /// Description failed.
     #[error(transparent)]
     Describe(#[from] crate::describe::DescribeError),
+    /// Fused description (patches or the fused model) failed.
+    #[error(transparent)]
+    Fused(#[from] crate::describe::onnx::OnnxError),
+    /// The builder stores no fused descriptors, or of another model.
+    #[error("fused model '{model}' (dim {dim}) does not fit the map builder: {why}")]
+    FusedModel {
+        /// The describer's model id.
+        model: String,
+        /// Its descriptor size.
+        dim: usize,
+        /// What differs.
+        why: String,
+    },
 }
 
 impl MapBuilder {
@@ -342,5 +491,97 @@ impl MapBuilder {
             points,
         );
         Ok(n)
+    }
+}
+
+/// Buffers of [`MapBuilder::add_points_with_camera`], kept between scans.
+#[derive(Debug, Default)]
+pub struct CameraScratch {
+    /// LiDAR descriptors.
+    pub descriptors: Vec<f32>,
+    /// Segments in view.
+    pub in_view: Vec<u32>,
+    /// Their patches.
+    pub patches: Vec<u8>,
+    /// Their fused descriptors.
+    pub fused: Vec<f32>,
+}
+
+impl MapBuilder {
+    /// As [`MapBuilder::add_points`], and with the camera image of the scan (`None`: no
+    /// image for this scan): the segments in view are also described with `fused` (the
+    /// builder must be [`MapBuilder::with_fused`] of that model). Returns the scan's
+    /// segment count and how many of them were in view.
+    #[allow(clippy::too_many_arguments)]
+    pub fn add_points_with_camera(
+        &mut self,
+        segmenter: &mut crate::segment::Segmenter,
+        describer: &mut dyn crate::describe::SegmentDescriber,
+        fused: &mut crate::describe::fused::FusedDescriber,
+        camera: Option<&crate::describe::fused::CameraFrame<'_>>,
+        scratch: &mut CameraScratch,
+        frame: u32,
+        t_world_lidar: &Isometry3<f64>,
+        points: &[crate::cloud::Point],
+    ) -> Result<(usize, usize), MapBuildError> {
+        let Some(meta) = self.fused.as_ref().map(|f| &f.meta) else {
+            return Err(MapBuildError::FusedModel {
+                model: fused.model_id().to_string(),
+                dim: fused.dim(),
+                why: "the builder was not made with_fused".into(),
+            });
+        };
+        if meta.model_id != fused.model_id()
+            || crate::describe::hex(&meta.model_sha256) != fused.model_sha256()
+            || meta.dim != fused.dim()
+        {
+            return Err(MapBuildError::FusedModel {
+                model: fused.model_id().to_string(),
+                dim: fused.dim(),
+                why: format!("the builder stores '{}' (dim {})", meta.model_id, meta.dim),
+            });
+        }
+        let view = segmenter.segment(points, None)?;
+        let n = view.len();
+        let dim = describer.dim();
+        scratch.descriptors.resize(n * dim, 0.0);
+        describer.describe(&view, &mut scratch.descriptors)?;
+        scratch.in_view.clear();
+        let fdim = fused.dim();
+        if let Some(cam) = camera {
+            let plen = 3 * fused.patch_size() * fused.patch_size();
+            scratch.patches.resize(n * plen, 0);
+            crate::describe::fused::patches_in_view(
+                fused.patch_size(),
+                cam,
+                &view,
+                &mut scratch.in_view,
+                &mut scratch.patches,
+            )?;
+            let nv = scratch.in_view.len();
+            scratch.fused.resize(nv * fdim, 0.0);
+            fused.describe_view(
+                &view,
+                &scratch.in_view,
+                &scratch.patches[..nv * plen],
+                &mut scratch.fused,
+            )?;
+        }
+        let centroids: Vec<[f32; 3]> = view.iter().map(|s| s.info.centroid).collect();
+        let extents: Vec<[f32; 3]> = view.iter().map(|s| s.info.extent_m()).collect();
+        let counts: Vec<u32> = view.iter().map(|s| s.points.len() as u32).collect();
+        let nv = scratch.in_view.len();
+        self.add_scan_fused(
+            frame,
+            t_world_lidar,
+            &centroids,
+            &extents,
+            &counts,
+            &scratch.descriptors,
+            &scratch.in_view,
+            &scratch.fused[..nv * fdim],
+            points,
+        );
+        Ok((n, nv))
     }
 }
