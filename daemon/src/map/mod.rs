@@ -585,3 +585,65 @@ impl MapBuilder {
         Ok((n, nv))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn add(
+        b: &mut MapBuilder,
+        frame: u32,
+        centroids: &[[f32; 3]],
+        counts: &[u32],
+        fused: &[u32],
+        fused_desc: &[f32],
+    ) {
+        let n = centroids.len();
+        b.add_scan_fused(
+            frame,
+            &Isometry3::identity(),
+            centroids,
+            &vec![[1.0; 3]; n],
+            counts,
+            &vec![0.5; n * 2],
+            fused,
+            fused_desc,
+            &[],
+        );
+    }
+
+    /// A map segment keeps the fused descriptor of its in-view observation with the most
+    /// points; segments never in view have none; a builder without `with_fused` stores none.
+    #[test]
+    fn fused_descriptor_of_the_largest_in_view_observation() {
+        let (a, c) = ([0.0, 0.0, 0.0], [5.0, 0.0, 0.0]);
+        let cfg = MapBuildConfig::default();
+        let mut b = MapBuilder::new("m", [0; 32], 2, "vlp16", cfg).with_fused("f", [1; 32], 2);
+        // Segment 0 in view (100 points), segment 1 not.
+        add(&mut b, 0, &[a, c], &[100, 50], &[0], &[1.0, 1.0]);
+        // Both in view; segment 0 with fewer points (kept), segment 1 for the first time.
+        add(
+            &mut b,
+            1,
+            &[a, c],
+            &[80, 60],
+            &[0, 1],
+            &[2.0, 2.0, 3.0, 3.0],
+        );
+        // Segment 0 with more points: replaced; segment 1 out of view.
+        add(&mut b, 2, &[a, c], &[120, 90], &[0], &[4.0, 4.0]);
+        // A new segment out of view.
+        add(&mut b, 3, &[[20.0, 0.0, 0.0]], &[30], &[], &[]);
+        assert_eq!(b.fused_segments(), 2);
+        let f = b.fused.clone().expect("fused");
+        assert_eq!(f.segments, vec![0, 1]);
+        assert_eq!(f.descriptors, vec![4.0, 4.0, 3.0, 3.0]);
+        assert_eq!((f.meta.model_id.as_str(), f.meta.dim), ("f", 2));
+        assert_eq!(b.segments.observations, vec![3, 3, 1]);
+        // Without with_fused, fused descriptors given per scan are ignored.
+        let mut plain = MapBuilder::new("m", [0; 32], 2, "vlp16", cfg);
+        add(&mut plain, 0, &[a], &[100], &[0], &[1.0, 1.0]);
+        assert_eq!(plain.fused_segments(), 0);
+        assert!(plain.fused.is_none());
+    }
+}
