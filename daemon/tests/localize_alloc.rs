@@ -192,3 +192,109 @@ fn localize_with_edge_onnx_allocates_nothing_per_frame_after_warm_up() {
         Box::new(OnnxDescriber::load(&cfg).expect("edge.onnx")),
     );
 }
+
+/// The camera path: segments in view described with `models/fused.onnx` against a map
+/// with fused descriptors (a small urban-loop with rendered half-resolution images; the
+/// other segments with the eigen describer).
+#[test]
+fn localize_with_camera_allocates_nothing_per_frame_after_warm_up() {
+    use oneshot::describe::fused::{CameraFrame, FusedDescriber};
+    use oneshot::describe::patch::CameraModel;
+    let Some(lib) = lib() else {
+        eprintln!("skipping the fused case: ONNX Runtime library not installed (run `make ort`)");
+        return;
+    };
+    let fused = || {
+        FusedDescriber::load(&OnnxConfig {
+            model_path: repo().join("models/fused.onnx"),
+            library_path: Some(lib.clone()),
+            ..OnnxConfig::default()
+        })
+        .expect("fused.onnx")
+    };
+    let sim = Sim::new(SimConfig::new("urban-loop", 1, 0.02)).expect("sim");
+    let cam = oneshot::sim::camera::Camera::kitti_left_colour().scaled(0.5);
+    let model = CameraModel::new(
+        cam.width,
+        cam.height,
+        &nalgebra::Matrix3x4::from_row_slice(&cam.p),
+        &cam.t_cam0_lidar,
+    );
+    let mut scratch = Default::default();
+    let sensor = SensorModel::by_name("vlp16").expect("vlp16");
+    let mut seg = Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter");
+    let mut eigen = oneshot::describe::EigenDescriber::new();
+    let mut f = fused();
+    let mut sha = [0u8; 32];
+    for (i, b) in sha.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&f.model_sha256()[2 * i..2 * i + 2], 16).expect("hex");
+    }
+    let mut b = MapBuilder::new(
+        eigen.model_id(),
+        eigen.model_sha256(),
+        eigen.dim(),
+        "vlp16",
+        MapBuildConfig::default(),
+    )
+    .with_fused(f.model_id(), sha, f.dim());
+    let mut cs = oneshot::map::CameraScratch::default();
+    for fr in (0..sim.frames(0)).step_by(2) {
+        let pose = isometry(&sim.t_world_lidar(0, fr));
+        let pts = sim.scan(0, fr, &mut scratch).points;
+        let image = sim.render(0, fr, &cam, &mut scratch).image;
+        let frame = CameraFrame {
+            image: &image,
+            camera: &model,
+        };
+        b.add_points_with_camera(
+            &mut seg,
+            &mut eigen,
+            &mut f,
+            Some(&frame),
+            &mut cs,
+            fr as u32,
+            &pose,
+            &pts,
+        )
+        .expect("add");
+    }
+    let mut loc = localizer(b.finish().expect("map"), Box::new(eigen));
+    assert!(loc.set_fused(fused()).expect("set_fused"));
+    let n1 = sim.frames(1);
+    let queries: Vec<(Vec<Point>, image::RgbImage)> = (0..n1)
+        .step_by((n1 / 10).max(1))
+        .map(|fr| {
+            (
+                sim.scan(1, fr, &mut scratch).points,
+                sim.render(1, fr, &cam, &mut scratch).image,
+            )
+        })
+        .collect();
+    let run = |loc: &mut Localizer, q: &(Vec<Point>, image::RgbImage)| {
+        let frame = CameraFrame {
+            image: &q.1,
+            camera: &model,
+        };
+        loc.localize_with_camera(&q.0, Some(&frame))
+            .expect("localize")
+    };
+    for q in &queries {
+        run(&mut loc, q);
+    }
+    let scans = scans_to_count().min(200);
+    let (mut done, mut fused_scans) = (0, 0);
+    let before = allocs();
+    while done < scans {
+        for q in &queries {
+            fused_scans += usize::from(run(&mut loc, q).fused_segments > 0);
+            done += 1;
+        }
+    }
+    let n = allocs() - before;
+    eprintln!("fused: {done} scans ({fused_scans} with segments in view), {n} allocations");
+    assert!(
+        fused_scans * 2 > done,
+        "{fused_scans} of {done} used fusion"
+    );
+    assert_eq!(n, 0, "fused: {n} heap allocations in {done} scans");
+}

@@ -12,17 +12,22 @@
 //! Buffers for `max_batch` segments are allocated at load; [`FusedDescriber::describe`]
 //! voxelizes and converts patches into them and writes descriptors into the caller's slice.
 
+use super::onnx::check_status;
 use super::onnx::{OnnxConfig, OnnxError, environment, read_model, tensor_shape};
 use super::patch::{CameraModel, PatchConfig, PatchError, PatchExtractor, patch_to_chw};
 use super::voxel::{DEFAULT_GRID, SCALE_DIMS, Voxelizer};
 use crate::cloud::Point;
 use crate::segment::SegmentsView;
 use image::RgbImage;
+use ort::AsPointer;
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
-use ort::value::{TensorElementType, TensorRef};
+use ort::sys::{ONNXTensorElementDataType, OrtAllocatorType, OrtMemType};
+use ort::value::TensorElementType;
 use sha2::{Digest, Sha256};
+use std::ffi::CStr;
 use std::path::PathBuf;
+use std::ptr::null_mut;
 
 /// The patch input.
 pub const INPUT_PATCHES: &str = "patches";
@@ -110,6 +115,9 @@ pub struct FusedDescriber {
     voxels: Vec<f32>,
     scales: Vec<f32>,
     patches: Vec<f32>,
+    output: Vec<f32>,
+    // Declared after the buffers it points into; it never reads them when dropped.
+    tensors: FusedTensors,
 }
 
 impl std::fmt::Debug for FusedDescriber {
@@ -236,6 +244,27 @@ impl FusedDescriber {
             }
         }
         let b = cfg.max_batch;
+        let cells = grid.cells();
+        let mut voxels = vec![0.0; if inputs.lidar() { b * cells } else { 0 }];
+        let mut scales = vec![0.0; if inputs.lidar() { b * SCALE_DIMS } else { 0 }];
+        let mut patches = vec![0.0; b * 3 * patch_size * patch_size];
+        let mut output = vec![0.0; b * dim];
+        let (gz, gy, gx) = (grid.nz as i64, grid.ny as i64, grid.nx as i64);
+        let ps = patch_size as i64;
+        let mut buffers: Vec<(&mut [f32], Vec<i64>)> = Vec::new();
+        if inputs.lidar() {
+            buffers.push((&mut voxels, vec![1, gz, gy, gx]));
+            buffers.push((&mut scales, vec![SCALE_DIMS as i64]));
+        }
+        if inputs.image() {
+            buffers.push((&mut patches, vec![3, ps, ps]));
+        }
+        buffers.push((&mut output, vec![dim as i64]));
+        let tensors = FusedTensors::new(&mut buffers, b).map_err(|e| OnnxError::Runtime {
+            path: path.clone(),
+            why: format!("input/output tensors: {e}"),
+        })?;
+        drop(buffers);
         Ok(Self {
             session,
             path,
@@ -246,9 +275,11 @@ impl FusedDescriber {
             model_id,
             sha256,
             max_batch: b,
-            voxels: vec![0.0; if inputs.lidar() { b * grid.cells() } else { 0 }],
-            scales: vec![0.0; if inputs.lidar() { b * SCALE_DIMS } else { 0 }],
-            patches: vec![0.0; b * 3 * patch_size * patch_size],
+            voxels,
+            scales,
+            patches,
+            output,
+            tensors,
         })
     }
 
@@ -370,48 +401,149 @@ impl FusedDescriber {
         if n == 0 {
             return Ok(());
         }
-        let g = *self.voxelizer.grid();
-        let s = self.patch_size;
-        let path = &self.path;
         let rt = |why: String| OnnxError::Runtime {
-            path: path.clone(),
+            path: self.path.clone(),
             why,
         };
-        let voxels = || {
-            TensorRef::from_array_view(([n, 1, g.nz, g.ny, g.nx], &self.voxels[..n * g.cells()]))
-                .map_err(|e| rt(e.to_string()))
-        };
-        let scales = || {
-            TensorRef::from_array_view(([n, SCALE_DIMS], &self.scales[..n * SCALE_DIMS]))
-                .map_err(|e| rt(e.to_string()))
-        };
-        let patches = || {
-            TensorRef::from_array_view(([n, 3, s, s], &self.patches[..n * 3 * s * s]))
-                .map_err(|e| rt(e.to_string()))
-        };
-        use super::onnx::{INPUT_SCALES, INPUT_VOXELS, OUTPUT_DESCRIPTOR};
-        let outputs = match self.inputs {
-            Inputs::Fused => self.session.run(ort::inputs![
-                INPUT_VOXELS => voxels()?, INPUT_SCALES => scales()?, INPUT_PATCHES => patches()?
-            ]),
-            Inputs::Lidar => self
-                .session
-                .run(ort::inputs![INPUT_VOXELS => voxels()?, INPUT_SCALES => scales()?]),
-            Inputs::Vision => self.session.run(ort::inputs![INPUT_PATCHES => patches()?]),
-        }
-        .map_err(|e| rt(e.to_string()))?;
-        let (shape, data) = outputs[OUTPUT_DESCRIPTOR]
-            .try_extract_tensor::<f32>()
-            .map_err(|e| rt(e.to_string()))?;
-        if shape.len() != 2 || shape[0] as usize != n || shape[1] as usize != self.dim {
+        let Some(set) = n.checked_sub(1).and_then(|i| self.tensors.values.get(i)) else {
             return Err(rt(format!(
-                "output shape {:?}, expected [{n}, {}]",
-                &shape[..],
-                self.dim
+                "batch of {n} is not in 1..=max_batch {}",
+                self.max_batch
             )));
+        };
+        if out.len() < n * self.dim {
+            return Err(OnnxError::Output {
+                got: out.len(),
+                expected: n * self.dim,
+                segments: n,
+                dim: self.dim,
+            });
         }
-        out[..n * self.dim].copy_from_slice(data);
+        let names = input_names(self.inputs);
+        let k = names.len();
+        let mut in_names = [std::ptr::null(); 3];
+        let mut in_values = [std::ptr::null(); 3];
+        for j in 0..k {
+            in_names[j] = names[j].as_ptr();
+            in_values[j] = set[j].cast_const();
+        }
+        let descriptor = set[k];
+        let out_names = [c"descriptor".as_ptr()];
+        let mut outputs = [descriptor];
+        let api = ort::api();
+        // SAFETY: the session is live; names are NUL-terminated statics; the tensors were
+        // created for batch `n` over this describer's buffers, which are never resized
+        // and which no Rust reference touches during the call (`&mut self`). With a
+        // non-null output value ONNX Runtime writes the result into it.
+        check_status(unsafe {
+            (api.Run)(
+                self.session.ptr().cast_mut(),
+                std::ptr::null(),
+                in_names.as_ptr(),
+                in_values.as_ptr(),
+                k,
+                out_names.as_ptr(),
+                1,
+                outputs.as_mut_ptr(),
+            )
+        })
+        .map_err(rt)?;
+        if outputs[0] != descriptor {
+            return Err(rt("ONNX Runtime replaced the preallocated output".into()));
+        }
+        out[..n * self.dim].copy_from_slice(&self.output[..n * self.dim]);
         Ok(())
+    }
+}
+
+/// The model's input names, in the order of its tensors.
+fn input_names(inputs: Inputs) -> &'static [&'static CStr] {
+    match inputs {
+        Inputs::Fused => &[c"voxels", c"scales", c"patches"],
+        Inputs::Lidar => &[c"voxels", c"scales"],
+        Inputs::Vision => &[c"patches"],
+    }
+}
+
+/// ONNX Runtime tensors over the describer's heap buffers, for every batch size `n`
+/// (index `n - 1`): the inputs in [`input_names`] order, then the descriptor output.
+/// As in [`super::onnx`], the tensors borrow the buffers (`Vec`s never resized after
+/// load, so their addresses are fixed), which ONNX Runtime touches only inside `Run`.
+struct FusedTensors {
+    memory: *mut ort::sys::OrtMemoryInfo,
+    values: Vec<Vec<*mut ort::sys::OrtValue>>,
+}
+
+// SAFETY: plain tensor headers owned by this value and its describer, used from one
+// thread at a time through `&mut FusedDescriber`.
+unsafe impl Send for FusedTensors {}
+
+impl Drop for FusedTensors {
+    fn drop(&mut self) {
+        let api = ort::api();
+        for set in &self.values {
+            for &v in set {
+                if !v.is_null() {
+                    // SAFETY: created by `CreateTensorWithDataAsOrtValue`, released once.
+                    unsafe { (api.ReleaseValue)(v) };
+                }
+            }
+        }
+        if !self.memory.is_null() {
+            // SAFETY: created by `CreateCpuMemoryInfo`, released once, after its tensors.
+            unsafe { (api.ReleaseMemoryInfo)(self.memory) };
+        }
+    }
+}
+
+impl FusedTensors {
+    /// `buffers`: per tensor (inputs, then the output), its buffer for `max_batch`
+    /// samples and the shape of one sample.
+    fn new(buffers: &mut [(&mut [f32], Vec<i64>)], max_batch: usize) -> Result<Self, String> {
+        let api = ort::api();
+        let mut t = FusedTensors {
+            memory: null_mut(),
+            values: Vec::with_capacity(max_batch),
+        };
+        // SAFETY: a valid out-pointer; the result is released in `Drop`.
+        check_status(unsafe {
+            (api.CreateCpuMemoryInfo)(
+                OrtAllocatorType::OrtArenaAllocator,
+                OrtMemType::OrtMemTypeDefault,
+                &mut t.memory,
+            )
+        })?;
+        for (buf, sample) in buffers.iter() {
+            let per: i64 = sample.iter().product();
+            if (buf.len() as i64) < per * max_batch as i64 {
+                return Err("tensor buffers smaller than max_batch".into());
+            }
+        }
+        for n in 1..=max_batch {
+            let mut set = vec![null_mut(); buffers.len()];
+            for ((buf, sample), slot) in buffers.iter_mut().zip(set.iter_mut()) {
+                let mut shape = Vec::with_capacity(sample.len() + 1);
+                shape.push(n as i64);
+                shape.extend_from_slice(sample);
+                let len = shape.iter().product::<i64>() as usize;
+                // SAFETY: the buffer holds at least `len` f32s (checked above) and
+                // outlives the tensor (see the type's comment); `shape` lives through
+                // the call, which copies it.
+                check_status(unsafe {
+                    (api.CreateTensorWithDataAsOrtValue)(
+                        t.memory,
+                        buf.as_mut_ptr().cast(),
+                        len * std::mem::size_of::<f32>(),
+                        shape.as_ptr(),
+                        shape.len(),
+                        ONNXTensorElementDataType::ONNX_TENSOR_ELEMENT_DATA_TYPE_FLOAT,
+                        slot,
+                    )
+                })?;
+            }
+            t.values.push(set);
+        }
+        Ok(t)
     }
 }
 

@@ -45,7 +45,7 @@ const INPUT_NAMES: [&CStr; 2] = [c"voxels", c"scales"];
 const OUTPUT_NAMES: [&CStr; 1] = [c"descriptor"];
 
 /// An ONNX Runtime status: `Ok` for null, else its message (the status is released).
-fn check_status(s: OrtStatusPtr) -> Result<(), String> {
+pub(crate) fn check_status(s: OrtStatusPtr) -> Result<(), String> {
     if s.0.is_null() {
         return Ok(());
     }
