@@ -848,6 +848,24 @@ mod tests {
             .fold(0.0, f32::max);
         assert!(max_diff < 1e-6, "max difference {max_diff}");
         assert!(via_trait.iter().all(|v| v.is_finite()));
+        // describe_except: the rows not skipped as by describe (across batches of 2),
+        // the skipped ones untouched.
+        for skip_at in [0, 1, view.len() - 1] {
+            let mut skip = vec![false; view.len()];
+            skip[skip_at] = true;
+            let mut some = vec![-7f32; view.len() * dim];
+            SegmentDescriber::describe_except(&mut m, &view, &skip, &mut some).expect("except");
+            for i in 0..view.len() {
+                let row = &some[i * dim..(i + 1) * dim];
+                if skip[i] {
+                    assert!(row.iter().all(|&v| v == -7.0), "row {i} written");
+                } else {
+                    let want = &via_trait[i * dim..(i + 1) * dim];
+                    let d = row.iter().zip(want).map(|(a, b)| (a - b).abs());
+                    assert!(d.fold(0.0, f32::max) < 1e-6, "row {i} skipping {skip_at}");
+                }
+            }
+        }
         assert_eq!(
             SegmentDescriber::model_sha256(&m)[..],
             hex_to_bytes(m.model_sha256())[..]
