@@ -177,6 +177,50 @@ fn main() {
             println!(
                 "BENCH\tfused/scan_{SEGMENTS}seg_edge_only\t{best:.2}\tms/scan\tedge.onnx for all {SEGMENTS} (LiDAR-only reference, same run)"
             );
+            // Where the time of the fused scan goes: the three parts alone.
+            let plen = p.ex.patch_len();
+            let best_of = |f: &mut dyn FnMut()| {
+                f();
+                let mut best = f64::INFINITY;
+                for _ in 0..15 {
+                    let t = Instant::now();
+                    f();
+                    best = best.min(t.elapsed().as_secs_f64() * 1e3);
+                }
+                best
+            };
+            let (view, other) = refs.split_at(in_view);
+            let patches_ms = best_of(&mut || {
+                for (k, s) in view.iter().enumerate() {
+                    let _ =
+                        p.ex.extract(&image, s, &mut p.patches[k * plen..(k + 1) * plen]);
+                }
+            });
+            let fused_ms = best_of(&mut || {
+                p.fused
+                    .describe(
+                        view,
+                        &p.patches[..in_view * plen],
+                        &mut p.out_fused[..in_view * 64],
+                    )
+                    .expect("fused");
+            });
+            let edge_ms = best_of(&mut || {
+                p.edge
+                    .describe(other, &mut p.out_edge[..other.len() * 64])
+                    .expect("edge");
+            });
+            println!(
+                "BENCH\tfused/part_patches_{in_view}\t{patches_ms:.2}\tms/scan\tpatch extraction of the {in_view} in view"
+            );
+            println!(
+                "BENCH\tfused/part_fused_{in_view}\t{fused_ms:.2}\tms/scan\tfused.onnx on {in_view} patches + voxel grids, one batch"
+            );
+            println!(
+                "BENCH\tfused/part_edge_{}\t{edge_ms:.2}\tms/scan\tedge.onnx on the {} out of view",
+                other.len(),
+                other.len()
+            );
         }
         println!(
             "BENCH\tfused/scan_{SEGMENTS}seg_{in_view}view\t{ms:.2}\tms/scan\tfused.onnx for {in_view} in view + edge.onnx for {}, patches included, 1 thread, best of 15",
