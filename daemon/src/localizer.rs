@@ -33,9 +33,12 @@
 //! fused LiDAR–vision model only and matched against the map's fused descriptors; the
 //! others with the LiDAR model against the LiDAR descriptors. Both sets of candidates go
 //! into one consistency graph. The two descriptor spaces have different distance scales,
-//! so before the nearest `max_candidates` are kept, each candidate's squared distance is
-//! divided by the mean squared distance of its space's candidates in this scan (only
-//! when both spaces have candidates). Without a camera image, or with no segment in view,
+//! so each keeps its own nearest candidates: the LiDAR ones the nearest `max_candidates`
+//! (as without a camera), the fused ones the nearest `max_candidates / 2` beside them (the
+//! clique solver is sized for both by [`Localizer::set_fused`]). With
+//! [`LocalizerConfig::fused_lidar_in_view`] (the default) the segments in view are also
+//! described and matched with the LiDAR model, so the LiDAR candidates are those of the
+//! LiDAR-only way and the fused ones come on top. Without a camera image, or with no segment in view,
 //! the scan goes exactly the LiDAR-only way of [`Localizer::localize`]. A camera image
 //! with a map without fused descriptors falls back to LiDAR only (a warning on stderr,
 //! once).
@@ -94,6 +97,10 @@ pub struct LocalizerConfig {
     /// Factor on ICP's covariance σ²(JᵀWJ)⁻¹ in the reported covariance (see
     /// [`COVARIANCE_SCALE`]).
     pub covariance_scale: f64,
+    /// With a camera: also describe the segments in view with the LiDAR model and match
+    /// them against the LiDAR descriptors, beside their fused candidates (`false`: in-view
+    /// segments run the fused model only, the fastest).
+    pub fused_lidar_in_view: bool,
 }
 
 /// Default [`LocalizerConfig::covariance_scale`]: ICP's σ²(JᵀWJ)⁻¹ treats the N
@@ -130,6 +137,7 @@ impl Default for LocalizerConfig {
             max_tilt_deg: 30.0,
             upright_fallback: true,
             covariance_scale: COVARIANCE_SCALE,
+            fused_lidar_in_view: true,
         }
     }
 }
@@ -521,6 +529,17 @@ impl Localizer {
         let fdim = describer.dim();
         let plen = 3 * describer.patch_size() * describer.patch_size();
         let dim = self.describer.dim();
+        // Room for the fused candidates beside the LiDAR ones.
+        let k = self.config.k.max(1);
+        let cap = self.config.max_candidates + self.config.max_candidates / 2;
+        self.solver = CliqueSolver::new(cap, self.config.clique_budget);
+        self.order
+            .reserve((2 * max_seg * k).saturating_sub(self.order.len()));
+        self.candidates
+            .reserve((2 * max_seg * k).saturating_sub(self.candidates.len()));
+        self.shifts.reserve(cap.saturating_sub(self.shifts.len()));
+        self.member_counts
+            .reserve(cap.saturating_sub(self.member_counts.len()));
         self.fused = FusedState::Ready(Box::new(FusedPath {
             index: MatchIndex::build(&mf.descriptors, fdim),
             matcher: Matcher::new(self.config.k.max(1), fdim, max_seg),
@@ -696,8 +715,10 @@ impl Localizer {
             out.fused_segments = nv;
             let fdim = f.describer.dim();
             f.skip[..n].fill(false);
-            for &i in &f.in_view {
-                f.skip[i as usize] = true;
+            if !self.config.fused_lidar_in_view {
+                for &i in &f.in_view {
+                    f.skip[i as usize] = true;
+                }
             }
             self.describer.describe_except(
                 &view,
@@ -722,12 +743,10 @@ impl Localizer {
             }
             out.stage_ms.describe = ms(t);
 
-            // 3. Match each set in its own space; distances divided by the mean of
-            // their space's.
+            // 3. Match each set in its own space.
             let t = Instant::now();
             let no = f.others.len();
             self.order.clear();
-            let mut lidar_sum = 0.0f64;
             if no > 0 {
                 self.matcher.knn_indexed(
                     &self.index,
@@ -736,13 +755,16 @@ impl Localizer {
                 )?;
                 for (q, &seg) in f.others.iter().enumerate() {
                     for nb in self.matcher.neighbours(q) {
-                        lidar_sum += f64::from(nb.distance_sq);
                         self.order.push((nb.distance_sq, seg, nb.map));
                     }
                 }
             }
+            if self.order.len() > self.config.max_candidates {
+                self.order
+                    .select_nth_unstable_by(self.config.max_candidates, |a, b| a.0.total_cmp(&b.0));
+                self.order.truncate(self.config.max_candidates);
+            }
             let n_lidar = self.order.len();
-            let mut fused_sum = 0.0f64;
             if let Some(mf) = &self.map.fused {
                 f.matcher
                     .knn_indexed(&f.index, &mf.descriptors, &f.descriptors[..nv * fdim])?;
@@ -751,25 +773,17 @@ impl Localizer {
                         let Some(&m) = mf.segments.get(nb.map as usize) else {
                             continue;
                         };
-                        fused_sum += f64::from(nb.distance_sq);
                         self.order.push((nb.distance_sq, seg, m));
                     }
                 }
             }
-            let n_fused = self.order.len() - n_lidar;
-            if n_lidar > 0 && n_fused > 0 {
-                let scale = |sum: f64, count: usize| {
-                    let mean = sum / count as f64;
-                    if mean > 0.0 && mean.is_finite() {
-                        (1.0 / mean) as f32
-                    } else {
-                        1.0
-                    }
-                };
-                let (sl, sf) = (scale(lidar_sum, n_lidar), scale(fused_sum, n_fused));
-                for (i, o) in self.order.iter_mut().enumerate() {
-                    o.0 *= if i < n_lidar { sl } else { sf };
-                }
+            // The fused candidates: the nearest `max_candidates / 2` of them, beside the
+            // LiDAR ones (truncated on their own, as in the LiDAR-only way).
+            let budget = self.config.max_candidates / 2;
+            let fused_part = &mut self.order[n_lidar..];
+            if fused_part.len() > budget {
+                fused_part.select_nth_unstable_by(budget, |a, b| a.0.total_cmp(&b.0));
+                self.order.truncate(n_lidar + budget);
             }
             t
         } else {
@@ -791,13 +805,13 @@ impl Localizer {
                     self.order.push((nb.distance_sq, q as u32, nb.map));
                 }
             }
+            if self.order.len() > self.config.max_candidates {
+                self.order
+                    .select_nth_unstable_by(self.config.max_candidates, |a, b| a.0.total_cmp(&b.0));
+                self.order.truncate(self.config.max_candidates);
+            }
             t
         };
-        if self.order.len() > self.config.max_candidates {
-            self.order
-                .select_nth_unstable_by(self.config.max_candidates, |a, b| a.0.total_cmp(&b.0));
-            self.order.truncate(self.config.max_candidates);
-        }
         self.candidates.clear();
         for &(_, q, m) in &self.order {
             self.candidates.push(Candidate {

@@ -34,6 +34,10 @@ pub struct Args {
     /// --camera; a map without fused descriptors falls back to LiDAR only).
     #[arg(long)]
     pub camera: bool,
+    /// With --camera, describe the segments in view with the fused model only (not also
+    /// with the LiDAR model against the LiDAR descriptors): faster, see models/fused.md.
+    #[arg(long)]
+    pub fused_only_in_view: bool,
     /// The fused model for --camera (must be the map's).
     #[arg(long, default_value = "models/fused.onnx")]
     pub fused_model: PathBuf,
@@ -115,6 +119,7 @@ fn localizer(args: &Args) -> anyhow::Result<Localizer> {
         min_clique: args.min_clique.unwrap_or(d.min_clique),
         epsilon_m: args.epsilon_m.unwrap_or(d.epsilon_m),
         confidence_threshold: args.threshold.unwrap_or(d.confidence_threshold),
+        fused_lidar_in_view: !args.fused_only_in_view,
         ..d
     };
     let mut loc = Localizer::new(map, describer, &table, source.as_ref(), config)?;
