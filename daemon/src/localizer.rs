@@ -101,6 +101,8 @@ pub struct LocalizerConfig {
     /// them against the LiDAR descriptors, beside their fused candidates (`false`: in-view
     /// segments run the fused model only, the fastest).
     pub fused_lidar_in_view: bool,
+    /// Map neighbours per query segment in the fused descriptor space (0: `k`).
+    pub fused_k: usize,
 }
 
 /// Default [`LocalizerConfig::covariance_scale`]: ICP's σ²(JᵀWJ)⁻¹ treats the N
@@ -138,6 +140,7 @@ impl Default for LocalizerConfig {
             upright_fallback: true,
             covariance_scale: COVARIANCE_SCALE,
             fused_lidar_in_view: true,
+            fused_k: 0,
         }
     }
 }
@@ -542,7 +545,15 @@ impl Localizer {
             .reserve(cap.saturating_sub(self.member_counts.len()));
         self.fused = FusedState::Ready(Box::new(FusedPath {
             index: MatchIndex::build(&mf.descriptors, fdim),
-            matcher: Matcher::new(self.config.k.max(1), fdim, max_seg),
+            matcher: Matcher::new(
+                if self.config.fused_k == 0 {
+                    k
+                } else {
+                    self.config.fused_k
+                },
+                fdim,
+                max_seg,
+            ),
             descriptors: vec![0.0; max_seg * fdim],
             lidar_queries: vec![0.0; max_seg * dim],
             patches: vec![0; max_seg * plen],
