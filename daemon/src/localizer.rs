@@ -101,7 +101,10 @@ pub struct LocalizerConfig {
     /// them against the LiDAR descriptors, beside their fused candidates (`false`: in-view
     /// segments run the fused model only, the fastest).
     pub fused_lidar_in_view: bool,
-    /// Map neighbours per query segment in the fused descriptor space (0: `k`).
+    /// Map neighbours per query segment in the fused descriptor space (0: `k`). 10 by
+    /// default: on the demo drive (urban-loop seed 1) with the LiDAR candidates beside
+    /// them, recall at full precision was 0.978 with 60 (= `k`), 0.9855 with 10 and 20,
+    /// 0.984 with 5 (LiDAR only: 0.9855); see models/fused.md.
     pub fused_k: usize,
 }
 
@@ -140,7 +143,7 @@ impl Default for LocalizerConfig {
             upright_fallback: true,
             covariance_scale: COVARIANCE_SCALE,
             fused_lidar_in_view: true,
-            fused_k: 0,
+            fused_k: 10,
         }
     }
 }

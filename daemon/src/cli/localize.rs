@@ -38,7 +38,8 @@ pub struct Args {
     /// with the LiDAR model against the LiDAR descriptors): faster, see models/fused.md.
     #[arg(long)]
     pub fused_only_in_view: bool,
-    /// Map neighbours per in-view segment in the fused descriptor space (default: --k).
+    /// Map neighbours per in-view segment in the fused descriptor space (default: the
+    /// localizer's, 10; 0: --k).
     #[arg(long)]
     pub fused_k: Option<usize>,
     /// The fused model for --camera (must be the map's).
@@ -123,7 +124,7 @@ fn localizer(args: &Args) -> anyhow::Result<Localizer> {
         epsilon_m: args.epsilon_m.unwrap_or(d.epsilon_m),
         confidence_threshold: args.threshold.unwrap_or(d.confidence_threshold),
         fused_lidar_in_view: !args.fused_only_in_view,
-        fused_k: args.fused_k.unwrap_or(0),
+        fused_k: args.fused_k.unwrap_or(d.fused_k),
         ..d
     };
     let mut loc = Localizer::new(map, describer, &table, source.as_ref(), config)?;
