@@ -34,7 +34,8 @@
 //! others with the LiDAR model against the LiDAR descriptors. Both sets of candidates go
 //! into one consistency graph. The two descriptor spaces have different distance scales,
 //! so each keeps its own nearest candidates: the LiDAR ones the nearest `max_candidates`
-//! (as without a camera), the fused ones the nearest `max_candidates / 2` beside them (the
+//! (as without a camera), the fused ones (`fused_k` map neighbours per in-view segment)
+//! the nearest `max_candidates / 2` beside them (the
 //! clique solver is sized for both by [`Localizer::set_fused`]). With
 //! [`LocalizerConfig::fused_lidar_in_view`] (the default) the segments in view are also
 //! described and matched with the LiDAR model, so the LiDAR candidates are those of the
