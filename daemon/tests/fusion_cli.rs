@@ -118,6 +118,94 @@ fn patches_sidecar_and_fused_evaluation() {
         assert_eq!(r["fused"]["model_id"], "fused-v1");
         let in_view = r["map_segments_in_view"].as_u64().expect("count");
         assert!(in_view > 0 && in_view <= r["map_segments_labelled"].as_u64().expect("count"));
+
+        // map build --camera / localize --camera, and a map without fused descriptors.
+        let run = |args: &[&std::ffi::OsStr]| {
+            oneshot()
+                .env("ORT_DYLIB_PATH", &lib)
+                .args(args)
+                .output()
+                .expect("run oneshot")
+        };
+        let os = |s: &str| std::ffi::OsString::from(s);
+        let (m_cam, m_plain) = (tmp.path().join("cam.map"), tmp.path().join("plain.map"));
+        for (map, camera) in [(&m_cam, true), (&m_plain, false)] {
+            let mut a = vec![os("map"), os("build"), os("--dataset"), s0.clone().into()];
+            if camera {
+                a.extend([os("--camera"), os("--fused-model")]);
+                a.push(repo().join("models/fused.onnx").into());
+            }
+            a.extend([os("--out"), map.clone().into()]);
+            let a: Vec<&std::ffi::OsStr> = a.iter().map(|s| s.as_os_str()).collect();
+            let out = run(&a);
+            let stdout = String::from_utf8_lossy(&out.stdout);
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            assert_eq!(
+                stdout.contains("map segments with a fused descriptor"),
+                camera,
+                "{stdout}"
+            );
+        }
+        let localize = |map: &Path, extra: &[&str], results: &Path| {
+            let mut a = vec![os("localize"), os("--map"), map.into(), os("--dataset")];
+            a.extend([
+                s1.clone().into(),
+                os("--camera"),
+                os("--out"),
+                results.into(),
+            ]);
+            if extra.is_empty() {
+                a.extend([os("--fused-model"), repo().join("models/fused.onnx").into()]);
+            }
+            a.extend(extra.iter().map(|s| os(s)));
+            let a: Vec<&std::ffi::OsStr> = a.iter().map(|s| s.as_os_str()).collect();
+            run(&a)
+        };
+        let fused_counts = |results: &Path| -> Vec<u64> {
+            std::fs::read_to_string(results)
+                .expect("results")
+                .lines()
+                .map(|l| {
+                    let v: serde_json::Value = serde_json::from_str(l).expect("json");
+                    v["fused_segments"].as_u64().expect("fused_segments")
+                })
+                .collect()
+        };
+        let r1 = tmp.path().join("r1.jsonl");
+        let out = localize(&m_cam, &[], &r1);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let counts = fused_counts(&r1);
+        assert!(
+            !counts.is_empty() && counts.iter().any(|&c| c > 0),
+            "{counts:?}"
+        );
+        let r2 = tmp.path().join("r2.jsonl");
+        let out = localize(&m_plain, &[], &r2);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{stderr}");
+        assert_eq!(
+            stderr.matches("no fused descriptors").count(),
+            1,
+            "{stderr}"
+        );
+        assert!(fused_counts(&r2).iter().all(|&c| c == 0));
+        // Another model as the fused one: refused with exit code 2.
+        let vision = repo().join("models/vision.onnx");
+        let out = localize(
+            &m_cam,
+            &["--fused-model", vision.to_str().expect("utf8")],
+            &r2,
+        );
+        assert_eq!(out.status.code(), Some(2));
+        assert!(String::from_utf8_lossy(&out.stderr).contains("not a fused"));
     } else {
         eprintln!("skipping the fused evaluation: ONNX Runtime not installed (make ort)");
     }
