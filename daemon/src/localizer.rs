@@ -27,9 +27,28 @@
 //! but falls below the threshold is reported with its confidence as `not_localized`;
 //! every other refusal has confidence 0 and no pose.
 //!
-//! Every buffer is allocated in [`Localizer::new`].
+//! **Camera fusion** ([`Localizer::set_fused`], [`Localizer::localize_with_camera`]): with
+//! a camera image of the scan and a map built with fused descriptors, the segments in the
+//! camera's view ([`crate::describe::fused::patches_in_view`]) are described with the
+//! fused LiDAR–vision model only and matched against the map's fused descriptors; the
+//! others with the LiDAR model against the LiDAR descriptors. Both sets of candidates go
+//! into one consistency graph. The two descriptor spaces have different distance scales,
+//! so each keeps its own nearest candidates: the LiDAR ones the nearest `max_candidates`
+//! (as without a camera), the fused ones (`fused_k` map neighbours per in-view segment)
+//! the nearest `max_candidates / 2` beside them (the
+//! clique solver is sized for both by [`Localizer::set_fused`]). With
+//! [`LocalizerConfig::fused_lidar_in_view`] (the default) the segments in view are also
+//! described and matched with the LiDAR model, so the LiDAR candidates are those of the
+//! LiDAR-only way and the fused ones come on top. Without a camera image, or with no segment in view,
+//! the scan goes exactly the LiDAR-only way of [`Localizer::localize`]. A camera image
+//! with a map without fused descriptors falls back to LiDAR only (a warning on stderr,
+//! once).
+//!
+//! Every buffer is allocated in [`Localizer::new`] (and [`Localizer::set_fused`]).
 
 use crate::cloud::Point;
+use crate::describe::fused::{CameraFrame, FusedDescriber, Inputs, patches_in_view};
+use crate::describe::onnx::OnnxError;
 use crate::describe::{DescribeError, SegmentDescriber};
 use crate::map::Map;
 use crate::matching::{MatchError, MatchIndex, Matcher};
@@ -79,6 +98,15 @@ pub struct LocalizerConfig {
     /// Factor on ICP's covariance σ²(JᵀWJ)⁻¹ in the reported covariance (see
     /// [`COVARIANCE_SCALE`]).
     pub covariance_scale: f64,
+    /// With a camera: also describe the segments in view with the LiDAR model and match
+    /// them against the LiDAR descriptors, beside their fused candidates (`false`: in-view
+    /// segments run the fused model only, the fastest).
+    pub fused_lidar_in_view: bool,
+    /// Map neighbours per query segment in the fused descriptor space (0: `k`). 10 by
+    /// default: on the demo drive (urban-loop seed 1) with the LiDAR candidates beside
+    /// them, recall at full precision was 0.978 with 60 (= `k`), 0.9855 with 10 and 20,
+    /// 0.984 with 5 (LiDAR only: 0.9855); see models/fused.md.
+    pub fused_k: usize,
 }
 
 /// Default [`LocalizerConfig::covariance_scale`]: ICP's σ²(JᵀWJ)⁻¹ treats the N
@@ -115,6 +143,8 @@ impl Default for LocalizerConfig {
             max_tilt_deg: 30.0,
             upright_fallback: true,
             covariance_scale: COVARIANCE_SCALE,
+            fused_lidar_in_view: true,
+            fused_k: 10,
         }
     }
 }
@@ -280,6 +310,8 @@ pub struct LocalizationOutcome {
     pub covariance: Option<Matrix6<f64>>,
     /// Query segments.
     pub segments: usize,
+    /// Query segments described with the fused model (in the camera's view).
+    pub fused_segments: usize,
     /// Candidate correspondences.
     pub candidates: usize,
     /// Clique size.
@@ -318,6 +350,37 @@ pub enum LocalizerError {
     /// Verification failed.
     #[error(transparent)]
     Verify(#[from] VerifyError),
+    /// The fused describer or a camera image failed.
+    #[error(transparent)]
+    Fused(#[from] OnnxError),
+    /// The fused describer does not fit the map's fused descriptors.
+    #[error(
+        "fused model '{model}' (sha256 {sha}, dim {dim}) does not match the map's fused \
+         descriptors of '{map_model}' (sha256 {map_sha}, dim {map_dim}): rebuild the map with \
+         this fused model or localize with the map's"
+    )]
+    FusedModelMismatch {
+        /// Describer model.
+        model: String,
+        /// Its SHA-256, hex.
+        sha: String,
+        /// Its dimension.
+        dim: usize,
+        /// The map's fused model.
+        map_model: String,
+        /// Its SHA-256, hex.
+        map_sha: String,
+        /// The map's fused dimension.
+        map_dim: usize,
+    },
+    /// The model given as fused model does not take LiDAR and image inputs.
+    #[error("model '{model}' is not a fused LiDAR–vision model (inputs {inputs:?})")]
+    NotFused {
+        /// The model.
+        model: String,
+        /// Its inputs.
+        inputs: Inputs,
+    },
     /// The describer does not fit the map.
     #[error(
         "descriptor model '{model}' (dim {dim}) does not match the map's '{map_model}' (dim {map_dim})"
@@ -350,6 +413,33 @@ pub struct Localizer {
     order: Vec<(f32, u32, u32)>,
     shifts: Vec<(f32, u32)>,
     member_counts: Vec<u32>,
+    fused: FusedState,
+}
+
+/// The fused path's model, index and buffers.
+struct FusedPath {
+    describer: FusedDescriber,
+    index: MatchIndex,
+    matcher: Matcher,
+    /// Fused descriptors of the segments in view (in `in_view` order).
+    descriptors: Vec<f32>,
+    /// LiDAR descriptors of the other segments, contiguous (in `others` order).
+    lidar_queries: Vec<f32>,
+    patches: Vec<u8>,
+    in_view: Vec<u32>,
+    others: Vec<u32>,
+    skip: Vec<bool>,
+}
+
+enum FusedState {
+    /// No fused model set.
+    Off,
+    /// A fused model was set but the map has no fused descriptors (`warned`: the
+    /// fall-back was reported).
+    MapHasNone {
+        warned: bool,
+    },
+    Ready(Box<FusedPath>),
 }
 
 impl std::fmt::Debug for Localizer {
@@ -404,11 +494,84 @@ impl Localizer {
             order: Vec::with_capacity(max_seg * k),
             shifts: Vec::with_capacity(config.max_candidates),
             member_counts: Vec::with_capacity(config.max_candidates),
+            fused: FusedState::Off,
             segmenter,
             map,
             describer,
             config,
         })
+    }
+
+    /// Uses `describer` (a fused LiDAR–vision model, [`Inputs::Fused`]) for the segments
+    /// in a camera's view in [`Localizer::localize_with_camera`]. Returns whether fusion
+    /// is active: `false` when the map has no fused descriptors (queries with a camera then
+    /// go the LiDAR-only way). A map whose fused descriptors come from another model (id,
+    /// SHA-256 or dimension) is an error, as is a model that is not fused.
+    pub fn set_fused(&mut self, describer: FusedDescriber) -> Result<bool, LocalizerError> {
+        if describer.inputs() != Inputs::Fused {
+            return Err(LocalizerError::NotFused {
+                model: describer.model_id().to_string(),
+                inputs: describer.inputs(),
+            });
+        }
+        let Some(mf) = &self.map.fused else {
+            self.fused = FusedState::MapHasNone { warned: false };
+            return Ok(false);
+        };
+        let m = &mf.meta;
+        if m.model_id != describer.model_id()
+            || crate::describe::hex(&m.model_sha256) != describer.model_sha256()
+            || m.dim != describer.dim()
+        {
+            return Err(LocalizerError::FusedModelMismatch {
+                model: describer.model_id().to_string(),
+                sha: describer.model_sha256().to_string(),
+                dim: describer.dim(),
+                map_model: m.model_id.clone(),
+                map_sha: crate::describe::hex(&m.model_sha256),
+                map_dim: m.dim,
+            });
+        }
+        let max_seg = self.config.segmentation.max_segments;
+        let fdim = describer.dim();
+        let plen = 3 * describer.patch_size() * describer.patch_size();
+        let dim = self.describer.dim();
+        // Room for the fused candidates beside the LiDAR ones.
+        let k = self.config.k.max(1);
+        let cap = self.config.max_candidates + self.config.max_candidates / 2;
+        self.solver = CliqueSolver::new(cap, self.config.clique_budget);
+        self.order
+            .reserve((2 * max_seg * k).saturating_sub(self.order.len()));
+        self.candidates
+            .reserve((2 * max_seg * k).saturating_sub(self.candidates.len()));
+        self.shifts.reserve(cap.saturating_sub(self.shifts.len()));
+        self.member_counts
+            .reserve(cap.saturating_sub(self.member_counts.len()));
+        self.fused = FusedState::Ready(Box::new(FusedPath {
+            index: MatchIndex::build(&mf.descriptors, fdim),
+            matcher: Matcher::new(
+                if self.config.fused_k == 0 {
+                    k
+                } else {
+                    self.config.fused_k
+                },
+                fdim,
+                max_seg,
+            ),
+            descriptors: vec![0.0; max_seg * fdim],
+            lidar_queries: vec![0.0; max_seg * dim],
+            patches: vec![0; max_seg * plen],
+            in_view: Vec::with_capacity(max_seg),
+            others: Vec::with_capacity(max_seg),
+            skip: vec![false; max_seg],
+            describer,
+        }));
+        Ok(true)
+    }
+
+    /// True when scans with a camera image use the fused model.
+    pub fn fusion_active(&self) -> bool {
+        matches!(self.fused, FusedState::Ready(_))
     }
 
     /// The map.
@@ -515,6 +678,16 @@ impl Localizer {
 
     /// Localizes one scan (sensor frame).
     pub fn localize(&mut self, points: &[Point]) -> Result<LocalizationOutcome, LocalizerError> {
+        self.localize_with_camera(points, None)
+    }
+
+    /// Localizes one scan (sensor frame) with, when given, the camera image taken with it
+    /// (see the module documentation; `None` is [`Localizer::localize`]).
+    pub fn localize_with_camera(
+        &mut self,
+        points: &[Point],
+        camera: Option<&CameraFrame<'_>>,
+    ) -> Result<LocalizationOutcome, LocalizerError> {
         let t_all = Instant::now();
         let mut out = LocalizationOutcome {
             status: OutcomeStatus::NotLocalized,
@@ -522,6 +695,7 @@ impl Localizer {
             confidence: 0.0,
             covariance: None,
             segments: 0,
+            fused_segments: 0,
             candidates: 0,
             clique: 0,
             icp_fitness: 0.0,
@@ -545,31 +719,131 @@ impl Localizer {
         self.centroids.clear();
         self.centroids.extend(view.iter().map(|s| s.info.centroid));
 
-        // 2. Describe.
-        let t = Instant::now();
         let n = view.len();
-        self.describer
-            .describe(&view, &mut self.descriptors[..n * dim])?;
-        out.stage_ms.describe = ms(t);
-
-        // 3. Match.
+        if camera.is_some()
+            && let FusedState::MapHasNone { warned } = &mut self.fused
+            && !*warned
+        {
+            *warned = true;
+            eprintln!(
+                "warning: the map has no fused descriptors (built without --camera): \
+                 localizing with LiDAR descriptors only"
+            );
+        }
+        // Segments in the camera's view, with their patches.
         let t = Instant::now();
-        self.matcher.knn_indexed(
-            &self.index,
-            &self.map.segments.descriptors,
-            &self.descriptors[..n * dim],
-        )?;
-        self.order.clear();
-        for q in 0..n {
-            for nb in self.matcher.neighbours(q) {
-                self.order.push((nb.distance_sq, q as u32, nb.map));
+        let mut fused_path = None;
+        if let (Some(cam), FusedState::Ready(f)) = (camera, &mut self.fused) {
+            let size = f.describer.patch_size();
+            patches_in_view(size, cam, &view, &mut f.in_view, &mut f.patches)?;
+            if !f.in_view.is_empty() {
+                fused_path = Some(f);
             }
         }
-        if self.order.len() > self.config.max_candidates {
-            self.order
-                .select_nth_unstable_by(self.config.max_candidates, |a, b| a.0.total_cmp(&b.0));
-            self.order.truncate(self.config.max_candidates);
-        }
+
+        let t = if let Some(f) = fused_path {
+            // 2. Describe: in view with the fused model, the others with the LiDAR one.
+            let nv = f.in_view.len();
+            out.fused_segments = nv;
+            let fdim = f.describer.dim();
+            f.skip[..n].fill(false);
+            if !self.config.fused_lidar_in_view {
+                for &i in &f.in_view {
+                    f.skip[i as usize] = true;
+                }
+            }
+            self.describer.describe_except(
+                &view,
+                &f.skip[..n],
+                &mut self.descriptors[..n * dim],
+            )?;
+            let plen = 3 * f.describer.patch_size() * f.describer.patch_size();
+            f.describer.describe_view(
+                &view,
+                &f.in_view,
+                &f.patches[..nv * plen],
+                &mut f.descriptors[..nv * fdim],
+            )?;
+            f.others.clear();
+            for i in 0..n {
+                if !f.skip[i] {
+                    let k = f.others.len();
+                    f.others.push(i as u32);
+                    f.lidar_queries[k * dim..(k + 1) * dim]
+                        .copy_from_slice(&self.descriptors[i * dim..(i + 1) * dim]);
+                }
+            }
+            out.stage_ms.describe = ms(t);
+
+            // 3. Match each set in its own space.
+            let t = Instant::now();
+            let no = f.others.len();
+            self.order.clear();
+            if no > 0 {
+                self.matcher.knn_indexed(
+                    &self.index,
+                    &self.map.segments.descriptors,
+                    &f.lidar_queries[..no * dim],
+                )?;
+                for (q, &seg) in f.others.iter().enumerate() {
+                    for nb in self.matcher.neighbours(q) {
+                        self.order.push((nb.distance_sq, seg, nb.map));
+                    }
+                }
+            }
+            if self.order.len() > self.config.max_candidates {
+                self.order
+                    .select_nth_unstable_by(self.config.max_candidates, |a, b| a.0.total_cmp(&b.0));
+                self.order.truncate(self.config.max_candidates);
+            }
+            let n_lidar = self.order.len();
+            if let Some(mf) = &self.map.fused {
+                f.matcher
+                    .knn_indexed(&f.index, &mf.descriptors, &f.descriptors[..nv * fdim])?;
+                for (q, &seg) in f.in_view.iter().enumerate() {
+                    for nb in f.matcher.neighbours(q) {
+                        let Some(&m) = mf.segments.get(nb.map as usize) else {
+                            continue;
+                        };
+                        self.order.push((nb.distance_sq, seg, m));
+                    }
+                }
+            }
+            // The fused candidates: the nearest `max_candidates / 2` of them, beside the
+            // LiDAR ones (truncated on their own, as in the LiDAR-only way).
+            let budget = self.config.max_candidates / 2;
+            let fused_part = &mut self.order[n_lidar..];
+            if fused_part.len() > budget {
+                fused_part.select_nth_unstable_by(budget, |a, b| a.0.total_cmp(&b.0));
+                self.order.truncate(n_lidar + budget);
+            }
+            t
+        } else {
+            // 2. Describe.
+            self.describer
+                .describe(&view, &mut self.descriptors[..n * dim])?;
+            out.stage_ms.describe = ms(t);
+
+            // 3. Match.
+            let t = Instant::now();
+            self.matcher.knn_indexed(
+                &self.index,
+                &self.map.segments.descriptors,
+                &self.descriptors[..n * dim],
+            )?;
+            self.order.clear();
+            for q in 0..n {
+                for nb in self.matcher.neighbours(q) {
+                    self.order.push((nb.distance_sq, q as u32, nb.map));
+                }
+            }
+            if self.order.len() > self.config.max_candidates {
+                self.order
+                    .select_nth_unstable_by(self.config.max_candidates, |a, b| a.0.total_cmp(&b.0));
+                self.order.truncate(self.config.max_candidates);
+            }
+            t
+        };
         self.candidates.clear();
         for &(_, q, m) in &self.order {
             self.candidates.push(Candidate {
