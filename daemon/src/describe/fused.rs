@@ -12,7 +12,7 @@
 //! Buffers for `max_batch` segments are allocated at load; [`FusedDescriber::describe`]
 //! voxelizes and converts patches into them and writes descriptors into the caller's slice.
 
-use super::onnx::check_status;
+use super::onnx::{BatchTensors, check_status};
 use super::onnx::{OnnxConfig, OnnxError, environment, read_model, tensor_shape};
 use super::patch::{CameraModel, PatchConfig, PatchError, PatchExtractor, patch_to_chw};
 use super::voxel::{DEFAULT_GRID, SCALE_DIMS, Voxelizer};
@@ -22,12 +22,10 @@ use image::RgbImage;
 use ort::AsPointer;
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
-use ort::sys::{ONNXTensorElementDataType, OrtAllocatorType, OrtMemType};
 use ort::value::TensorElementType;
 use sha2::{Digest, Sha256};
 use std::ffi::CStr;
 use std::path::PathBuf;
-use std::ptr::null_mut;
 
 /// The patch input.
 pub const INPUT_PATCHES: &str = "patches";
@@ -117,7 +115,7 @@ pub struct FusedDescriber {
     patches: Vec<f32>,
     output: Vec<f32>,
     // Declared after the buffers it points into; it never reads them when dropped.
-    tensors: FusedTensors,
+    tensors: BatchTensors,
 }
 
 impl std::fmt::Debug for FusedDescriber {
@@ -260,7 +258,7 @@ impl FusedDescriber {
             buffers.push((&mut patches, vec![3, ps, ps]));
         }
         buffers.push((&mut output, vec![dim as i64]));
-        let tensors = FusedTensors::new(&mut buffers, b).map_err(|e| OnnxError::Runtime {
+        let tensors = BatchTensors::new(&mut buffers, b).map_err(|e| OnnxError::Runtime {
             path: path.clone(),
             why: format!("input/output tensors: {e}"),
         })?;
@@ -462,88 +460,6 @@ fn input_names(inputs: Inputs) -> &'static [&'static CStr] {
         Inputs::Fused => &[c"voxels", c"scales", c"patches"],
         Inputs::Lidar => &[c"voxels", c"scales"],
         Inputs::Vision => &[c"patches"],
-    }
-}
-
-/// ONNX Runtime tensors over the describer's heap buffers, for every batch size `n`
-/// (index `n - 1`): the inputs in [`input_names`] order, then the descriptor output.
-/// As in [`super::onnx`], the tensors borrow the buffers (`Vec`s never resized after
-/// load, so their addresses are fixed), which ONNX Runtime touches only inside `Run`.
-struct FusedTensors {
-    memory: *mut ort::sys::OrtMemoryInfo,
-    values: Vec<Vec<*mut ort::sys::OrtValue>>,
-}
-
-// SAFETY: plain tensor headers owned by this value and its describer, used from one
-// thread at a time through `&mut FusedDescriber`.
-unsafe impl Send for FusedTensors {}
-
-impl Drop for FusedTensors {
-    fn drop(&mut self) {
-        let api = ort::api();
-        for set in &self.values {
-            for &v in set {
-                if !v.is_null() {
-                    // SAFETY: created by `CreateTensorWithDataAsOrtValue`, released once.
-                    unsafe { (api.ReleaseValue)(v) };
-                }
-            }
-        }
-        if !self.memory.is_null() {
-            // SAFETY: created by `CreateCpuMemoryInfo`, released once, after its tensors.
-            unsafe { (api.ReleaseMemoryInfo)(self.memory) };
-        }
-    }
-}
-
-impl FusedTensors {
-    /// `buffers`: per tensor (inputs, then the output), its buffer for `max_batch`
-    /// samples and the shape of one sample.
-    fn new(buffers: &mut [(&mut [f32], Vec<i64>)], max_batch: usize) -> Result<Self, String> {
-        let api = ort::api();
-        let mut t = FusedTensors {
-            memory: null_mut(),
-            values: Vec::with_capacity(max_batch),
-        };
-        // SAFETY: a valid out-pointer; the result is released in `Drop`.
-        check_status(unsafe {
-            (api.CreateCpuMemoryInfo)(
-                OrtAllocatorType::OrtArenaAllocator,
-                OrtMemType::OrtMemTypeDefault,
-                &mut t.memory,
-            )
-        })?;
-        for (buf, sample) in buffers.iter() {
-            let per: i64 = sample.iter().product();
-            if (buf.len() as i64) < per * max_batch as i64 {
-                return Err("tensor buffers smaller than max_batch".into());
-            }
-        }
-        for n in 1..=max_batch {
-            let mut set = vec![null_mut(); buffers.len()];
-            for ((buf, sample), slot) in buffers.iter_mut().zip(set.iter_mut()) {
-                let mut shape = Vec::with_capacity(sample.len() + 1);
-                shape.push(n as i64);
-                shape.extend_from_slice(sample);
-                let len = shape.iter().product::<i64>() as usize;
-                // SAFETY: the buffer holds at least `len` f32s (checked above) and
-                // outlives the tensor (see the type's comment); `shape` lives through
-                // the call, which copies it.
-                check_status(unsafe {
-                    (api.CreateTensorWithDataAsOrtValue)(
-                        t.memory,
-                        buf.as_mut_ptr().cast(),
-                        len * std::mem::size_of::<f32>(),
-                        shape.as_ptr(),
-                        shape.len(),
-                        ONNXTensorElementDataType::ONNX_TENSOR_ELEMENT_DATA_TYPE_FLOAT,
-                        slot,
-                    )
-                })?;
-            }
-            t.values.push(set);
-        }
-        Ok(t)
     }
 }
 

@@ -60,21 +60,20 @@ pub(crate) fn check_status(s: OrtStatusPtr) -> Result<(), String> {
     Err(msg)
 }
 
-/// ONNX Runtime tensors over the describer's heap buffers, one `[voxels, scales,
-/// descriptor]` set per batch size (index `n - 1`), created at load.
-///
-/// The tensors borrow the buffers' memory (`CreateTensorWithDataAsOrtValue` copies
-/// nothing). The buffers are `Vec`s that are never resized after load, so their heap
-/// addresses are fixed for the describer's life; ONNX Runtime touches them only inside
-/// `Run`, while the describer holds `&mut self` and no Rust reference into them is live.
-struct BatchTensors {
+/// ONNX Runtime tensors over a describer's heap buffers, for every batch size `n`
+/// (index `n - 1`): one tensor per buffer, in the order given (the model's inputs, then
+/// its output), each of shape `[n, sample…]`. Shared by [`OnnxDescriber`] and
+/// [`super::fused::FusedDescriber`]. The tensors borrow the buffers (`Vec`s never resized
+/// after load, so their addresses are fixed), which ONNX Runtime touches only inside
+/// `Run`; so a run allocates nothing on the Rust side.
+pub(super) struct BatchTensors {
     memory: *mut ort::sys::OrtMemoryInfo,
-    values: Vec<[*mut ort::sys::OrtValue; 3]>,
+    pub(super) values: Vec<Vec<*mut ort::sys::OrtValue>>,
 }
 
 // SAFETY: the tensors are plain shape + pointer headers owned by this value (and the
 // describer that owns their buffers); they move with it and are used from one thread
-// at a time through `&mut OnnxDescriber`.
+// at a time through the describer's `&mut self`.
 unsafe impl Send for BatchTensors {}
 
 impl Drop for BatchTensors {
@@ -96,14 +95,10 @@ impl Drop for BatchTensors {
 }
 
 impl BatchTensors {
-    /// Tensors for batch sizes `1..=max_batch` over `voxels` (`max_batch × cells`),
-    /// `scales` (`max_batch × 3`) and `output` (`max_batch × dim`).
-    fn new(
-        voxels: &mut [f32],
-        scales: &mut [f32],
-        output: &mut [f32],
-        grid: &VoxelGrid,
-        dim: usize,
+    /// `buffers`: per tensor, its buffer for `max_batch` samples and the shape of one
+    /// sample.
+    pub(super) fn new(
+        buffers: &mut [(&mut [f32], Vec<i64>)],
         max_batch: usize,
     ) -> Result<Self, String> {
         let api = ort::api();
@@ -119,51 +114,35 @@ impl BatchTensors {
                 &mut t.memory,
             )
         })?;
-        let cells = grid.cells();
-        if voxels.len() < max_batch * cells
-            || scales.len() < max_batch * SCALE_DIMS
-            || output.len() < max_batch * dim
-        {
-            return Err("tensor buffers smaller than max_batch".into());
+        for (buf, sample) in buffers.iter() {
+            let per: i64 = sample.iter().product();
+            if (buf.len() as i64) < per * max_batch as i64 {
+                return Err("tensor buffers smaller than max_batch".into());
+            }
         }
-        let (vp, sp, op) = (
-            voxels.as_mut_ptr(),
-            scales.as_mut_ptr(),
-            output.as_mut_ptr(),
-        );
         for n in 1..=max_batch {
-            t.values.push([null_mut(); 3]);
-            let i = t.values.len() - 1;
-            let specs: [(*mut f32, usize, [i64; 5], usize); 3] = [
-                (
-                    vp,
-                    n * cells,
-                    [n as i64, 1, grid.nz as i64, grid.ny as i64, grid.nx as i64],
-                    5,
-                ),
-                (
-                    sp,
-                    n * SCALE_DIMS,
-                    [n as i64, SCALE_DIMS as i64, 0, 0, 0],
-                    2,
-                ),
-                (op, n * dim, [n as i64, dim as i64, 0, 0, 0], 2),
-            ];
-            for (slot, (ptr, len, shape, rank)) in specs.into_iter().enumerate() {
-                // SAFETY: `ptr` points to at least `len` f32s (checked above) that
-                // outlive the tensor (see the type's comment); shape has `rank` dims.
+            let mut set = vec![null_mut(); buffers.len()];
+            for ((buf, sample), slot) in buffers.iter_mut().zip(set.iter_mut()) {
+                let mut shape = Vec::with_capacity(sample.len() + 1);
+                shape.push(n as i64);
+                shape.extend_from_slice(sample);
+                let len = shape.iter().product::<i64>() as usize;
+                // SAFETY: the buffer holds at least `len` f32s (checked above) and
+                // outlives the tensor (see the type's comment); `shape` lives through
+                // the call, which copies it.
                 check_status(unsafe {
                     (api.CreateTensorWithDataAsOrtValue)(
                         t.memory,
-                        ptr.cast(),
+                        buf.as_mut_ptr().cast(),
                         len * std::mem::size_of::<f32>(),
                         shape.as_ptr(),
-                        rank,
+                        shape.len(),
                         ONNXTensorElementDataType::ONNX_TENSOR_ELEMENT_DATA_TYPE_FLOAT,
-                        &mut t.values[i][slot],
+                        slot,
                     )
                 })?;
             }
+            t.values.push(set);
         }
         Ok(t)
     }
@@ -414,12 +393,13 @@ impl OnnxDescriber {
         let mut voxels = vec![0.0; cfg.max_batch * grid.cells()];
         let mut scales = vec![0.0; cfg.max_batch * SCALE_DIMS];
         let mut output = vec![0.0; cfg.max_batch * dim];
+        let (gz, gy, gx) = (grid.nz as i64, grid.ny as i64, grid.nx as i64);
         let tensors = BatchTensors::new(
-            &mut voxels,
-            &mut scales,
-            &mut output,
-            &grid,
-            dim,
+            &mut [
+                (&mut voxels[..], vec![1, gz, gy, gx]),
+                (&mut scales[..], vec![SCALE_DIMS as i64]),
+                (&mut output[..], vec![dim as i64]),
+            ],
             cfg.max_batch,
         )
         .map_err(|e| rt(format!("input/output tensors: {e}")))?;
@@ -591,8 +571,10 @@ impl OnnxDescriber {
             path: self.path.clone(),
             why,
         };
-        let Some(&[voxels, scales, descriptor]) =
-            n.checked_sub(1).and_then(|i| self.tensors.values.get(i))
+        let Some(&[voxels, scales, descriptor]) = n
+            .checked_sub(1)
+            .and_then(|i| self.tensors.values.get(i))
+            .map(Vec::as_slice)
         else {
             return Err(rt(format!(
                 "batch of {n} is not in 1..=max_batch {}",
