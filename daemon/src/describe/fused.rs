@@ -12,14 +12,13 @@
 //! Buffers for `max_batch` segments are allocated at load; [`FusedDescriber::describe`]
 //! voxelizes and converts patches into them and writes descriptors into the caller's slice.
 
-use super::onnx::{BatchTensors, check_status};
+use super::onnx::BatchTensors;
 use super::onnx::{OnnxConfig, OnnxError, environment, read_model, tensor_shape};
 use super::patch::{CameraModel, PatchConfig, PatchError, PatchExtractor, patch_to_chw};
 use super::voxel::{DEFAULT_GRID, SCALE_DIMS, Voxelizer};
 use crate::cloud::Point;
 use crate::segment::SegmentsView;
 use image::RgbImage;
-use ort::AsPointer;
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::value::TensorElementType;
@@ -403,12 +402,12 @@ impl FusedDescriber {
             path: self.path.clone(),
             why,
         };
-        let Some(set) = n.checked_sub(1).and_then(|i| self.tensors.values.get(i)) else {
+        if n > self.max_batch {
             return Err(rt(format!(
                 "batch of {n} is not in 1..=max_batch {}",
                 self.max_batch
             )));
-        };
+        }
         if out.len() < n * self.dim {
             return Err(OnnxError::Output {
                 got: out.len(),
@@ -417,38 +416,9 @@ impl FusedDescriber {
                 dim: self.dim,
             });
         }
-        let names = input_names(self.inputs);
-        let k = names.len();
-        let mut in_names = [std::ptr::null(); 3];
-        let mut in_values = [std::ptr::null(); 3];
-        for j in 0..k {
-            in_names[j] = names[j].as_ptr();
-            in_values[j] = set[j].cast_const();
-        }
-        let descriptor = set[k];
-        let out_names = [c"descriptor".as_ptr()];
-        let mut outputs = [descriptor];
-        let api = ort::api();
-        // SAFETY: the session is live; names are NUL-terminated statics; the tensors were
-        // created for batch `n` over this describer's buffers, which are never resized
-        // and which no Rust reference touches during the call (`&mut self`). With a
-        // non-null output value ONNX Runtime writes the result into it.
-        check_status(unsafe {
-            (api.Run)(
-                self.session.ptr().cast_mut(),
-                std::ptr::null(),
-                in_names.as_ptr(),
-                in_values.as_ptr(),
-                k,
-                out_names.as_ptr(),
-                1,
-                outputs.as_mut_ptr(),
-            )
-        })
-        .map_err(rt)?;
-        if outputs[0] != descriptor {
-            return Err(rt("ONNX Runtime replaced the preallocated output".into()));
-        }
+        self.tensors
+            .run(&self.session, n, input_names(self.inputs))
+            .map_err(rt)?;
         out[..n * self.dim].copy_from_slice(&self.output[..n * self.dim]);
         Ok(())
     }

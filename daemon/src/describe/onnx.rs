@@ -146,6 +146,61 @@ impl BatchTensors {
         }
         Ok(t)
     }
+
+    /// Runs `session` on the tensors of batch `n` (`1..=max_batch`): the set's first
+    /// `input_names.len()` tensors are the inputs (at most 3), the last one is the output
+    /// `descriptor`, written in place into its buffer.
+    pub(super) fn run(
+        &self,
+        session: &Session,
+        n: usize,
+        input_names: &[&CStr],
+    ) -> Result<(), String> {
+        let Some(set) = n.checked_sub(1).and_then(|i| self.values.get(i)) else {
+            return Err(format!(
+                "batch of {n} is not in 1..=max_batch {}",
+                self.values.len()
+            ));
+        };
+        let k = input_names.len();
+        if k > 3 || set.len() != k + 1 {
+            return Err(format!(
+                "{k} input names for {} tensors (inputs + output)",
+                set.len()
+            ));
+        }
+        let mut names = [std::ptr::null(); 3];
+        let mut inputs = [std::ptr::null(); 3];
+        for j in 0..k {
+            names[j] = input_names[j].as_ptr();
+            inputs[j] = set[j].cast_const();
+        }
+        let descriptor = set[k];
+        let output_names = OUTPUT_NAMES.map(CStr::as_ptr);
+        let mut outputs = [descriptor];
+        let api = ort::api();
+        // SAFETY: the session is live; names are NUL-terminated statics; the input and
+        // output tensors were created for batch `n` over the describer's buffers, which are
+        // never resized and which no Rust reference touches during the call (the
+        // describers call this through `&mut self`). With a non-null output value ONNX
+        // Runtime writes the result into it rather than allocating one.
+        check_status(unsafe {
+            (api.Run)(
+                session.ptr().cast_mut(),
+                std::ptr::null(),
+                names.as_ptr(),
+                inputs.as_ptr(),
+                k,
+                output_names.as_ptr(),
+                output_names.len(),
+                outputs.as_mut_ptr(),
+            )
+        })?;
+        if outputs[0] != descriptor {
+            return Err("ONNX Runtime replaced the preallocated output".into());
+        }
+        Ok(())
+    }
 }
 
 /// How to load a model.
@@ -571,42 +626,7 @@ impl OnnxDescriber {
             path: self.path.clone(),
             why,
         };
-        let Some(&[voxels, scales, descriptor]) = n
-            .checked_sub(1)
-            .and_then(|i| self.tensors.values.get(i))
-            .map(Vec::as_slice)
-        else {
-            return Err(rt(format!(
-                "batch of {n} is not in 1..=max_batch {}",
-                self.max_batch
-            )));
-        };
-        let api = ort::api();
-        let input_names = INPUT_NAMES.map(CStr::as_ptr);
-        let output_names = OUTPUT_NAMES.map(CStr::as_ptr);
-        let inputs = [voxels.cast_const(), scales.cast_const()];
-        let mut outputs = [descriptor];
-        // SAFETY: the session is live; names are NUL-terminated statics; the input and
-        // output tensors were created for batch `n` over this describer's buffers, which
-        // no Rust reference touches during the call (`&mut self`). With a non-null output
-        // value ONNX Runtime writes the result into it rather than allocating one.
-        check_status(unsafe {
-            (api.Run)(
-                self.session.ptr().cast_mut(),
-                std::ptr::null(),
-                input_names.as_ptr(),
-                inputs.as_ptr(),
-                inputs.len(),
-                output_names.as_ptr(),
-                output_names.len(),
-                outputs.as_mut_ptr(),
-            )
-        })
-        .map_err(rt)?;
-        if outputs[0] != descriptor {
-            return Err(rt("ONNX Runtime replaced the preallocated output".into()));
-        }
-        Ok(())
+        self.tensors.run(&self.session, n, &INPUT_NAMES).map_err(rt)
     }
 }
 
