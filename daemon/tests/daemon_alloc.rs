@@ -120,14 +120,8 @@ fn counted<R>(f: impl FnOnce() -> R) -> (R, u64) {
     (r, allocs() - a)
 }
 
-fn run_ok(cmd: &mut Command) {
-    let out = cmd.output().expect("spawn oneshot");
-    assert!(
-        out.status.success(),
-        "{cmd:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
+mod common;
+use common::run_ok;
 
 #[derive(Default, Debug)]
 struct Share {
@@ -159,20 +153,7 @@ impl Share {
 fn the_per_frame_loop_allocates_nothing_in_the_daemon_code() {
     let dir = tempfile::tempdir().expect("tmp");
     let sim = dir.path().join("ul");
-    run_ok(
-        Command::new(env!("CARGO_BIN_EXE_oneshot"))
-            .args([
-                "sim",
-                "--preset",
-                "urban-loop",
-                "--seed",
-                "1",
-                "--scale",
-                "0.1",
-                "--out",
-            ])
-            .arg(&sim),
-    );
+    run_ok(&mut common::sim("urban-loop", 1, "0.1", &sim));
     let map_path = dir.path().join("ul.map");
     run_ok(
         Command::new(env!("CARGO_BIN_EXE_oneshot"))

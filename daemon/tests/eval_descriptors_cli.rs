@@ -3,11 +3,9 @@
 //! the query frames are the map frames.
 
 use std::path::Path;
-use std::process::Command;
 
-fn oneshot() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_oneshot"))
-}
+mod common;
+use common::oneshot;
 
 fn eval(map: &Path, query: &Path, out: &Path) -> serde_json::Value {
     let o = oneshot()
@@ -27,21 +25,7 @@ fn eval(map: &Path, query: &Path, out: &Path) -> serde_json::Value {
 fn eigen_baseline_is_the_localizers_describer_with_a_breakdown() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let world = tmp.path().join("w");
-    let o = oneshot()
-        .args([
-            "sim",
-            "--preset",
-            "urban-loop",
-            "--seed",
-            "3",
-            "--scale",
-            "0.003",
-        ])
-        .arg("--out")
-        .arg(&world)
-        .output()
-        .expect("run sim");
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    common::run_ok(&mut common::sim("urban-loop", 3, "0.003", &world));
     let (s0, s1) = (world.join("sequences/00"), world.join("sequences/01"));
 
     // Query = map: every query finds itself at distance 0, in the same place.

@@ -2,11 +2,9 @@
 //! simulated world with a camera.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
-fn oneshot() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_oneshot"))
-}
+mod common;
+use common::oneshot;
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -28,25 +26,7 @@ fn u32_at(b: &[u8], at: usize) -> u32 {
 fn patches_sidecar_and_fused_evaluation() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let world = tmp.path().join("w");
-    let out = oneshot()
-        .args([
-            "sim",
-            "--preset",
-            "urban-loop",
-            "--seed",
-            "1",
-            "--scale",
-            "0.003",
-        ])
-        .args(["--camera", "--out"])
-        .arg(&world)
-        .output()
-        .expect("run sim");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::run_ok(common::sim("urban-loop", 1, "0.003", &world).arg("--camera"));
     let s0 = world.join("sequences/00");
     let s1 = world.join("sequences/01");
     let (seg, pat) = (tmp.path().join("t.seg"), tmp.path().join("t.patch"));

@@ -16,18 +16,9 @@ use re_sdk_types::archetypes::{Arrows3D, LineStrips3D, Points3D, TextLog};
 use re_sdk_types::components::{Color, LineStrip3D, Position3D, Text, Vector3D};
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::Command;
 
-fn oneshot() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_oneshot"))
-}
-
-fn run_ok(cmd: &mut Command) -> String {
-    let out = cmd.output().expect("run oneshot");
-    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert!(out.status.success(), "{cmd:?}: {stderr}");
-    stderr
-}
+mod common;
+use common::{oneshot, run_ok};
 
 /// One decoded row: entity path, `frame` (None when static) and the chunk.
 struct Row {
@@ -141,20 +132,7 @@ fn close(a: [f32; 3], b: [f32; 3]) -> bool {
 fn records_scans_segments_matches_and_poses_of_a_simulated_drive() {
     let tmp = tempfile::tempdir().expect("tmp");
     let world = tmp.path().join("w");
-    run_ok(
-        oneshot()
-            .args([
-                "sim",
-                "--preset",
-                "urban-loop",
-                "--seed",
-                "1",
-                "--scale",
-                "0.02",
-            ])
-            .arg("--out")
-            .arg(&world),
-    );
+    run_ok(&mut common::sim("urban-loop", 1, "0.02", &world));
     let map_path = tmp.path().join("m.map");
     run_ok(
         oneshot()

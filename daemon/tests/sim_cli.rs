@@ -3,25 +3,12 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
-fn oneshot() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_oneshot"))
-}
+mod common;
+use common::oneshot;
 
 fn sim(out: &Path, seed: u64, extra: &[&str]) -> std::process::Output {
-    oneshot()
-        .args([
-            "sim",
-            "--preset",
-            "urban-loop",
-            "--seed",
-            &seed.to_string(),
-            "--scale",
-            "0.003",
-        ])
-        .arg("--out")
-        .arg(out)
+    common::sim("urban-loop", seed, "0.003", out)
         .args(extra)
         .output()
         .expect("run oneshot")
