@@ -71,16 +71,9 @@ impl Localize for Localizer {
 
 /// The daemon's state between frames: localizer, buffers, counters, output publishers.
 pub struct FrameLoop<L: Localize = Localizer> {
-    localizer: L,
-    sensor: SensorModelCode,
+    /// Everything that outlives a re-creation of the services.
+    core: Suspended<L>,
     points: Vec<Point>,
-    pose: PoseV1,
-    status: StatusV1,
-    error: MessageBuf,
-    last_sequence: Option<u64>,
-    schedule: Schedule,
-    searching: bool,
-    last_localization: Option<Instant>,
     pose_pub: FramePublisher<PoseV1>,
     status_pub: FramePublisher<StatusV1>,
 }
@@ -99,7 +92,7 @@ pub struct Suspended<L: Localize = Localizer> {
 }
 
 impl<L: Localize> Suspended<L> {
-    /// The loop again, with a point buffer of `max_points` and new publishers.
+    /// The loop again, with new publishers and a point buffer for `max_points` points.
     pub fn resume(
         self,
         max_points: usize,
@@ -107,16 +100,8 @@ impl<L: Localize> Suspended<L> {
         status_pub: FramePublisher<StatusV1>,
     ) -> FrameLoop<L> {
         FrameLoop {
-            localizer: self.localizer,
-            sensor: self.sensor,
+            core: self,
             points: Vec::with_capacity(max_points),
-            pose: self.pose,
-            status: self.status,
-            error: self.error,
-            last_sequence: self.last_sequence,
-            schedule: self.schedule,
-            searching: self.searching,
-            last_localization: self.last_localization,
             pose_pub,
             status_pub,
         }
@@ -138,16 +123,18 @@ impl<L: Localize> FrameLoop<L> {
         status.state = DaemonState::Ready as u32;
         status.map_segments = localizer.map_segments() as u64;
         Self {
-            localizer,
-            sensor,
+            core: Suspended {
+                localizer,
+                sensor,
+                pose: zeroed_frame(),
+                status,
+                error: MessageBuf::default(),
+                last_sequence: None,
+                schedule,
+                searching: true,
+                last_localization: None,
+            },
             points: Vec::with_capacity(max_points),
-            pose: zeroed_frame(),
-            status,
-            error: MessageBuf::default(),
-            last_sequence: None,
-            schedule,
-            searching: true,
-            last_localization: None,
             pose_pub,
             status_pub,
         }
@@ -158,32 +145,22 @@ impl<L: Localize> FrameLoop<L> {
     /// (localizer, counters, last pose, error, schedule state) is kept for
     /// [`Suspended::resume`].
     pub fn suspend(self) -> Suspended<L> {
-        Suspended {
-            localizer: self.localizer,
-            sensor: self.sensor,
-            pose: self.pose,
-            status: self.status,
-            error: self.error,
-            last_sequence: self.last_sequence,
-            schedule: self.schedule,
-            searching: self.searching,
-            last_localization: self.last_localization,
-        }
+        self.core
     }
 
     /// The localizer.
     pub fn localizer(&self) -> &L {
-        &self.localizer
+        &self.core.localizer
     }
 
     /// Publishes the last pose frame again.
     pub fn republish_pose(&mut self) -> Result<usize, TransportError> {
-        self.pose_pub.publish_copy(&self.pose)
+        self.pose_pub.publish_copy(&self.core.pose)
     }
 
     /// The current status frame (counters, state, message).
     pub fn status(&self) -> &StatusV1 {
-        &self.status
+        &self.core.status
     }
 
     /// Replaces the localizer (a reloaded map), the sensor and the schedule; returns the
@@ -194,25 +171,26 @@ impl<L: Localize> FrameLoop<L> {
         sensor: SensorModelCode,
         schedule: Schedule,
     ) -> L {
-        self.status.map_segments = localizer.map_segments() as u64;
-        self.sensor = sensor;
-        self.schedule = schedule;
-        self.searching = true;
-        std::mem::replace(&mut self.localizer, localizer)
+        self.core.status.map_segments = localizer.map_segments() as u64;
+        self.core.sensor = sensor;
+        self.core.schedule = schedule;
+        self.core.searching = true;
+        std::mem::replace(&mut self.core.localizer, localizer)
     }
 
     /// A localization request: search again until a confident pose.
     pub fn request(&mut self) {
-        self.searching = true;
+        self.core.searching = true;
     }
 
     fn wants_localization(&self, now: Instant) -> bool {
-        match self.schedule {
+        match self.core.schedule {
             Schedule::EveryScan => true,
             Schedule::OnDemand { period } => {
-                self.searching
+                self.core.searching
                     || period.is_some_and(|p| {
-                        self.last_localization
+                        self.core
+                            .last_localization
                             .is_none_or(|t| now.duration_since(t) >= p)
                     })
             }
@@ -222,32 +200,32 @@ impl<L: Localize> FrameLoop<L> {
     /// Records an error: code and message (formatted into a fixed buffer) stay in the
     /// status until the next error.
     pub fn set_error(&mut self, code: u32, message: std::fmt::Arguments<'_>) {
-        self.status.last_error_code = code;
-        self.error.clear();
-        let _ = self.error.write_fmt(message);
-        self.status.set_message(self.error.as_str());
+        self.core.status.last_error_code = code;
+        self.core.error.clear();
+        let _ = self.core.error.write_fmt(message);
+        self.core.status.set_message(self.core.error.as_str());
     }
 
     /// Forgets the recorded error if it is of kind `code` (e.g. a reload that now worked).
     pub fn clear_error(&mut self, code: u32) {
-        if self.status.last_error_code == code {
-            self.status.last_error_code = error_code::NONE;
-            self.error.clear();
+        if self.core.status.last_error_code == code {
+            self.core.status.last_error_code = error_code::NONE;
+            self.core.error.clear();
         }
     }
 
     /// Sets the state; with no error recorded, `note` becomes the message.
     pub fn set_state(&mut self, state: DaemonState, note: &str) {
-        self.status.state = state as u32;
-        if self.status.last_error_code == error_code::NONE {
-            self.status.set_message(note);
+        self.core.status.state = state as u32;
+        if self.core.status.last_error_code == error_code::NONE {
+            self.core.status.set_message(note);
         }
     }
 
     /// Publishes the status frame (stamped now).
     pub fn publish_status(&mut self) -> Result<usize, TransportError> {
-        self.status.stamp_ns = now_ns();
-        self.status_pub.publish_copy(&self.status)
+        self.core.status.stamp_ns = now_ns();
+        self.status_pub.publish_copy(&self.core.status)
     }
 
     /// Handles one scan frame: validates it, localizes it when the schedule says so,
@@ -257,53 +235,54 @@ impl<L: Localize> FrameLoop<L> {
         scan: &LidarScanV1,
         now: Instant,
     ) -> Result<FrameResult, TransportError> {
-        self.status.scans_received += 1;
-        if let Some(last) = self.last_sequence
+        self.core.status.scans_received += 1;
+        if let Some(last) = self.core.last_sequence
             && scan.sequence > last + 1
         {
-            self.status.scans_dropped += scan.sequence - last - 1;
+            self.core.status.scans_dropped += scan.sequence - last - 1;
         }
-        self.last_sequence = Some(scan.sequence);
-        self.status.state = DaemonState::Localizing as u32;
+        self.core.last_sequence = Some(scan.sequence);
+        self.core.status.state = DaemonState::Localizing as u32;
 
         let wanted = self.wants_localization(now);
-        let points = match scan_points(scan, self.sensor, &mut self.points) {
+        let points = match scan_points(scan, self.core.sensor, &mut self.points) {
             Ok(p) => p,
             Err(e) => {
-                self.status.scans_rejected += 1;
+                self.core.status.scans_rejected += 1;
                 self.set_error(e.code(), format_args!("rejected {e}"));
-                rejected_pose_frame(scan.sequence, scan.stamp_ns, now_ns(), &mut self.pose);
-                self.pose_pub.publish_copy(&self.pose)?;
+                rejected_pose_frame(scan.sequence, scan.stamp_ns, now_ns(), &mut self.core.pose);
+                self.pose_pub.publish_copy(&self.core.pose)?;
                 self.publish_status()?;
                 return Ok(FrameResult::Rejected(e));
             }
         };
         if !wanted {
-            if self.status.last_error_code == error_code::NONE {
-                self.status
+            if self.core.status.last_error_code == error_code::NONE {
+                self.core
+                    .status
                     .set_message("waiting for a localization request");
             }
-            self.status.state = DaemonState::Ready as u32;
+            self.core.status.state = DaemonState::Ready as u32;
             self.publish_status()?;
             return Ok(FrameResult::Skipped);
         }
-        let result = match self.localizer.localize(points) {
+        let result = match self.core.localizer.localize(points) {
             Ok(outcome) => {
-                self.last_localization = Some(now);
+                self.core.last_localization = Some(now);
                 if outcome.status == OutcomeStatus::Localized {
-                    self.status.scans_localized += 1;
-                    self.searching = false;
+                    self.core.status.scans_localized += 1;
+                    self.core.searching = false;
                 }
                 pose_frame(
                     &outcome,
                     scan.sequence,
                     scan.stamp_ns,
                     now_ns(),
-                    &mut self.pose,
+                    &mut self.core.pose,
                 );
-                self.pose_pub.publish_copy(&self.pose)?;
-                if self.status.last_error_code == error_code::NONE {
-                    self.status.set_message(outcome.status_str());
+                self.pose_pub.publish_copy(&self.core.pose)?;
+                if self.core.status.last_error_code == error_code::NONE {
+                    self.core.status.set_message(outcome.status_str());
                 }
                 FrameResult::Localized(outcome.status)
             }
@@ -321,7 +300,7 @@ impl<L: Localize> FrameLoop<L> {
 
     /// No scan within the sensor timeout: state and status say so.
     pub fn sensor_timeout(&mut self, timeout: Duration) -> Result<usize, TransportError> {
-        self.status.state = DaemonState::SensorTimeout as u32;
+        self.core.status.state = DaemonState::SensorTimeout as u32;
         self.set_error(
             error_code::SENSOR_TIMEOUT,
             format_args!("sensor timeout: no scan for {} ms", timeout.as_millis()),
