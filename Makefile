@@ -45,7 +45,7 @@ test: ort lint
 	$(MAKE) test-rerun
 	$(MAKE) model-test
 
-## test-rerun: `oneshot localize --rerun` (feature `rerun`, ~200 extra crates: a cold build took 50 min here)
+## test-rerun: `oneshot localize --rerun` (feature `rerun`, ~200 extra crates: ~10 min cold on 2 free cores)
 test-rerun: ort
 	$(CARGO) test -p oneshot --features rerun --test localize_rerun
 
