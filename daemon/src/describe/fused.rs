@@ -13,16 +13,14 @@
 //! voxelizes and converts patches into them and writes descriptors into the caller's slice.
 
 use super::onnx::BatchTensors;
-use super::onnx::{OnnxConfig, OnnxError, environment, read_model, tensor_shape};
+use super::onnx::{OnnxConfig, OnnxError, open_session, tensor_shape};
 use super::patch::{CameraModel, PatchConfig, PatchError, PatchExtractor, patch_to_chw};
 use super::voxel::{DEFAULT_GRID, SCALE_DIMS, Voxelizer};
 use crate::cloud::Point;
 use crate::segment::SegmentsView;
 use image::RgbImage;
 use ort::session::Session;
-use ort::session::builder::GraphOptimizationLevel;
 use ort::value::TensorElementType;
-use sha2::{Digest, Sha256};
 use std::ffi::CStr;
 use std::path::PathBuf;
 
@@ -132,23 +130,11 @@ impl std::fmt::Debug for FusedDescriber {
 impl FusedDescriber {
     /// Loads the model and checks its metadata and inputs.
     pub fn load(cfg: &OnnxConfig) -> Result<Self, OnnxError> {
-        let (lib, path, bytes) = read_model(cfg)?;
-        let sha256 = super::hex(&Sha256::digest(&bytes));
-        let env = environment(&lib)?;
+        let (path, sha256, session) = open_session(cfg)?;
         let rt = |why: String| OnnxError::Runtime {
             path: path.clone(),
             why,
         };
-        let session = Session::builder(env)
-            .map_err(|e| rt(e.to_string()))?
-            .with_optimization_level(GraphOptimizationLevel::Level3)
-            .map_err(|e| rt(e.to_string()))?
-            .with_intra_threads(cfg.intra_threads)
-            .map_err(|e| rt(e.to_string()))?
-            .with_inter_threads(1)
-            .map_err(|e| rt(e.to_string()))?
-            .commit_from_memory(&bytes)
-            .map_err(|e| rt(e.to_string()))?;
         let mismatch = |why: String| OnnxError::Mismatch {
             path: path.clone(),
             why,

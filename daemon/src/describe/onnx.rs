@@ -367,6 +367,30 @@ pub(crate) fn tensor_shape(v: &ValueType) -> Option<(TensorElementType, Vec<i64>
     }
 }
 
+/// Reads the model of `cfg` ([`read_model`]) and opens an ONNX Runtime session on it
+/// (graph optimisation level 3, `cfg.intra_threads` intra-op threads, one inter-op
+/// thread); returns the model path, its sha256 (hex) and the session.
+pub(crate) fn open_session(cfg: &OnnxConfig) -> Result<(PathBuf, String, Session), OnnxError> {
+    let (lib, path, bytes) = read_model(cfg)?;
+    let sha256 = super::hex(&Sha256::digest(&bytes));
+    let env = environment(&lib)?;
+    let rt = |why: String| OnnxError::Runtime {
+        path: path.clone(),
+        why,
+    };
+    let session = Session::builder(env)
+        .map_err(|e| rt(e.to_string()))?
+        .with_optimization_level(GraphOptimizationLevel::Level3)
+        .map_err(|e| rt(e.to_string()))?
+        .with_intra_threads(cfg.intra_threads)
+        .map_err(|e| rt(e.to_string()))?
+        .with_inter_threads(1)
+        .map_err(|e| rt(e.to_string()))?
+        .commit_from_memory(&bytes)
+        .map_err(|e| rt(e.to_string()))?;
+    Ok((path, sha256, session))
+}
+
 /// Checks the shared settings of `cfg` and reads the model file: (ONNX Runtime library,
 /// model path, model bytes).
 pub(crate) fn read_model(cfg: &OnnxConfig) -> Result<(PathBuf, PathBuf, Vec<u8>), OnnxError> {
@@ -393,26 +417,11 @@ pub(crate) fn read_model(cfg: &OnnxConfig) -> Result<(PathBuf, PathBuf, Vec<u8>)
 impl OnnxDescriber {
     /// Loads the model, checks its metadata and allocates the buffers.
     pub fn load(cfg: &OnnxConfig) -> Result<Self, OnnxError> {
-        let (lib, path, bytes) = read_model(cfg)?;
-        let sha256 = Sha256::digest(&bytes)
-            .iter()
-            .map(|b| format!("{b:02x}"))
-            .collect::<String>();
-        let env = environment(&lib)?;
+        let (path, sha256, session) = open_session(cfg)?;
         let rt = |why: String| OnnxError::Runtime {
             path: path.clone(),
             why,
         };
-        let session = Session::builder(env)
-            .map_err(|e| rt(e.to_string()))?
-            .with_optimization_level(GraphOptimizationLevel::Level3)
-            .map_err(|e| rt(e.to_string()))?
-            .with_intra_threads(cfg.intra_threads)
-            .map_err(|e| rt(e.to_string()))?
-            .with_inter_threads(1)
-            .map_err(|e| rt(e.to_string()))?
-            .commit_from_memory(&bytes)
-            .map_err(|e| rt(e.to_string()))?;
         let mismatch = |why: String| OnnxError::Mismatch {
             path: path.clone(),
             why,
