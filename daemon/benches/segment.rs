@@ -5,45 +5,10 @@
 
 use oneshot::cloud::Point;
 use oneshot::dataset::{Sequence, shared_data_dir};
-use oneshot::segment::synth::{Aabb, scan};
+use oneshot::segment::synth::street as city;
 use oneshot::segment::{RingColumn, SegmentationConfig, Segmenter};
 use oneshot::sensor::SensorModel;
 use std::time::Instant;
-
-fn city(sensor: &SensorModel) -> (Vec<Point>, Vec<RingColumn>) {
-    // Ground, walls all around (every beam returns), and a few cars and poles.
-    let mut boxes = vec![
-        Aabb {
-            min: [-40.0, 14.0, -1.73],
-            max: [40.0, 15.0, 30.0],
-        },
-        Aabb {
-            min: [-40.0, -15.0, -1.73],
-            max: [40.0, -14.0, 30.0],
-        },
-        Aabb {
-            min: [39.0, -15.0, -1.73],
-            max: [40.0, 15.0, 30.0],
-        },
-        Aabb {
-            min: [-40.0, -15.0, -1.73],
-            max: [-39.0, 15.0, 30.0],
-        },
-    ];
-    for k in 0..8 {
-        let x = -30.0 + 8.0 * k as f32;
-        let y = if k % 2 == 0 { 6.0 } else { -8.0 };
-        boxes.push(Aabb {
-            min: [x, y, -1.73],
-            max: [x + 4.2, y + 1.8, -0.3],
-        });
-        boxes.push(Aabb {
-            min: [x + 5.0, 12.0, -1.73],
-            max: [x + 5.3, 12.3, 3.0],
-        });
-    }
-    scan(sensor, Some(-1.73), &boxes)
-}
 
 fn bench(
     name: &str,

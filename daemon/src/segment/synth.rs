@@ -78,3 +78,39 @@ pub fn scan(
     }
     (pts, layout)
 }
+
+/// A street scene for tests and benchmarks: ground at −1.73 m, walls all around (every
+/// beam returns), and eight cars and eight poles.
+pub fn street(sensor: &SensorModel) -> (Vec<Point>, Vec<super::RingColumn>) {
+    let mut boxes = vec![
+        Aabb {
+            min: [-40.0, 14.0, -1.73],
+            max: [40.0, 15.0, 30.0],
+        },
+        Aabb {
+            min: [-40.0, -15.0, -1.73],
+            max: [40.0, -14.0, 30.0],
+        },
+        Aabb {
+            min: [39.0, -15.0, -1.73],
+            max: [40.0, 15.0, 30.0],
+        },
+        Aabb {
+            min: [-40.0, -15.0, -1.73],
+            max: [-39.0, 15.0, 30.0],
+        },
+    ];
+    for k in 0..8 {
+        let x = -30.0 + 8.0 * k as f32;
+        let y = if k % 2 == 0 { 6.0 } else { -8.0 };
+        boxes.push(Aabb {
+            min: [x, y, -1.73],
+            max: [x + 4.2, y + 1.8, -0.3],
+        });
+        boxes.push(Aabb {
+            min: [x + 5.0, 12.0, -1.73],
+            max: [x + 5.3, 12.3, 3.0],
+        });
+    }
+    scan(sensor, Some(-1.73), &boxes)
+}

@@ -501,40 +501,10 @@ fn porous() -> SegmentationConfig {
         .expect("merge-porous.json")
 }
 
-/// A street of walls, cars and poles (as in the benchmark), plus a few points that share
-/// cells with nearer and farther returns.
+/// The street of [`super::synth::street`] (as in the benchmark), plus a few points that
+/// share cells with nearer and farther returns.
 fn city(sensor: &SensorModel) -> (Vec<Point>, Vec<RingColumn>) {
-    let mut boxes = vec![
-        Aabb {
-            min: [-40.0, 14.0, -1.73],
-            max: [40.0, 15.0, 30.0],
-        },
-        Aabb {
-            min: [-40.0, -15.0, -1.73],
-            max: [40.0, -14.0, 30.0],
-        },
-        Aabb {
-            min: [39.0, -15.0, -1.73],
-            max: [40.0, 15.0, 30.0],
-        },
-        Aabb {
-            min: [-40.0, -15.0, -1.73],
-            max: [-39.0, 15.0, 30.0],
-        },
-    ];
-    for k in 0..8 {
-        let x = -30.0 + 8.0 * k as f32;
-        let y = if k % 2 == 0 { 6.0 } else { -8.0 };
-        boxes.push(Aabb {
-            min: [x, y, -1.73],
-            max: [x + 4.2, y + 1.8, -0.3],
-        });
-        boxes.push(Aabb {
-            min: [x + 5.0, 12.0, -1.73],
-            max: [x + 5.3, 12.3, 3.0],
-        });
-    }
-    let (mut pts, mut lay) = scan(sensor, Some(-1.73), &boxes);
+    let (mut pts, mut lay) = super::synth::street(sensor);
     let n = pts.len();
     for k in (0..n).step_by(97) {
         let p = pts[k];
