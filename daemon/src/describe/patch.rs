@@ -137,9 +137,9 @@ pub struct PatchExtractor {
 impl PatchExtractor {
     /// Checks the configuration.
     pub fn new(camera: CameraModel, cfg: PatchConfig) -> Result<Self, PatchError> {
-        if cfg.size == 0 || cfg.size > 1024 {
+        if cfg.size == 0 || cfg.size > MAX_PATCH_SIZE {
             return Err(PatchError::Config(format!(
-                "size {} (1..=1024 pixels)",
+                "size {} (1..={MAX_PATCH_SIZE} pixels)",
                 cfg.size
             )));
         }
@@ -275,7 +275,71 @@ impl PatchExtractor {
     }
 
     /// Bilinear resampling at the centres of the output pixels; outside the image: black.
+    /// The sample columns (left tap, weight, all taps inside) are computed once per patch,
+    /// not per pixel, and rounding avoids `f32::round` (a libm call on baseline x86-64):
+    /// the same values as [`Self::resample_per_pixel`], bit for bit (a test checks).
     fn resample(&self, image: &RgbImage, b: &PatchBox, out: &mut [u8]) {
+        let n = self.cfg.size;
+        let (w, h) = (image.width() as i64, image.height() as i64);
+        let raw = image.as_raw();
+        let step = b.side / n as f32;
+        let at = |x: i64, y: i64| -> [f32; 3] {
+            if x < 0 || y < 0 || x >= w || y >= h {
+                [0.0; 3]
+            } else {
+                let i = ((y * w + x) * 3) as usize;
+                [raw[i] as f32, raw[i + 1] as f32, raw[i + 2] as f32]
+            }
+        };
+        // `PatchExtractor::new` bounds `size` by MAX_PATCH_SIZE.
+        let mut col_x0 = [0i64; MAX_PATCH_SIZE];
+        let mut col_fx = [0f32; MAX_PATCH_SIZE];
+        for c in 0..n {
+            // Continuous image coordinate of the sample, minus 0.5: pixel centres at k + 0.5.
+            let x = b.u0 + (c as f32 + 0.5) * step - 0.5;
+            let x0f = x.floor();
+            col_fx[c] = x - x0f;
+            col_x0[c] = x0f as i64;
+        }
+        let row_stride = (w * 3) as usize;
+        for r in 0..n {
+            let y = b.v0 + (r as f32 + 0.5) * step - 0.5;
+            let y0f = y.floor();
+            let fy = y - y0f;
+            let y0 = y0f as i64;
+            let row_inside = y0 >= 0 && y0 + 1 < h;
+            let out_row = &mut out[r * n * 3..(r + 1) * n * 3];
+            for ((o, &x0), &fx) in out_row
+                .chunks_exact_mut(3)
+                .zip(&col_x0[..n])
+                .zip(&col_fx[..n])
+            {
+                let (p00, p10, p01, p11) = if row_inside && x0 >= 0 && x0 + 1 < w {
+                    // Fast path: all four taps inside.
+                    let i = ((y0 * w + x0) * 3) as usize;
+                    let j = i + row_stride;
+                    let g = |k: usize| [raw[k] as f32, raw[k + 1] as f32, raw[k + 2] as f32];
+                    (g(i), g(i + 3), g(j), g(j + 3))
+                } else {
+                    (
+                        at(x0, y0),
+                        at(x0 + 1, y0),
+                        at(x0, y0 + 1),
+                        at(x0 + 1, y0 + 1),
+                    )
+                };
+                for ch in 0..3 {
+                    let top = p00[ch] + (p10[ch] - p00[ch]) * fx;
+                    let bot = p01[ch] + (p11[ch] - p01[ch]) * fx;
+                    o[ch] = round_to_u8(top + (bot - top) * fy);
+                }
+            }
+        }
+    }
+
+    /// The straightforward per-pixel form of [`Self::resample`], kept as its reference.
+    #[cfg(test)]
+    fn resample_per_pixel(&self, image: &RgbImage, b: &PatchBox, out: &mut [u8]) {
         let n = self.cfg.size;
         let (w, h) = (image.width() as i64, image.height() as i64);
         let raw = image.as_raw();
@@ -323,6 +387,21 @@ impl PatchExtractor {
             }
         }
     }
+}
+
+/// Largest patch side, pixels.
+pub const MAX_PATCH_SIZE: usize = 1024;
+
+/// `v.round().clamp(0.0, 255.0) as u8` without the libm call: for `v >= 0`, `v - trunc(v)`
+/// is exact, so comparing it with 0.5 rounds half away from zero as `round` does.
+#[inline]
+fn round_to_u8(v: f32) -> u8 {
+    if v <= 0.0 {
+        return 0;
+    }
+    let t = v as i32;
+    let r = t + i32::from(v - t as f32 >= 0.5);
+    r.min(255) as u8
 }
 
 /// Converts an RGB `u8` patch (`size × size × 3`) into the model's planar input
@@ -463,6 +542,42 @@ mod tests {
             0.0, 0.0, 0.0, 1.0,
         );
         CameraModel::new(100, 80, &p, &tr)
+    }
+
+    #[test]
+    fn resample_equals_the_per_pixel_reference_bit_for_bit() {
+        use rand::{Rng, SeedableRng};
+        let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let image = RgbImage::from_fn(100, 80, |_, _| Rgb([r.random(), r.random(), r.random()]));
+        for size in [1usize, 7, 16, 64, 140] {
+            let ex = PatchExtractor::new(
+                synthetic(),
+                PatchConfig {
+                    size,
+                    ..PatchConfig::default()
+                },
+            )
+            .expect("config");
+            let (mut fast, mut slow) = (vec![0u8; ex.patch_len()], vec![1u8; ex.patch_len()]);
+            for _ in 0..200 {
+                // Boxes inside, across the borders and entirely outside the image.
+                let b = PatchBox {
+                    u0: r.random_range(-60.0..110.0),
+                    v0: r.random_range(-60.0..90.0),
+                    side: r.random_range(0.5..120.0),
+                    in_image: 1.0,
+                };
+                ex.resample(&image, &b, &mut fast);
+                ex.resample_per_pixel(&image, &b, &mut slow);
+                assert_eq!(fast, slow, "size {size}, box {b:?}");
+            }
+        }
+        // Rounding: halves away from zero, the clamp at 0 and 255, as `f32::round` does.
+        for v in [
+            0.0f32, 0.49999997, 0.5, 1.5, 2.4999998, 254.5, 254.49998, 255.0, 300.0, -0.3, -2.0,
+        ] {
+            assert_eq!(round_to_u8(v), v.round().clamp(0.0, 255.0) as u8, "{v}");
+        }
     }
 
     #[test]
