@@ -60,6 +60,9 @@ fn main() {
     );
     let warm_up = 100u64;
     let (mut start, mut max) = (0u64, 0u64);
+    // RSS after 100, 300, 1000 and 3000 frames past the warm-up: where growth happens.
+    let checkpoints = [100u64, 300, 1000, 3000];
+    let mut at_checkpoint = [0u64; 4];
     let t = Instant::now();
     for i in 0..warm_up + frames {
         let pts = &scans[i as usize % scans.len()];
@@ -75,7 +78,11 @@ fn main() {
             start = common::rss_bytes();
         }
         if i >= warm_up {
-            max = max.max(common::rss_bytes());
+            let rss = common::rss_bytes();
+            max = max.max(rss);
+            if let Some(k) = checkpoints.iter().position(|&c| i + 1 == warm_up + c) {
+                at_checkpoint[k] = rss;
+            }
         }
     }
     let end = common::rss_bytes();
@@ -98,6 +105,14 @@ fn main() {
         "BENCH\tdaemon_soak_rss_growth\t{:.3}\tMiB\t{note}",
         mib(max.saturating_sub(start))
     );
+    for (c, rss) in checkpoints.iter().zip(at_checkpoint) {
+        if rss > 0 {
+            println!(
+                "BENCH\tdaemon_soak_rss_growth_to_{c}\t{:.3}\tMiB\tgrowth over the first {c} frames after the warm-up",
+                mib(rss.saturating_sub(start))
+            );
+        }
+    }
     println!("BENCH\tdaemon_soak_rss_start\t{:.2}\tMiB\t", mib(start));
     println!("BENCH\tdaemon_soak_rss_end\t{:.2}\tMiB\t", mib(end));
     println!("BENCH\tdaemon_soak_rss_max\t{:.2}\tMiB\t", mib(max));

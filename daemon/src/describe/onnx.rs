@@ -467,7 +467,7 @@ impl OnnxDescriber {
             cfg.max_batch,
         )
         .map_err(|e| rt(format!("input/output tensors: {e}")))?;
-        Ok(Self {
+        let mut d = Self {
             session,
             path,
             voxelizer: Voxelizer::new(grid)?,
@@ -479,7 +479,12 @@ impl OnnxDescriber {
             scales,
             output,
             tensors,
-        })
+        };
+        // One run at the largest batch (empty grids) sizes ONNX Runtime's arena now, at
+        // load, instead of at the first scan with that many segments (the soak benchmark
+        // saw RSS step up by ~1 MiB a few hundred scans in without it).
+        d.infer(d.max_batch)?;
+        Ok(d)
     }
 
     fn check_io(session: &Session, grid: &VoxelGrid, dim: usize) -> Result<(), String> {
