@@ -277,20 +277,12 @@ impl PatchExtractor {
     /// Bilinear resampling at the centres of the output pixels; outside the image: black.
     /// The sample columns (left tap, weight, all taps inside) are computed once per patch,
     /// not per pixel, and rounding avoids `f32::round` (a libm call on baseline x86-64):
-    /// the same values as [`Self::resample_per_pixel`], bit for bit (a test checks).
+    /// the same values as the plain per-pixel form, bit for bit (a test compares them).
     fn resample(&self, image: &RgbImage, b: &PatchBox, out: &mut [u8]) {
         let n = self.cfg.size;
         let (w, h) = (image.width() as i64, image.height() as i64);
         let raw = image.as_raw();
         let step = b.side / n as f32;
-        let at = |x: i64, y: i64| -> [f32; 3] {
-            if x < 0 || y < 0 || x >= w || y >= h {
-                [0.0; 3]
-            } else {
-                let i = ((y * w + x) * 3) as usize;
-                [raw[i] as f32, raw[i + 1] as f32, raw[i + 2] as f32]
-            }
-        };
         // `PatchExtractor::new` bounds `size` by MAX_PATCH_SIZE.
         let mut col_x0 = [0i64; MAX_PATCH_SIZE];
         let mut col_fx = [0f32; MAX_PATCH_SIZE];
@@ -322,10 +314,10 @@ impl PatchExtractor {
                     (g(i), g(i + 3), g(j), g(j + 3))
                 } else {
                     (
-                        at(x0, y0),
-                        at(x0 + 1, y0),
-                        at(x0, y0 + 1),
-                        at(x0 + 1, y0 + 1),
+                        tap(raw, w, h, x0, y0),
+                        tap(raw, w, h, x0 + 1, y0),
+                        tap(raw, w, h, x0, y0 + 1),
+                        tap(raw, w, h, x0 + 1, y0 + 1),
                     )
                 };
                 for ch in 0..3 {
@@ -336,56 +328,16 @@ impl PatchExtractor {
             }
         }
     }
+}
 
-    /// The straightforward per-pixel form of [`Self::resample`], kept as its reference.
-    #[cfg(test)]
-    fn resample_per_pixel(&self, image: &RgbImage, b: &PatchBox, out: &mut [u8]) {
-        let n = self.cfg.size;
-        let (w, h) = (image.width() as i64, image.height() as i64);
-        let raw = image.as_raw();
-        let step = b.side / n as f32;
-        let at = |x: i64, y: i64| -> [f32; 3] {
-            if x < 0 || y < 0 || x >= w || y >= h {
-                [0.0; 3]
-            } else {
-                let i = ((y * w + x) * 3) as usize;
-                [raw[i] as f32, raw[i + 1] as f32, raw[i + 2] as f32]
-            }
-        };
-        for r in 0..n {
-            // Continuous image coordinate of the sample, minus 0.5: pixel centres at k + 0.5.
-            let y = b.v0 + (r as f32 + 0.5) * step - 0.5;
-            let y0f = y.floor();
-            let fy = y - y0f;
-            let y0 = y0f as i64;
-            let row_inside = y0 >= 0 && y0 + 1 < h;
-            for c in 0..n {
-                let x = b.u0 + (c as f32 + 0.5) * step - 0.5;
-                let x0f = x.floor();
-                let fx = x - x0f;
-                let x0 = x0f as i64;
-                let (p00, p10, p01, p11) = if row_inside && x0 >= 0 && x0 + 1 < w {
-                    // Fast path: all four taps inside.
-                    let i = ((y0 * w + x0) * 3) as usize;
-                    let j = i + (w * 3) as usize;
-                    let g = |k: usize| [raw[k] as f32, raw[k + 1] as f32, raw[k + 2] as f32];
-                    (g(i), g(i + 3), g(j), g(j + 3))
-                } else {
-                    (
-                        at(x0, y0),
-                        at(x0 + 1, y0),
-                        at(x0, y0 + 1),
-                        at(x0 + 1, y0 + 1),
-                    )
-                };
-                let o = (r * n + c) * 3;
-                for ch in 0..3 {
-                    let top = p00[ch] + (p10[ch] - p00[ch]) * fx;
-                    let bot = p01[ch] + (p11[ch] - p01[ch]) * fx;
-                    out[o + ch] = (top + (bot - top) * fy).round().clamp(0.0, 255.0) as u8;
-                }
-            }
-        }
+/// RGB of pixel `(x, y)` of an RGB8 image `w × h` as `f32`; black outside the image.
+#[inline]
+fn tap(raw: &[u8], w: i64, h: i64, x: i64, y: i64) -> [f32; 3] {
+    if x < 0 || y < 0 || x >= w || y >= h {
+        [0.0; 3]
+    } else {
+        let i = ((y * w + x) * 3) as usize;
+        [raw[i] as f32, raw[i + 1] as f32, raw[i + 2] as f32]
     }
 }
 
@@ -544,6 +496,26 @@ mod tests {
         CameraModel::new(100, 80, &p, &tr)
     }
 
+    /// Bilinear resampling written plainly, pixel by pixel: the reference of `resample`.
+    fn per_pixel_resample(image: &RgbImage, b: &PatchBox, n: usize, out: &mut [u8]) {
+        let (w, h) = (image.width() as i64, image.height() as i64);
+        let step = b.side / n as f32;
+        for (k, o) in out.chunks_exact_mut(3).enumerate() {
+            let (r, c) = (k / n, k % n);
+            let y = b.v0 + (r as f32 + 0.5) * step - 0.5;
+            let x = b.u0 + (c as f32 + 0.5) * step - 0.5;
+            let (x0, y0) = (x.floor(), y.floor());
+            let (fx, fy) = (x - x0, y - y0);
+            let p = |dx: i64, dy: i64| tap(image.as_raw(), w, h, x0 as i64 + dx, y0 as i64 + dy);
+            let (p00, p10, p01, p11) = (p(0, 0), p(1, 0), p(0, 1), p(1, 1));
+            for ch in 0..3 {
+                let top = p00[ch] + (p10[ch] - p00[ch]) * fx;
+                let bot = p01[ch] + (p11[ch] - p01[ch]) * fx;
+                o[ch] = (top + (bot - top) * fy).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+
     #[test]
     fn resample_equals_the_per_pixel_reference_bit_for_bit() {
         use rand::{Rng, SeedableRng};
@@ -568,7 +540,7 @@ mod tests {
                     in_image: 1.0,
                 };
                 ex.resample(&image, &b, &mut fast);
-                ex.resample_per_pixel(&image, &b, &mut slow);
+                per_pixel_resample(&image, &b, size, &mut slow);
                 assert_eq!(fast, slow, "size {size}, box {b:?}");
             }
         }
