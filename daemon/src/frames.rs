@@ -5,14 +5,16 @@
 //! - [`scan_points`]: a [`LidarScanV1`] → validated `&[Point]` in a caller buffer, or a
 //!   typed [`ScanError`] (non-finite point, count above capacity, unknown or unexpected
 //!   sensor model);
+//! - [`check_image`] and [`image_rgb`]: a [`CameraImageV1`] → checked against its
+//!   calibration's size, then RGB8 rows in a caller buffer, or a typed [`ImageError`];
 //! - [`pose_frame`]: a [`LocalizationOutcome`] → [`PoseV1`];
 //! - [`MessageBuf`]: formats into a fixed buffer (status messages without a `String`).
 
 use crate::cloud::Point;
 use crate::localizer::{LocalizationOutcome, OutcomeStatus};
 use oneshot_frames::{
-    LIDAR_MAX_POINTS, LidarScanV1, POSE_STAGES, PoseStatus, PoseV1, STATUS_MESSAGE_BYTES,
-    SensorModelCode, stage,
+    CAMERA_MAX_BYTES, CameraImageV1, LIDAR_MAX_POINTS, LidarScanV1, POSE_STAGES, PoseStatus,
+    PoseV1, STATUS_MESSAGE_BYTES, SensorModelCode, pixel_format, stage,
 };
 
 /// Why a scan frame was refused before localization.
@@ -96,6 +98,190 @@ pub mod error_code {
     pub const RELOAD: u32 = 30;
     /// Sending a frame or receiving one failed.
     pub const TRANSPORT: u32 = 40;
+    /// A camera image was refused (unknown calibration, wrong size, bad format, stride or
+    /// data size); scans go on LiDAR only.
+    pub const CAMERA_IMAGE: u32 = 50;
+}
+
+/// Why a camera image was refused (the scans it came with are localized LiDAR only).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum ImageError {
+    /// `calibration_id` is not one of the daemon's calibrations.
+    #[error("image {sequence}: calibration_id {id} not configured")]
+    UnknownCalibration {
+        /// Image sequence number.
+        sequence: u64,
+        /// The id.
+        id: u32,
+    },
+    /// `format` is not RGB8, BGR8 or MONO8.
+    #[error("image {sequence}: pixel format {format} (not 1 RGB8, 2 BGR8, 3 MONO8)")]
+    BadFormat {
+        /// Image sequence number.
+        sequence: u64,
+        /// The format code.
+        format: u32,
+    },
+    /// `width × height` is not the size of its calibration.
+    #[error(
+        "image {sequence}: size {width}x{height}, calibration {id} is {want_width}x{want_height}"
+    )]
+    WrongSize {
+        /// Image sequence number.
+        sequence: u64,
+        /// Its calibration id.
+        id: u32,
+        /// Image width.
+        width: u32,
+        /// Image height.
+        height: u32,
+        /// The calibration's width.
+        want_width: u32,
+        /// The calibration's height.
+        want_height: u32,
+    },
+    /// `stride_bytes` is less than `width × channels`.
+    #[error("image {sequence}: stride_bytes {stride} below width x channels {needed}")]
+    BadStride {
+        /// Image sequence number.
+        sequence: u64,
+        /// The stride.
+        stride: u32,
+        /// `width × channels`.
+        needed: u64,
+    },
+    /// `data_bytes` is less than `stride × height`, or above the frame's capacity.
+    #[error("image {sequence}: data_bytes {data_bytes}, needs {needed} (capacity {capacity})")]
+    Truncated {
+        /// Image sequence number.
+        sequence: u64,
+        /// The claimed size.
+        data_bytes: u32,
+        /// `stride × height`.
+        needed: u64,
+        /// [`CAMERA_MAX_BYTES`].
+        capacity: usize,
+    },
+    /// The RGB image does not fit the caller's buffer (its capacity is never grown).
+    #[error("image {sequence}: {needed} RGB bytes above the buffer's {capacity}")]
+    BufferTooSmall {
+        /// Image sequence number.
+        sequence: u64,
+        /// `width × height × 3`.
+        needed: usize,
+        /// The buffer's capacity.
+        capacity: usize,
+    },
+}
+
+impl ImageError {
+    /// The status `last_error_code` of every image error.
+    pub fn code(&self) -> u32 {
+        error_code::CAMERA_IMAGE
+    }
+}
+
+/// Bytes per pixel of a [`pixel_format`] code; `None` for an unknown one.
+pub fn pixel_channels(format: u32) -> Option<u32> {
+    match format {
+        pixel_format::RGB8 | pixel_format::BGR8 => Some(3),
+        pixel_format::MONO8 => Some(1),
+        _ => None,
+    }
+}
+
+/// Checks an image's header: `calibration` is the `(width, height)` of the calibration
+/// its `calibration_id` names (`None`: not configured); the format must be RGB8, BGR8 or
+/// MONO8, `stride_bytes ≥ width × channels` and `stride_bytes × height ≤ data_bytes ≤`
+/// [`CAMERA_MAX_BYTES`].
+pub fn check_image(
+    image: &CameraImageV1,
+    calibration: Option<(u32, u32)>,
+) -> Result<(), ImageError> {
+    let sequence = image.sequence;
+    let Some((want_width, want_height)) = calibration else {
+        return Err(ImageError::UnknownCalibration {
+            sequence,
+            id: image.calibration_id,
+        });
+    };
+    let Some(channels) = pixel_channels(image.format) else {
+        return Err(ImageError::BadFormat {
+            sequence,
+            format: image.format,
+        });
+    };
+    if (image.width, image.height) != (want_width, want_height)
+        || image.width == 0
+        || image.height == 0
+    {
+        return Err(ImageError::WrongSize {
+            sequence,
+            id: image.calibration_id,
+            width: image.width,
+            height: image.height,
+            want_width,
+            want_height,
+        });
+    }
+    let row = u64::from(image.width) * u64::from(channels);
+    if u64::from(image.stride_bytes) < row {
+        return Err(ImageError::BadStride {
+            sequence,
+            stride: image.stride_bytes,
+            needed: row,
+        });
+    }
+    let needed = u64::from(image.stride_bytes) * u64::from(image.height);
+    if u64::from(image.data_bytes) < needed || image.data_bytes as usize > CAMERA_MAX_BYTES {
+        return Err(ImageError::Truncated {
+            sequence,
+            data_bytes: image.data_bytes,
+            needed,
+            capacity: CAMERA_MAX_BYTES,
+        });
+    }
+    Ok(())
+}
+
+/// Writes the pixels of a checked image ([`check_image`]) as RGB8 rows without padding
+/// into `out` (cleared; never grown beyond its capacity, so a buffer reserved at start
+/// is never reallocated): RGB8 rows are copied, BGR8 swapped, MONO8 repeated in the three
+/// channels. The format, stride and data size are checked again (an unchecked image is
+/// refused, never read out of bounds).
+pub fn image_rgb(image: &CameraImageV1, out: &mut Vec<u8>) -> Result<(), ImageError> {
+    check_image(image, Some((image.width, image.height)))?;
+    let sequence = image.sequence;
+    let (w, h, stride) = (
+        image.width as usize,
+        image.height as usize,
+        image.stride_bytes as usize,
+    );
+    let needed = w * h * 3;
+    if needed > out.capacity() {
+        return Err(ImageError::BufferTooSmall {
+            sequence,
+            needed,
+            capacity: out.capacity(),
+        });
+    }
+    out.clear();
+    let channels = if image.format == pixel_format::MONO8 {
+        1
+    } else {
+        3
+    };
+    for row in image.pixels[..stride * h].chunks_exact(stride) {
+        let row = &row[..w * channels];
+        match image.format {
+            pixel_format::RGB8 => out.extend_from_slice(row),
+            pixel_format::BGR8 => {
+                out.extend(row.chunks_exact(3).flat_map(|p| [p[2], p[1], p[0]]));
+            }
+            _ => out.extend(row.iter().flat_map(|&g| [g, g, g])),
+        }
+    }
+    Ok(())
 }
 
 /// Copies the valid points of `scan` into `out` (cleared; never grown beyond its
@@ -232,6 +418,12 @@ pub fn pose_frame(
     stages[stage::POSE] = us(t.pose);
     stages[stage::REFINE] = us(t.icp);
     stages[stage::TOTAL] = us(t.total);
+    // At least 1 µs when the camera was used, so that a nonzero FUSED says "fused".
+    stages[stage::FUSED] = if outcome.fused_segments > 0 {
+        us(t.fused).max(1)
+    } else {
+        0
+    };
     pose.stage_us = stages;
 }
 
@@ -481,6 +673,7 @@ mod tests {
                 pose: 0.001,
                 icp: 4.0,
                 total: 10.751,
+                fused: 0.0,
             },
         };
         let mut p: PoseV1 = oneshot_frames::transport::zeroed_frame();
@@ -501,6 +694,18 @@ mod tests {
         assert_eq!(p.status, PoseStatus::Localized as u32);
         assert_eq!((p.segments, p.matches, p.clique_size), (40, 900, 12));
         assert_eq!(p.stage_us, [1500, 2000, 250, 3000, 1, 4000, 10751, 0]);
+        // With segments described by the fused model: its time in stage FUSED.
+        let fused = LocalizationOutcome {
+            fused_segments: 7,
+            stage_ms: StageTimes {
+                fused: 1.25,
+                ..o.stage_ms
+            },
+            ..o.clone()
+        };
+        pose_frame(&fused, 9, 1234, 5678, &mut p);
+        assert_eq!(p.stage_us[stage::FUSED], 1250);
+        assert_eq!(p.stage_us[stage::DESCRIBE], 2000);
 
         let none = LocalizationOutcome {
             status: OutcomeStatus::NoSegments,
@@ -519,6 +724,158 @@ mod tests {
         assert_eq!(p.status, PoseStatus::Rejected as u32);
         assert_eq!(p.t_map_sensor[5], 1.0);
         assert_eq!(p.t_map_sensor[1], 0.0);
+    }
+
+    /// An image frame on the heap (7 MB), `w × h` in `format` with a stride of `stride`,
+    /// pixel (x, y) channel c = `(x + 2y + 50c) mod 256`.
+    fn image(format: u32, w: u32, h: u32, stride: u32) -> Box<CameraImageV1> {
+        // SAFETY: CameraImageV1 is plain numeric data; all-zero is a valid value.
+        let mut m: Box<CameraImageV1> = unsafe { Box::new_zeroed().assume_init() };
+        m.sequence = 31;
+        m.format = format;
+        m.width = w;
+        m.height = h;
+        m.stride_bytes = stride;
+        m.calibration_id = 2;
+        m.data_bytes = stride * h;
+        let ch = pixel_channels(format).unwrap_or(3) as usize;
+        for y in 0..h as usize {
+            for x in 0..w as usize {
+                for c in 0..ch {
+                    m.pixels[y * stride as usize + x * ch + c] = ((x + 2 * y + 50 * c) % 256) as u8;
+                }
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn images_of_each_format_become_rgb_rows_without_growing_the_buffer() {
+        let (w, h) = (5u32, 3u32);
+        let want = |x: usize, y: usize, c: usize| ((x + 2 * y + 50 * c) % 256) as u8;
+        let mut out = Vec::with_capacity(64 * 64 * 3);
+        let ptr = out.as_ptr();
+        // RGB8 with a padded stride.
+        let m = image(pixel_format::RGB8, w, h, 17);
+        check_image(&m, Some((w, h))).expect("valid");
+        image_rgb(&m, &mut out).expect("rgb");
+        assert_eq!(out.len(), 45);
+        assert_eq!(
+            &out[..6],
+            &[
+                want(0, 0, 0),
+                want(0, 0, 1),
+                want(0, 0, 2),
+                want(1, 0, 0),
+                want(1, 0, 1),
+                want(1, 0, 2)
+            ]
+        );
+        assert_eq!(out[(2 * 5 + 4) * 3 + 1], want(4, 2, 1));
+        // BGR8: the channels swapped back.
+        let m = image(pixel_format::BGR8, w, h, 15);
+        image_rgb(&m, &mut out).expect("bgr");
+        assert_eq!(&out[..3], &[want(0, 0, 2), want(0, 0, 1), want(0, 0, 0)]);
+        assert_eq!(out[(5 + 3) * 3], want(3, 1, 2));
+        // MONO8: grey in all three channels.
+        let m = image(pixel_format::MONO8, w, h, 8);
+        image_rgb(&m, &mut out).expect("mono");
+        assert_eq!(&out[(5 + 2) * 3..(5 + 2) * 3 + 3], &[want(2, 1, 0); 3]);
+        assert_eq!(out.len(), 45);
+        assert_eq!(out.as_ptr(), ptr);
+        // A buffer too small is refused, not grown.
+        let mut small = Vec::with_capacity(10);
+        assert!(matches!(
+            image_rgb(&m, &mut small),
+            Err(ImageError::BufferTooSmall {
+                needed: 45,
+                capacity: 10,
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn bad_images_are_refused_with_the_reason_and_sequence() {
+        let m = image(pixel_format::RGB8, 4, 2, 12);
+        let e = check_image(&m, None).expect_err("unknown");
+        assert_eq!(
+            e,
+            ImageError::UnknownCalibration {
+                sequence: 31,
+                id: 2
+            }
+        );
+        assert!(
+            e.to_string().contains("image 31") && e.to_string().contains("calibration_id 2"),
+            "{e}"
+        );
+        assert_eq!(e.code(), error_code::CAMERA_IMAGE);
+        let e = check_image(&m, Some((4, 3))).expect_err("size");
+        assert!(
+            matches!(
+                e,
+                ImageError::WrongSize {
+                    width: 4,
+                    height: 2,
+                    want_height: 3,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let mut bad = image(pixel_format::RGB8, 4, 2, 12);
+        bad.format = 9;
+        assert_eq!(
+            check_image(&bad, Some((4, 2))),
+            Err(ImageError::BadFormat {
+                sequence: 31,
+                format: 9
+            })
+        );
+        bad.format = pixel_format::RGB8;
+        bad.stride_bytes = 11;
+        assert_eq!(
+            check_image(&bad, Some((4, 2))),
+            Err(ImageError::BadStride {
+                sequence: 31,
+                stride: 11,
+                needed: 12
+            })
+        );
+        // MONO8 needs only width bytes per row.
+        bad.format = pixel_format::MONO8;
+        check_image(&bad, Some((4, 2))).expect("mono stride");
+        bad.format = pixel_format::RGB8;
+        bad.stride_bytes = 12;
+        bad.data_bytes = 23;
+        let e = check_image(&bad, Some((4, 2))).expect_err("truncated");
+        assert!(
+            matches!(
+                e,
+                ImageError::Truncated {
+                    data_bytes: 23,
+                    needed: 24,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let mut out = Vec::with_capacity(100);
+        assert!(image_rgb(&bad, &mut out).is_err());
+        bad.data_bytes = CAMERA_MAX_BYTES as u32 + 1;
+        assert!(matches!(
+            check_image(&bad, Some((4, 2))),
+            Err(ImageError::Truncated { .. })
+        ));
+        // A huge stride × height does not overflow.
+        bad.data_bytes = 24;
+        bad.stride_bytes = u32::MAX;
+        bad.height = 2;
+        assert!(matches!(
+            check_image(&bad, Some((4, 2))),
+            Err(ImageError::Truncated { .. })
+        ));
     }
 
     #[test]

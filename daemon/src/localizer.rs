@@ -177,6 +177,9 @@ pub struct StageTimes {
     pub icp: f64,
     /// The whole call.
     pub total: f64,
+    /// Of `describe`: the fused description of the segments in the camera's view
+    /// (patches and the fused model); 0 when no camera image was used.
+    pub fused: f64,
 }
 
 impl StageTimes {
@@ -733,9 +736,11 @@ impl Localizer {
         // Segments in the camera's view, with their patches.
         let t = Instant::now();
         let mut fused_path = None;
+        let mut patches_ms = 0.0;
         if let (Some(cam), FusedState::Ready(f)) = (camera, &mut self.fused) {
             let size = f.describer.patch_size();
             patches_in_view(size, cam, &view, &mut f.in_view, &mut f.patches)?;
+            patches_ms = ms(t);
             if !f.in_view.is_empty() {
                 fused_path = Some(f);
             }
@@ -758,12 +763,14 @@ impl Localizer {
                 &mut self.descriptors[..n * dim],
             )?;
             let plen = 3 * f.describer.patch_size() * f.describer.patch_size();
+            let t_view = Instant::now();
             f.describer.describe_view(
                 &view,
                 &f.in_view,
                 &f.patches[..nv * plen],
                 &mut f.descriptors[..nv * fdim],
             )?;
+            out.stage_ms.fused = patches_ms + ms(t_view);
             f.others.clear();
             for i in 0..n {
                 if !f.skip[i] {

@@ -102,7 +102,8 @@ enum oneshot_stage {
     ONESHOT_STAGE_VERIFY = 3,
     ONESHOT_STAGE_POSE = 4,
     ONESHOT_STAGE_REFINE = 5,
-    ONESHOT_STAGE_TOTAL = 6
+    ONESHOT_STAGE_TOTAL = 6,
+    ONESHOT_STAGE_FUSED = 7   /* fused LiDAR-vision description (part of DESCRIBE); 0: no camera image used */
 };
 
 typedef struct oneshot_PoseV1 {

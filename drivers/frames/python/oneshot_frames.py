@@ -37,6 +37,12 @@ PIXEL_RGB8, PIXEL_BGR8, PIXEL_MONO8 = 1, 2, 3
 
 POSE_LOCALIZED, POSE_NOT_LOCALIZED, POSE_NO_SEGMENTS, POSE_REJECTED = 0, 1, 2, 3
 
+# Indices of PoseV1.stage_us (microseconds per stage).
+STAGE_SEGMENT, STAGE_DESCRIBE, STAGE_MATCH, STAGE_VERIFY = 0, 1, 2, 3
+STAGE_POSE, STAGE_REFINE, STAGE_TOTAL = 4, 5, 6
+# The fused LiDAR-vision description (part of DESCRIBE); 0 when no camera image was used.
+STAGE_FUSED = 7
+
 SERVICE_LIDAR_POINTS = "lidar/points"
 SERVICE_CAMERA_IMAGE = "camera/image"
 SERVICE_LOCALIZATION_POSE = "localization/pose"

@@ -252,6 +252,9 @@ pub mod stage {
     pub const REFINE: usize = 5;
     /// Whole frame.
     pub const TOTAL: usize = 6;
+    /// The fused LiDAR–vision description of the segments in the camera's view (patches
+    /// and the fused model; part of [`DESCRIBE`]); 0 when no camera image was used.
+    pub const FUSED: usize = 7;
 }
 
 /// A localization result, daemon → robot. 496 bytes.
