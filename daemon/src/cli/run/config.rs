@@ -31,6 +31,8 @@ pub struct DaemonConfig {
     pub buffers: BuffersSection,
     /// Status publication.
     pub status: StatusSection,
+    /// The camera (LiDAR–vision fusion).
+    pub camera: CameraSection,
 }
 
 /// `[service]`.
@@ -166,6 +168,12 @@ pub struct BuffersSection {
     pub output_max_subscribers: usize,
     /// Poses and statuses queued per subscriber.
     pub output_queue: usize,
+    /// Camera images queued for the daemon (latest wins when full).
+    pub camera_queue: usize,
+    /// Camera drivers publishing at once.
+    pub camera_max_publishers: usize,
+    /// Subscribers of the camera service.
+    pub camera_max_subscribers: usize,
 }
 
 impl Default for BuffersSection {
@@ -179,8 +187,64 @@ impl Default for BuffersSection {
             max_points: oneshot_frames::LIDAR_MAX_POINTS,
             output_max_subscribers: o.max_subscribers,
             output_queue: o.subscriber_buffer,
+            camera_queue: s.subscriber_buffer,
+            camera_max_publishers: s.max_publishers,
+            camera_max_subscribers: s.max_subscribers,
         }
     }
+}
+
+/// `[camera]`: images on `{prefix}/camera/image` for the fused LiDAR–vision descriptor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct CameraSection {
+    /// Subscribe to camera images and use the fused model for the segments in view.
+    pub enabled: bool,
+    /// An image is used with a scan when their stamps differ by at most this. Seconds.
+    pub max_offset_s: f64,
+    /// The fused LiDAR–vision model; the map must carry its fused descriptors (`oneshot
+    /// map build --camera --fused-model`).
+    pub fused_model: PathBuf,
+    /// Map neighbours per in-view segment in the fused descriptor space (0: `localizer.k`).
+    pub fused_k: usize,
+    /// Describe the segments in view with the fused model only (not also with the LiDAR
+    /// model).
+    pub fused_only_in_view: bool,
+    /// The calibrations that images name by `calibration_id`.
+    pub calibrations: Vec<CalibrationSection>,
+}
+
+impl Default for CameraSection {
+    fn default() -> Self {
+        let d = oneshot::localizer::LocalizerConfig::default();
+        Self {
+            enabled: false,
+            max_offset_s: 0.05,
+            fused_model: PathBuf::from("/var/lib/oneshot/fused.onnx"),
+            fused_k: d.fused_k,
+            fused_only_in_view: !d.fused_lidar_in_view,
+            calibrations: Vec::new(),
+        }
+    }
+}
+
+/// One `[[camera.calibrations]]` entry: the image size and either a KITTI `calib_file`
+/// (its `P2` and `Tr`) or `p` and `t_cam_lidar`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct CalibrationSection {
+    /// The `calibration_id` of the images taken with it.
+    pub id: u32,
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// A KITTI `calib.txt`: `P2` is the projection, `Tr` the LiDAR → camera transform.
+    pub calib_file: Option<PathBuf>,
+    /// Projection matrix, 3×4 row-major (rectified camera coordinates → pixels).
+    pub p: Vec<f64>,
+    /// `T_cam_lidar`, LiDAR → camera, 3×4 or 4×4 row-major.
+    pub t_cam_lidar: Vec<f64>,
 }
 
 /// `[status]`.
@@ -211,6 +275,92 @@ impl DaemonConfig {
             subscriber_buffer: self.buffers.lidar_queue,
             ..ServiceOptions::default()
         }
+    }
+
+    /// Options of the camera image service.
+    pub fn camera_options(&self) -> ServiceOptions {
+        ServiceOptions {
+            max_publishers: self.buffers.camera_max_publishers,
+            max_subscribers: self.buffers.camera_max_subscribers,
+            subscriber_buffer: self.buffers.camera_queue,
+            ..ServiceOptions::default()
+        }
+    }
+
+    /// The camera models of `[camera] calibrations` (calibration files read), each with
+    /// its id; errors name the key.
+    pub fn camera_models(
+        &self,
+    ) -> anyhow::Result<Vec<(u32, oneshot::describe::patch::CameraModel)>> {
+        use nalgebra::{Matrix3x4, Matrix4};
+        let mut out: Vec<(u32, oneshot::describe::patch::CameraModel)> = Vec::new();
+        for (i, c) in self.camera.calibrations.iter().enumerate() {
+            let key = format!("camera.calibrations[{i}]");
+            if out.iter().any(|(id, _)| *id == c.id) {
+                bail!(
+                    "config key {key}.id = {}: used by an earlier calibration",
+                    c.id
+                );
+            }
+            if c.width == 0 || c.height == 0 {
+                bail!(
+                    "config key {key}: width {} and height {} must be at least 1",
+                    c.width,
+                    c.height
+                );
+            }
+            let bytes = u64::from(c.width) * u64::from(c.height) * 3;
+            if bytes > oneshot_frames::CAMERA_MAX_BYTES as u64 {
+                bail!(
+                    "config key {key}: {}x{} RGB is {bytes} bytes, above the image frame's {}",
+                    c.width,
+                    c.height,
+                    oneshot_frames::CAMERA_MAX_BYTES
+                );
+            }
+            let (p, t) = match (&c.calib_file, c.p.is_empty() && c.t_cam_lidar.is_empty()) {
+                (Some(f), true) => {
+                    let calib = oneshot::dataset::Calib::read(f).with_context(|| {
+                        format!("config key {key}.calib_file = '{}'", f.display())
+                    })?;
+                    (calib.p[2], calib.t_cam0_lidar_matrix)
+                }
+                (Some(_), false) => {
+                    bail!("config key {key}: give calib_file or p and t_cam_lidar, not both")
+                }
+                (None, _) => {
+                    if c.p.len() != 12 {
+                        bail!(
+                            "config key {key}.p: {} numbers, needs 12 (3x4 row-major) or a calib_file",
+                            c.p.len()
+                        );
+                    }
+                    let mut t = Matrix4::identity();
+                    match c.t_cam_lidar.len() {
+                        12 | 16 => {
+                            for (k, v) in c.t_cam_lidar.iter().take(12).enumerate() {
+                                t[(k / 4, k % 4)] = *v;
+                            }
+                        }
+                        n => bail!(
+                            "config key {key}.t_cam_lidar: {n} numbers, needs 12 or 16 (row-major)"
+                        ),
+                    }
+                    if c.t_cam_lidar.len() == 16 && c.t_cam_lidar[12..] != [0.0, 0.0, 0.0, 1.0] {
+                        bail!("config key {key}.t_cam_lidar: the last row must be 0 0 0 1");
+                    }
+                    (Matrix3x4::from_row_slice(&c.p), t)
+                }
+            };
+            if p.iter().chain(t.iter()).any(|v| !v.is_finite()) {
+                bail!("config key {key}: p and t_cam_lidar must be finite");
+            }
+            out.push((
+                c.id,
+                oneshot::describe::patch::CameraModel::new(c.width, c.height, &p, &t),
+            ));
+        }
+        Ok(out)
     }
 
     /// Options of the pose and status services.
@@ -299,6 +449,33 @@ impl DaemonConfig {
         )?;
         at_least("buffers.output_queue", self.buffers.output_queue, 1)?;
         at_least("status.period_ms", self.status.period_ms, 10)?;
+        at_least("buffers.camera_queue", self.buffers.camera_queue, 1)?;
+        at_least(
+            "buffers.camera_max_publishers",
+            self.buffers.camera_max_publishers,
+            1,
+        )?;
+        at_least(
+            "buffers.camera_max_subscribers",
+            self.buffers.camera_max_subscribers,
+            1,
+        )?;
+        let c = &self.camera;
+        if !(c.max_offset_s.is_finite() && c.max_offset_s >= 0.0) {
+            bail!(
+                "config key camera.max_offset_s = {}: must be a finite number ≥ 0",
+                c.max_offset_s
+            );
+        }
+        if c.enabled {
+            if c.fused_model.as_os_str().is_empty() {
+                bail!("config key camera.fused_model is empty");
+            }
+            if c.calibrations.is_empty() {
+                bail!("config key camera.calibrations is empty (camera.enabled = true)");
+            }
+            self.camera_models()?;
+        }
         Ok(())
     }
 }
@@ -406,6 +583,105 @@ mod tests {
         let missing = dir.path().join("absent.toml");
         let e = load(Some(&missing), env(&[])).expect_err("missing");
         assert!(format!("{e:#}").contains("absent.toml"), "{e:#}");
+    }
+
+    #[test]
+    fn camera_section_with_both_kinds_of_calibration() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let calib = dir.path().join("calib.txt");
+        // KITTI layout: P0..P3 and Tr; P2 = diag(700, 700, 1) with the centre (600, 180).
+        let p = "700 0 600 0 0 700 180 0 0 0 1 0";
+        std::fs::write(
+            &calib,
+            format!(
+                "P0: {p}\nP1: {p}\nP2: 700 0 600 10 0 700 180 0 0 0 1 0\nP3: {p}\nTr: 0 -1 0 0 0 0 -1 0 1 0 0 0\n"
+            ),
+        )
+        .expect("calib");
+        let f = dir.path().join("oneshot.toml");
+        let text = format!(
+            "[camera]\nenabled = true\nmax_offset_s = 0.02\nfused_model = \"/m/fused.onnx\"\nfused_k = 5\n\
+             [[camera.calibrations]]\nid = 3\nwidth = 1241\nheight = 376\ncalib_file = \"{}\"\n\
+             [[camera.calibrations]]\nid = 7\nwidth = 640\nheight = 480\n\
+             p = [500, 0, 320, 0, 0, 500, 240, 0, 0, 0, 1, 0]\n\
+             t_cam_lidar = [0, -1, 0, 0, 0, 0, -1, 0, 1, 0, 0, 0.5, 0, 0, 0, 1]\n",
+            calib.display()
+        );
+        std::fs::write(&f, &text).expect("write");
+        let c = load(Some(&f), env(&[])).expect("load");
+        assert!(c.camera.enabled);
+        assert_eq!(c.camera.max_offset_s, 0.02);
+        assert_eq!(c.camera.fused_k, 5);
+        assert!(!c.camera.fused_only_in_view);
+        let models = c.camera_models().expect("models");
+        assert_eq!(models.len(), 2);
+        // A point 10 m ahead of the LiDAR (x forward) is at the principal point, shifted
+        // by P2's 10 / depth in u for the file, and 0.5 m farther for the second.
+        let ahead = oneshot::cloud::Point {
+            x: 10.0,
+            y: 0.0,
+            z: 0.0,
+            intensity: 0.0,
+        };
+        let (id, m) = &models[0];
+        assert_eq!((*id, m.width, m.height), (3, 1241, 376));
+        let (u, v) = m.project(&ahead, 0.1).expect("in front");
+        assert!(
+            (u - 601.0).abs() < 1e-9 && (v - 180.0).abs() < 1e-9,
+            "{u} {v}"
+        );
+        let (id, m) = &models[1];
+        assert_eq!((*id, m.width, m.height), (7, 640, 480));
+        let left = oneshot::cloud::Point {
+            x: 10.0,
+            y: 1.05,
+            z: 0.0,
+            intensity: 0.0,
+        };
+        let (u, v) = m.project(&left, 0.1).expect("in front");
+        // x_cam = -y = -1.05, z_cam = 10.5: u = 320 - 500 · 0.1 = 270 (y is an f32).
+        assert!(
+            (u - 270.0).abs() < 1e-4 && (v - 240.0).abs() < 1e-9,
+            "{u} {v}"
+        );
+
+        let bad = |extra: &str, key: &str| {
+            std::fs::write(&f, format!("{text}{extra}")).expect("write");
+            let e = load(Some(&f), env(&[])).expect_err(key);
+            assert!(format!("{e:#}").contains(key), "{key}: {e:#}");
+        };
+        bad(
+            "[[camera.calibrations]]\nid = 3\nwidth = 4\nheight = 4\np = [1,0,0,0,0,1,0,0,0,0,1,0]\nt_cam_lidar = [1,0,0,0,0,1,0,0,0,0,1,0]\n",
+            "camera.calibrations[2].id",
+        );
+        bad(
+            "[[camera.calibrations]]\nid = 4\nwidth = 4\nheight = 4\np = [1,0,0]\nt_cam_lidar = [1,0,0,0,0,1,0,0,0,0,1,0]\n",
+            "camera.calibrations[2].p",
+        );
+        bad(
+            "[[camera.calibrations]]\nid = 4\nwidth = 4\nheight = 4\np = [1,0,0,0,0,1,0,0,0,0,1,0]\nt_cam_lidar = [1,0,0]\n",
+            "camera.calibrations[2].t_cam_lidar",
+        );
+        bad(
+            "[[camera.calibrations]]\nid = 4\nwidth = 0\nheight = 4\n",
+            "camera.calibrations[2]",
+        );
+        bad(
+            "[[camera.calibrations]]\nid = 4\nwidth = 4000\nheight = 4000\np = [1,0,0,0,0,1,0,0,0,0,1,0]\nt_cam_lidar = [1,0,0,0,0,1,0,0,0,0,1,0]\n",
+            "above the image frame",
+        );
+        bad(
+            "[[camera.calibrations]]\nid = 4\nwidth = 4\nheight = 4\ncalib_file = \"/absent/calib.txt\"\n",
+            "camera.calibrations[2].calib_file",
+        );
+        let e = load(Some(&f), env(&[("ONESHOT_CAMERA__MAX_OFFSET_S", "-1")])).expect_err("offset");
+        assert!(format!("{e:#}").contains("camera.max_offset_s"), "{e:#}");
+        std::fs::write(&f, "[camera]\nenabled = true\n").expect("write");
+        let e = load(Some(&f), env(&[])).expect_err("no calibration");
+        assert!(format!("{e:#}").contains("camera.calibrations"), "{e:#}");
+        // Disabled: the calibrations are not read.
+        std::fs::write(&f, "[camera]\nenabled = false\n[[camera.calibrations]]\nid = 1\nwidth = 4\nheight = 4\ncalib_file = \"/absent\"\n").expect("write");
+        load(Some(&f), env(&[])).expect("disabled camera");
     }
 
     #[test]
