@@ -97,8 +97,9 @@ impl frame_loop::Localize for CountingLocalizer {
     fn localize(
         &mut self,
         points: &[oneshot::cloud::Point],
+        camera: Option<&oneshot::describe::fused::CameraFrame<'_>>,
     ) -> Result<oneshot::localizer::LocalizationOutcome, oneshot::localizer::LocalizerError> {
-        let (r, n) = counted(|| self.inner.localize(points));
+        let (r, n) = counted(|| self.inner.localize_with_camera(points, camera));
         self.last = n;
         r
     }

@@ -1,7 +1,16 @@
 //! The per-frame path of `oneshot run`: one scan frame in shared memory → validated
 //! points → localizer → pose and status frames out. Every buffer is allocated in
-//! [`FrameLoop::new`]; handling a frame allocates nothing here (the allocation test in
-//! `daemon/tests/alloc.rs` includes this file and counts).
+//! [`FrameLoop::new`] (and [`FrameLoop::set_camera`]); handling a frame allocates nothing
+//! here (the allocation test in `daemon/tests/daemon_alloc.rs` includes this file and
+//! counts).
+//!
+//! With a camera ([`FrameLoop::set_camera`]) the newest camera image is held in shared
+//! memory (the received sample, no copy) once its header checks out against its
+//! calibration ([`FrameLoop::handle_image`]); a bad image is refused with a status error
+//! and dropped. A scan whose stamp is within the tolerance of the held image's is
+//! localized with it: the pixels are converted into one RGB buffer allocated at start
+//! (the library takes an `RgbImage`) and the segments in view use the fused model; every
+//! other scan goes the LiDAR-only way.
 //!
 //! This file uses only the library, `oneshot_frames` and std, so that the daemon's
 //! tests and benchmarks can include it (`#[path]`) and drive the real code; each of
@@ -9,12 +18,15 @@
 #![allow(dead_code)]
 
 use oneshot::cloud::Point;
+use oneshot::describe::fused::CameraFrame;
+use oneshot::describe::patch::CameraModel;
 use oneshot::frames::{
-    MessageBuf, ScanError, error_code, pose_frame, rejected_pose_frame, scan_points,
+    ImageError, MessageBuf, ScanError, check_image, error_code, image_rgb, pose_frame,
+    rejected_pose_frame, scan_points,
 };
 use oneshot::localizer::{LocalizationOutcome, Localizer, LocalizerError, OutcomeStatus};
-use oneshot_frames::transport::{FramePublisher, TransportError, zeroed_frame};
-use oneshot_frames::{DaemonState, LidarScanV1, PoseV1, SensorModelCode, StatusV1};
+use oneshot_frames::transport::{FramePublisher, FrameSample, TransportError, zeroed_frame};
+use oneshot_frames::{CameraImageV1, DaemonState, LidarScanV1, PoseV1, SensorModelCode, StatusV1};
 use std::fmt::Write as _;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -54,18 +66,100 @@ pub enum FrameResult {
 /// What the loop needs of a localizer: [`Localizer`] in the daemon; the allocation
 /// test wraps it to count the library's share.
 pub trait Localize {
-    /// Localizes one scan.
-    fn localize(&mut self, points: &[Point]) -> Result<LocalizationOutcome, LocalizerError>;
+    /// Localizes one scan, with the camera image taken with it when there is one.
+    fn localize(
+        &mut self,
+        points: &[Point],
+        camera: Option<&CameraFrame<'_>>,
+    ) -> Result<LocalizationOutcome, LocalizerError>;
     /// Segments of the map.
     fn map_segments(&self) -> usize;
 }
 
 impl Localize for Localizer {
-    fn localize(&mut self, points: &[Point]) -> Result<LocalizationOutcome, LocalizerError> {
-        Localizer::localize(self, points)
+    fn localize(
+        &mut self,
+        points: &[Point],
+        camera: Option<&CameraFrame<'_>>,
+    ) -> Result<LocalizationOutcome, LocalizerError> {
+        Localizer::localize_with_camera(self, points, camera)
     }
     fn map_segments(&self) -> usize {
         self.map().segments.len()
+    }
+}
+
+/// The camera settings of the loop (`[camera]` of the configuration).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraSetup {
+    /// Largest |image stamp − scan stamp| of an image used with a scan, nanoseconds.
+    pub max_offset_ns: u64,
+    /// The calibrations, by the `calibration_id` of the images.
+    pub calibrations: Vec<(u32, CameraModel)>,
+}
+
+impl CameraSetup {
+    /// The index and model of calibration `id`.
+    fn calibration(&self, id: u32) -> Option<(usize, &CameraModel)> {
+        self.calibrations
+            .iter()
+            .enumerate()
+            .find(|(_, (c, _))| *c == id)
+            .map(|(i, (_, m))| (i, m))
+    }
+}
+
+/// The camera state that outlives a re-creation of the services: settings, the RGB
+/// buffer (sized for the largest calibration) and counters.
+struct CameraState {
+    setup: CameraSetup,
+    /// The image handed to the library; its pixel buffer is reused for every image.
+    rgb: image::RgbImage,
+    /// Capacity of the pixel buffer, bytes.
+    capacity: usize,
+}
+
+impl CameraState {
+    fn new(setup: CameraSetup) -> Self {
+        let capacity = setup
+            .calibrations
+            .iter()
+            .map(|(_, m)| m.width as usize * m.height as usize * 3)
+            .max()
+            .unwrap_or(0);
+        let rgb = image::RgbImage::from_raw(0, 0, Vec::with_capacity(capacity)).unwrap_or_default();
+        Self {
+            setup,
+            rgb,
+            capacity,
+        }
+    }
+
+    /// Converts `image` into the RGB buffer (no allocation: the buffer keeps its
+    /// capacity); returns the index of its calibration.
+    fn convert(&mut self, image: &CameraImageV1) -> Result<usize, ImageError> {
+        let Some((index, model)) = self.setup.calibration(image.calibration_id) else {
+            return Err(ImageError::UnknownCalibration {
+                sequence: image.sequence,
+                id: image.calibration_id,
+            });
+        };
+        check_image(image, Some((model.width, model.height)))?;
+        let mut raw = std::mem::take(&mut self.rgb).into_raw();
+        let converted = image_rgb(image, &mut raw);
+        let (w, h) = if converted.is_ok() {
+            (image.width, image.height)
+        } else {
+            raw.clear();
+            (0, 0)
+        };
+        self.rgb = match image::RgbImage::from_raw(w, h, raw) {
+            Some(img) => img,
+            // Not reached: the length is w × h × 3 (or 0 × 0). Start over with a new buffer.
+            None => image::RgbImage::from_raw(0, 0, Vec::with_capacity(self.capacity))
+                .unwrap_or_default(),
+        };
+        converted.map(|()| index)
     }
 }
 
@@ -74,6 +168,8 @@ pub struct FrameLoop<L: Localize = Localizer> {
     /// Everything that outlives a re-creation of the services.
     core: Suspended<L>,
     points: Vec<Point>,
+    /// The newest camera image whose header checked out (held in shared memory).
+    image: Option<FrameSample<CameraImageV1>>,
     pose_pub: FramePublisher<PoseV1>,
     status_pub: FramePublisher<StatusV1>,
 }
@@ -89,6 +185,10 @@ pub struct Suspended<L: Localize = Localizer> {
     schedule: Schedule,
     searching: bool,
     last_localization: Option<Instant>,
+    /// The camera, when enabled and the map has fused descriptors.
+    camera: Option<CameraState>,
+    /// The status note of a localized scan (with the count of fused segments).
+    note: MessageBuf,
 }
 
 impl<L: Localize> Suspended<L> {
@@ -102,6 +202,7 @@ impl<L: Localize> Suspended<L> {
         FrameLoop {
             core: self,
             points: Vec::with_capacity(max_points),
+            image: None,
             pose_pub,
             status_pub,
         }
@@ -133,10 +234,58 @@ impl<L: Localize> FrameLoop<L> {
                 schedule,
                 searching: true,
                 last_localization: None,
+                camera: None,
+                note: MessageBuf::default(),
             },
             points: Vec::with_capacity(max_points),
+            image: None,
             pose_pub,
             status_pub,
+        }
+    }
+
+    /// Uses camera images with `setup` (`None`: LiDAR only, images are dropped). The RGB
+    /// buffer for the largest calibration is allocated here; a held image is dropped.
+    pub fn set_camera(&mut self, setup: Option<CameraSetup>) {
+        self.image = None;
+        self.core.camera = setup.map(CameraState::new);
+    }
+
+    /// True when camera images are used.
+    pub fn camera_enabled(&self) -> bool {
+        self.core.camera.is_some()
+    }
+
+    /// A camera image arrived: with a camera set and a header that fits its calibration
+    /// (size, format, stride, data size) it is held for the next scans (`Ok(true)`),
+    /// replacing the older one; a bad image is dropped with a status error naming what
+    /// and the image's sequence (published) and the held one is dropped too, so that
+    /// the next scans go LiDAR only. Without a camera set the image is dropped.
+    pub fn handle_image(
+        &mut self,
+        sample: FrameSample<CameraImageV1>,
+    ) -> Result<bool, TransportError> {
+        let Some(cam) = &self.core.camera else {
+            return Ok(false);
+        };
+        let image = sample.payload();
+        let size = cam
+            .setup
+            .calibration(image.calibration_id)
+            .map(|(_, m)| (m.width, m.height));
+        match check_image(image, size) {
+            Ok(()) => {
+                // The older sample is released after the new one is in place.
+                self.image = Some(sample);
+                Ok(true)
+            }
+            Err(e) => {
+                drop(sample);
+                self.image = None;
+                self.set_error(e.code(), format_args!("rejected {e}"));
+                self.publish_status()?;
+                Ok(false)
+            }
         }
     }
 
@@ -145,6 +294,8 @@ impl<L: Localize> FrameLoop<L> {
     /// (localizer, counters, last pose, error, schedule state) is kept for
     /// [`Suspended::resume`].
     pub fn suspend(self) -> Suspended<L> {
+        // The held camera image goes with the ports (its subscriber is re-created).
+        drop(self.image);
         self.core
     }
 
@@ -266,7 +417,35 @@ impl<L: Localize> FrameLoop<L> {
             self.publish_status()?;
             return Ok(FrameResult::Skipped);
         }
-        let result = match self.core.localizer.localize(points) {
+        // The held camera image, when its stamp is within the tolerance of the scan's.
+        let mut image_error = None;
+        let calibration = match (&mut self.core.camera, &self.image) {
+            (Some(cam), Some(sample))
+                if sample.payload().stamp_ns.abs_diff(scan.stamp_ns) <= cam.setup.max_offset_ns =>
+            {
+                match cam.convert(sample.payload()) {
+                    Ok(i) => Some(i),
+                    Err(e) => {
+                        image_error = Some(e);
+                        None
+                    }
+                }
+            }
+            _ => None,
+        };
+        let frame = match (calibration, &self.core.camera) {
+            (Some(i), Some(cam)) => Some(CameraFrame {
+                image: &cam.rgb,
+                camera: &cam.setup.calibrations[i].1,
+            }),
+            _ => None,
+        };
+        let localized = self.core.localizer.localize(points, frame.as_ref());
+        if let Some(e) = image_error {
+            self.image = None;
+            self.set_error(e.code(), format_args!("rejected {e}"));
+        }
+        let result = match localized {
             Ok(outcome) => {
                 self.core.last_localization = Some(now);
                 if outcome.status == OutcomeStatus::Localized {
@@ -282,7 +461,19 @@ impl<L: Localize> FrameLoop<L> {
                 );
                 self.pose_pub.publish_copy(&self.core.pose)?;
                 if self.core.status.last_error_code == error_code::NONE {
-                    self.core.status.set_message(outcome.status_str());
+                    if outcome.fused_segments > 0 {
+                        self.core.note.clear();
+                        let _ = write!(
+                            self.core.note,
+                            "{}, fused {} of {} segments",
+                            outcome.status_str(),
+                            outcome.fused_segments,
+                            outcome.segments
+                        );
+                        self.core.status.set_message(self.core.note.as_str());
+                    } else {
+                        self.core.status.set_message(outcome.status_str());
+                    }
                 }
                 FrameResult::Localized(outcome.status)
             }

@@ -4,7 +4,9 @@
 //! SIGHUP reloads), the iceoryx2 node (its own signal handling off, dead nodes' stale
 //! resources removed), the services, then map and model; `READY=1` to systemd.
 //! Loop: a WaitSet on the scan listener with the sensor timeout as deadline, the
-//! request listener and a tick; each scan goes through [`frame_loop::FrameLoop`]. The
+//! request listener, the camera listener (with `[camera] enabled`) and a tick; each
+//! camera image and each scan goes through [`frame_loop::FrameLoop`] (images are taken
+//! before the scan of the same wake-up, so an image sent just before its scan is used). The
 //! tick checks the signal flags, sends `WATCHDOG=1` when systemd asked for it and
 //! publishes the status periodically. Stop: status `stopping`, `STOPPING=1`, ports and
 //! node dropped (their shared memory removed), exit 0.
@@ -14,11 +16,13 @@ pub mod frame_loop;
 
 use anyhow::Context;
 use config::{DaemonConfig, Mode};
-use frame_loop::{FrameLoop, FrameResult, Schedule};
+use frame_loop::{CameraSetup, FrameLoop, FrameResult, Schedule};
 use iceoryx2::prelude::*;
 use oneshot::localizer::{Localizer, LocalizerConfig};
 use oneshot_frames::transport::{self, FramePublisher, FrameSubscriber};
-use oneshot_frames::{DaemonState, LidarScanV1, PoseV1, SensorModelCode, StatusV1, service};
+use oneshot_frames::{
+    CameraImageV1, DaemonState, LidarScanV1, PoseV1, SensorModelCode, StatusV1, service,
+};
 use sd_notify::NotifyState;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -71,15 +75,44 @@ pub fn build_localizer(cfg: &DaemonConfig) -> anyhow::Result<Localizer> {
         min_clique: cfg.localizer.min_clique,
         epsilon_m: cfg.localizer.epsilon_m,
         confidence_threshold: cfg.localizer.confidence_threshold,
+        fused_lidar_in_view: !cfg.camera.fused_only_in_view,
+        fused_k: cfg.camera.fused_k,
         ..d
     };
-    Ok(Localizer::new(
-        map,
-        describer,
-        &table,
-        source.as_ref(),
-        config,
-    )?)
+    let mut loc = Localizer::new(map, describer, &table, source.as_ref(), config)?;
+    if cfg.camera.enabled {
+        let key = || {
+            format!(
+                "config key camera.fused_model = '{}'",
+                cfg.camera.fused_model.display()
+            )
+        };
+        let fused = crate::cli::map::load_fused(&cfg.camera.fused_model).with_context(key)?;
+        let active = loc
+            .set_fused(fused)
+            .with_context(|| format!("map '{}'", cfg.map.path.display()))
+            .with_context(key)?;
+        if !active {
+            eprintln!(
+                "oneshotd: warning: map '{}' has no fused descriptors (built without \
+                 --camera): camera images are not used, localizing with LiDAR only",
+                cfg.map.path.display()
+            );
+        }
+    }
+    Ok(loc)
+}
+
+/// The loop's camera settings for `cfg` and a localizer built from it: `None` when the
+/// camera is disabled or the map has no fused descriptors (LiDAR only).
+pub fn camera_setup(cfg: &DaemonConfig, loc: &Localizer) -> anyhow::Result<Option<CameraSetup>> {
+    if !cfg.camera.enabled || !loc.fusion_active() {
+        return Ok(None);
+    }
+    Ok(Some(CameraSetup {
+        max_offset_ns: (cfg.camera.max_offset_s * 1e9).round() as u64,
+        calibrations: cfg.camera_models()?,
+    }))
 }
 
 /// [`build_localizer`] on a loader thread, so that SIGTERM/SIGINT while a large map or
@@ -160,22 +193,32 @@ fn reload(
         notify(&[NotifyState::Reloading, now]);
     }
     let attempt = config::load(args.config.as_deref(), None).and_then(|new| {
-        let loc = build_localizer_interruptible(&new, stop)?;
-        Ok(loc.map(|loc| (new, loc)))
+        let Some(loc) = build_localizer_interruptible(&new, stop)? else {
+            return Ok(None);
+        };
+        let camera = camera_setup(&new, &loc)?;
+        Ok(Some((new, loc, camera)))
     });
     let mut reopen_with = None;
     match attempt {
         Ok(None) => return None,
-        Ok(Some((new, loc))) => {
+        Ok(Some((new, loc, camera))) => {
             let segments = loc.map().segments.len();
             drop(fl.replace_localizer(loc, sensor_code(&new), schedule(&new)));
+            log_camera(&new, camera.as_ref());
+            fl.set_camera(camera);
             eprintln!(
                 "oneshotd: reloaded map '{}' ({segments} segments)",
                 new.map.path.display()
             );
             let keep = (cfg.service.clone(), cfg.buffers.clone());
-            if new.service != cfg.service || new.buffers != cfg.buffers {
-                eprintln!("oneshotd: [service] or [buffers] changed: re-creating the services");
+            if new.service != cfg.service
+                || new.buffers != cfg.buffers
+                || new.camera.enabled != cfg.camera.enabled
+            {
+                eprintln!(
+                    "oneshotd: [service], [buffers] or camera.enabled changed: re-creating the services"
+                );
                 reopen_with = Some(new.clone());
             }
             *cfg = new;
@@ -198,12 +241,51 @@ fn reload(
     reopen_with
 }
 
+/// Says which camera settings are in use.
+fn log_camera(cfg: &DaemonConfig, camera: Option<&CameraSetup>) {
+    if let Some(c) = camera {
+        eprintln!(
+            "oneshotd: camera: fused model '{}', {} calibrations, images within {} s of a scan",
+            cfg.camera.fused_model.display(),
+            c.calibrations.len(),
+            cfg.camera.max_offset_s
+        );
+    }
+}
+
 /// The daemon's iceoryx2 node and input ports (fields drop in this order: ports, then
 /// the node, which removes its shared memory).
 struct Inputs {
     lidar: FrameSubscriber<LidarScanV1>,
+    camera: Option<FrameSubscriber<CameraImageV1>>,
     request: iceoryx2::port::listener::Listener<transport::Ipc>,
     node: Node<transport::Ipc>,
+}
+
+/// Takes every queued camera image (oldest first, so the newest is held last).
+fn receive_images(camera: &FrameSubscriber<CameraImageV1>, fl: &mut FrameLoop) {
+    if let Err(e) = camera.drain_events() {
+        eprintln!("oneshotd: {e}");
+    }
+    loop {
+        match camera.receive() {
+            Ok(Some(sample)) => match fl.handle_image(sample) {
+                Ok(true) => {}
+                Ok(false) => {
+                    if fl.camera_enabled() {
+                        eprintln!("oneshotd: {}", fl.status().message_str());
+                    }
+                }
+                Err(e) => eprintln!("oneshotd: publishing status: {e}"),
+            },
+            Ok(None) => break,
+            Err(e) => {
+                fl.set_error(oneshot::frames::error_code::TRANSPORT, format_args!("{e}"));
+                eprintln!("oneshotd: {e}");
+                break;
+            }
+        }
+    }
 }
 
 /// Node and services of `cfg` (`[service]`, `[buffers]`): the inputs and the pose and
@@ -230,6 +312,16 @@ fn open_ports(
         service::LIDAR_POINTS,
         &cfg.lidar_options(),
     )?;
+    let camera = if cfg.camera.enabled {
+        Some(FrameSubscriber::<CameraImageV1>::new(
+            &node,
+            prefix,
+            service::CAMERA_IMAGE,
+            &cfg.camera_options(),
+        )?)
+    } else {
+        None
+    };
     let request_name = transport::service_name(prefix, service::LOCALIZATION_REQUEST);
     let request = node
         .service_builder(&ServiceName::new(&request_name).with_context(|| {
@@ -244,6 +336,7 @@ fn open_ports(
     Ok((
         Inputs {
             lidar,
+            camera,
             request,
             node,
         },
@@ -315,6 +408,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return Ok(());
     };
     let segments = localizer.map().segments.len();
+    let camera = camera_setup(&cfg, &localizer)?;
     let mut fl = FrameLoop::new(
         localizer,
         sensor_code(&cfg),
@@ -323,6 +417,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         pose_pub,
         status_pub,
     );
+    log_camera(&cfg, camera.as_ref());
+    fl.set_camera(camera);
     eprintln!(
         "oneshotd: map '{}' ({segments} segments, model {}) loaded in {:.0} ms; listening on {}",
         cfg.map.path.display(),
@@ -352,6 +448,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         let Inputs {
             lidar,
+            camera,
             request,
             node,
         } = &inputs;
@@ -362,15 +459,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let request_guard = ws
             .attach_notification(request)
             .context("attaching the request listener to the WaitSet")?;
+        let camera_guard = match camera {
+            Some(c) => Some(
+                ws.attach_notification(c.listener())
+                    .context("attaching the camera listener to the WaitSet")?,
+            ),
+            None => None,
+        };
         let _tick_guard = ws
             .attach_interval(tick)
             .context("attaching the tick to the WaitSet")?;
         loop {
             let (mut scan_event, mut missed, mut requested) = (false, false, false);
+            let mut image_event = false;
             let waited = ws.wait_and_process_once(|id| {
                 scan_event |= id.has_event_from(&lidar_guard);
                 missed |= id.has_missed_deadline(&lidar_guard);
                 requested |= id.has_event_from(&request_guard);
+                image_event |= camera_guard.as_ref().is_some_and(|g| id.has_event_from(g));
                 CallbackProgression::Continue
             });
             if let Err(e) = waited {
@@ -386,6 +492,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if requested {
                 let _ = request.try_wait(|_| {});
                 fl.request();
+            }
+            // Images first: one sent just before its scan is then held when the scan is
+            // handled.
+            if let Some(c) = camera
+                && (image_event || scan_event)
+            {
+                receive_images(c, &mut fl);
             }
             if scan_event {
                 if let Err(e) = lidar.drain_events() {
