@@ -19,11 +19,19 @@
 //! checks that no loan fell back to the heap (`drivers/frames/tests/publish_alloc.rs`
 //! measures loan, send + notify and receive separately, and the plain `ipc::Service`
 //! loan for contrast).
+//!
+//! The camera case does the same with a camera image before each scan (the daemon's
+//! `[camera]`): a map with fused descriptors, `models/fused.onnx`, images in RGB8 and
+//! BGR8 with and without row padding, within the time tolerance (fused), beyond it, and
+//! bad ones (unknown calibration, truncated data), besides NaN scans. It counts
+//! `FrameLoop::handle_image` (check, hold the sample, or refuse it and publish the
+//! status) and the image's receive too. Skipped with a message without the ONNX Runtime
+//! library (`make ort`).
 
 #[path = "../src/cli/run/frame_loop.rs"]
 mod frame_loop;
 
-use frame_loop::{FrameLoop, FrameResult, Schedule};
+use frame_loop::{CameraSetup, FrameLoop, FrameResult, Schedule};
 use oneshot::dataset::Sequence;
 use oneshot::describe::EigenDescriber;
 use oneshot::localizer::{Localizer, LocalizerConfig};
@@ -339,4 +347,337 @@ fn the_per_frame_loop_allocates_nothing_in_the_daemon_code() {
     let s = fl.status();
     assert_eq!(s.scans_received, warm_up + frames);
     assert_eq!(s.scans_rejected, rejected);
+}
+
+fn repo() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn ort_lib() -> Option<std::path::PathBuf> {
+    let lib = std::env::var_os("ORT_DYLIB_PATH")
+        .map(std::path::PathBuf::from)
+        .filter(|p| p.is_file())
+        .unwrap_or_else(|| repo().join(".ort/lib/libonnxruntime.so.1.31.1"));
+    lib.is_file().then_some(lib)
+}
+
+fn isometry(m: &nalgebra::Matrix4<f64>) -> nalgebra::Isometry3<f64> {
+    use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
+    let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
+    nalgebra::Isometry3::from_parts(
+        Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
+    )
+}
+
+/// What a camera frame of the test is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Shot {
+    /// Image 10 ms before the scan: fused.
+    Matching,
+    /// Image 80 ms before the scan, beyond the 50 ms tolerance: LiDAR only.
+    Late,
+    /// An image that is refused (unknown calibration id or truncated data).
+    Bad,
+    /// A matching image, and a scan with a NaN point (rejected).
+    NanScan,
+}
+
+#[test]
+fn the_per_frame_loop_with_camera_images_allocates_nothing_in_the_daemon_code() {
+    use oneshot::describe::SegmentDescriber;
+    use oneshot::describe::fused::{CameraFrame, FusedDescriber};
+    use oneshot::describe::onnx::OnnxConfig;
+    use oneshot::describe::patch::CameraModel;
+    use oneshot::map::{MapBuildConfig, MapBuilder};
+    use oneshot::segment::{SegmentationConfig, Segmenter};
+    use oneshot::sim::{Sim, SimConfig};
+    use oneshot_frames::{CameraImageV1, pixel_format, stage};
+    let Some(lib) = ort_lib() else {
+        eprintln!("skipping the camera case: ONNX Runtime library not installed (run `make ort`)");
+        return;
+    };
+    let fused = || {
+        FusedDescriber::load(&OnnxConfig {
+            model_path: repo().join("models/fused.onnx"),
+            library_path: Some(lib.clone()),
+            ..OnnxConfig::default()
+        })
+        .expect("fused.onnx")
+    };
+    // The map: a small urban-loop with half-resolution images (as localize_alloc).
+    let sim = Sim::new(SimConfig::new("urban-loop", 1, 0.02)).expect("sim");
+    let cam = oneshot::sim::camera::Camera::kitti_left_colour().scaled(0.5);
+    let model = CameraModel::new(
+        cam.width,
+        cam.height,
+        &nalgebra::Matrix3x4::from_row_slice(&cam.p),
+        &cam.t_cam0_lidar,
+    );
+    let mut scratch = Default::default();
+    let sensor = SensorModel::by_name("vlp16").expect("vlp16");
+    let mut seg = Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter");
+    let mut eigen = EigenDescriber::new();
+    let mut f = fused();
+    let mut sha = [0u8; 32];
+    for (i, b) in sha.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&f.model_sha256()[2 * i..2 * i + 2], 16).expect("hex");
+    }
+    let mut b = MapBuilder::new(
+        eigen.model_id(),
+        eigen.model_sha256(),
+        eigen.dim(),
+        "vlp16",
+        MapBuildConfig::default(),
+    )
+    .with_fused(f.model_id(), sha, f.dim());
+    let mut cs = oneshot::map::CameraScratch::default();
+    for fr in (0..sim.frames(0)).step_by(2) {
+        let pose = isometry(&sim.t_world_lidar(0, fr));
+        let pts = sim.scan(0, fr, &mut scratch).points;
+        let image = sim.render(0, fr, &cam, &mut scratch).image;
+        let frame = CameraFrame {
+            image: &image,
+            camera: &model,
+        };
+        b.add_points_with_camera(
+            &mut seg,
+            &mut eigen,
+            &mut f,
+            Some(&frame),
+            &mut cs,
+            fr as u32,
+            &pose,
+            &pts,
+        )
+        .expect("add");
+    }
+    let mut localizer = Localizer::new(
+        b.finish().expect("map"),
+        Box::new(eigen),
+        &sensor,
+        None,
+        LocalizerConfig::default(),
+    )
+    .expect("localizer");
+    assert!(localizer.set_fused(fused()).expect("set_fused"));
+    let n1 = sim.frames(1);
+    let queries: Vec<(Vec<oneshot::cloud::Point>, image::RgbImage)> = (0..n1)
+        .step_by((n1 / 10).max(1))
+        .map(|fr| {
+            (
+                sim.scan(1, fr, &mut scratch).points,
+                sim.render(1, fr, &cam, &mut scratch).image,
+            )
+        })
+        .collect();
+
+    let prefix = format!("alloc-cam-test-{}", std::process::id());
+    let (node, _) = create_node("alloc-cam-test").expect("node");
+    let out = ServiceOptions::outputs();
+    let sensor_opts = ServiceOptions::default();
+    let lidar =
+        FrameSubscriber::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &sensor_opts)
+            .expect("subscriber");
+    let driver =
+        FramePublisher::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &sensor_opts)
+            .expect("driver");
+    let images =
+        FrameSubscriber::<CameraImageV1>::new(&node, &prefix, service::CAMERA_IMAGE, &sensor_opts)
+            .expect("image subscriber");
+    let camera_driver =
+        FramePublisher::<CameraImageV1>::new(&node, &prefix, service::CAMERA_IMAGE, &sensor_opts)
+            .expect("camera driver");
+    let pose_pub =
+        FramePublisher::new(&node, &prefix, service::LOCALIZATION_POSE, &out).expect("pose");
+    let status_pub =
+        FramePublisher::new(&node, &prefix, service::LOCALIZATION_STATUS, &out).expect("status");
+    let poses = FrameSubscriber::<oneshot_frames::PoseV1>::new(
+        &node,
+        &prefix,
+        service::LOCALIZATION_POSE,
+        &out,
+    )
+    .expect("pose subscriber");
+    let mut fl = FrameLoop::new(
+        CountingLocalizer {
+            inner: localizer,
+            last: 0,
+        },
+        SensorModelCode::Vlp16,
+        LIDAR_MAX_POINTS,
+        Schedule::EveryScan,
+        pose_pub,
+        status_pub,
+    );
+    let calibration_id = 4;
+    fl.set_camera(Some(CameraSetup {
+        max_offset_ns: 50_000_000,
+        calibrations: vec![
+            (
+                1,
+                CameraModel {
+                    width: 320,
+                    ..model.clone()
+                },
+            ),
+            (calibration_id, model.clone()),
+        ],
+    }));
+
+    let warm_up = 20u64;
+    let frames = 1000u64;
+    let (mut own, mut own_image, mut library, mut iox_receive) = (
+        Share::default(),
+        Share::default(),
+        Share::default(),
+        Share::default(),
+    );
+    let (mut fused_frames, mut matching_frames, mut refused_images) = (0u64, 0u64, 0u64);
+    let pool_before = oneshot_frames::pooled::process_pool_stats();
+    for i in 0..warm_up + frames {
+        let (points, rgb) = &queries[i as usize % queries.len()];
+        let shot = match i % 10 {
+            0..=5 => Shot::Matching,
+            6 | 7 => Shot::Late,
+            8 => Shot::Bad,
+            _ => Shot::NanScan,
+        };
+        let scan_stamp = 1_000_000_000_000 + i * 100_000_000;
+        let image_stamp = match shot {
+            Shot::Late => scan_stamp - 80_000_000,
+            _ => scan_stamp - 10_000_000,
+        };
+        // RGB8 tight, BGR8 with 16 bytes of row padding, RGB8 with 5.
+        let (format, pad) = match i % 3 {
+            0 => (pixel_format::RGB8, 0usize),
+            1 => (pixel_format::BGR8, 16),
+            _ => (pixel_format::RGB8, 5),
+        };
+        let (w, h) = rgb.dimensions();
+        camera_driver
+            .publish(|m| {
+                let stride = w as usize * 3 + pad;
+                m.sequence = i;
+                m.stamp_ns = image_stamp;
+                m.camera_id = 0;
+                m.format = format;
+                m.width = w;
+                m.height = h;
+                m.stride_bytes = stride as u32;
+                m.calibration_id = calibration_id;
+                m.data_bytes = (stride * h as usize) as u32;
+                m.reserved = 0;
+                if shot == Shot::Bad {
+                    if i % 20 < 10 {
+                        m.calibration_id = 9;
+                    } else {
+                        m.data_bytes -= 1;
+                    }
+                }
+                for (y, row) in rgb.as_raw().chunks_exact(w as usize * 3).enumerate() {
+                    let dst = &mut m.pixels[y * stride..y * stride + w as usize * 3];
+                    if format == pixel_format::BGR8 {
+                        for (d, s) in dst.chunks_exact_mut(3).zip(row.chunks_exact(3)) {
+                            d.copy_from_slice(&[s[2], s[1], s[0]]);
+                        }
+                    } else {
+                        dst.copy_from_slice(row);
+                    }
+                }
+            })
+            .expect("publish image");
+        let (image, ri) = counted(|| images.receive().expect("receive image"));
+        let image = image.expect("the image just published");
+        assert_eq!(image.payload().sequence, i);
+        let (held, hi) = counted(|| fl.handle_image(image).expect("handle image"));
+        assert_eq!(held, shot != Shot::Bad, "frame {i} {shot:?}");
+        let nan = shot == Shot::NanScan;
+        driver
+            .publish(|s| {
+                s.sequence = i;
+                s.stamp_ns = scan_stamp;
+                s.sensor_id = 0;
+                s.sensor_model = SensorModelCode::Vlp16 as u32;
+                s.point_count = points.len() as u32;
+                s.rings = 16;
+                s.columns = 0;
+                s.layout = 0;
+                s.reserved = 0;
+                for (dst, p) in s.points.iter_mut().zip(points) {
+                    dst.x = p.x;
+                    dst.y = if nan { f32::NAN } else { p.y };
+                    dst.z = p.z;
+                    dst.intensity = p.intensity;
+                    dst.ring = 0;
+                    dst.column = 0;
+                    dst.time_offset_ns = 0;
+                }
+            })
+            .expect("publish scan");
+        let (received, r) = counted(|| lidar.receive_latest().expect("receive"));
+        let (sample, _) = received.expect("the scan just published");
+        let (result, hs) = counted(|| {
+            fl.handle_scan(sample.payload(), Instant::now())
+                .expect("handle")
+        });
+        drop(sample);
+        let l = match result {
+            FrameResult::Localized(_) => fl.localizer().last,
+            FrameResult::Rejected(_) => {
+                assert!(nan, "frame {i}: {result:?}");
+                0
+            }
+            other => panic!("frame {i}: {other:?}"),
+        };
+        let fused_us = fl.pose().stage_us[stage::FUSED];
+        match shot {
+            Shot::Matching => {
+                matching_frames += 1;
+                fused_frames += u64::from(fused_us > 0);
+            }
+            Shot::Late | Shot::Bad | Shot::NanScan => {
+                assert_eq!(fused_us, 0, "frame {i} {shot:?}")
+            }
+        }
+        if shot == Shot::Bad {
+            let s = fl.status();
+            assert_eq!(s.last_error_code, oneshot::frames::error_code::CAMERA_IMAGE);
+            assert!(
+                s.message_str().contains(&format!("image {i}")),
+                "{}",
+                s.message_str()
+            );
+            refused_images += 1;
+        }
+        while poses.receive_latest().expect("drain").is_some() {}
+        if i < warm_up {
+            continue;
+        }
+        own_image.add(hi);
+        own.add(hs.saturating_sub(l));
+        library.add(l);
+        iox_receive.add(r + ri);
+    }
+    own.print("daemon_own_scan_with_camera");
+    own_image.print("daemon_own_handle_image");
+    library.print("library_localize_with_camera");
+    iox_receive.print("iceoryx2_receive_scan_and_image");
+    println!(
+        "CAMERA\t{fused_frames} of {matching_frames} matching frames fused, {refused_images} images refused"
+    );
+    assert_eq!(own.total, 0, "{own:?}");
+    assert_eq!(own_image.total, 0, "{own_image:?}");
+    assert_eq!(library.total, 0, "{library:?}");
+    assert_eq!(iox_receive.total, 0, "{iox_receive:?}");
+    let pool_after = oneshot_frames::pooled::process_pool_stats();
+    assert_eq!(
+        pool_after.heap_exhausted, pool_before.heap_exhausted,
+        "{pool_before:?} {pool_after:?}"
+    );
+    assert!(
+        fused_frames * 2 > matching_frames,
+        "{fused_frames} of {matching_frames} matching frames fused"
+    );
+    assert_eq!(refused_images, (warm_up + frames) / 10);
 }

@@ -309,6 +309,11 @@ impl<L: Localize> FrameLoop<L> {
         self.pose_pub.publish_copy(&self.core.pose)
     }
 
+    /// The last pose frame.
+    pub fn pose(&self) -> &PoseV1 {
+        &self.core.pose
+    }
+
     /// The current status frame (counters, state, message).
     pub fn status(&self) -> &StatusV1 {
         &self.core.status
