@@ -1,0 +1,256 @@
+//! `oneshot run` with `[camera]` enabled, as a process: a simulated drive rendered with
+//! `oneshot sim --camera`, a fused map (`oneshot map build --camera`), and this test as
+//! the driver, publishing camera images on `camera/image` and scans on `lidar/points`
+//! through `oneshot_frames` with stamps it chooses:
+//!
+//! - an image 10 ms before each scan → the pose is correct (0.3 m / 1°, as the other
+//!   end-to-end tests) and says that fusion was used (`stage_us[FUSED] > 0`; the status
+//!   message counts the fused segments);
+//! - an image 200 ms before the scan, beyond `max_offset_s` = 0.05 → LiDAR only
+//!   (`FUSED` = 0), the pose still correct;
+//! - bad images (unknown calibration id, truncated `data_bytes`, a stride below the row)
+//!   → a status error naming what and the image's sequence; the scan after each is
+//!   localized LiDAR only and correctly; the daemon keeps running, and a good image
+//!   afterwards is used again.
+//!
+//! Skipped with a message without the ONNX Runtime library (`make ort`).
+
+use nalgebra::Matrix4;
+use oneshot::dataset::Sequence;
+use oneshot::frames::error_code;
+use oneshot_e2e::{Client, Daemon, oneshot_bin, prefix, query, transport_now_ns};
+use oneshot_frames::transport::{FramePublisher, ServiceOptions};
+use oneshot_frames::{CameraImageV1, PoseStatus, PoseV1, pixel_format, service, stage};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+const WAIT: Duration = Duration::from_secs(20);
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn ort_lib() -> Option<PathBuf> {
+    let p = std::env::var_os("ORT_DYLIB_PATH")
+        .map(PathBuf::from)
+        .filter(|p| p.is_file())
+        .unwrap_or_else(|| repo().join(".ort/lib/libonnxruntime.so.1.31.1"));
+    p.is_file().then_some(p)
+}
+
+fn run_ok(cmd: &mut Command) -> String {
+    let out = cmd.output().expect("spawn");
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// Translation (m) and rotation (°) error of a pose frame against ground truth.
+fn pose_error(p: &PoseV1, truth: &nalgebra::Isometry3<f64>) -> (f64, f64) {
+    let m = Matrix4::from_row_slice(&p.t_map_sensor);
+    let est_t = nalgebra::Vector3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]);
+    let dt = (est_t - truth.translation.vector).norm();
+    let r_est = m.fixed_view::<3, 3>(0, 0).into_owned();
+    let r_truth = truth.rotation.to_rotation_matrix().into_inner();
+    let r = r_est.transpose() * r_truth;
+    let cos = ((r.trace() - 1.0) / 2.0).clamp(-1.0, 1.0);
+    (dt, cos.acos().to_degrees())
+}
+
+/// A change that spoils an image header.
+type Spoil = dyn Fn(&mut CameraImageV1);
+
+/// The calibration id the daemon is configured with.
+const CALIBRATION: u32 = 3;
+
+/// Publishes the RGB `pixels` (`w × h`) as camera frame `sequence` with `stamp_ns`, in
+/// BGR8 with 8 bytes of row padding when `bgr`; `edit` may spoil the header.
+fn publish_image(
+    camera: &FramePublisher<CameraImageV1>,
+    sequence: u64,
+    stamp_ns: u64,
+    (pixels, w, h): (&[u8], u32, u32),
+    bgr: bool,
+    edit: impl FnOnce(&mut CameraImageV1),
+) {
+    let row = w as usize * 3;
+    let stride = row + if bgr { 8 } else { 0 };
+    camera
+        .publish(|m| {
+            m.sequence = sequence;
+            m.stamp_ns = stamp_ns;
+            m.camera_id = 0;
+            m.format = if bgr {
+                pixel_format::BGR8
+            } else {
+                pixel_format::RGB8
+            };
+            m.width = w;
+            m.height = h;
+            m.stride_bytes = stride as u32;
+            m.calibration_id = CALIBRATION;
+            m.data_bytes = (stride * h as usize) as u32;
+            m.reserved = 0;
+            for (y, src) in pixels.chunks_exact(row).enumerate() {
+                let dst = &mut m.pixels[y * stride..y * stride + row];
+                if bgr {
+                    for (d, s) in dst.chunks_exact_mut(3).zip(src.chunks_exact(3)) {
+                        d.copy_from_slice(&[s[2], s[1], s[0]]);
+                    }
+                } else {
+                    dst.copy_from_slice(src);
+                }
+            }
+            edit(m);
+        })
+        .expect("publish image");
+}
+
+#[test]
+fn camera_images_within_the_tolerance_fuse_and_bad_ones_fall_back_to_lidar() {
+    let Some(lib) = ort_lib() else {
+        eprintln!("skipping: ONNX Runtime library not installed (run `make ort`)");
+        return;
+    };
+    let dir = tempfile::tempdir().expect("tmp");
+    let sim = dir.path().join("ul");
+    run_ok(
+        Command::new(oneshot_bin())
+            .args(["sim", "--preset", "urban-loop", "--seed", "1"])
+            .args(["--scale", "0.01", "--camera", "--out"])
+            .arg(&sim),
+    );
+    let fused_model = repo().join("models/fused.onnx");
+    let map = dir.path().join("ul.map");
+    let built = run_ok(
+        Command::new(oneshot_bin())
+            .env("ORT_DYLIB_PATH", &lib)
+            .args(["map", "build", "--sensor", "vlp16", "--camera", "--dataset"])
+            .arg(sim.join("sequences/00"))
+            .arg("--fused-model")
+            .arg(&fused_model)
+            .arg("--out")
+            .arg(&map),
+    );
+    assert!(built.contains("with a fused descriptor"), "{built}");
+    let queries = sim.join("sequences/01");
+    let seq = Sequence::open(&queries).expect("queries");
+    let first = seq.read_image(0).expect("read").expect("an image");
+    let (w, h) = (first.width(), first.height());
+
+    let prefix = prefix("camera");
+    let client = Client::new(&prefix);
+    let camera = FramePublisher::<CameraImageV1>::new(
+        &client.node,
+        &prefix,
+        service::CAMERA_IMAGE,
+        &ServiceOptions::default(),
+    )
+    .expect("camera publisher");
+    let extra = format!(
+        "[camera]\nenabled = true\nmax_offset_s = 0.05\nfused_model = \"{}\"\n\
+         [[camera.calibrations]]\nid = {CALIBRATION}\nwidth = {w}\nheight = {h}\n\
+         calib_file = \"{}\"\n",
+        fused_model.display(),
+        queries.join("calib.txt").display()
+    );
+    let lib_s = lib.to_string_lossy().into_owned();
+    let _daemon = Daemon::start(&prefix, &map, &extra, &[("ORT_DYLIB_PATH", &lib_s)]);
+    client.wait_ready(WAIT);
+
+    // One scan with the image `offset_ns` before it (none: no image); the pose, checked
+    // against ground truth.
+    let mut sequence = 0u64;
+    let mut image_sequence = 0u64;
+    let mut shot =
+        |frame: usize, offset_ns: Option<u64>, bgr: bool, edit: &Spoil| -> (PoseV1, u64) {
+            let (points, truth) = query(&seq, frame);
+            let stamp = transport_now_ns();
+            let this_image = image_sequence;
+            if let Some(offset) = offset_ns {
+                let image = seq.read_image(frame).expect("read").expect("image");
+                let raw = (image.as_raw().as_slice(), image.width(), image.height());
+                publish_image(&camera, this_image, stamp - offset, raw, bgr, edit);
+                image_sequence += 1;
+            }
+            let s = sequence;
+            sequence += 1;
+            client.publish(s, &points, |scan| scan.stamp_ns = stamp);
+            let pose = client.pose_of(s, WAIT).expect("a pose per scan");
+            assert_eq!(
+                pose.status,
+                PoseStatus::Localized as u32,
+                "frame {frame}: status {}",
+                pose.status
+            );
+            let (dt, dr) = pose_error(&pose, &truth);
+            assert!(dt < 0.3 && dr < 1.0, "frame {frame}: {dt:.3} m, {dr:.2}°");
+            (pose, this_image)
+        };
+    let keep = |_: &mut CameraImageV1| {};
+
+    // Images 10 ms before their scans (RGB8, and BGR8 with padded rows): fused.
+    let frames: Vec<usize> = seq.frames().iter().copied().step_by(12).collect();
+    assert!(frames.len() >= 4, "{} query frames", frames.len());
+    let mut fused = 0;
+    for (k, &frame) in frames.iter().enumerate() {
+        let (pose, _) = shot(frame, Some(10_000_000), k % 2 == 1, &keep);
+        fused += usize::from(pose.stage_us[stage::FUSED] > 0);
+        assert!(pose.stage_us[stage::FUSED] <= pose.stage_us[stage::DESCRIBE]);
+    }
+    assert!(
+        fused * 4 >= frames.len() * 3,
+        "{fused} of {} scans fused",
+        frames.len()
+    );
+    let s = client
+        .status_where(WAIT, |s| s.message_str().contains("fused"))
+        .expect("a status that counts the fused segments");
+    assert!(
+        s.message_str().starts_with("localized, fused "),
+        "{}",
+        s.message_str()
+    );
+    assert_eq!(s.last_error_code, error_code::NONE);
+
+    // An image 200 ms before the scan: beyond max_offset_s, LiDAR only.
+    let (pose, _) = shot(frames[0], Some(200_000_000), false, &keep);
+    assert_eq!(pose.stage_us[stage::FUSED], 0);
+    // A scan long after the last image: LiDAR only too.
+    std::thread::sleep(Duration::from_millis(100));
+    let (pose, _) = shot(frames[1], None, false, &keep);
+    assert_eq!(pose.stage_us[stage::FUSED], 0);
+
+    // Bad images: refused naming what and the image's sequence; the scan after each is
+    // localized with LiDAR only.
+    let bad: [(&Spoil, &str); 3] = [
+        (&|m| m.calibration_id = 77, "calibration_id 77"),
+        (&|m| m.data_bytes -= 1, "data_bytes"),
+        (&|m| m.stride_bytes = m.width * 3 - 1, "stride_bytes"),
+    ];
+    for (edit, what) in bad {
+        let (pose, img) = shot(frames[2], Some(10_000_000), false, edit);
+        assert_eq!(pose.stage_us[stage::FUSED], 0, "{what}");
+        let s = client
+            .status_where(WAIT, |s| s.message_str().contains(&format!("image {img}:")))
+            .expect("the refused image in the status");
+        assert_eq!(s.last_error_code, error_code::CAMERA_IMAGE);
+        assert!(
+            s.message_str().contains(what),
+            "{what}: {}",
+            s.message_str()
+        );
+    }
+    // A good image again: fused again.
+    let (pose, _) = shot(frames[2], Some(5_000_000), true, &keep);
+    assert!(pose.stage_us[stage::FUSED] > 0, "{:?}", pose.stage_us);
+    let s = client
+        .status_where(WAIT, |s| s.scans_received == sequence)
+        .expect("status counts every scan");
+    assert_eq!(s.scans_localized, sequence);
+    assert_eq!(s.scans_rejected, 0);
+}
