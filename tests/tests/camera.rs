@@ -11,7 +11,10 @@
 //! - bad images (unknown calibration id, truncated `data_bytes`, a stride below the row)
 //!   → a status error naming what and the image's sequence; the scan after each is
 //!   localized LiDAR only and correctly; the daemon keeps running, and a good image
-//!   afterwards is used again.
+//!   afterwards is used again;
+//! - SIGHUP with a calibration file that does not exist → the status says why and the
+//!   running camera setup stays (the next matching image fuses); SIGHUP with the camera
+//!   disabled → images are no longer used.
 //!
 //! Skipped with a message without the ONNX Runtime library (`make ort`).
 
@@ -159,7 +162,7 @@ fn camera_images_within_the_tolerance_fuse_and_bad_ones_fall_back_to_lidar() {
         queries.join("calib.txt").display()
     );
     let lib_s = lib.to_string_lossy().into_owned();
-    let _daemon = Daemon::start(&prefix, &map, &extra, &[("ORT_DYLIB_PATH", &lib_s)]);
+    let daemon = Daemon::start(&prefix, &map, &extra, &[("ORT_DYLIB_PATH", &lib_s)]);
     client.wait_ready(WAIT);
 
     // One scan with the image `offset_ns` before it (none: no image); the pose, checked
@@ -248,6 +251,38 @@ fn camera_images_within_the_tolerance_fuse_and_bad_ones_fall_back_to_lidar() {
     // A good image again: fused again.
     let (pose, _) = shot(frames[2], Some(5_000_000), true, &keep);
     assert!(pose.stage_us[stage::FUSED] > 0, "{:?}", pose.stage_us);
+
+    // SIGHUP with a missing calibration file: refused, the running camera setup stays.
+    let text = std::fs::read_to_string(&daemon.config).expect("config");
+    let calib = queries.join("calib.txt").display().to_string();
+    std::fs::write(&daemon.config, text.replace(&calib, "/absent/calib.txt")).expect("write");
+    daemon.signal("HUP");
+    let s = client
+        .status_where(WAIT, |s| s.last_error_code == error_code::RELOAD)
+        .expect("the failed reload in the status");
+    assert!(
+        s.message_str().contains("reload failed") && s.message_str().contains("camera.calib"),
+        "{}",
+        s.message_str()
+    );
+    let (pose, _) = shot(frames[3], Some(10_000_000), false, &keep);
+    assert!(pose.stage_us[stage::FUSED] > 0, "{:?}", pose.stage_us);
+    // SIGHUP with the camera disabled: LiDAR only (the daemon re-creates its services
+    // without the camera subscriber; scans sent before that is done would be lost).
+    std::fs::write(
+        &daemon.config,
+        text.replace("enabled = true", "enabled = false"),
+    )
+    .expect("write");
+    daemon.signal("HUP");
+    client
+        .status_where(WAIT, |s| {
+            s.message_str() == "reloaded, services re-created"
+                && s.last_error_code == error_code::NONE
+        })
+        .expect("reloaded");
+    let (pose, _) = shot(frames[3], Some(10_000_000), false, &keep);
+    assert_eq!(pose.stage_us[stage::FUSED], 0, "{:?}", pose.stage_us);
     let s = client
         .status_where(WAIT, |s| s.scans_received == sequence)
         .expect("status counts every scan");
