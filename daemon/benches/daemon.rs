@@ -9,13 +9,23 @@
 //!   scans, mean per scan;
 //! - `daemon_boot_to_first_pose_100k`: spawning the release `oneshot run` with a
 //!   100k-segment map (the simulated map padded with jittered copies 5 km apart, as in
-//!   `benches/localize.rs`) until the first pose arrives, scans offered every 20 ms.
+//!   `benches/localize.rs`) until the first pose arrives, scans offered every 20 ms;
+//! - `daemon_camera_*` (`[camera]` enabled, issue #8): whether the camera path adds to a
+//!   LiDAR-only scan. Two loops localize the same scans in turn, one without a camera and
+//!   one with a 1241×376 camera holding an image 1 s older than each scan (beyond the
+//!   tolerance, so the scan goes the LiDAR path): the paired per-scan difference of
+//!   `handle_scan`, with the real localizer (14 ms a scan, so the figure is noisy) and
+//!   with a constant-time stand-in that returns a recorded outcome (the loop's own
+//!   cost: validation, the camera decision, pose and status); and the camera work of the
+//!   loop beside it: taking an image
+//!   (receive + `handle_image`: check and hold the sample), the empty receive the daemon
+//!   does before each scan, and the RGB conversion of a matching image (fused scans only).
 
 mod common;
 #[path = "../src/cli/run/frame_loop.rs"]
 mod frame_loop;
 
-use frame_loop::{FrameLoop, Schedule};
+use frame_loop::{CameraSetup, FrameLoop, Schedule};
 use oneshot::describe::EigenDescriber;
 use oneshot::localizer::{Localizer, LocalizerConfig};
 use oneshot::sensor::SensorModel;
@@ -347,6 +357,255 @@ fn boot(map: &std::path::Path, scans: &[Vec<oneshot::cloud::Point>]) {
     );
 }
 
+/// A constant-time stand-in for the localizer: the recorded outcome of a real scan.
+struct Recorded(oneshot::localizer::LocalizationOutcome, usize);
+
+impl frame_loop::Localize for Recorded {
+    fn localize(
+        &mut self,
+        _points: &[oneshot::cloud::Point],
+        _camera: Option<&oneshot::describe::fused::CameraFrame<'_>>,
+    ) -> Result<oneshot::localizer::LocalizationOutcome, oneshot::localizer::LocalizerError> {
+        Ok(self.0.clone())
+    }
+    fn map_segments(&self) -> usize {
+        self.1
+    }
+}
+
+fn camera(map: &std::path::Path, scans: &[Vec<oneshot::cloud::Point>]) {
+    use oneshot_frames::{CameraImageV1, pixel_format};
+    let prefix = format!("bench-camera-{}", std::process::id());
+    let (node, _) = create_node("bench-camera").expect("node");
+    let opts = ServiceOptions::default();
+    let out = ServiceOptions::outputs();
+    let sub = FrameSubscriber::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &opts)
+        .expect("sub");
+    let driver = FramePublisher::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &opts)
+        .expect("driver");
+    let images =
+        FrameSubscriber::<CameraImageV1>::new(&node, &prefix, service::CAMERA_IMAGE, &opts)
+            .expect("image sub");
+    let camera_driver =
+        FramePublisher::<CameraImageV1>::new(&node, &prefix, service::CAMERA_IMAGE, &opts)
+            .expect("camera driver");
+    let make = |tag: &str| {
+        let p = format!("{prefix}-{tag}");
+        FrameLoop::new(
+            localizer(map),
+            SensorModelCode::Vlp16,
+            LIDAR_MAX_POINTS,
+            Schedule::EveryScan,
+            FramePublisher::<PoseV1>::new(&node, &p, service::LOCALIZATION_POSE, &out)
+                .expect("pose"),
+            FramePublisher::new(&node, &p, service::LOCALIZATION_STATUS, &out).expect("status"),
+        )
+    };
+    let mut plain = make("plain");
+    let mut with_camera = make("camera");
+    let cam = oneshot::sim::camera::Camera::kitti_left_colour();
+    let (w, h) = (cam.width, cam.height);
+    let model = oneshot::describe::patch::CameraModel::new(
+        w,
+        h,
+        &nalgebra::Matrix3x4::from_row_slice(&cam.p),
+        &cam.t_cam0_lidar,
+    );
+    with_camera.set_camera(Some(CameraSetup {
+        max_offset_ns: 50_000_000,
+        calibrations: vec![(0, model.clone())],
+    }));
+    let frames: Vec<&Vec<oneshot::cloud::Point>> = scans.iter().step_by(3).collect();
+    let (mut diff_us, mut t_plain, mut t_cam) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut t_image, mut t_empty, mut t_drain) = (Vec::new(), Vec::new(), Vec::new());
+    let handle = |fl: &mut FrameLoop, seq: u64, stamp: u64, pts: &[oneshot::cloud::Point]| {
+        driver
+            .publish(|s| common::fill(s, seq, stamp, pts))
+            .expect("publish");
+        let (sample, _) = sub.receive_latest().expect("receive").expect("scan");
+        let t = Instant::now();
+        fl.handle_scan(sample.payload(), Instant::now())
+            .expect("handle");
+        t.elapsed().as_secs_f64() * 1e6
+    };
+    for (i, p) in frames.iter().enumerate() {
+        let stamp = 1_000_000_000_000 + i as u64 * 100_000_000;
+        camera_driver
+            .publish(|m| {
+                m.sequence = i as u64;
+                m.stamp_ns = stamp - 1_000_000_000;
+                m.camera_id = 0;
+                m.format = pixel_format::RGB8;
+                m.width = w;
+                m.height = h;
+                m.stride_bytes = w * 3;
+                m.calibration_id = 0;
+                m.data_bytes = w * h * 3;
+                m.reserved = 0;
+                m.pixels[..(w * h * 3) as usize].fill(i as u8);
+            })
+            .expect("publish image");
+        let t = Instant::now();
+        let image = images.receive().expect("receive image").expect("image");
+        assert!(with_camera.handle_image(image).expect("handle image"));
+        t_image.push(t.elapsed().as_secs_f64() * 1e6);
+        // What the daemon does before each scan with the camera on: nothing queued (a
+        // scan's wake-up looks at the queue only; an image's drains its events too).
+        let t = Instant::now();
+        assert!(images.receive().expect("receive").is_none());
+        t_empty.push(t.elapsed().as_secs_f64() * 1e6);
+        let t = Instant::now();
+        images.drain_events().expect("drain");
+        t_drain.push(t.elapsed().as_secs_f64() * 1e6);
+        // The same scan through both loops, in turns first.
+        let (a, b) = if i % 2 == 0 {
+            let a = handle(&mut plain, 2 * i as u64, stamp, p);
+            (a, handle(&mut with_camera, 2 * i as u64 + 1, stamp, p))
+        } else {
+            let b = handle(&mut with_camera, 2 * i as u64 + 1, stamp, p);
+            (handle(&mut plain, 2 * i as u64, stamp, p), b)
+        };
+        assert_eq!(with_camera.pose().stage_us[oneshot_frames::stage::FUSED], 0);
+        t_plain.push(a);
+        t_cam.push(b);
+        diff_us.push(b - a);
+    }
+    // The loop's own cost per scan, camera on (image 1 s off) and off, with the stand-in.
+    // (The loops above release their held image: a subscriber holds at most 2.)
+    drop((plain, with_camera));
+    let mut real = localizer(map);
+    let recorded = Recorded(
+        real.localize(frames[0]).expect("localize"),
+        real.map().segments.len(),
+    );
+    let make_fixed = |tag: &str| {
+        let p = format!("{prefix}-{tag}");
+        FrameLoop::new(
+            Recorded(recorded.0.clone(), recorded.1),
+            SensorModelCode::Vlp16,
+            LIDAR_MAX_POINTS,
+            Schedule::EveryScan,
+            FramePublisher::<PoseV1>::new(&node, &p, service::LOCALIZATION_POSE, &out)
+                .expect("pose"),
+            FramePublisher::new(&node, &p, service::LOCALIZATION_STATUS, &out).expect("status"),
+        )
+    };
+    let mut fixed_plain = make_fixed("fixed-plain");
+    let mut fixed_camera = make_fixed("fixed-camera");
+    fixed_camera.set_camera(Some(CameraSetup {
+        max_offset_ns: 50_000_000,
+        calibrations: vec![(0, model.clone())],
+    }));
+    let held = images.receive().expect("receive");
+    assert!(held.is_none());
+    let last_stamp = 1_000_000_000_000 + frames.len() as u64 * 100_000_000;
+    camera_driver
+        .publish(|m| {
+            m.sequence = 1;
+            m.stamp_ns = last_stamp;
+            m.format = pixel_format::RGB8;
+            m.width = w;
+            m.height = h;
+            m.stride_bytes = w * 3;
+            m.calibration_id = 0;
+            m.data_bytes = w * h * 3;
+        })
+        .expect("publish image");
+    let image = images.receive().expect("receive").expect("image");
+    assert!(fixed_camera.handle_image(image).expect("hold"));
+    let (mut f_plain, mut f_cam, mut f_diff) = (Vec::new(), Vec::new(), Vec::new());
+    let handle_fixed =
+        |fl: &mut FrameLoop<Recorded>, seq: u64, stamp: u64, pts: &[oneshot::cloud::Point]| {
+            driver
+                .publish(|s| common::fill(s, seq, stamp, pts))
+                .expect("publish");
+            let (sample, _) = sub.receive_latest().expect("receive").expect("scan");
+            let t = Instant::now();
+            fl.handle_scan(sample.payload(), Instant::now())
+                .expect("handle");
+            t.elapsed().as_secs_f64() * 1e6
+        };
+    let reps = 2000usize;
+    for i in 0..reps {
+        let p = frames[i % frames.len()];
+        // 1 s after the held image: beyond the tolerance, the LiDAR path.
+        let stamp = last_stamp + 1_000_000_000 + i as u64;
+        let (a, b) = if i % 2 == 0 {
+            let a = handle_fixed(&mut fixed_plain, 2 * i as u64, stamp, p);
+            (
+                a,
+                handle_fixed(&mut fixed_camera, 2 * i as u64 + 1, stamp, p),
+            )
+        } else {
+            let b = handle_fixed(&mut fixed_camera, 2 * i as u64 + 1, stamp, p);
+            (handle_fixed(&mut fixed_plain, 2 * i as u64, stamp, p), b)
+        };
+        f_plain.push(a);
+        f_cam.push(b);
+        f_diff.push(b - a);
+    }
+    println!(
+        "BENCH\tdaemon_camera_loop_own_diff_p50\t{:.2}\tµs\tpaired handle_scan difference with a constant-time localizer stand-in, camera on (image held, 1 s off) minus off, {reps} scans; p50 {:.2} / {:.2} µs, p99 {:.2} / {:.2} µs",
+        common::pct(&mut f_diff, 0.5),
+        common::pct(&mut f_cam, 0.5),
+        common::pct(&mut f_plain, 0.5),
+        common::pct(&mut f_cam, 0.99),
+        common::pct(&mut f_plain, 0.99)
+    );
+
+    drop((fixed_plain, fixed_camera));
+
+    // The RGB conversion of a matching image (only scans that fuse pay it).
+    let mut rgb = Vec::with_capacity((w * h * 3) as usize);
+    let mut t_rgb = Vec::new();
+    camera_driver
+        .publish(|m| {
+            m.sequence = 0;
+            m.format = pixel_format::BGR8;
+            m.width = w;
+            m.height = h;
+            m.stride_bytes = w * 3;
+            m.data_bytes = w * h * 3;
+        })
+        .expect("publish image");
+    let image = images.receive().expect("receive").expect("image");
+    for _ in 0..50 {
+        let t = Instant::now();
+        oneshot::frames::image_rgb(image.payload(), &mut rgb).expect("rgb");
+        std::hint::black_box(&rgb);
+        t_rgb.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let n = frames.len();
+    let (mp, mc) = (mean(&t_plain), mean(&t_cam));
+    println!(
+        "BENCH\tdaemon_camera_lidar_scan_diff_p50\t{:.1}\tµs\tpaired per-scan handle_scan difference, camera on (image 1 s off: LiDAR path) minus off, {n} scans; means {:.3} / {:.3} ms ({:+.2}%)",
+        common::pct(&mut diff_us, 0.5),
+        mc / 1e3,
+        mp / 1e3,
+        (mc - mp) / mp * 100.0
+    );
+    println!(
+        "BENCH\tdaemon_camera_take_image_p50\t{:.2}\tµs\treceive + handle_image (check, hold the sample) of a {w}x{h} RGB8 image, p99 {:.2}",
+        common::pct(&mut t_image, 0.5),
+        common::pct(&mut t_image, 0.99)
+    );
+    println!(
+        "BENCH\tdaemon_camera_empty_receive_p50\t{:.2}\tµs\treceive nothing, before each scan with the camera on; p99 {:.2}",
+        common::pct(&mut t_empty, 0.5),
+        common::pct(&mut t_empty, 0.99)
+    );
+    println!(
+        "BENCH\tdaemon_camera_drain_events_p50\t{:.2}\tµs\tconsume the image notifications (on the camera's wake-up only); p99 {:.2}",
+        common::pct(&mut t_drain, 0.5),
+        common::pct(&mut t_drain, 0.99)
+    );
+    println!(
+        "BENCH\tdaemon_camera_rgb_convert_p50\t{:.3}\tms\tBGR8 {w}x{h} into the RGB buffer, fused scans only",
+        common::pct(&mut t_rgb, 0.5)
+    );
+}
+
 fn main() {
     if std::env::args().any(|a| a == "--list") {
         return;
@@ -367,5 +626,8 @@ fn main() {
     }
     if run("boot") {
         boot(&data.map, &scans);
+    }
+    if run("camera") {
+        camera(&data.map, &scans);
     }
 }

@@ -262,9 +262,12 @@ struct Inputs {
     node: Node<transport::Ipc>,
 }
 
-/// Takes every queued camera image (oldest first, so the newest is held last).
-fn receive_images(camera: &FrameSubscriber<CameraImageV1>, fl: &mut FrameLoop) {
-    if let Err(e) = camera.drain_events() {
+/// Takes every queued camera image (oldest first, so the newest is held last); with
+/// `drain` (the camera's event woke the WaitSet) its notifications are consumed first. A
+/// scan's wake-up alone only looks at the queue (no system call): an image whose
+/// notification is still pending wakes the WaitSet again and finds the queue empty.
+fn receive_images(camera: &FrameSubscriber<CameraImageV1>, fl: &mut FrameLoop, drain: bool) {
+    if drain && let Err(e) = camera.drain_events() {
         eprintln!("oneshotd: {e}");
     }
     loop {
@@ -498,7 +501,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if let Some(c) = camera
                 && (image_event || scan_event)
             {
-                receive_images(c, &mut fl);
+                receive_images(c, &mut fl, image_event);
             }
             if scan_event {
                 if let Err(e) = lidar.drain_events() {
