@@ -13,8 +13,8 @@
 //!   localized LiDAR only and correctly; the daemon keeps running, and a good image
 //!   afterwards is used again;
 //! - SIGHUP with a calibration file that does not exist → the status says why and the
-//!   running camera setup stays (the next matching image fuses); SIGHUP with the camera
-//!   disabled → images are no longer used.
+//!   running camera setup stays (the next matching image fuses); SIGHUP to a map without
+//!   fused descriptors, and SIGHUP with the camera disabled → images are no longer used.
 //!
 //! Skipped with a message without the ONNX Runtime library (`make ort`).
 
@@ -267,6 +267,29 @@ fn camera_images_within_the_tolerance_fuse_and_bad_ones_fall_back_to_lidar() {
     );
     let (pose, _) = shot(frames[3], Some(10_000_000), false, &keep);
     assert!(pose.stage_us[stage::FUSED] > 0, "{:?}", pose.stage_us);
+    // SIGHUP to a map without fused descriptors: logged, the images are not used.
+    let plain = dir.path().join("plain.map");
+    run_ok(
+        Command::new(oneshot_bin())
+            .args(["map", "build", "--sensor", "vlp16", "--dataset"])
+            .arg(sim.join("sequences/00"))
+            .arg("--out")
+            .arg(&plain),
+    );
+    let map_s = map.display().to_string();
+    std::fs::write(
+        &daemon.config,
+        text.replace(&map_s, &plain.display().to_string()),
+    )
+    .expect("write");
+    daemon.signal("HUP");
+    client
+        .status_where(WAIT, |s| {
+            s.message_str() == "reloaded" && s.last_error_code == error_code::NONE
+        })
+        .expect("reloaded with the plain map");
+    let (pose, _) = shot(frames[3], Some(10_000_000), false, &keep);
+    assert_eq!(pose.stage_us[stage::FUSED], 0, "{:?}", pose.stage_us);
     // SIGHUP with the camera disabled: LiDAR only (the daemon re-creates its services
     // without the camera subscriber; scans sent before that is done would be lost).
     std::fs::write(
