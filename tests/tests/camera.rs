@@ -14,7 +14,8 @@
 //!   afterwards is used again;
 //! - SIGHUP with a calibration file that does not exist → the status says why and the
 //!   running camera setup stays (the next matching image fuses); SIGHUP to a map without
-//!   fused descriptors, and SIGHUP with the camera disabled → images are no longer used.
+//!   fused descriptors, and SIGHUP with the camera disabled → images are no longer used;
+//! - a `fused_model` that is not a fused model fails the start (exit 2) naming the key.
 //!
 //! Skipped with a message without the ONNX Runtime library (`make ort`).
 
@@ -311,4 +312,31 @@ fn camera_images_within_the_tolerance_fuse_and_bad_ones_fall_back_to_lidar() {
         .expect("status counts every scan");
     assert_eq!(s.scans_localized, sequence);
     assert_eq!(s.scans_rejected, 0);
+
+    // A fused_model that is not fused (the vision-only baseline), or whose descriptors
+    // the map does not carry (another fused map's model would be refused the same way):
+    // the start fails with exit code 2 naming the key.
+    let vision = repo().join("models/vision.onnx");
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        text.replace(
+            &fused_model.display().to_string(),
+            &vision.display().to_string(),
+        )
+        .replace(&prefix, &format!("{prefix}-bad")),
+    )
+    .expect("write");
+    let out = Command::new(oneshot_bin())
+        .args(["run", "--config"])
+        .arg(&bad)
+        .env("ORT_DYLIB_PATH", &lib)
+        .output()
+        .expect("run");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("camera.fused_model") && err.contains("not a fused"),
+        "{err}"
+    );
 }
