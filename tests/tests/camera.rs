@@ -7,7 +7,9 @@
 //!   end-to-end tests) and says that fusion was used (`stage_us[FUSED] > 0`; the status
 //!   message counts the fused segments);
 //! - an image 200 ms before the scan, beyond `max_offset_s` = 0.05 → LiDAR only
-//!   (`FUSED` = 0), the pose still correct;
+//!   (`FUSED` = 0), the pose still correct; an image sent after its scan → LiDAR only
+//!   with `wait_ms` = 0, fused with `wait_ms` = 300 (SIGHUP), and a scan whose image
+//!   never comes is published LiDAR only after the wait;
 //! - bad images (unknown calibration id, truncated `data_bytes`, a stride below the row)
 //!   → a status error naming what and the image's sequence; the scan after each is
 //!   localized LiDAR only and correctly; the daemon keeps running, and a good image
@@ -166,24 +168,33 @@ fn camera_images_within_the_tolerance_fuse_and_bad_ones_fall_back_to_lidar() {
     let daemon = Daemon::start(&prefix, &map, &extra, &[("ORT_DYLIB_PATH", &lib_s)]);
     client.wait_ready(WAIT);
 
-    // One scan with the image `offset_ns` before it (none: no image); the pose, checked
-    // against ground truth.
+    // One scan with the image stamped `offset_ns` before it (none: no image; negative: an
+    // image stamped after the scan and sent 20 ms after it); the pose, checked against
+    // ground truth.
     let mut sequence = 0u64;
     let mut image_sequence = 0u64;
     let mut shot =
-        |frame: usize, offset_ns: Option<u64>, bgr: bool, edit: &Spoil| -> (PoseV1, u64) {
+        |frame: usize, offset_ns: Option<i64>, bgr: bool, edit: &Spoil| -> (PoseV1, u64) {
             let (points, truth) = query(&seq, frame);
             let stamp = transport_now_ns();
             let this_image = image_sequence;
-            if let Some(offset) = offset_ns {
-                let image = seq.read_image(frame).expect("read").expect("image");
+            let image = seq.read_image(frame).expect("read").expect("image");
+            let send_image = |offset: i64| {
                 let raw = (image.as_raw().as_slice(), image.width(), image.height());
-                publish_image(&camera, this_image, stamp - offset, raw, bgr, edit);
-                image_sequence += 1;
+                let at = (stamp as i64 - offset) as u64;
+                publish_image(&camera, this_image, at, raw, bgr, edit);
+            };
+            if let Some(offset) = offset_ns.filter(|o| *o >= 0) {
+                send_image(offset);
             }
             let s = sequence;
             sequence += 1;
             client.publish(s, &points, |scan| scan.stamp_ns = stamp);
+            if let Some(offset) = offset_ns.filter(|o| *o < 0) {
+                std::thread::sleep(Duration::from_millis(20));
+                send_image(offset);
+            }
+            image_sequence += u64::from(offset_ns.is_some());
             let pose = client.pose_of(s, WAIT).expect("a pose per scan");
             assert_eq!(
                 pose.status,
@@ -229,6 +240,33 @@ fn camera_images_within_the_tolerance_fuse_and_bad_ones_fall_back_to_lidar() {
     let (pose, _) = shot(frames[1], None, false, &keep);
     assert_eq!(pose.stage_us[stage::FUSED], 0);
 
+    // An image sent 20 ms after its scan (stamped 10 ms after it): with wait_ms = 0 the
+    // scan is localized at once, LiDAR only.
+    let (pose, _) = shot(frames[4], Some(-10_000_000), false, &keep);
+    assert_eq!(pose.stage_us[stage::FUSED], 0);
+    // With wait_ms = 300 (SIGHUP) the scan waits for it and fuses; a scan whose image
+    // never comes is localized LiDAR only after the wait.
+    let text = std::fs::read_to_string(&daemon.config).expect("config");
+    let text = text.replace(
+        "max_offset_s = 0.05\n",
+        "max_offset_s = 0.05\nwait_ms = 300\n",
+    );
+    std::fs::write(&daemon.config, &text).expect("write");
+    daemon.signal("HUP");
+    client
+        .status_where(WAIT, |s| s.message_str() == "reloaded")
+        .expect("reloaded with wait_ms");
+    let (pose, _) = shot(frames[4], Some(-10_000_000), true, &keep);
+    assert!(pose.stage_us[stage::FUSED] > 0, "{:?}", pose.stage_us);
+    std::thread::sleep(Duration::from_millis(100));
+    let (pose, _) = shot(frames[5], None, false, &keep);
+    assert_eq!(pose.stage_us[stage::FUSED], 0);
+    let waited_ns = pose.publish_stamp_ns - pose.source_stamp_ns;
+    assert!(
+        waited_ns >= 300_000_000,
+        "published {waited_ns} ns after the scan"
+    );
+
     // Bad images: refused naming what and the image's sequence; the scan after each is
     // localized with LiDAR only.
     let bad: [(&Spoil, &str); 3] = [
@@ -253,8 +291,8 @@ fn camera_images_within_the_tolerance_fuse_and_bad_ones_fall_back_to_lidar() {
     let (pose, _) = shot(frames[2], Some(5_000_000), true, &keep);
     assert!(pose.stage_us[stage::FUSED] > 0, "{:?}", pose.stage_us);
 
-    // SIGHUP with a missing calibration file: refused, the running camera setup stays.
     let text = std::fs::read_to_string(&daemon.config).expect("config");
+    // SIGHUP with a missing calibration file: refused, the running camera setup stays.
     let calib = queries.join("calib.txt").display().to_string();
     std::fs::write(&daemon.config, text.replace(&calib, "/absent/calib.txt")).expect("write");
     daemon.signal("HUP");

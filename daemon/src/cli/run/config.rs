@@ -202,6 +202,9 @@ pub struct CameraSection {
     pub enabled: bool,
     /// An image is used with a scan when their stamps differ by at most this. Seconds.
     pub max_offset_s: f64,
+    /// A scan without such an image waits up to this long for one (drivers that send
+    /// the image after the scan); 0: localized at once. Milliseconds.
+    pub wait_ms: u64,
     /// The fused LiDAR–vision model; the map must carry its fused descriptors (`oneshot
     /// map build --camera --fused-model`).
     pub fused_model: PathBuf,
@@ -220,6 +223,7 @@ impl Default for CameraSection {
         Self {
             enabled: false,
             max_offset_s: 0.05,
+            wait_ms: 0,
             fused_model: PathBuf::from("/var/lib/oneshot/fused.onnx"),
             fused_k: d.fused_k,
             fused_only_in_view: !d.fused_lidar_in_view,
@@ -467,6 +471,9 @@ impl DaemonConfig {
                 c.max_offset_s
             );
         }
+        if c.wait_ms > 1000 {
+            bail!("config key camera.wait_ms = {}: at most 1000", c.wait_ms);
+        }
         if c.enabled {
             if c.fused_model.as_os_str().is_empty() {
                 bail!("config key camera.fused_model is empty");
@@ -674,6 +681,8 @@ mod tests {
             "[[camera.calibrations]]\nid = 4\nwidth = 4\nheight = 4\ncalib_file = \"/absent/calib.txt\"\n",
             "camera.calibrations[2].calib_file",
         );
+        let e = load(Some(&f), env(&[("ONESHOT_CAMERA__WAIT_MS", "5000")])).expect_err("wait");
+        assert!(format!("{e:#}").contains("camera.wait_ms"), "{e:#}");
         let e = load(Some(&f), env(&[("ONESHOT_CAMERA__MAX_OFFSET_S", "-1")])).expect_err("offset");
         assert!(format!("{e:#}").contains("camera.max_offset_s"), "{e:#}");
         std::fs::write(&f, "[camera]\nenabled = true\n").expect("write");

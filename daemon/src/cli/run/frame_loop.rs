@@ -256,6 +256,28 @@ impl<L: Localize> FrameLoop<L> {
         self.core.camera.is_some()
     }
 
+    /// True when the held image is within the tolerance of a scan stamped `stamp_ns`.
+    pub fn has_image_for(&self, stamp_ns: u64) -> bool {
+        match (&self.core.camera, &self.image) {
+            (Some(cam), Some(s)) => {
+                s.payload().stamp_ns.abs_diff(stamp_ns) <= cam.setup.max_offset_ns
+            }
+            _ => false,
+        }
+    }
+
+    /// True when an image for a scan stamped `stamp_ns` may still come: camera images
+    /// are used, and none is held or the held one is older than the scan and beyond the
+    /// tolerance (a newer image than the scan means its own has passed).
+    pub fn may_get_image_for(&self, stamp_ns: u64) -> bool {
+        self.core.camera.is_some()
+            && !self.has_image_for(stamp_ns)
+            && self
+                .image
+                .as_ref()
+                .is_none_or(|s| s.payload().stamp_ns < stamp_ns)
+    }
+
     /// A camera image arrived: with a camera set and a header that fits its calibration
     /// (size, format, stride, data size) it is held for the next scans (`Ok(true)`),
     /// replacing the older one; a bad image is dropped with a status error naming what

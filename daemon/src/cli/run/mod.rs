@@ -6,7 +6,8 @@
 //! Loop: a WaitSet on the scan listener with the sensor timeout as deadline, the
 //! request listener, the camera listener (with `[camera] enabled`) and a tick; each
 //! camera image and each scan goes through [`frame_loop::FrameLoop`] (images are taken
-//! before the scan of the same wake-up, so an image sent just before its scan is used). The
+//! before the scan of the same wake-up, so an image sent just before its scan is used; with
+//! `[camera] wait_ms` a scan whose image may still come is held up to that long). The
 //! tick checks the signal flags, sends `WATCHDOG=1` when systemd asked for it and
 //! publishes the status periodically. Stop: status `stopping`, `STOPPING=1`, ports and
 //! node dropped (their shared memory removed), exit 0.
@@ -262,6 +263,26 @@ struct Inputs {
     node: Node<transport::Ipc>,
 }
 
+/// How long a scan without its image waits for one (`[camera] wait_ms`, 0 when the
+/// camera is off).
+fn camera_wait(cfg: &DaemonConfig) -> Duration {
+    if cfg.camera.enabled {
+        Duration::from_millis(cfg.camera.wait_ms)
+    } else {
+        Duration::ZERO
+    }
+}
+
+/// Handles one scan and logs what went wrong.
+fn handle_scan(fl: &mut FrameLoop, scan: &LidarScanV1) {
+    match fl.handle_scan(scan, Instant::now()) {
+        Ok(FrameResult::Rejected(e)) => eprintln!("oneshotd: rejected {e}"),
+        Ok(FrameResult::Failed) => eprintln!("oneshotd: {}", fl.status().message_str()),
+        Ok(_) => {}
+        Err(e) => eprintln!("oneshotd: {e}"),
+    }
+}
+
 /// Takes every queued camera image (oldest first, so the newest is held last); with
 /// `drain` (the camera's event woke the WaitSet) its notifications are consumed first. A
 /// scan's wake-up alone only looks at the queue (no system call): an image whose
@@ -472,16 +493,28 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let _tick_guard = ws
             .attach_interval(tick)
             .context("attaching the tick to the WaitSet")?;
+        // A scan that waits for its camera image (`[camera] wait_ms`), and until when.
+        let mut pending: Option<(transport::FrameSample<LidarScanV1>, Instant)> = None;
+        let mut wait = camera_wait(&cfg);
         loop {
             let (mut scan_event, mut missed, mut requested) = (false, false, false);
             let mut image_event = false;
-            let waited = ws.wait_and_process_once(|id| {
-                scan_event |= id.has_event_from(&lidar_guard);
-                missed |= id.has_missed_deadline(&lidar_guard);
-                requested |= id.has_event_from(&request_guard);
-                image_event |= camera_guard.as_ref().is_some_and(|g| id.has_event_from(g));
-                CallbackProgression::Continue
-            });
+            // A scan waiting for its image wakes the loop at the end of its wait.
+            let wake_in = pending
+                .as_ref()
+                .map_or(Duration::MAX, |(_, until): &(_, Instant)| {
+                    until.saturating_duration_since(Instant::now())
+                });
+            let waited = ws.wait_and_process_once_with_timeout(
+                |id| {
+                    scan_event |= id.has_event_from(&lidar_guard);
+                    missed |= id.has_missed_deadline(&lidar_guard);
+                    requested |= id.has_event_from(&request_guard);
+                    image_event |= camera_guard.as_ref().is_some_and(|g| id.has_event_from(g));
+                    CallbackProgression::Continue
+                },
+                wake_in,
+            );
             if let Err(e) = waited {
                 // A signal interrupting the wait is expected; anything else is logged.
                 if !signals.stop.load(Ordering::Relaxed) && !signals.reload.load(Ordering::Relaxed)
@@ -503,21 +536,32 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             {
                 receive_images(c, &mut fl, image_event);
             }
+            // A scan waiting for its image: now with it, or LiDAR only once the wait is
+            // over or a newer scan came.
+            if let Some((sample, until)) = pending.take() {
+                if scan_event
+                    || fl.has_image_for(sample.payload().stamp_ns)
+                    || Instant::now() >= until
+                {
+                    handle_scan(&mut fl, sample.payload());
+                    last_status = Instant::now();
+                } else {
+                    pending = Some((sample, until));
+                }
+            }
             if scan_event {
                 if let Err(e) = lidar.drain_events() {
                     eprintln!("oneshotd: {e}");
                 }
                 match lidar.receive_latest() {
                     Ok(Some((sample, _skipped))) => {
-                        match fl.handle_scan(sample.payload(), Instant::now()) {
-                            Ok(FrameResult::Rejected(e)) => eprintln!("oneshotd: rejected {e}"),
-                            Ok(FrameResult::Failed) => {
-                                eprintln!("oneshotd: {}", fl.status().message_str())
-                            }
-                            Ok(_) => {}
-                            Err(e) => eprintln!("oneshotd: {e}"),
+                        if wait > Duration::ZERO && fl.may_get_image_for(sample.payload().stamp_ns)
+                        {
+                            pending = Some((sample, Instant::now() + wait));
+                        } else {
+                            handle_scan(&mut fl, sample.payload());
+                            last_status = Instant::now();
                         }
-                        last_status = Instant::now();
                     }
                     Ok(None) => {}
                     Err(e) => {
@@ -547,7 +591,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 last_status = Instant::now();
             }
             if signals.reload.swap(false, Ordering::Relaxed) {
+                if let Some((sample, _)) = pending.take() {
+                    handle_scan(&mut fl, sample.payload());
+                }
                 reopen_with = reload(&args, &mut cfg, &mut fl, &signals.stop);
+                wait = camera_wait(&cfg);
                 if signals.stop.load(Ordering::Relaxed) {
                     break 'attach;
                 }
