@@ -160,7 +160,8 @@ fn run() -> anyhow::Result<()> {
             rings.fill(&points, None, &mut frame);
             frame.stamp_ns = stamp_ns;
             frame.complete = true;
-            sink.scan(&frame, &cfg.output, &mut c);
+            // The image first: a daemon fusing the camera takes the image it holds when
+            // the scan arrives (`[camera] max_offset_s`), so the scan's own image is there.
             if cfg.replay.images {
                 match seq.read_image(i) {
                     Ok(Some(img)) => {
@@ -174,6 +175,7 @@ fn run() -> anyhow::Result<()> {
                     Err(e) => runtime::count_bad(&mut c, "bad_image", &e),
                 }
             }
+            sink.scan(&frame, &cfg.output, &mut c);
             log.tick(&c, &mut sink);
         }
         pass += 1;
