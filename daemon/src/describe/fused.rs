@@ -248,7 +248,7 @@ impl FusedDescriber {
             why: format!("input/output tensors: {e}"),
         })?;
         drop(buffers);
-        Ok(Self {
+        let d = Self {
             session,
             path,
             inputs,
@@ -263,7 +263,16 @@ impl FusedDescriber {
             patches,
             output,
             tensors,
-        })
+        };
+        // One run at the largest batch (zero inputs) sizes ONNX Runtime's arena at load,
+        // as `OnnxDescriber::load` does.
+        d.tensors
+            .run(&d.session, b, input_names(d.inputs))
+            .map_err(|why| OnnxError::Runtime {
+                path: d.path.clone(),
+                why,
+            })?;
+        Ok(d)
     }
 
     /// Descriptor size.
