@@ -20,7 +20,12 @@ pub(crate) fn atan2_positive(y: f32, x: f32) -> f32 {
     if b <= 0.0 {
         return 0.0;
     }
-    let t = a / b;
+    atan_reduced(a / b, swap)
+}
+
+/// [`atan2_positive`] from `t = min / max` of its arguments (`swap`: y was the larger).
+#[inline(always)]
+pub(crate) fn atan_reduced(t: f32, swap: bool) -> f32 {
     let t2 = t * t;
     let r = t
         * (0.999_866
@@ -203,9 +208,18 @@ pub(crate) fn mark_ground(
 /// atan2(y, x) over all quadrants within 3e-5 rad (columns are ≥ 1.7e-3 rad wide).
 #[inline]
 pub(crate) fn fast_atan2(y: f32, x: f32) -> f32 {
-    let a = atan2_positive(y.abs(), x.abs());
-    let a = if x < 0.0 { std::f32::consts::PI - a } else { a };
-    if y < 0.0 { -a } else { a }
+    quadrant(atan2_positive(y.abs(), x.abs()), x < 0.0, y < 0.0)
+}
+
+/// [`fast_atan2`] from [`atan2_positive`]`(|y|, |x|)` and the signs.
+#[inline(always)]
+pub(crate) fn quadrant(a: f32, x_negative: bool, y_negative: bool) -> f32 {
+    let a = if x_negative {
+        std::f32::consts::PI - a
+    } else {
+        a
+    };
+    if y_negative { -a } else { a }
 }
 
 #[cfg(test)]

@@ -405,7 +405,6 @@ pub struct Segmenter {
     col_sin: Vec<f32>,
     col_cos: Vec<f32>,
     tan_theta: f32,
-    inv_azimuth_step: f32,
     /// The table the cloud was recorded with, when it differs from ours (e.g. `hdl64`
     /// for an `hdl64-16` segmenter), and the map from its rings to our rows.
     source: Option<(SensorModel, Vec<Option<u16>>)>,
@@ -418,6 +417,8 @@ pub struct Segmenter {
     /// Ring lookup for unordered clouds: `sin(elevation)` bins → our row,
     /// [`LUT_DROPPED`] or [`LUT_OUTSIDE`]; see [`RingLut`].
     lut: RingLut,
+    /// Column search for unordered clouds; see [`ColumnEdges`].
+    col_edges: ColumnEdges,
     cell_label: Vec<u32>,
     queue: Vec<u32>,
     cluster_start: Vec<u32>,
@@ -536,7 +537,7 @@ impl Segmenter {
             col_sin,
             col_cos,
             tan_theta: cfg.theta_deg.to_radians().tan(),
-            inv_azimuth_step: 1.0 / step,
+            col_edges: ColumnEdges::new(cols, 1.0 / step),
             source: None,
             cell_point: vec![EMPTY; cells],
             cell_xyzr: vec![[0.0; 4]; cells],
@@ -626,14 +627,18 @@ impl Segmenter {
     /// this table), or `None` when it is invalid, outside the table or on a dropped ring.
     pub fn ring_of(&self, p: &Point) -> Option<usize> {
         let r = p.range_m();
-        if !p.is_finite() || r.is_nan() || r <= 1e-3 || self.lut.rows.is_empty() {
+        if !p.is_finite() || r.is_nan() || r <= 1e-3 || self.lut.is_unset() {
             return None;
         }
         let z = p.z - self.cfg.ring_origin_z_m;
-        let s = z / (p.x * p.x + p.y * p.y + z * z).sqrt();
-        match self.lut.row(s) {
-            LUT_OUTSIDE | LUT_DROPPED => None,
-            row => Some(row as usize),
+        let w = p.x * p.x + p.y * p.y + z * z;
+        if w <= 0.0 {
+            return None;
+        }
+        let region = self.lut.region(z, w, self.lut.bin_guess(z / w.sqrt()));
+        match self.lut.region_row.get(region).copied() {
+            None | Some(LUT_OUTSIDE | LUT_DROPPED) => None,
+            Some(row) => Some(row as usize),
         }
     }
 
@@ -651,7 +656,7 @@ impl Segmenter {
                 points: points.len(),
             });
         }
-        if layout.is_none() && self.lut.rows.is_empty() {
+        if layout.is_none() && self.lut.is_unset() {
             return Err(SegmentError::Config(format!(
                 "ring_recovery_elevations_deg does not match table '{}': set the source \
                  sensor it belongs to",
@@ -691,7 +696,9 @@ impl Segmenter {
         let mut first_outside: Option<(usize, f32)> = None;
         let origin_z = self.cfg.ring_origin_z_m;
         let lut = &self.lut;
-        let inv_azimuth_step = self.inv_azimuth_step;
+        let col_edges = &self.col_edges;
+        // The previous point's ring region and column interval: where the searches start.
+        let (mut region, mut col_state) = (0usize, (0usize, 0usize));
         let (rows, cols) = (self.rows, self.cols);
         let point_cell = &mut self.point_cell[..n];
         let point_range = &mut self.point_range[..n];
@@ -726,12 +733,7 @@ impl Segmenter {
                     };
                     (row, l[i].column as usize)
                 }
-                None => match lut.row(if origin_z == 0.0 {
-                    p.z / r
-                } else {
-                    let z = p.z - origin_z;
-                    z / (p.x * p.x + p.y * p.y + z * z).sqrt()
-                }) {
+                None => match lut.row_searched(p, origin_z, &mut region) {
                     LUT_OUTSIDE => {
                         c.skipped_outside_table += 1;
                         if first_outside.is_none() {
@@ -744,10 +746,11 @@ impl Segmenter {
                         c.skipped_dropped_ring += 1;
                         continue;
                     }
-                    row => (
-                        row as usize,
-                        column_of(ground::fast_atan2(p.y, p.x), inv_azimuth_step, cols),
-                    ),
+                    row => {
+                        let (col, state) = col_edges.column(p.x, p.y, col_state);
+                        col_state = state;
+                        (row as usize, col)
+                    }
                 },
             };
             if row >= rows || col >= cols {
@@ -1080,7 +1083,9 @@ impl Segmenter {
     }
 }
 
-/// Column of an azimuth (radians, atan2(y, x)) in the sensor convention.
+/// Column of an azimuth (radians, atan2(y, x)) in the sensor convention: column `c`
+/// covers `(π − (c + 1)·step, π − c·step]`. For unordered clouds the azimuth is
+/// [`ground::fast_atan2`]'s (as [`ColumnEdges`] reproduces it).
 #[inline]
 fn column_of(azimuth: f32, inv_azimuth_step: f32, cols: usize) -> usize {
     let c = ((std::f32::consts::PI - azimuth) * inv_azimuth_step) as isize;
@@ -1328,15 +1333,28 @@ const LUT_OUTSIDE: u16 = u16::MAX;
 /// Lookup value: the nearest beam is one our table drops.
 const LUT_DROPPED: u16 = u16::MAX - 1;
 const LUT_BINS: usize = 16_384;
+/// Steps a ring or column search takes from its starting guess before it falls back to
+/// the lookup (ring) or the polynomial azimuth (column).
+const MAX_WALK: usize = 3;
 
 /// `SensorModel::nearest_ring` tabulated over `sin(elevation) = z / range`: 16,384 bins
-/// between the table's accepted limits (for `hdl64`, 0.002° per bin), so that ring
-/// recovery costs one multiply and one load per point instead of an `asin` and a search.
+/// between the table's accepted limits (for `hdl64`, 0.002° per bin), merged into
+/// *regions*, runs of bins with the same row. A point's region is found without a square
+/// root or a division: `z / r ≥ e` ⇔ `z·|z| ≥ e·|e| · r²`, tested against the edges of
+/// the previous point's region (clouds come ring by ring, so it mostly holds) and a
+/// few regions on; only when that fails, the bin of `z / r` gives the start.
 #[derive(Debug, Clone)]
 struct RingLut {
     lo: f32,
     inv_step: f32,
-    rows: Vec<u16>,
+    /// Per bin, its region.
+    bin_region: Vec<u16>,
+    /// Per region, its lower and upper edge `e` as `e·|e|` (`sin` of the elevation,
+    /// squared with its sign). The first region's lower and the last one's upper edge
+    /// are ±4 (beyond any `z·|z| / r²`), so every point is inside one.
+    edges: Vec<[f32; 2]>,
+    /// Per region: our row, [`LUT_DROPPED`] or [`LUT_OUTSIDE`].
+    region_row: Vec<u16>,
 }
 
 impl RingLut {
@@ -1382,23 +1400,49 @@ impl RingLut {
             .to_radians()
             .sin();
         let step = (hi - lo) / LUT_BINS as f32;
-        let rows = (0..LUT_BINS)
-            .map(|b| {
-                let s = lo + (b as f32 + 0.5) * step;
-                let elev = s.clamp(-1.0, 1.0).asin().to_degrees();
-                match table.nearest_ring(elev, tolerance_deg) {
-                    None => LUT_OUTSIDE,
-                    Some(r) => match map {
-                        None => r as u16,
-                        Some(m) => m.get(r).copied().flatten().unwrap_or(LUT_DROPPED),
-                    },
-                }
-            })
-            .collect();
+        let bin_row = |b: usize| {
+            let s = lo + (b as f32 + 0.5) * step;
+            let elev = s.clamp(-1.0, 1.0).asin().to_degrees();
+            match table.nearest_ring(elev, tolerance_deg) {
+                None => LUT_OUTSIDE,
+                Some(r) => match map {
+                    None => r as u16,
+                    Some(m) => m.get(r).copied().flatten().unwrap_or(LUT_DROPPED),
+                },
+            }
+        };
+        // Region 0: below `lo`; the bins; then above the last bin.
+        let mut edge2 = vec![-4.0f32];
+        let mut region_row = vec![LUT_OUTSIDE];
+        let mut bin_region = Vec::with_capacity(LUT_BINS);
+        let push_edge = |at: f32, row: u16, edge2: &mut Vec<f32>, region_row: &mut Vec<u16>| {
+            if region_row.last() != Some(&row) {
+                edge2.push(at * at.abs());
+                region_row.push(row);
+            }
+        };
+        for b in 0..LUT_BINS {
+            push_edge(
+                lo + b as f32 * step,
+                bin_row(b),
+                &mut edge2,
+                &mut region_row,
+            );
+            bin_region.push((region_row.len() - 1) as u16);
+        }
+        push_edge(
+            lo + LUT_BINS as f32 * step,
+            LUT_OUTSIDE,
+            &mut edge2,
+            &mut region_row,
+        );
+        edge2.push(4.0);
         Ok(Self {
             lo,
             inv_step: if step > 0.0 { 1.0 / step } else { 0.0 },
-            rows,
+            bin_region,
+            edges: edge2.windows(2).map(|w| [w[0], w[1]]).collect(),
+            region_row,
         })
     }
 
@@ -1407,18 +1451,220 @@ impl RingLut {
         Self {
             lo: 0.0,
             inv_step: 0.0,
-            rows: Vec::new(),
+            bin_region: Vec::new(),
+            edges: Vec::new(),
+            region_row: Vec::new(),
         }
     }
 
-    /// The row for `sin_elev = z / range`.
-    #[inline]
-    fn row(&self, sin_elev: f32) -> u16 {
-        let b = (sin_elev - self.lo) * self.inv_step;
-        if b.is_nan() || b < 0.0 {
+    fn is_unset(&self) -> bool {
+        self.region_row.is_empty()
+    }
+
+    /// The row (or [`LUT_OUTSIDE`], [`LUT_DROPPED`]) of a point, seen from
+    /// `(0, 0, origin_z)`, searched from `region` (the previous point's; updated).
+    #[inline(always)]
+    fn row_searched(&self, p: &Point, origin_z: f32, region: &mut usize) -> u16 {
+        let z = p.z - origin_z;
+        let w = p.x * p.x + p.y * p.y + z * z;
+        // `w` is 0 only at the origin itself (NaN is excluded by the caller).
+        if w <= 0.0 {
             return LUT_OUTSIDE;
         }
-        self.rows.get(b as usize).copied().unwrap_or(LUT_OUTSIDE)
+        *region = self.region(z, w, *region);
+        self.region_row.get(*region).copied().unwrap_or(LUT_OUTSIDE)
+    }
+
+    /// The region of the bin of `sin_elev = z / range` (a starting guess).
+    #[inline]
+    fn bin_guess(&self, sin_elev: f32) -> usize {
+        let b = (sin_elev - self.lo) * self.inv_step;
+        if b.is_nan() || b < 0.0 {
+            return 0;
+        }
+        self.bin_region
+            .get(b as usize)
+            .map_or(self.region_row.len() - 1, |&r| r as usize)
+    }
+
+    /// The region holding a point with `q = z·|z|` and `w = r² > 0` (z and r from the
+    /// ring origin), searched from region `start` at most [`MAX_WALK`] steps away.
+    #[inline(always)]
+    fn walk(&self, q: f32, w: f32, start: usize) -> Option<usize> {
+        let mut j = start;
+        for _ in 0..MAX_WALK + 1 {
+            let e = self.edges.get(j)?;
+            if q < e[0] * w {
+                j = j.checked_sub(1)?;
+            } else if q >= e[1] * w {
+                j += 1;
+            } else {
+                return Some(j);
+            }
+        }
+        None
+    }
+
+    /// The region of a point with `z` and `w = r²` (from the ring origin; `w > 0`),
+    /// starting at the guess `start`.
+    #[inline(always)]
+    fn region(&self, z: f32, w: f32, start: usize) -> usize {
+        let q = z * z.abs();
+        match self.walk(q, w, start) {
+            Some(j) => j,
+            None => self.region_from_bin(q, z, w),
+        }
+    }
+
+    /// [`Self::region`] when the search from the previous point's region failed.
+    #[cold]
+    #[inline(never)]
+    fn region_from_bin(&self, q: f32, z: f32, w: f32) -> usize {
+        let guess = self.bin_guess(z / w.sqrt());
+        self.walk(q, w, guess).unwrap_or(guess)
+    }
+}
+
+/// The column of an unordered cloud's point, `column_of(fast_atan2(y, x))`, without the
+/// division and polynomial per point. Within an octant of the plane (the signs of x and
+/// y, and which of |x| and |y| is larger), that column is a step function of
+/// `t = min(|x|, |y|) / max(|x|, |y|)`; its steps are found once, exactly, by bisection
+/// over the `f32` values of `t` (`t_k`). A point's column is then the interval with
+/// `t_k · max ≤ min < t_(k+1) · max` (the same up to the rounding of the division, for
+/// points within an ulp of a step), searched from the previous point's interval (clouds
+/// sweep in azimuth, so it is mostly the same or the next one).
+#[derive(Debug, Clone)]
+struct ColumnEdges {
+    /// Per octant (x < 0, y < 0, |y| > |x| as bits 2, 1, 0), its intervals: the lower
+    /// and upper `t`, and the column.
+    octants: [Vec<([f32; 2], u16)>; 8],
+    inv_step: f32,
+    cols: usize,
+}
+
+impl ColumnEdges {
+    fn new(cols: usize, inv_azimuth_step: f32) -> Self {
+        let octants = std::array::from_fn(|o| {
+            let (x_neg, y_neg, swap) = (o & 4 != 0, o & 2 != 0, o & 1 != 0);
+            // The column before its wrap-around (monotone in `t`), as `column_of` has it.
+            let unwrapped = |bits: u32| -> isize {
+                let a = ground::quadrant(
+                    ground::atan_reduced(f32::from_bits(bits), swap),
+                    x_neg,
+                    y_neg,
+                );
+                ((std::f32::consts::PI - a) * inv_azimuth_step) as isize
+            };
+            let wrap = |c: isize| -> u16 {
+                let n = cols as isize;
+                (if c >= n {
+                    c - n
+                } else if c < 0 {
+                    c + n
+                } else {
+                    c
+                }) as u16
+            };
+            let end = 1.0f32.to_bits();
+            let last = unwrapped(end);
+            let mut at = 0u32;
+            let mut lower = -1.0f32;
+            let mut out = Vec::new();
+            loop {
+                let v = unwrapped(at);
+                if v == last {
+                    out.push(([lower, 2.0], wrap(v)));
+                    break;
+                }
+                // The first `t` after `at` whose column is past `v`.
+                let past = |bits: u32| (unwrapped(bits) - v) * (last - v).signum() > 0;
+                let (mut lo, mut hi) = (at, end);
+                while hi - lo > 1 {
+                    let mid = lo + (hi - lo) / 2;
+                    if past(mid) {
+                        hi = mid;
+                    } else {
+                        lo = mid;
+                    }
+                }
+                let t = f32::from_bits(hi);
+                out.push(([lower, t], wrap(v)));
+                lower = t;
+                at = hi;
+            }
+            out
+        });
+        Self {
+            octants,
+            inv_step: inv_azimuth_step,
+            cols,
+        }
+    }
+
+    /// Column of (x, y), searched from interval `start` of the previous point's octant
+    /// (updated to this point's).
+    #[inline(always)]
+    fn column(&self, x: f32, y: f32, state: (usize, usize)) -> (usize, (usize, usize)) {
+        let (ax, ay) = (x.abs(), y.abs());
+        let swap = ay > ax;
+        let (a, b) = if swap { (ax, ay) } else { (ay, ax) };
+        let o = (usize::from(x < 0.0) << 2) | (usize::from(y < 0.0) << 1) | usize::from(swap);
+        let intervals = &self.octants[o];
+        if b > 0.0 && o == state.0 {
+            let mut k = state.1;
+            for _ in 0..MAX_WALK + 1 {
+                let Some((e, col)) = intervals.get(k) else {
+                    break;
+                };
+                if a < e[0] * b {
+                    k = k.wrapping_sub(1);
+                } else if a >= e[1] * b {
+                    k += 1;
+                } else {
+                    return (*col as usize, (o, k));
+                }
+            }
+        }
+        self.column_from_division(x, y, a, b, o)
+    }
+
+    /// [`Self::column`] when the search from the previous point's interval failed.
+    #[cold]
+    #[inline(never)]
+    fn column_from_division(
+        &self,
+        x: f32,
+        y: f32,
+        a: f32,
+        b: f32,
+        o: usize,
+    ) -> (usize, (usize, usize)) {
+        let fallback = (
+            column_of(ground::fast_atan2(y, x), self.inv_step, self.cols),
+            (o, 0),
+        );
+        // `b` (the larger of |x| and |y|) is finite: 0 only on the z axis.
+        if b <= 0.0 {
+            return fallback;
+        }
+        let intervals = &self.octants[o];
+        // The interval whose upper edge is the first above t, then checked as above.
+        let t = a / b;
+        let mut k = intervals.partition_point(|(e, _)| e[1] <= t);
+        k = k.min(intervals.len() - 1);
+        for _ in 0..MAX_WALK + 1 {
+            let Some((e, col)) = intervals.get(k) else {
+                break;
+            };
+            if a < e[0] * b {
+                k = k.wrapping_sub(1);
+            } else if a >= e[1] * b {
+                k += 1;
+            } else {
+                return (*col as usize, (o, k));
+            }
+        }
+        fallback
     }
 }
 
