@@ -408,9 +408,6 @@ pub struct Segmenter {
     /// The table the cloud was recorded with, when it differs from ours (e.g. `hdl64`
     /// for an `hdl64-16` segmenter), and the map from its rings to our rows.
     source: Option<(SensorModel, Vec<Option<u16>>)>,
-    /// Per cell, the input index of its return; valid only where `cell_label` is not
-    /// `LABEL_EMPTY` (not cleared between frames).
-    cell_point: Vec<u32>,
     /// x, y, z and range of each cell's return (one record, so that the labelling's
     /// joining test reads one cache line per neighbour).
     cell_xyzr: Vec<[f32; 4]>,
@@ -489,6 +486,10 @@ impl Segmenter {
         if cfg.min_points > cfg.max_points {
             return bad("min_points must be <= max_points");
         }
+        // (The cell's own return then passes the test below by its range alone.)
+        if cfg.cell_join_m < 0.0 {
+            return bad("cell_join_m must be >= 0");
+        }
         if cfg.max_points_per_frame >= u32::MAX as usize - 2 || rows * cols >= u32::MAX as usize - 2
         {
             return bad("too many points or cells");
@@ -539,7 +540,6 @@ impl Segmenter {
             tan_theta: cfg.theta_deg.to_radians().tan(),
             col_edges: ColumnEdges::new(cols, 1.0 / step),
             source: None,
-            cell_point: vec![EMPTY; cells],
             cell_xyzr: vec![[0.0; 4]; cells],
             // Recovery elevations for another table (e.g. 64 for an `hdl64-16` segmenter)
             // wait for `set_source_sensor`; until then unordered clouds are an error.
@@ -702,7 +702,6 @@ impl Segmenter {
         let (rows, cols) = (self.rows, self.cols);
         let point_cell = &mut self.point_cell[..n];
         let point_range = &mut self.point_range[..n];
-        let cell_point = &mut self.cell_point[..rows * cols];
         let cell_label = &mut self.cell_label[..rows * cols];
         let cell_xyzr = &mut self.cell_xyzr[..rows * cols];
         for (i, p) in points.iter().enumerate() {
@@ -765,7 +764,6 @@ impl Segmenter {
                 c.cell_collisions += 1;
             }
             if empty || r < cell_xyzr[cell][3] {
-                cell_point[cell] = i as u32;
                 cell_label[cell] = LABEL_NONE;
                 cell_xyzr[cell] = [p.x, p.y, p.z, r];
             }
@@ -811,6 +809,7 @@ impl Segmenter {
         let (rows, cols) = (self.rows, self.cols);
         let gr = self.cfg.max_gap_rows + 1;
         let gc = self.cfg.max_gap_cells + 1;
+        let div_cols = DivU32::new(cols as u32);
         let join = Join {
             tan_theta: self.tan_theta,
             max_d2: if self.cfg.max_join_distance_m > 0.0 {
@@ -841,7 +840,7 @@ impl Segmenter {
             while head < tail {
                 let cell = queue[head] as usize;
                 head += 1;
-                let row = (cell as u32 / cols as u32) as usize;
+                let row = div_cols.div(cell as u32) as usize;
                 let col = cell - row * cols;
                 // Up, down (across rings), left, right (wrapping in azimuth); across up
                 // to `max_gap_*` empty cells.
@@ -996,17 +995,12 @@ impl Segmenter {
         self.seg_count[..nseg].fill(0);
         // Every point's entry is written here (no clearing beforehand).
         let cell_join_m = self.cfg.cell_join_m;
-        let (cell_label, cell_point, cell_xyzr) = (
-            &self.cell_label[..],
-            &self.cell_point[..],
-            &self.cell_xyzr[..],
-        );
+        let (cell_label, cell_xyzr) = (&self.cell_label[..], &self.cell_xyzr[..]);
         let (cluster_keep, seg_count) = (&self.cluster_keep[..], &mut self.seg_count[..]);
-        for (i, ((out, &cell), &range)) in self.point_segment[..n]
+        for ((out, &cell), &range) in self.point_segment[..n]
             .iter_mut()
             .zip(&self.point_cell[..n])
             .zip(&self.point_range[..n])
-            .enumerate()
         {
             *out = POINT_NONE;
             if cell == EMPTY {
@@ -1021,7 +1015,9 @@ impl Segmenter {
             if lab == LABEL_NONE || lab == LABEL_EMPTY {
                 continue;
             }
-            if cell_point[cell] as usize != i && (range - cell_xyzr[cell][3]).abs() > cell_join_m {
+            // The cell's own return has the cell's range exactly, so it passes (no need
+            // to know which point it was).
+            if (range - cell_xyzr[cell][3]).abs() > cell_join_m {
                 continue;
             }
             let seg = cluster_keep[lab as usize - 1];
@@ -1099,6 +1095,36 @@ fn column_of(azimuth: f32, inv_azimuth_step: f32, cols: usize) -> usize {
     }) as usize
 }
 
+/// Division of `u32`s by a fixed divisor as a multiplication: `⌊n / d⌋ = (M·n) >> 64`
+/// with `M = ⌈2⁶⁴ / d⌉`, exact for every 32-bit `n` and `d` (Lemire, Kaser & Kurz 2019);
+/// a cell's row without a hardware division per cell.
+#[derive(Debug, Clone, Copy)]
+struct DivU32 {
+    m: u64,
+}
+
+impl DivU32 {
+    /// `d` ≥ 1 (for 1, which would need `M = 2⁶⁴`, `m` is 0 and the division the
+    /// identity).
+    fn new(d: u32) -> Self {
+        Self {
+            m: if d <= 1 {
+                0
+            } else {
+                (u64::MAX / u64::from(d)) + 1
+            },
+        }
+    }
+
+    #[inline(always)]
+    fn div(self, n: u32) -> u32 {
+        if self.m == 0 {
+            return n;
+        }
+        ((u128::from(self.m) * u128::from(n)) >> 64) as u32
+    }
+}
+
 /// Union-find root of `l`, halving paths.
 #[inline]
 fn find(parent: &mut [u32], mut l: u32) -> u32 {
@@ -1139,6 +1165,7 @@ impl Segmenter {
             sp2,
             max_cells,
             fragments_only,
+            div_cols: DivU32::new(cols as u32),
             labels: &self.cell_label,
             xyzr: &self.cell_xyzr,
             row_sin: &self.merge_row_sin,
@@ -1187,6 +1214,7 @@ struct MergeCtx<'a> {
     sp2: f32,
     max_cells: u32,
     fragments_only: bool,
+    div_cols: DivU32,
     labels: &'a [u32],
     /// x, y, z and range per cell.
     xyzr: &'a [[f32; 4]],
@@ -1206,7 +1234,7 @@ impl MergeCtx<'_> {
             return;
         }
         let cols = self.cols;
-        let row = cell / cols;
+        let row = self.div_cols.div(cell as u32) as usize;
         let col = cell - row * cols;
         let a = &self.xyzr[cell];
         let da = a[3];

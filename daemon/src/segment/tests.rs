@@ -501,6 +501,39 @@ fn ring_and_column_searches_match_the_direct_forms() {
     );
 }
 
+#[test]
+fn division_by_multiplication_is_exact() {
+    let mut ns: Vec<u32> = (0..100_000).collect();
+    ns.extend([u32::MAX, u32::MAX - 1, 1 << 31, (1 << 31) - 1]);
+    for d in [
+        1u32,
+        2,
+        3,
+        7,
+        1024,
+        1800,
+        2083,
+        2084,
+        4000,
+        65_535,
+        u32::MAX,
+    ] {
+        let f = DivU32::new(d);
+        for &n in ns
+            .iter()
+            .chain(&[d.wrapping_mul(64).wrapping_sub(1), d.wrapping_mul(64)])
+        {
+            assert_eq!(f.div(n), n / d, "{n} / {d}");
+        }
+    }
+    // Every multiple and its neighbours for the HDL-64 table.
+    let f = DivU32::new(2083);
+    for k in 0..2_000_000u32 {
+        let n = k * 2083;
+        assert_eq!((f.div(n), f.div(n + 2082)), (k, k), "{n}");
+    }
+}
+
 /// FNV-1a over 32-bit words.
 struct Fnv(u64);
 
