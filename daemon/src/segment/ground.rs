@@ -57,8 +57,15 @@ pub(crate) fn savgol_weights(window: usize) -> Option<(&'static [f32], f32)> {
     }
 }
 
-/// Scratch buffers for one column, sized to the number of rings.
+/// Columns gathered together: the image is read row by row over this many adjacent
+/// columns (contiguous memory) instead of down one column at a time (one cache line
+/// per cell).
+const BLOCK: usize = 16;
+
+/// Scratch buffers: the returns of [`BLOCK`] columns (cell, z, horizontal distance;
+/// `rows` each) and one column's angles, sized to the number of rings.
 pub(crate) struct GroundScratch {
+    rows: usize,
     cell: Vec<u32>,
     z: Vec<f32>,
     h: Vec<f32>,
@@ -69,9 +76,10 @@ pub(crate) struct GroundScratch {
 impl GroundScratch {
     pub(crate) fn new(rows: usize) -> Self {
         Self {
-            cell: vec![0; rows],
-            z: vec![0.0; rows],
-            h: vec![0.0; rows],
+            rows,
+            cell: vec![0; rows * BLOCK],
+            z: vec![0.0; rows * BLOCK],
+            h: vec![0.0; rows * BLOCK],
             alpha: vec![0.0; rows],
             smooth: vec![0.0; rows],
         }
@@ -102,103 +110,119 @@ pub(crate) fn mark_ground(
     let max_angle = cfg.max_angle_deg.to_radians();
     let mut count = 0;
     let GroundScratch {
-        cell: cells,
-        z,
-        h,
+        rows: scratch_rows,
+        cell: block_cells,
+        z: block_z,
+        h: block_h,
         alpha,
         smooth,
     } = scratch;
-    for col in 0..cols {
-        // Gather the column's returns, lowest beam first.
-        let mut m = 0;
+    let stride = *scratch_rows;
+    debug_assert_eq!(stride, rows);
+    let mut counts = [0usize; BLOCK];
+    for c0 in (0..cols).step_by(BLOCK) {
+        let width = BLOCK.min(cols - c0);
+        // Gather the block's returns, per column lowest beam first.
+        counts[..width].fill(0);
         for row in (0..rows).rev() {
-            let cell = row * cols + col;
-            if label[cell] != empty_label {
-                let p = &cell_xyzr[cell];
-                cells[m] = cell as u32;
-                z[m] = p[2];
-                h[m] = (p[0] * p[0] + p[1] * p[1]).sqrt();
-                m += 1;
-            }
-        }
-        if m == 0 {
-            continue;
-        }
-        // Inclination of each return to the one below it; the lowest takes its
-        // neighbour's.
-        for ((a, zw), hw) in alpha[1..m]
-            .iter_mut()
-            .zip(z[..m].windows(2))
-            .zip(h[..m].windows(2))
-        {
-            *a = atan2_positive((zw[1] - zw[0]).abs(), (hw[1] - hw[0]).abs());
-        }
-        alpha[0] = if m > 1 { alpha[1] } else { 0.0 };
-        // Savitzky–Golay smoothing with mirrored borders (interior without index fixes).
-        let inv_norm = 1.0 / norm;
-        // The default window of 5 with its length known to the compiler (unrolled; the
-        // same products summed in the same order as below).
-        let interior_done = match <&[f32; 5]>::try_from(weights) {
-            Ok(w5) if m > 2 * half => {
-                for (o, win) in smooth[half..m - half].iter_mut().zip(alpha[..m].windows(5)) {
-                    if let Ok(win) = <&[f32; 5]>::try_from(win) {
-                        *o = win.iter().zip(w5).map(|(a, w)| a * w).sum::<f32>() * inv_norm;
-                    }
+            let base = row * cols + c0;
+            for (j, (&l, p)) in label[base..base + width]
+                .iter()
+                .zip(&cell_xyzr[base..base + width])
+                .enumerate()
+            {
+                if l != empty_label {
+                    let at = j * stride + counts[j];
+                    block_cells[at] = (base + j) as u32;
+                    block_z[at] = p[2];
+                    block_h[at] = (p[0] * p[0] + p[1] * p[1]).sqrt();
+                    counts[j] += 1;
                 }
-                true
             }
-            _ => false,
-        };
-        #[allow(clippy::needless_range_loop)] // `k` is the filter's centre
-        for k in 0..m {
-            let interior = k >= half && k + half < m;
-            if interior && interior_done {
+        }
+        for (j, &m) in counts[..width].iter().enumerate() {
+            if m == 0 {
                 continue;
             }
-            let acc: f32 = if interior {
-                let window = &alpha[k - half..k + half + 1];
-                window.iter().zip(weights).map(|(a, w)| a * w).sum()
-            } else {
-                let mut acc = 0.0;
-                for (j, w) in weights.iter().enumerate() {
-                    let off = k as isize + j as isize - half as isize;
-                    let r = if off < 0 {
-                        (-off) as usize
-                    } else if off as usize >= m {
-                        (2 * (m as isize - 1) - off).max(0) as usize
-                    } else {
-                        off as usize
-                    };
-                    acc += w * alpha[r.min(m - 1)];
+            let cells = &block_cells[j * stride..j * stride + m];
+            let z = &block_z[j * stride..j * stride + m];
+            let h = &block_h[j * stride..j * stride + m];
+            // Inclination of each return to the one below it; the lowest takes its
+            // neighbour's.
+            for ((a, zw), hw) in alpha[1..m]
+                .iter_mut()
+                .zip(z[..m].windows(2))
+                .zip(h[..m].windows(2))
+            {
+                *a = atan2_positive((zw[1] - zw[0]).abs(), (hw[1] - hw[0]).abs());
+            }
+            alpha[0] = if m > 1 { alpha[1] } else { 0.0 };
+            // Savitzky–Golay smoothing with mirrored borders (interior without index fixes).
+            let inv_norm = 1.0 / norm;
+            // The default window of 5 with its length known to the compiler (unrolled; the
+            // same products summed in the same order as below).
+            let interior_done = match <&[f32; 5]>::try_from(weights) {
+                Ok(w5) if m > 2 * half => {
+                    for (o, win) in smooth[half..m - half].iter_mut().zip(alpha[..m].windows(5)) {
+                        if let Ok(win) = <&[f32; 5]>::try_from(win) {
+                            *o = win.iter().zip(w5).map(|(a, w)| a * w).sum::<f32>() * inv_norm;
+                        }
+                    }
+                    true
                 }
-                acc
+                _ => false,
             };
-            smooth[k] = acc * inv_norm;
-        }
-        // Chains from the bottom.
-        let mut last_ground_z: Option<f32> = None;
-        for (k, (((&sk, &ak), &zk), &cell)) in smooth[..m]
-            .iter()
-            .zip(&alpha[..m])
-            .zip(&z[..m])
-            .zip(&cells[..m])
-            .enumerate()
-        {
-            // The smoothed angle of a ground return next to an object's foot is raised by
-            // the object's steep angles above it; its own (raw) angle to the return below
-            // still says flat. Accept that when it stays close in height.
-            let flat = sk < max_angle
-                || (cfg.raw_rescue_m > 0.0
-                    && ak < max_angle
-                    && last_ground_z.is_some_and(|g| (zk - g).abs() <= cfg.raw_rescue_m));
-            let joins = match last_ground_z {
-                Some(g) => (zk - g).abs() <= cfg.max_step_m,
-                None => k == 0 && zk <= cfg.max_start_z_m,
-            };
-            if flat && joins {
-                label[cell as usize] = ground_label;
-                count += 1;
-                last_ground_z = Some(zk);
+            #[allow(clippy::needless_range_loop)] // `k` is the filter's centre
+            for k in 0..m {
+                let interior = k >= half && k + half < m;
+                if interior && interior_done {
+                    continue;
+                }
+                let acc: f32 = if interior {
+                    let window = &alpha[k - half..k + half + 1];
+                    window.iter().zip(weights).map(|(a, w)| a * w).sum()
+                } else {
+                    let mut acc = 0.0;
+                    for (j, w) in weights.iter().enumerate() {
+                        let off = k as isize + j as isize - half as isize;
+                        let r = if off < 0 {
+                            (-off) as usize
+                        } else if off as usize >= m {
+                            (2 * (m as isize - 1) - off).max(0) as usize
+                        } else {
+                            off as usize
+                        };
+                        acc += w * alpha[r.min(m - 1)];
+                    }
+                    acc
+                };
+                smooth[k] = acc * inv_norm;
+            }
+            // Chains from the bottom.
+            let mut last_ground_z: Option<f32> = None;
+            for (k, (((&sk, &ak), &zk), &cell)) in smooth[..m]
+                .iter()
+                .zip(&alpha[..m])
+                .zip(&z[..m])
+                .zip(&cells[..m])
+                .enumerate()
+            {
+                // The smoothed angle of a ground return next to an object's foot is raised by
+                // the object's steep angles above it; its own (raw) angle to the return below
+                // still says flat. Accept that when it stays close in height.
+                let flat = sk < max_angle
+                    || (cfg.raw_rescue_m > 0.0
+                        && ak < max_angle
+                        && last_ground_z.is_some_and(|g| (zk - g).abs() <= cfg.raw_rescue_m));
+                let joins = match last_ground_z {
+                    Some(g) => (zk - g).abs() <= cfg.max_step_m,
+                    None => k == 0 && zk <= cfg.max_start_z_m,
+                };
+                if flat && joins {
+                    label[cell as usize] = ground_label;
+                    count += 1;
+                    last_ground_z = Some(zk);
+                }
             }
         }
     }
