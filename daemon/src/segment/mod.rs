@@ -180,6 +180,12 @@ pub struct SegmentationConfig {
     /// facade, a trunk and its crown, a car and a pole) stay apart; 0 = no limit
     /// (one pass, anything merges).
     pub merge_max_cells: usize,
+    /// Fragment merging by footprint: two clusters whose cells are within the merge
+    /// window (as for `merge_distance_m`, with the same passes and size limit) also
+    /// merge when their horizontal (x, y) boxes, grown by this, overlap, however far
+    /// apart the two cells are in 3D: the pieces of a porous crown stacked over one
+    /// footprint. 0 = off (the default).
+    pub merge_footprint_m: f32,
     /// Clusters with fewer range-image cells are dropped.
     pub min_points: usize,
     /// Clusters with more range-image cells are dropped.
@@ -215,6 +221,7 @@ impl Default for SegmentationConfig {
             merge_rows: 1,
             merge_cols: 2,
             merge_max_cells: 15,
+            merge_footprint_m: 0.0,
             min_points: 30,
             max_points: 50_000,
             min_extent_m: 0.2,
@@ -427,6 +434,9 @@ pub struct Segmenter {
     /// Cells of each cluster of the β test.
     cluster_cells: Vec<u32>,
     root_box: Vec<[f32; 6]>,
+    /// Per cluster of the β test, its horizontal box (min x, min y, max x, max y),
+    /// for merging by footprint.
+    cluster_xy: Vec<[f32; 4]>,
     /// sin of the vertical angle between row r and row r+k (k = 0..=merge_rows).
     merge_row_sin: Vec<f32>,
     merge_col_sin: Vec<f32>,
@@ -560,6 +570,7 @@ impl Segmenter {
             root_cells: vec![0; cells + 1],
             cluster_cells: vec![0; cells + 1],
             root_box: vec![[0.0; 6]; cells + 1],
+            cluster_xy: vec![[0.0; 4]; cells + 1],
             merge_row_sin,
             merge_col_sin,
             point_cell: vec![EMPTY; cfg.max_points_per_frame],
@@ -916,7 +927,32 @@ impl Segmenter {
             self.root_cells[k + 1] = e as u32 - self.cluster_start[k];
             self.cluster_cells[k + 1] = self.root_cells[k + 1];
         }
-        if self.cfg.merge_distance_m > 0.0 {
+        if self.cfg.merge_footprint_m > 0.0 {
+            for k in 0..nclusters {
+                let s = self.cluster_start[k] as usize;
+                let e = self
+                    .cluster_start
+                    .get(k + 1)
+                    .map_or(clusters_end, |&v| v as usize);
+                let mut b = [
+                    f32::INFINITY,
+                    f32::INFINITY,
+                    f32::NEG_INFINITY,
+                    f32::NEG_INFINITY,
+                ];
+                for &cell in &self.queue[s..e] {
+                    let p = &self.cell_xyzr[cell as usize];
+                    b = [
+                        b[0].min(p[0]),
+                        b[1].min(p[1]),
+                        b[2].max(p[0]),
+                        b[3].max(p[1]),
+                    ];
+                }
+                self.cluster_xy[k + 1] = b;
+            }
+        }
+        if self.cfg.merge_distance_m > 0.0 || self.cfg.merge_footprint_m > 0.0 {
             if self.cfg.merge_max_cells > 0 {
                 self.merge_fragments(true, clusters_end);
             }
@@ -1171,6 +1207,8 @@ impl Segmenter {
             row_sin: &self.merge_row_sin,
             col_sin: &self.merge_col_sin,
             own: &self.cluster_cells,
+            footprint_m: self.cfg.merge_footprint_m,
+            xy: &self.cluster_xy,
         };
         let parent = &mut self.parent[..];
         let size = &mut self.root_cells[..];
@@ -1222,6 +1260,8 @@ struct MergeCtx<'a> {
     row_sin: &'a [f32],
     col_sin: &'a [f32],
     own: &'a [u32],
+    footprint_m: f32,
+    xy: &'a [[f32; 4]],
 }
 
 impl MergeCtx<'_> {
@@ -1283,7 +1323,16 @@ impl MergeCtx<'_> {
                     let d2 = da.min(b[3]);
                     let sh = self.col_sin[dc.unsigned_abs()];
                     if dist2 > self.sp2 * d2 * d2 * (sv * sv + sh * sh) {
-                        continue;
+                        let (p, q) = (&self.xy[l as usize], &self.xy[ln as usize]);
+                        let g = self.footprint_m;
+                        let overlap = g > 0.0
+                            && p[0] <= q[2] + g
+                            && q[0] <= p[2] + g
+                            && p[1] <= q[3] + g
+                            && q[1] <= p[3] + g;
+                        if !overlap {
+                            continue;
+                        }
                     }
                 }
                 let (ra, rb) = (find(parent, l), find(parent, ln));
@@ -1738,5 +1787,7 @@ fn summarise(pts: &[Point], info: &mut SegmentInfo) {
     info.features = EigenFeatures::from_covariance(&cov);
 }
 
+#[cfg(test)]
+mod breakdown;
 #[cfg(test)]
 mod tests;

@@ -227,6 +227,97 @@ fn fragment_merging_gathers_a_porous_object_and_keeps_touching_objects_apart() {
     assert_eq!(seg.segment(&pts, Some(&lay)).expect("segment").len(), 1);
 }
 
+/// Merging by footprint: returns scattered up to 2 m in depth (farther apart than any
+/// distance test here allows) over one box's footprint gather; two solid boxes whose
+/// footprints overlap stay apart when both exceed `merge_max_cells`.
+#[test]
+fn footprint_merging_gathers_a_deep_porous_object() {
+    let s = vlp16();
+    let b = Aabb {
+        min: [10.0, -2.0, -1.0],
+        max: [12.0, 2.0, 2.0],
+    };
+    let (all, all_lay) = scan(&s, Some(-1.73), &[b]);
+    let on_box = |p: &Point| p.z > -1.7;
+    let mut k = 7u32;
+    let mut rand = || {
+        k = k.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        (k >> 8) as f32 / (1u32 << 24) as f32
+    };
+    let (mut pts, mut lay) = (Vec::new(), Vec::new());
+    for (mut p, l) in all.into_iter().zip(all_lay) {
+        if on_box(&p) {
+            if rand() < 0.5 {
+                continue;
+            }
+            let r = p.range_m();
+            let f = (r + 2.0 * rand()) / r;
+            p.x *= f;
+            p.y *= f;
+            p.z *= f;
+        }
+        pts.push(p);
+        lay.push(l);
+    }
+    let total = pts.iter().filter(|p| on_box(p)).count();
+    let largest_share = |cfg: SegmentationConfig| {
+        let mut seg = Segmenter::new(&s, cfg).expect("segmenter");
+        let view = seg.segment(&pts, Some(&lay)).expect("segment");
+        let best = view.iter().map(|sg| sg.points.len()).max().unwrap_or(0);
+        best as f32 / total as f32
+    };
+    let off = largest_share(SegmentationConfig::default());
+    let on = largest_share(SegmentationConfig {
+        merge_footprint_m: 0.3,
+        merge_max_cells: 0,
+        merge_cols: 4,
+        merge_rows: 2,
+        ..Default::default()
+    });
+    // The distance test alone at the same 0.3 m and window gathers less.
+    let by_distance = largest_share(SegmentationConfig {
+        merge_distance_m: 0.3,
+        merge_max_cells: 0,
+        merge_cols: 4,
+        merge_rows: 2,
+        ..Default::default()
+    });
+    eprintln!(
+        "footprint merging: largest share {off}, by distance {by_distance}, by footprint {on}"
+    );
+    assert!(off < 0.3, "without merging {off}");
+    assert!(by_distance < 0.8, "by distance {by_distance}");
+    assert!(on > 0.9, "with merging {on}");
+
+    let boxes = [
+        Aabb {
+            min: [8.0, -2.0, -1.73],
+            max: [9.0, 0.2, 0.5],
+        },
+        Aabb {
+            min: [8.3, 0.0, -1.73],
+            max: [9.3, 2.0, 0.5],
+        },
+    ];
+    let (pts, lay) = scan(&s, Some(-1.73), &boxes);
+    let cfg = SegmentationConfig {
+        merge_footprint_m: 0.3,
+        merge_max_cells: 30,
+        ..Default::default()
+    };
+    let mut seg = Segmenter::new(&s, cfg.clone()).expect("segmenter");
+    assert_eq!(seg.segment(&pts, Some(&lay)).expect("segment").len(), 2);
+    let mut seg = Segmenter::new(
+        &s,
+        SegmentationConfig {
+            merge_max_cells: 0,
+            ..cfg
+        },
+    )
+    .expect("segmenter");
+    assert_eq!(seg.segment(&pts, Some(&lay)).expect("segment").len(), 1);
+}
+
 #[test]
 fn bad_points_are_skipped_and_counted_and_empty_gives_nothing() {
     let s = vlp16();

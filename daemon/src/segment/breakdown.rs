@@ -1,0 +1,439 @@
+//! Where objects lose completeness (issue #3): per labelled object, what became of its
+//! points (its largest segment, other segments, ground, or no segment and why), how many
+//! clusters of the β test its cells fell into, how large those fragments are, and
+//! between neighbouring cells of one object in different clusters, which test split
+//! them. Run on a labelled sequence with
+//! `SEG_BREAKDOWN_SEQ=DIR [SEG_BREAKDOWN_STEP=10] [SEG_BREAKDOWN_CONFIG=FILE.json]
+//! cargo test -p oneshot --lib segment::breakdown -- --ignored --nocapture` (DIR
+//! absolute: tests run in `daemon/`).
+
+// Several per-point and per-cell arrays are read side by side by index.
+#![allow(clippy::needless_range_loop)]
+
+use super::*;
+use crate::eval::segmentation::is_object;
+use std::collections::{BTreeMap, HashMap};
+
+/// What became of an object's point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub(crate) enum Fate {
+    /// In the segment holding most of the object's points.
+    Largest,
+    /// In another segment.
+    OtherSegment,
+    /// On a ground cell.
+    Ground,
+    /// Lost its cell to a nearer return and was farther than `cell_join_m` from it.
+    CellCollision,
+    /// In a cluster dropped for having fewer than `min_points` cells.
+    SmallCluster,
+    /// In a cluster dropped by the extent limits (or `max_points`).
+    ExtentOrMaxPoints,
+}
+
+/// Why two neighbouring cells of one object lie in different clusters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub(crate) enum Split {
+    /// β ≤ θ.
+    Beta,
+    /// β passes, the distance cap does not.
+    DistanceCap,
+}
+
+/// Totals over objects of a class.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct ClassLoss {
+    pub objects: usize,
+    pub points: usize,
+    pub fate: BTreeMap<Fate, usize>,
+    /// Clusters (of the β test, before merging) holding the object's cells, summed.
+    pub clusters: usize,
+    /// Cells of the non-largest clusters of objects, by cluster size bin.
+    pub fragment_cells_by_size: BTreeMap<&'static str, usize>,
+    /// Neighbouring cell pairs of one object in different clusters, by reason.
+    pub splits: BTreeMap<Split, usize>,
+    /// Fragments (non-largest clusters) with no neighbouring cell pair to another of
+    /// the object's clusters: apart in the image (empty or foreign cells between).
+    pub isolated_fragments: usize,
+    pub fragments: usize,
+    /// Fragments (non-largest clusters) whose cells lie over the horizontal footprint
+    /// (axis-aligned box, grown by 0.5 m) of the object's largest cluster.
+    pub fragments_over_footprint: usize,
+}
+
+fn size_bin(cells: usize) -> &'static str {
+    match cells {
+        0..=1 => "a:1",
+        2..=4 => "b:2-4",
+        5..=14 => "c:5-14",
+        15..=29 => "d:15-29",
+        _ => "e:30+",
+    }
+}
+
+/// Adds one segmented scan (`seg` just ran on `points`) to `out`, per class.
+pub(crate) fn add_scan(
+    seg: &mut Segmenter,
+    points: &[Point],
+    labels: &[u32],
+    out: &mut BTreeMap<u16, ClassLoss>,
+) {
+    let n = points.len().min(labels.len());
+    let (rows, cols) = (seg.rows, seg.cols);
+    // Owner point of each cell: the first point whose range is the cell's.
+    let mut owner = vec![u32::MAX; rows * cols];
+    for i in 0..n {
+        let c = seg.point_cell[i];
+        if c != EMPTY
+            && owner[c as usize] == u32::MAX
+            && seg.point_range[i] == seg.cell_xyzr[c as usize][3]
+        {
+            owner[c as usize] = i as u32;
+        }
+    }
+    // Canonical object label (instance, majority class) as the evaluation has it.
+    let mut counts: HashMap<(u32, u32), usize> = HashMap::new();
+    for i in 0..n {
+        if seg.point_cell[i] != EMPTY && is_object(labels[i]) {
+            *counts
+                .entry((labels[i] >> 16, labels[i] & 0xFFFF))
+                .or_default() += 1;
+        }
+    }
+    let mut majority: HashMap<u32, (u32, usize)> = HashMap::new();
+    for (&(inst, class), &c) in &counts {
+        let e = majority.entry(inst).or_insert((class, c));
+        if c > e.1 || (c == e.1 && class < e.0) {
+            *e = (class, c);
+        }
+    }
+    let object_of = |i: usize| -> Option<u32> {
+        let l = labels[i];
+        is_object(l).then_some(l >> 16)
+    };
+    // Cluster (before merging) of each cell; its root's size and box.
+    let cell_cluster = |cell: usize| -> Option<u32> {
+        let l = seg.cell_label[cell];
+        (l != LABEL_EMPTY && l != LABEL_GROUND && l != LABEL_NONE).then_some(l)
+    };
+    let mut root_cells: HashMap<u32, usize> = HashMap::new();
+    let mut root_box: HashMap<u32, [f32; 6]> = HashMap::new();
+    let mut cluster_cells: HashMap<u32, usize> = HashMap::new();
+    for cell in 0..rows * cols {
+        if let Some(l) = cell_cluster(cell) {
+            *cluster_cells.entry(l).or_default() += 1;
+            let r = find(&mut seg.parent, l);
+            *root_cells.entry(r).or_default() += 1;
+            let p = seg.cell_xyzr[cell];
+            let b = root_box.entry(r).or_insert([
+                f32::INFINITY,
+                f32::INFINITY,
+                f32::INFINITY,
+                f32::NEG_INFINITY,
+                f32::NEG_INFINITY,
+                f32::NEG_INFINITY,
+            ]);
+            for a in 0..3 {
+                b[a] = b[a].min(p[a]);
+                b[a + 3] = b[a + 3].max(p[a]);
+            }
+        }
+    }
+    // Per object: points, fates, clusters.
+    #[derive(Default)]
+    struct Obj {
+        points: usize,
+        in_segment: HashMap<u32, usize>,
+        fates: Vec<(usize, Option<Fate>)>,
+        cluster_cells: HashMap<u32, usize>,
+    }
+    let mut objects: HashMap<u32, Obj> = HashMap::new();
+    let seg_of = &seg.point_segment;
+    for i in 0..n {
+        let cell = seg.point_cell[i];
+        if cell == EMPTY {
+            continue;
+        }
+        let Some(obj) = object_of(i) else {
+            continue;
+        };
+        let o = objects.entry(obj).or_default();
+        o.points += 1;
+        let s = seg_of[i];
+        let fate = if s == POINT_GROUND {
+            Some(Fate::Ground)
+        } else if s != POINT_NONE {
+            *o.in_segment.entry(s).or_default() += 1;
+            None
+        } else {
+            let cell = cell as usize;
+            match cell_cluster(cell) {
+                None => Some(Fate::SmallCluster),
+                Some(l) => {
+                    let r = find(&mut seg.parent, l);
+                    let kept = seg.cluster_keep[l as usize - 1] != u32::MAX;
+                    if kept {
+                        Some(Fate::CellCollision)
+                    } else if root_cells[&r] < seg.cfg.min_points {
+                        Some(Fate::SmallCluster)
+                    } else {
+                        Some(Fate::ExtentOrMaxPoints)
+                    }
+                }
+            }
+        };
+        o.fates.push((i, fate));
+        if owner[cell as usize] == i as u32
+            && let Some(l) = cell_cluster(cell as usize)
+        {
+            *o.cluster_cells.entry(l).or_default() += 1;
+        }
+    }
+    // Neighbour pairs (4-neighbourhood with the gap rules, wrapping in azimuth) between
+    // cells of one object in different clusters.
+    let gr = seg.cfg.max_gap_rows + 1;
+    let gc = (seg.cfg.max_gap_cells + 1).min(cols.saturating_sub(1));
+    let mut splits: HashMap<u32, BTreeMap<Split, usize>> = HashMap::new();
+    let mut linked: HashMap<u32, Vec<(u32, u32)>> = HashMap::new();
+    let tan_theta = seg.tan_theta;
+    for cell in 0..rows * cols {
+        let Some(la) = cell_cluster(cell) else {
+            continue;
+        };
+        let oa = owner[cell];
+        if oa == u32::MAX {
+            continue;
+        }
+        let Some(obj) = object_of(oa as usize) else {
+            continue;
+        };
+        let (row, col) = (cell / cols, cell % cols);
+        // Right (wrapping) and down: each pair once.
+        let mut nbs: Vec<(usize, f32, f32)> = Vec::new();
+        for k in 1..gc + 1 {
+            let nb = row * cols + (col + k) % cols;
+            if seg.cell_label[nb] == LABEL_EMPTY {
+                continue;
+            }
+            nbs.push((nb, seg.col_sin[k - 1], seg.col_cos[k - 1]));
+            break;
+        }
+        for k in 1..gr.min(rows - 1 - row) + 1 {
+            let nb = cell + k * cols;
+            if seg.cell_label[nb] == LABEL_EMPTY {
+                continue;
+            }
+            let g = row * gr + k - 1;
+            nbs.push((nb, seg.row_sin[g], seg.row_cos[g]));
+            break;
+        }
+        for (nb, sin_a, cos_a) in nbs {
+            let Some(lb) = cell_cluster(nb) else {
+                continue;
+            };
+            let ob = owner[nb];
+            if ob == u32::MAX || object_of(ob as usize) != Some(obj) {
+                continue;
+            }
+            if la == lb {
+                continue;
+            }
+            linked.entry(obj).or_default().push((la, lb));
+            let (a, b) = (seg.cell_xyzr[cell], seg.cell_xyzr[nb]);
+            let (d1, d2) = if a[3] > b[3] {
+                (a[3], b[3])
+            } else {
+                (b[3], a[3])
+            };
+            let lhs = d2 * sin_a;
+            let rhs = d1 - d2 * cos_a;
+            let beta_ok = lhs > tan_theta * rhs || (rhs <= 0.0 && lhs > 0.0);
+            // Neighbours in different clusters: the β test or, when it passes, the
+            // distance cap kept them apart.
+            let reason = if beta_ok {
+                Split::DistanceCap
+            } else {
+                Split::Beta
+            };
+            *splits.entry(obj).or_default().entry(reason).or_default() += 1;
+        }
+    }
+    for (obj, o) in objects {
+        if o.points < 30 {
+            continue;
+        }
+        let class = majority.get(&obj).map_or(0, |m| m.0) as u16;
+        let e = out.entry(class).or_default();
+        e.objects += 1;
+        e.points += o.points;
+        let best = o
+            .in_segment
+            .iter()
+            .max_by_key(|(s, c)| (**c, u32::MAX - **s));
+        let best_seg = best.map(|(s, _)| *s);
+        for &(i, fate) in &o.fates {
+            let f = fate.unwrap_or(if Some(seg_of[i]) == best_seg {
+                Fate::Largest
+            } else {
+                Fate::OtherSegment
+            });
+            *e.fate.entry(f).or_default() += 1;
+        }
+        e.clusters += o.cluster_cells.len();
+        let main = o
+            .cluster_cells
+            .iter()
+            .max_by_key(|(l, c)| (**c, u32::MAX - **l))
+            .map(|(l, _)| *l);
+        // Footprint of the main cluster (its cells, grown by 0.5 m).
+        let mut foot = [
+            f32::INFINITY,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NEG_INFINITY,
+        ];
+        let mut frag_boxes: HashMap<u32, [f32; 4]> = HashMap::new();
+        for cell in 0..rows * cols {
+            let Some(l) = cell_cluster(cell) else {
+                continue;
+            };
+            if !o.cluster_cells.contains_key(&l) || owner[cell] == u32::MAX {
+                continue;
+            }
+            if object_of(owner[cell] as usize) != Some(obj) {
+                continue;
+            }
+            let p = seg.cell_xyzr[cell];
+            let b = if Some(l) == main {
+                &mut foot
+            } else {
+                frag_boxes.entry(l).or_insert([
+                    f32::INFINITY,
+                    f32::INFINITY,
+                    f32::NEG_INFINITY,
+                    f32::NEG_INFINITY,
+                ])
+            };
+            b[0] = b[0].min(p[0]);
+            b[1] = b[1].min(p[1]);
+            b[2] = b[2].max(p[0]);
+            b[3] = b[3].max(p[1]);
+        }
+        let links = linked.get(&obj).cloned().unwrap_or_default();
+        for (&l, &c) in &o.cluster_cells {
+            if Some(l) == main {
+                continue;
+            }
+            e.fragments += 1;
+            *e.fragment_cells_by_size
+                .entry(size_bin(cluster_cells[&l]))
+                .or_default() += c;
+            if !links.iter().any(|&(a, b)| a == l || b == l) {
+                e.isolated_fragments += 1;
+            }
+            if let Some(b) = frag_boxes.get(&l) {
+                let g = 0.5;
+                if b[0] <= foot[2] + g
+                    && b[2] >= foot[0] - g
+                    && b[1] <= foot[3] + g
+                    && b[3] >= foot[1] - g
+                {
+                    e.fragments_over_footprint += 1;
+                }
+            }
+        }
+        if let Some(s) = splits.get(&obj) {
+            for (k, v) in s {
+                *e.splits.entry(*k).or_default() += v;
+            }
+        }
+    }
+}
+
+fn print(out: &BTreeMap<u16, ClassLoss>) {
+    println!(
+        "class objects points | largest other ground collision small extent | clusters/obj fragments isolated over_footprint | frag cells 1/2-4/5-14/15-29/30+ | splits beta cap"
+    );
+    let mut all = ClassLoss::default();
+    for (class, e) in out {
+        let p = e.points.max(1) as f64;
+        let f = |k: Fate| *e.fate.get(&k).unwrap_or(&0) as f64 / p;
+        let fc: Vec<String> = ["a:1", "b:2-4", "c:5-14", "d:15-29", "e:30+"]
+            .iter()
+            .map(|b| format!("{}", e.fragment_cells_by_size.get(b).unwrap_or(&0)))
+            .collect();
+        println!(
+            "{class:>3} {:>6} {:>8} | {:.3} {:.3} {:.3} {:.3} {:.3} {:.3} | {:.1} {} {} {} | {} | {} {}",
+            e.objects,
+            e.points,
+            f(Fate::Largest),
+            f(Fate::OtherSegment),
+            f(Fate::Ground),
+            f(Fate::CellCollision),
+            f(Fate::SmallCluster),
+            f(Fate::ExtentOrMaxPoints),
+            e.clusters as f64 / e.objects.max(1) as f64,
+            e.fragments,
+            e.isolated_fragments,
+            e.fragments_over_footprint,
+            fc.join("/"),
+            e.splits.get(&Split::Beta).unwrap_or(&0),
+            e.splits.get(&Split::DistanceCap).unwrap_or(&0),
+        );
+        all.objects += e.objects;
+        all.points += e.points;
+        for (k, v) in &e.fate {
+            *all.fate.entry(*k).or_default() += v;
+        }
+    }
+    let p = all.points.max(1) as f64;
+    let total: usize = all.fate.values().sum();
+    assert_eq!(total, all.points);
+    println!(
+        "all {} objects, {} points: {:?}",
+        all.objects,
+        all.points,
+        all.fate
+            .iter()
+            .map(|(k, v)| format!("{k:?} {:.3}", *v as f64 / p))
+            .collect::<Vec<_>>()
+    );
+}
+
+#[test]
+#[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ (a labelled sequence)"]
+fn completeness_breakdown() {
+    let Ok(dir) = std::env::var("SEG_BREAKDOWN_SEQ") else {
+        eprintln!("SEG_BREAKDOWN_SEQ not set");
+        return;
+    };
+    let step: usize = std::env::var("SEG_BREAKDOWN_STEP")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(10);
+    let sensor_name = std::env::var("SEG_BREAKDOWN_SENSOR").unwrap_or_else(|_| "vlp16".into());
+    let mut cfg: SegmentationConfig = match std::env::var("SEG_BREAKDOWN_CONFIG") {
+        Ok(f) => serde_json::from_str(&std::fs::read_to_string(f).expect("config")).expect("json"),
+        Err(_) => SegmentationConfig::default(),
+    };
+    let sensor = SensorModel::by_name(&sensor_name).expect("sensor");
+    let h64 = SensorModel::by_name("hdl64").expect("hdl64");
+    if sensor_name.starts_with("hdl64") {
+        cfg = Segmenter::with_kitti_hdl64_rings(cfg);
+    }
+    let mut seg = Segmenter::new(&sensor, cfg).expect("segmenter");
+    if sensor_name == "hdl64-16" {
+        seg.set_source_sensor(Some(&h64)).expect("source");
+    }
+    let s = crate::dataset::Sequence::open(std::path::Path::new(&dir)).expect("sequence");
+    let mut out = BTreeMap::new();
+    for &f in s.frames().iter().step_by(step) {
+        let pts = s.read_scan(f).expect("scan");
+        let Some(labels) = s.read_labels(f).expect("labels") else {
+            continue;
+        };
+        seg.segment(&pts, None).expect("segment");
+        add_scan(&mut seg, &pts, &labels, &mut out);
+    }
+    print(&out);
+}
