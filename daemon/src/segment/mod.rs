@@ -2,7 +2,7 @@
 //! Stachniss), allocation-free per frame.
 //!
 //! A [`Segmenter`] is built once from a [`SensorModel`] and a [`SegmentationConfig`] and
-//! owns every buffer: the range image (`rings × columns` cells), cell labels, the BFS
+//! owns every buffer: the range image (`rings × columns` cells), cell labels, the cluster
 //! queue, per-point bookkeeping for up to `max_points_per_frame` points and the segment
 //! arena (`max_segments` segments, `max_segment_points` points in all). A frame that would
 //! exceed them is truncated and counted in [`FrameCounters`], never reallocated.
@@ -13,8 +13,9 @@
 //! a recovery table, see [`KITTI_HDL64_RING_ORIGIN_Z_M`]; never by counting azimuth
 //! wrap-arounds); its column from its azimuth; when two points share a cell the nearer
 //! is kept. (2) Ground cells are removed (module `ground`: Savitzky–Golay-smoothed
-//! column angles). (3) Remaining cells are labelled by a 4-neighbour breadth-first
-//! search that wraps in azimuth; neighbours with ranges d₁ ≥ d₂ separated by the beam angle α join when
+//! column angles). (3) Remaining cells are labelled as the connected components of
+//! their 4-neighbourhood, wrapping in azimuth (one scan with union-find; the clusters a
+//! breadth-first search finds); neighbours with ranges d₁ ≥ d₂ separated by the beam angle α join when
 //! β = atan2(d₂ sin α, d₁ − d₂ cos α) > θ. (4) Clusters outside the point-count and
 //! extent limits are dropped; every input point whose cell belongs to a kept cluster
 //! (and whose range is within `cell_join_m` of the cell's return) becomes a point of
@@ -155,7 +156,7 @@ pub struct SegmentationConfig {
     /// the beam angle between the two (the spacing of returns on a surface facing the
     /// sensor); 0 = a fixed cap.
     pub join_distance_spacings: f32,
-    /// Fragment merging (after the breadth-first labelling, before the size filters):
+    /// Fragment merging (after the labelling, before the size filters):
     /// two clusters merge when a cell of one and a cell of the other lie within
     /// `merge_rows` rows and `merge_cols` columns of each other in the range image and
     /// their returns are closer (3D) than `max(merge_distance_m, merge_spacings · d₂ ·
@@ -424,6 +425,9 @@ pub struct Segmenter {
     /// Column search for unordered clouds; see [`ColumnEdges`].
     col_edges: ColumnEdges,
     cell_label: Vec<u32>,
+    /// Labelling: union-find parent per provisional label, and its final label.
+    prov_parent: Vec<u32>,
+    prov_final: Vec<u32>,
     queue: Vec<u32>,
     cluster_start: Vec<u32>,
     cluster_keep: Vec<u32>,
@@ -563,6 +567,8 @@ impl Segmenter {
                 RingLut::unset()
             },
             cell_label: vec![LABEL_EMPTY; cells],
+            prov_parent: vec![0; cells + 1],
+            prov_final: vec![0; cells + 1],
             queue: vec![0; cells],
             cluster_start: Vec::with_capacity(cells + 1),
             cluster_keep: Vec::with_capacity(cells + 1),
@@ -813,14 +819,12 @@ impl Segmenter {
         );
 
         let t_ground = std::time::Instant::now();
-        // (3) BFS labelling; the queue keeps each cluster's cells contiguous.
-        self.cluster_start.clear();
-        let mut tail = 0usize;
-        let mut label = 0u32;
+        // (3) Labelling: connected components of the joining rule, found in one scan of
+        // the image (each cell tests its left and upper neighbour; union-find over
+        // provisional labels), then numbered by their first cell in row-major order
+        // and gathered, cluster after cluster, into the queue (row-major within each):
+        // the clusters and labels a breadth-first search from each cell in turn finds.
         let (rows, cols) = (self.rows, self.cols);
-        let gr = self.cfg.max_gap_rows + 1;
-        let gc = self.cfg.max_gap_cells + 1;
-        let div_cols = DivU32::new(cols as u32);
         let join = Join {
             tan_theta: self.tan_theta,
             max_d2: if self.cfg.max_join_distance_m > 0.0 {
@@ -830,86 +834,24 @@ impl Segmenter {
             },
             spacings: self.cfg.join_distance_spacings,
             cell_xyzr: &self.cell_xyzr,
+            row_sin: &self.row_sin,
+            row_cos: &self.row_cos,
+            col_sin: &self.col_sin,
+            col_cos: &self.col_cos,
+            gr: self.cfg.max_gap_rows + 1,
+            gc: (self.cfg.max_gap_cells + 1).min(cols - 1),
         };
-        let labels = &mut self.cell_label[..];
-        let queue = &mut self.queue[..];
-        let (row_sin, row_cos) = (&self.row_sin[..], &self.row_cos[..]);
-        let (col_sin, col_cos) = (&self.col_sin[..], &self.col_cos[..]);
-        for start in 0..rows * cols {
-            if labels[start] != LABEL_NONE {
-                continue;
-            }
-            if self.cluster_start.len() == self.cluster_start.capacity() {
-                break;
-            }
-            label += 1;
-            self.cluster_start.push(tail as u32);
-            labels[start] = label;
-            queue[tail] = start as u32;
-            let mut head = tail;
-            tail += 1;
-            while head < tail {
-                let cell = queue[head] as usize;
-                head += 1;
-                let row = div_cols.div(cell as u32) as usize;
-                let col = cell - row * cols;
-                // Up, down (across rings), left, right (wrapping in azimuth); across up
-                // to `max_gap_*` empty cells.
-                for k in 1..gr.min(row) + 1 {
-                    let g = (row - k) * gr + k - 1;
-                    let nb = cell - k * cols;
-                    if join.visit(
-                        cell, nb, row_sin[g], row_cos[g], label, labels, queue, &mut tail,
-                    ) {
-                        break;
-                    }
-                }
-                for k in 1..gr.min(rows - 1 - row) + 1 {
-                    let g = row * gr + k - 1;
-                    let nb = cell + k * cols;
-                    if join.visit(
-                        cell, nb, row_sin[g], row_cos[g], label, labels, queue, &mut tail,
-                    ) {
-                        break;
-                    }
-                }
-                let base = cell - col;
-                for k in 1..gc.min(cols - 1) + 1 {
-                    let c2 = if col >= k { col - k } else { col + cols - k };
-                    if join.visit(
-                        cell,
-                        base + c2,
-                        col_sin[k - 1],
-                        col_cos[k - 1],
-                        label,
-                        labels,
-                        queue,
-                        &mut tail,
-                    ) {
-                        break;
-                    }
-                }
-                for k in 1..gc.min(cols - 1) + 1 {
-                    let c2 = if col + k < cols {
-                        col + k
-                    } else {
-                        col + k - cols
-                    };
-                    if join.visit(
-                        cell,
-                        base + c2,
-                        col_sin[k - 1],
-                        col_cos[k - 1],
-                        label,
-                        labels,
-                        queue,
-                        &mut tail,
-                    ) {
-                        break;
-                    }
-                }
-            }
-        }
+        let nprov =
+            join.provisional_labels(rows, cols, &mut self.cell_label, &mut self.prov_parent);
+        self.cluster_start.clear();
+        let tail = gather_clusters(
+            &mut self.cell_label[..rows * cols],
+            &mut self.prov_parent[..nprov + 1],
+            &mut self.prov_final[..nprov + 1],
+            &mut self.root_cells,
+            &mut self.cluster_start,
+            &mut self.queue,
+        );
         c.clusters = self.cluster_start.len();
         let clusters_end = tail;
 
@@ -1350,37 +1292,31 @@ impl MergeCtx<'_> {
     }
 }
 
-/// The joining rule of the breadth-first labelling.
+/// The joining rule of the labelling.
 struct Join<'a> {
     tan_theta: f32,
     max_d2: f32,
     spacings: f32,
     cell_xyzr: &'a [[f32; 4]],
+    /// sin/cos of the vertical angle between row r and r+k at `r * gr + k - 1`.
+    row_sin: &'a [f32],
+    row_cos: &'a [f32],
+    /// sin/cos of k columns at `k - 1`.
+    col_sin: &'a [f32],
+    col_cos: &'a [f32],
+    /// Rows and columns looked along for the first return (1 + the gaps); `gc` is at
+    /// most `cols - 1`.
+    gr: usize,
+    gc: usize,
 }
 
 impl Join<'_> {
-    /// Looks at neighbour `nb` of `cell` (beam angle α given by its sine and cosine):
-    /// false when `nb` is empty (look further), else true, after labelling and queueing
-    /// it when it is unlabelled and joins.
+    /// True when the returns of cells `a` and `b` (beam angle α given by its sine and
+    /// cosine) join: with d₁ ≥ d₂ their ranges, β = atan2(d₂ sin α, d₁ − d₂ cos α) > θ,
+    /// and they are within the distance cap. Symmetric in `a` and `b`.
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn visit(
-        &self,
-        cell: usize,
-        nb: usize,
-        sin_a: f32,
-        cos_a: f32,
-        label: u32,
-        labels: &mut [u32],
-        queue: &mut [u32],
-        tail: &mut usize,
-    ) -> bool {
-        match labels[nb] {
-            LABEL_EMPTY => return false,
-            LABEL_NONE => {}
-            _ => return true,
-        }
-        let (a, b) = (&self.cell_xyzr[cell], &self.cell_xyzr[nb]);
+    fn joins(&self, a: usize, b: usize, sin_a: f32, cos_a: f32) -> bool {
+        let (a, b) = (&self.cell_xyzr[a], &self.cell_xyzr[b]);
         let (d, dn) = (a[3], b[3]);
         let (d1, d2) = if d > dn { (d, dn) } else { (dn, d) };
         // β = atan2(d₂ sin α, d₁ − d₂ cos α) > θ  ⇔  d₂ sin α > tan θ · (d₁ − d₂ cos α)
@@ -1389,20 +1325,178 @@ impl Join<'_> {
         let rhs = d1 - d2 * cos_a;
         let beta_ok = lhs > self.tan_theta * rhs || (rhs <= 0.0 && lhs > 0.0);
         if !beta_ok {
-            return true;
+            return false;
         }
         if self.max_d2 != f32::INFINITY {
             let dist2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
             let spacing = self.spacings * d2 * sin_a;
             if dist2 > self.max_d2 && dist2 > spacing * spacing {
-                return true;
+                return false;
             }
         }
-        labels[nb] = label;
-        queue[*tail] = nb as u32;
-        *tail += 1;
         true
     }
+
+    /// The first pass of the labelling: every cell with a return off the ground
+    /// (`LABEL_NONE`) gets a provisional label (from 1), joined (union-find in
+    /// `parent`) with its neighbours. A cell's neighbour in a direction is the first
+    /// cell with a return within `gr` rows or `gc` columns (across empty cells; a ground
+    /// cell ends the look), wrapping in azimuth; it joins by [`Self::joins`]. Each pair
+    /// is tested once, from its lower or right cell (from its left cell across the
+    /// wrap). Returns the number of provisional labels.
+    fn provisional_labels(
+        &self,
+        rows: usize,
+        cols: usize,
+        labels: &mut [u32],
+        parent: &mut [u32],
+    ) -> usize {
+        let mut next = 0u32;
+        let labels = &mut labels[..rows * cols];
+        for row in 0..rows {
+            let base = row * cols;
+            for col in 0..cols {
+                let cell = base + col;
+                if labels[cell] != LABEL_NONE {
+                    continue;
+                }
+                let mut l = LABEL_NONE;
+                // Left, not across the wrap.
+                for k in 1..self.gc.min(col) + 1 {
+                    let nb = cell - k;
+                    match labels[nb] {
+                        LABEL_EMPTY => continue,
+                        LABEL_GROUND => break,
+                        ln => {
+                            if self.joins(cell, nb, self.col_sin[k - 1], self.col_cos[k - 1]) {
+                                l = ln;
+                            }
+                            break;
+                        }
+                    }
+                }
+                // Up.
+                for k in 1..self.gr.min(row) + 1 {
+                    let nb = cell - k * cols;
+                    match labels[nb] {
+                        LABEL_EMPTY => continue,
+                        LABEL_GROUND => break,
+                        ln => {
+                            let g = (row - k) * self.gr + k - 1;
+                            if ln != l && self.joins(cell, nb, self.row_sin[g], self.row_cos[g]) {
+                                l = if l == LABEL_NONE {
+                                    ln
+                                } else {
+                                    union(parent, l, ln)
+                                };
+                            }
+                            break;
+                        }
+                    }
+                }
+                if l == LABEL_NONE {
+                    next += 1;
+                    parent[next as usize] = next;
+                    l = next;
+                }
+                labels[cell] = l;
+            }
+            // Across the wrap: the last columns look right into the first ones.
+            for col in cols - self.gc..cols {
+                let cell = base + col;
+                let l = labels[cell];
+                if l == LABEL_EMPTY || l == LABEL_GROUND {
+                    continue;
+                }
+                for k in 1..self.gc + 1 {
+                    if col + k < cols {
+                        // The first return to the right is in this row's span: a pair
+                        // tested above (or none).
+                        match labels[cell + k] {
+                            LABEL_EMPTY => continue,
+                            _ => break,
+                        }
+                    }
+                    let nb = base + col + k - cols;
+                    match labels[nb] {
+                        LABEL_EMPTY => continue,
+                        LABEL_GROUND => break,
+                        ln => {
+                            if self.joins(cell, nb, self.col_sin[k - 1], self.col_cos[k - 1]) {
+                                union(parent, l, ln);
+                            }
+                            break;
+                        }
+                    }
+                }
+            }
+        }
+        next as usize
+    }
+}
+
+/// Joins the sets of provisional labels `a` and `b`; returns the root.
+#[inline]
+fn union(parent: &mut [u32], a: u32, b: u32) -> u32 {
+    let (ra, rb) = (find(parent, a), find(parent, b));
+    if ra == rb {
+        return ra;
+    }
+    let (root, child) = if ra < rb { (ra, rb) } else { (rb, ra) };
+    parent[child as usize] = root;
+    root
+}
+
+/// The second pass of the labelling: each provisional set becomes a cluster, numbered
+/// from 1 by its first cell in row-major order (written to `labels`); `cluster_start`
+/// gets each cluster's start in `queue`, which gets their cells (row-major within each).
+/// `counts` is scratch (cells + 1). Returns the number of cells in clusters.
+fn gather_clusters(
+    labels: &mut [u32],
+    parent: &mut [u32],
+    final_of: &mut [u32],
+    counts: &mut [u32],
+    cluster_start: &mut Vec<u32>,
+    queue: &mut [u32],
+) -> usize {
+    final_of.fill(LABEL_NONE);
+    // A root is the smallest label of its set (`union`), so every parent is smaller than
+    // its child and one pass in label order points every label at its root.
+    for l in 1..parent.len() {
+        let p = parent[l] as usize;
+        parent[l] = parent[p];
+    }
+    let mut nclusters = 0u32;
+    for l in labels.iter_mut() {
+        if *l == LABEL_EMPTY || *l == LABEL_GROUND {
+            continue;
+        }
+        let root = parent[*l as usize] as usize;
+        if final_of[root] == LABEL_NONE {
+            nclusters += 1;
+            final_of[root] = nclusters;
+            counts[nclusters as usize] = 0;
+        }
+        *l = final_of[root];
+        counts[*l as usize] += 1;
+    }
+    // Starts, then the cells (counts become each cluster's write position).
+    let mut at = 0u32;
+    for c in &mut counts[1..nclusters as usize + 1] {
+        cluster_start.push(at);
+        let n = *c;
+        *c = at;
+        at += n;
+    }
+    for (cell, &l) in labels.iter().enumerate() {
+        if l == LABEL_EMPTY || l == LABEL_GROUND {
+            continue;
+        }
+        let pos = &mut counts[l as usize];
+        queue[*pos as usize] = cell as u32;
+        *pos += 1;
+    }
+    at as usize
 }
 
 /// Lookup value: the elevation is outside the table.
