@@ -2,7 +2,7 @@
 //! Stachniss), allocation-free per frame.
 //!
 //! A [`Segmenter`] is built once from a [`SensorModel`] and a [`SegmentationConfig`] and
-//! owns every buffer: the range image (`rings × columns` cells), cell labels, the BFS
+//! owns every buffer: the range image (`rings × columns` cells), cell labels, the cluster
 //! queue, per-point bookkeeping for up to `max_points_per_frame` points and the segment
 //! arena (`max_segments` segments, `max_segment_points` points in all). A frame that would
 //! exceed them is truncated and counted in [`FrameCounters`], never reallocated.
@@ -13,8 +13,9 @@
 //! a recovery table, see [`KITTI_HDL64_RING_ORIGIN_Z_M`]; never by counting azimuth
 //! wrap-arounds); its column from its azimuth; when two points share a cell the nearer
 //! is kept. (2) Ground cells are removed (module `ground`: Savitzky–Golay-smoothed
-//! column angles). (3) Remaining cells are labelled by a 4-neighbour breadth-first
-//! search that wraps in azimuth; neighbours with ranges d₁ ≥ d₂ separated by the beam angle α join when
+//! column angles). (3) Remaining cells are labelled as the connected components of
+//! their 4-neighbourhood, wrapping in azimuth (one scan with union-find; the clusters a
+//! breadth-first search finds); neighbours with ranges d₁ ≥ d₂ separated by the beam angle α join when
 //! β = atan2(d₂ sin α, d₁ − d₂ cos α) > θ. (4) Clusters outside the point-count and
 //! extent limits are dropped; every input point whose cell belongs to a kept cluster
 //! (and whose range is within `cell_join_m` of the cell's return) becomes a point of
@@ -155,7 +156,7 @@ pub struct SegmentationConfig {
     /// the beam angle between the two (the spacing of returns on a surface facing the
     /// sensor); 0 = a fixed cap.
     pub join_distance_spacings: f32,
-    /// Fragment merging (after the breadth-first labelling, before the size filters):
+    /// Fragment merging (after the labelling, before the size filters):
     /// two clusters merge when a cell of one and a cell of the other lie within
     /// `merge_rows` rows and `merge_cols` columns of each other in the range image and
     /// their returns are closer (3D) than `max(merge_distance_m, merge_spacings · d₂ ·
@@ -180,6 +181,12 @@ pub struct SegmentationConfig {
     /// facade, a trunk and its crown, a car and a pole) stay apart; 0 = no limit
     /// (one pass, anything merges).
     pub merge_max_cells: usize,
+    /// Fragment merging by footprint: two clusters whose cells are within the merge
+    /// window (as for `merge_distance_m`, with the same passes and size limit) also
+    /// merge when their horizontal (x, y) boxes, grown by this, overlap, however far
+    /// apart the two cells are in 3D: the pieces of a porous crown stacked over one
+    /// footprint. 0 = off (the default).
+    pub merge_footprint_m: f32,
     /// Clusters with fewer range-image cells are dropped.
     pub min_points: usize,
     /// Clusters with more range-image cells are dropped.
@@ -215,6 +222,7 @@ impl Default for SegmentationConfig {
             merge_rows: 1,
             merge_cols: 2,
             merge_max_cells: 15,
+            merge_footprint_m: 0.0,
             min_points: 30,
             max_points: 50_000,
             min_extent_m: 0.2,
@@ -405,20 +413,21 @@ pub struct Segmenter {
     col_sin: Vec<f32>,
     col_cos: Vec<f32>,
     tan_theta: f32,
-    inv_azimuth_step: f32,
     /// The table the cloud was recorded with, when it differs from ours (e.g. `hdl64`
     /// for an `hdl64-16` segmenter), and the map from its rings to our rows.
     source: Option<(SensorModel, Vec<Option<u16>>)>,
-    /// Per cell, the input index of its return; valid only where `cell_label` is not
-    /// `LABEL_EMPTY` (not cleared between frames).
-    cell_point: Vec<u32>,
     /// x, y, z and range of each cell's return (one record, so that the labelling's
     /// joining test reads one cache line per neighbour).
     cell_xyzr: Vec<[f32; 4]>,
     /// Ring lookup for unordered clouds: `sin(elevation)` bins → our row,
     /// [`LUT_DROPPED`] or [`LUT_OUTSIDE`]; see [`RingLut`].
     lut: RingLut,
+    /// Column search for unordered clouds; see [`ColumnEdges`].
+    col_edges: ColumnEdges,
     cell_label: Vec<u32>,
+    /// Labelling: union-find parent per provisional label, and its final label.
+    prov_parent: Vec<u32>,
+    prov_final: Vec<u32>,
     queue: Vec<u32>,
     cluster_start: Vec<u32>,
     cluster_keep: Vec<u32>,
@@ -429,6 +438,9 @@ pub struct Segmenter {
     /// Cells of each cluster of the β test.
     cluster_cells: Vec<u32>,
     root_box: Vec<[f32; 6]>,
+    /// Per cluster of the β test, its horizontal box (min x, min y, max x, max y),
+    /// for merging by footprint.
+    cluster_xy: Vec<[f32; 4]>,
     /// sin of the vertical angle between row r and row r+k (k = 0..=merge_rows).
     merge_row_sin: Vec<f32>,
     merge_col_sin: Vec<f32>,
@@ -488,6 +500,10 @@ impl Segmenter {
         if cfg.min_points > cfg.max_points {
             return bad("min_points must be <= max_points");
         }
+        // (The cell's own return then passes the test below by its range alone.)
+        if cfg.cell_join_m < 0.0 {
+            return bad("cell_join_m must be >= 0");
+        }
         if cfg.max_points_per_frame >= u32::MAX as usize - 2 || rows * cols >= u32::MAX as usize - 2
         {
             return bad("too many points or cells");
@@ -536,9 +552,8 @@ impl Segmenter {
             col_sin,
             col_cos,
             tan_theta: cfg.theta_deg.to_radians().tan(),
-            inv_azimuth_step: 1.0 / step,
+            col_edges: ColumnEdges::new(cols, 1.0 / step),
             source: None,
-            cell_point: vec![EMPTY; cells],
             cell_xyzr: vec![[0.0; 4]; cells],
             // Recovery elevations for another table (e.g. 64 for an `hdl64-16` segmenter)
             // wait for `set_source_sensor`; until then unordered clouds are an error.
@@ -552,6 +567,8 @@ impl Segmenter {
                 RingLut::unset()
             },
             cell_label: vec![LABEL_EMPTY; cells],
+            prov_parent: vec![0; cells + 1],
+            prov_final: vec![0; cells + 1],
             queue: vec![0; cells],
             cluster_start: Vec::with_capacity(cells + 1),
             cluster_keep: Vec::with_capacity(cells + 1),
@@ -559,6 +576,7 @@ impl Segmenter {
             root_cells: vec![0; cells + 1],
             cluster_cells: vec![0; cells + 1],
             root_box: vec![[0.0; 6]; cells + 1],
+            cluster_xy: vec![[0.0; 4]; cells + 1],
             merge_row_sin,
             merge_col_sin,
             point_cell: vec![EMPTY; cfg.max_points_per_frame],
@@ -626,14 +644,18 @@ impl Segmenter {
     /// this table), or `None` when it is invalid, outside the table or on a dropped ring.
     pub fn ring_of(&self, p: &Point) -> Option<usize> {
         let r = p.range_m();
-        if !p.is_finite() || r.is_nan() || r <= 1e-3 || self.lut.rows.is_empty() {
+        if !p.is_finite() || r.is_nan() || r <= 1e-3 || self.lut.is_unset() {
             return None;
         }
         let z = p.z - self.cfg.ring_origin_z_m;
-        let s = z / (p.x * p.x + p.y * p.y + z * z).sqrt();
-        match self.lut.row(s) {
-            LUT_OUTSIDE | LUT_DROPPED => None,
-            row => Some(row as usize),
+        let w = p.x * p.x + p.y * p.y + z * z;
+        if w <= 0.0 {
+            return None;
+        }
+        let region = self.lut.region(z, w, self.lut.bin_guess(z / w.sqrt()));
+        match self.lut.region_row.get(region).copied() {
+            None | Some(LUT_OUTSIDE | LUT_DROPPED) => None,
+            Some(row) => Some(row as usize),
         }
     }
 
@@ -651,7 +673,7 @@ impl Segmenter {
                 points: points.len(),
             });
         }
-        if layout.is_none() && self.lut.rows.is_empty() {
+        if layout.is_none() && self.lut.is_unset() {
             return Err(SegmentError::Config(format!(
                 "ring_recovery_elevations_deg does not match table '{}': set the source \
                  sensor it belongs to",
@@ -691,11 +713,12 @@ impl Segmenter {
         let mut first_outside: Option<(usize, f32)> = None;
         let origin_z = self.cfg.ring_origin_z_m;
         let lut = &self.lut;
-        let inv_azimuth_step = self.inv_azimuth_step;
+        let col_edges = &self.col_edges;
+        // The previous point's ring region and column interval: where the searches start.
+        let (mut region, mut col_state) = (0usize, (0usize, 0usize));
         let (rows, cols) = (self.rows, self.cols);
         let point_cell = &mut self.point_cell[..n];
         let point_range = &mut self.point_range[..n];
-        let cell_point = &mut self.cell_point[..rows * cols];
         let cell_label = &mut self.cell_label[..rows * cols];
         let cell_xyzr = &mut self.cell_xyzr[..rows * cols];
         for (i, p) in points.iter().enumerate() {
@@ -726,12 +749,7 @@ impl Segmenter {
                     };
                     (row, l[i].column as usize)
                 }
-                None => match lut.row(if origin_z == 0.0 {
-                    p.z / r
-                } else {
-                    let z = p.z - origin_z;
-                    z / (p.x * p.x + p.y * p.y + z * z).sqrt()
-                }) {
+                None => match lut.row_searched(p, origin_z, &mut region) {
                     LUT_OUTSIDE => {
                         c.skipped_outside_table += 1;
                         if first_outside.is_none() {
@@ -744,10 +762,11 @@ impl Segmenter {
                         c.skipped_dropped_ring += 1;
                         continue;
                     }
-                    row => (
-                        row as usize,
-                        column_of(ground::fast_atan2(p.y, p.x), inv_azimuth_step, cols),
-                    ),
+                    row => {
+                        let (col, state) = col_edges.column(p.x, p.y, col_state);
+                        col_state = state;
+                        (row as usize, col)
+                    }
                 },
             };
             if row >= rows || col >= cols {
@@ -762,7 +781,6 @@ impl Segmenter {
                 c.cell_collisions += 1;
             }
             if empty || r < cell_xyzr[cell][3] {
-                cell_point[cell] = i as u32;
                 cell_label[cell] = LABEL_NONE;
                 cell_xyzr[cell] = [p.x, p.y, p.z, r];
             }
@@ -801,13 +819,12 @@ impl Segmenter {
         );
 
         let t_ground = std::time::Instant::now();
-        // (3) BFS labelling; the queue keeps each cluster's cells contiguous.
-        self.cluster_start.clear();
-        let mut tail = 0usize;
-        let mut label = 0u32;
+        // (3) Labelling: connected components of the joining rule, found in one scan of
+        // the image (each cell tests its left and upper neighbour; union-find over
+        // provisional labels), then numbered by their first cell in row-major order
+        // and gathered, cluster after cluster, into the queue (row-major within each):
+        // the clusters and labels a breadth-first search from each cell in turn finds.
         let (rows, cols) = (self.rows, self.cols);
-        let gr = self.cfg.max_gap_rows + 1;
-        let gc = self.cfg.max_gap_cells + 1;
         let join = Join {
             tan_theta: self.tan_theta,
             max_d2: if self.cfg.max_join_distance_m > 0.0 {
@@ -817,86 +834,24 @@ impl Segmenter {
             },
             spacings: self.cfg.join_distance_spacings,
             cell_xyzr: &self.cell_xyzr,
+            row_sin: &self.row_sin,
+            row_cos: &self.row_cos,
+            col_sin: &self.col_sin,
+            col_cos: &self.col_cos,
+            gr: self.cfg.max_gap_rows + 1,
+            gc: (self.cfg.max_gap_cells + 1).min(cols - 1),
         };
-        let labels = &mut self.cell_label[..];
-        let queue = &mut self.queue[..];
-        let (row_sin, row_cos) = (&self.row_sin[..], &self.row_cos[..]);
-        let (col_sin, col_cos) = (&self.col_sin[..], &self.col_cos[..]);
-        for start in 0..rows * cols {
-            if labels[start] != LABEL_NONE {
-                continue;
-            }
-            if self.cluster_start.len() == self.cluster_start.capacity() {
-                break;
-            }
-            label += 1;
-            self.cluster_start.push(tail as u32);
-            labels[start] = label;
-            queue[tail] = start as u32;
-            let mut head = tail;
-            tail += 1;
-            while head < tail {
-                let cell = queue[head] as usize;
-                head += 1;
-                let row = (cell as u32 / cols as u32) as usize;
-                let col = cell - row * cols;
-                // Up, down (across rings), left, right (wrapping in azimuth); across up
-                // to `max_gap_*` empty cells.
-                for k in 1..gr.min(row) + 1 {
-                    let g = (row - k) * gr + k - 1;
-                    let nb = cell - k * cols;
-                    if join.visit(
-                        cell, nb, row_sin[g], row_cos[g], label, labels, queue, &mut tail,
-                    ) {
-                        break;
-                    }
-                }
-                for k in 1..gr.min(rows - 1 - row) + 1 {
-                    let g = row * gr + k - 1;
-                    let nb = cell + k * cols;
-                    if join.visit(
-                        cell, nb, row_sin[g], row_cos[g], label, labels, queue, &mut tail,
-                    ) {
-                        break;
-                    }
-                }
-                let base = cell - col;
-                for k in 1..gc.min(cols - 1) + 1 {
-                    let c2 = if col >= k { col - k } else { col + cols - k };
-                    if join.visit(
-                        cell,
-                        base + c2,
-                        col_sin[k - 1],
-                        col_cos[k - 1],
-                        label,
-                        labels,
-                        queue,
-                        &mut tail,
-                    ) {
-                        break;
-                    }
-                }
-                for k in 1..gc.min(cols - 1) + 1 {
-                    let c2 = if col + k < cols {
-                        col + k
-                    } else {
-                        col + k - cols
-                    };
-                    if join.visit(
-                        cell,
-                        base + c2,
-                        col_sin[k - 1],
-                        col_cos[k - 1],
-                        label,
-                        labels,
-                        queue,
-                        &mut tail,
-                    ) {
-                        break;
-                    }
-                }
-            }
-        }
+        let nprov =
+            join.provisional_labels(rows, cols, &mut self.cell_label, &mut self.prov_parent);
+        self.cluster_start.clear();
+        let tail = gather_clusters(
+            &mut self.cell_label[..rows * cols],
+            &mut self.prov_parent[..nprov + 1],
+            &mut self.prov_final[..nprov + 1],
+            &mut self.root_cells,
+            &mut self.cluster_start,
+            &mut self.queue,
+        );
         c.clusters = self.cluster_start.len();
         let clusters_end = tail;
 
@@ -914,7 +869,32 @@ impl Segmenter {
             self.root_cells[k + 1] = e as u32 - self.cluster_start[k];
             self.cluster_cells[k + 1] = self.root_cells[k + 1];
         }
-        if self.cfg.merge_distance_m > 0.0 {
+        if self.cfg.merge_footprint_m > 0.0 {
+            for k in 0..nclusters {
+                let s = self.cluster_start[k] as usize;
+                let e = self
+                    .cluster_start
+                    .get(k + 1)
+                    .map_or(clusters_end, |&v| v as usize);
+                let mut b = [
+                    f32::INFINITY,
+                    f32::INFINITY,
+                    f32::NEG_INFINITY,
+                    f32::NEG_INFINITY,
+                ];
+                for &cell in &self.queue[s..e] {
+                    let p = &self.cell_xyzr[cell as usize];
+                    b = [
+                        b[0].min(p[0]),
+                        b[1].min(p[1]),
+                        b[2].max(p[0]),
+                        b[3].max(p[1]),
+                    ];
+                }
+                self.cluster_xy[k + 1] = b;
+            }
+        }
+        if self.cfg.merge_distance_m > 0.0 || self.cfg.merge_footprint_m > 0.0 {
             if self.cfg.merge_max_cells > 0 {
                 self.merge_fragments(true, clusters_end);
             }
@@ -993,17 +973,12 @@ impl Segmenter {
         self.seg_count[..nseg].fill(0);
         // Every point's entry is written here (no clearing beforehand).
         let cell_join_m = self.cfg.cell_join_m;
-        let (cell_label, cell_point, cell_xyzr) = (
-            &self.cell_label[..],
-            &self.cell_point[..],
-            &self.cell_xyzr[..],
-        );
+        let (cell_label, cell_xyzr) = (&self.cell_label[..], &self.cell_xyzr[..]);
         let (cluster_keep, seg_count) = (&self.cluster_keep[..], &mut self.seg_count[..]);
-        for (i, ((out, &cell), &range)) in self.point_segment[..n]
+        for ((out, &cell), &range) in self.point_segment[..n]
             .iter_mut()
             .zip(&self.point_cell[..n])
             .zip(&self.point_range[..n])
-            .enumerate()
         {
             *out = POINT_NONE;
             if cell == EMPTY {
@@ -1018,7 +993,9 @@ impl Segmenter {
             if lab == LABEL_NONE || lab == LABEL_EMPTY {
                 continue;
             }
-            if cell_point[cell] as usize != i && (range - cell_xyzr[cell][3]).abs() > cell_join_m {
+            // The cell's own return has the cell's range exactly, so it passes (no need
+            // to know which point it was).
+            if (range - cell_xyzr[cell][3]).abs() > cell_join_m {
                 continue;
             }
             let seg = cluster_keep[lab as usize - 1];
@@ -1080,7 +1057,9 @@ impl Segmenter {
     }
 }
 
-/// Column of an azimuth (radians, atan2(y, x)) in the sensor convention.
+/// Column of an azimuth (radians, atan2(y, x)) in the sensor convention: column `c`
+/// covers `(π − (c + 1)·step, π − c·step]`. For unordered clouds the azimuth is
+/// [`ground::fast_atan2`]'s (as [`ColumnEdges`] reproduces it).
 #[inline]
 fn column_of(azimuth: f32, inv_azimuth_step: f32, cols: usize) -> usize {
     let c = ((std::f32::consts::PI - azimuth) * inv_azimuth_step) as isize;
@@ -1092,6 +1071,36 @@ fn column_of(azimuth: f32, inv_azimuth_step: f32, cols: usize) -> usize {
     } else {
         c
     }) as usize
+}
+
+/// Division of `u32`s by a fixed divisor as a multiplication: `⌊n / d⌋ = (M·n) >> 64`
+/// with `M = ⌈2⁶⁴ / d⌉`, exact for every 32-bit `n` and `d` (Lemire, Kaser & Kurz 2019);
+/// a cell's row without a hardware division per cell.
+#[derive(Debug, Clone, Copy)]
+struct DivU32 {
+    m: u64,
+}
+
+impl DivU32 {
+    /// `d` ≥ 1 (for 1, which would need `M = 2⁶⁴`, `m` is 0 and the division the
+    /// identity).
+    fn new(d: u32) -> Self {
+        Self {
+            m: if d <= 1 {
+                0
+            } else {
+                (u64::MAX / u64::from(d)) + 1
+            },
+        }
+    }
+
+    #[inline(always)]
+    fn div(self, n: u32) -> u32 {
+        if self.m == 0 {
+            return n;
+        }
+        ((u128::from(self.m) * u128::from(n)) >> 64) as u32
+    }
 }
 
 /// Union-find root of `l`, halving paths.
@@ -1134,11 +1143,14 @@ impl Segmenter {
             sp2,
             max_cells,
             fragments_only,
+            div_cols: DivU32::new(cols as u32),
             labels: &self.cell_label,
             xyzr: &self.cell_xyzr,
             row_sin: &self.merge_row_sin,
             col_sin: &self.merge_col_sin,
             own: &self.cluster_cells,
+            footprint_m: self.cfg.merge_footprint_m,
+            xy: &self.cluster_xy,
         };
         let parent = &mut self.parent[..];
         let size = &mut self.root_cells[..];
@@ -1182,6 +1194,7 @@ struct MergeCtx<'a> {
     sp2: f32,
     max_cells: u32,
     fragments_only: bool,
+    div_cols: DivU32,
     labels: &'a [u32],
     /// x, y, z and range per cell.
     xyzr: &'a [[f32; 4]],
@@ -1189,6 +1202,8 @@ struct MergeCtx<'a> {
     row_sin: &'a [f32],
     col_sin: &'a [f32],
     own: &'a [u32],
+    footprint_m: f32,
+    xy: &'a [[f32; 4]],
 }
 
 impl MergeCtx<'_> {
@@ -1201,7 +1216,7 @@ impl MergeCtx<'_> {
             return;
         }
         let cols = self.cols;
-        let row = cell / cols;
+        let row = self.div_cols.div(cell as u32) as usize;
         let col = cell - row * cols;
         let a = &self.xyzr[cell];
         let da = a[3];
@@ -1250,7 +1265,16 @@ impl MergeCtx<'_> {
                     let d2 = da.min(b[3]);
                     let sh = self.col_sin[dc.unsigned_abs()];
                     if dist2 > self.sp2 * d2 * d2 * (sv * sv + sh * sh) {
-                        continue;
+                        let (p, q) = (&self.xy[l as usize], &self.xy[ln as usize]);
+                        let g = self.footprint_m;
+                        let overlap = g > 0.0
+                            && p[0] <= q[2] + g
+                            && q[0] <= p[2] + g
+                            && p[1] <= q[3] + g
+                            && q[1] <= p[3] + g;
+                        if !overlap {
+                            continue;
+                        }
                     }
                 }
                 let (ra, rb) = (find(parent, l), find(parent, ln));
@@ -1268,37 +1292,31 @@ impl MergeCtx<'_> {
     }
 }
 
-/// The joining rule of the breadth-first labelling.
+/// The joining rule of the labelling.
 struct Join<'a> {
     tan_theta: f32,
     max_d2: f32,
     spacings: f32,
     cell_xyzr: &'a [[f32; 4]],
+    /// sin/cos of the vertical angle between row r and r+k at `r * gr + k - 1`.
+    row_sin: &'a [f32],
+    row_cos: &'a [f32],
+    /// sin/cos of k columns at `k - 1`.
+    col_sin: &'a [f32],
+    col_cos: &'a [f32],
+    /// Rows and columns looked along for the first return (1 + the gaps); `gc` is at
+    /// most `cols - 1`.
+    gr: usize,
+    gc: usize,
 }
 
 impl Join<'_> {
-    /// Looks at neighbour `nb` of `cell` (beam angle α given by its sine and cosine):
-    /// false when `nb` is empty (look further), else true, after labelling and queueing
-    /// it when it is unlabelled and joins.
+    /// True when the returns of cells `a` and `b` (beam angle α given by its sine and
+    /// cosine) join: with d₁ ≥ d₂ their ranges, β = atan2(d₂ sin α, d₁ − d₂ cos α) > θ,
+    /// and they are within the distance cap. Symmetric in `a` and `b`.
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn visit(
-        &self,
-        cell: usize,
-        nb: usize,
-        sin_a: f32,
-        cos_a: f32,
-        label: u32,
-        labels: &mut [u32],
-        queue: &mut [u32],
-        tail: &mut usize,
-    ) -> bool {
-        match labels[nb] {
-            LABEL_EMPTY => return false,
-            LABEL_NONE => {}
-            _ => return true,
-        }
-        let (a, b) = (&self.cell_xyzr[cell], &self.cell_xyzr[nb]);
+    fn joins(&self, a: usize, b: usize, sin_a: f32, cos_a: f32) -> bool {
+        let (a, b) = (&self.cell_xyzr[a], &self.cell_xyzr[b]);
         let (d, dn) = (a[3], b[3]);
         let (d1, d2) = if d > dn { (d, dn) } else { (dn, d) };
         // β = atan2(d₂ sin α, d₁ − d₂ cos α) > θ  ⇔  d₂ sin α > tan θ · (d₁ − d₂ cos α)
@@ -1307,20 +1325,178 @@ impl Join<'_> {
         let rhs = d1 - d2 * cos_a;
         let beta_ok = lhs > self.tan_theta * rhs || (rhs <= 0.0 && lhs > 0.0);
         if !beta_ok {
-            return true;
+            return false;
         }
         if self.max_d2 != f32::INFINITY {
             let dist2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
             let spacing = self.spacings * d2 * sin_a;
             if dist2 > self.max_d2 && dist2 > spacing * spacing {
-                return true;
+                return false;
             }
         }
-        labels[nb] = label;
-        queue[*tail] = nb as u32;
-        *tail += 1;
         true
     }
+
+    /// The first pass of the labelling: every cell with a return off the ground
+    /// (`LABEL_NONE`) gets a provisional label (from 1), joined (union-find in
+    /// `parent`) with its neighbours. A cell's neighbour in a direction is the first
+    /// cell with a return within `gr` rows or `gc` columns (across empty cells; a ground
+    /// cell ends the look), wrapping in azimuth; it joins by [`Self::joins`]. Each pair
+    /// is tested once, from its lower or right cell (from its left cell across the
+    /// wrap). Returns the number of provisional labels.
+    fn provisional_labels(
+        &self,
+        rows: usize,
+        cols: usize,
+        labels: &mut [u32],
+        parent: &mut [u32],
+    ) -> usize {
+        let mut next = 0u32;
+        let labels = &mut labels[..rows * cols];
+        for row in 0..rows {
+            let base = row * cols;
+            for col in 0..cols {
+                let cell = base + col;
+                if labels[cell] != LABEL_NONE {
+                    continue;
+                }
+                let mut l = LABEL_NONE;
+                // Left, not across the wrap.
+                for k in 1..self.gc.min(col) + 1 {
+                    let nb = cell - k;
+                    match labels[nb] {
+                        LABEL_EMPTY => continue,
+                        LABEL_GROUND => break,
+                        ln => {
+                            if self.joins(cell, nb, self.col_sin[k - 1], self.col_cos[k - 1]) {
+                                l = ln;
+                            }
+                            break;
+                        }
+                    }
+                }
+                // Up.
+                for k in 1..self.gr.min(row) + 1 {
+                    let nb = cell - k * cols;
+                    match labels[nb] {
+                        LABEL_EMPTY => continue,
+                        LABEL_GROUND => break,
+                        ln => {
+                            let g = (row - k) * self.gr + k - 1;
+                            if ln != l && self.joins(cell, nb, self.row_sin[g], self.row_cos[g]) {
+                                l = if l == LABEL_NONE {
+                                    ln
+                                } else {
+                                    union(parent, l, ln)
+                                };
+                            }
+                            break;
+                        }
+                    }
+                }
+                if l == LABEL_NONE {
+                    next += 1;
+                    parent[next as usize] = next;
+                    l = next;
+                }
+                labels[cell] = l;
+            }
+            // Across the wrap: the last columns look right into the first ones.
+            for col in cols - self.gc..cols {
+                let cell = base + col;
+                let l = labels[cell];
+                if l == LABEL_EMPTY || l == LABEL_GROUND {
+                    continue;
+                }
+                for k in 1..self.gc + 1 {
+                    if col + k < cols {
+                        // The first return to the right is in this row's span: a pair
+                        // tested above (or none).
+                        match labels[cell + k] {
+                            LABEL_EMPTY => continue,
+                            _ => break,
+                        }
+                    }
+                    let nb = base + col + k - cols;
+                    match labels[nb] {
+                        LABEL_EMPTY => continue,
+                        LABEL_GROUND => break,
+                        ln => {
+                            if self.joins(cell, nb, self.col_sin[k - 1], self.col_cos[k - 1]) {
+                                union(parent, l, ln);
+                            }
+                            break;
+                        }
+                    }
+                }
+            }
+        }
+        next as usize
+    }
+}
+
+/// Joins the sets of provisional labels `a` and `b`; returns the root.
+#[inline]
+fn union(parent: &mut [u32], a: u32, b: u32) -> u32 {
+    let (ra, rb) = (find(parent, a), find(parent, b));
+    if ra == rb {
+        return ra;
+    }
+    let (root, child) = if ra < rb { (ra, rb) } else { (rb, ra) };
+    parent[child as usize] = root;
+    root
+}
+
+/// The second pass of the labelling: each provisional set becomes a cluster, numbered
+/// from 1 by its first cell in row-major order (written to `labels`); `cluster_start`
+/// gets each cluster's start in `queue`, which gets their cells (row-major within each).
+/// `counts` is scratch (cells + 1). Returns the number of cells in clusters.
+fn gather_clusters(
+    labels: &mut [u32],
+    parent: &mut [u32],
+    final_of: &mut [u32],
+    counts: &mut [u32],
+    cluster_start: &mut Vec<u32>,
+    queue: &mut [u32],
+) -> usize {
+    final_of.fill(LABEL_NONE);
+    // A root is the smallest label of its set (`union`), so every parent is smaller than
+    // its child and one pass in label order points every label at its root.
+    for l in 1..parent.len() {
+        let p = parent[l] as usize;
+        parent[l] = parent[p];
+    }
+    let mut nclusters = 0u32;
+    for l in labels.iter_mut() {
+        if *l == LABEL_EMPTY || *l == LABEL_GROUND {
+            continue;
+        }
+        let root = parent[*l as usize] as usize;
+        if final_of[root] == LABEL_NONE {
+            nclusters += 1;
+            final_of[root] = nclusters;
+            counts[nclusters as usize] = 0;
+        }
+        *l = final_of[root];
+        counts[*l as usize] += 1;
+    }
+    // Starts, then the cells (counts become each cluster's write position).
+    let mut at = 0u32;
+    for c in &mut counts[1..nclusters as usize + 1] {
+        cluster_start.push(at);
+        let n = *c;
+        *c = at;
+        at += n;
+    }
+    for (cell, &l) in labels.iter().enumerate() {
+        if l == LABEL_EMPTY || l == LABEL_GROUND {
+            continue;
+        }
+        let pos = &mut counts[l as usize];
+        queue[*pos as usize] = cell as u32;
+        *pos += 1;
+    }
+    at as usize
 }
 
 /// Lookup value: the elevation is outside the table.
@@ -1328,15 +1504,28 @@ const LUT_OUTSIDE: u16 = u16::MAX;
 /// Lookup value: the nearest beam is one our table drops.
 const LUT_DROPPED: u16 = u16::MAX - 1;
 const LUT_BINS: usize = 16_384;
+/// Steps a ring or column search takes from its starting guess before it falls back to
+/// the lookup (ring) or the polynomial azimuth (column).
+const MAX_WALK: usize = 3;
 
 /// `SensorModel::nearest_ring` tabulated over `sin(elevation) = z / range`: 16,384 bins
-/// between the table's accepted limits (for `hdl64`, 0.002° per bin), so that ring
-/// recovery costs one multiply and one load per point instead of an `asin` and a search.
+/// between the table's accepted limits (for `hdl64`, 0.002° per bin), merged into
+/// *regions*, runs of bins with the same row. A point's region is found without a square
+/// root or a division: `z / r ≥ e` ⇔ `z·|z| ≥ e·|e| · r²`, tested against the edges of
+/// the previous point's region (clouds come ring by ring, so it mostly holds) and a
+/// few regions on; only when that fails, the bin of `z / r` gives the start.
 #[derive(Debug, Clone)]
 struct RingLut {
     lo: f32,
     inv_step: f32,
-    rows: Vec<u16>,
+    /// Per bin, its region.
+    bin_region: Vec<u16>,
+    /// Per region, its lower and upper edge `e` as `e·|e|` (`sin` of the elevation,
+    /// squared with its sign). The first region's lower and the last one's upper edge
+    /// are ±4 (beyond any `z·|z| / r²`), so every point is inside one.
+    edges: Vec<[f32; 2]>,
+    /// Per region: our row, [`LUT_DROPPED`] or [`LUT_OUTSIDE`].
+    region_row: Vec<u16>,
 }
 
 impl RingLut {
@@ -1382,23 +1571,49 @@ impl RingLut {
             .to_radians()
             .sin();
         let step = (hi - lo) / LUT_BINS as f32;
-        let rows = (0..LUT_BINS)
-            .map(|b| {
-                let s = lo + (b as f32 + 0.5) * step;
-                let elev = s.clamp(-1.0, 1.0).asin().to_degrees();
-                match table.nearest_ring(elev, tolerance_deg) {
-                    None => LUT_OUTSIDE,
-                    Some(r) => match map {
-                        None => r as u16,
-                        Some(m) => m.get(r).copied().flatten().unwrap_or(LUT_DROPPED),
-                    },
-                }
-            })
-            .collect();
+        let bin_row = |b: usize| {
+            let s = lo + (b as f32 + 0.5) * step;
+            let elev = s.clamp(-1.0, 1.0).asin().to_degrees();
+            match table.nearest_ring(elev, tolerance_deg) {
+                None => LUT_OUTSIDE,
+                Some(r) => match map {
+                    None => r as u16,
+                    Some(m) => m.get(r).copied().flatten().unwrap_or(LUT_DROPPED),
+                },
+            }
+        };
+        // Region 0: below `lo`; the bins; then above the last bin.
+        let mut edge2 = vec![-4.0f32];
+        let mut region_row = vec![LUT_OUTSIDE];
+        let mut bin_region = Vec::with_capacity(LUT_BINS);
+        let push_edge = |at: f32, row: u16, edge2: &mut Vec<f32>, region_row: &mut Vec<u16>| {
+            if region_row.last() != Some(&row) {
+                edge2.push(at * at.abs());
+                region_row.push(row);
+            }
+        };
+        for b in 0..LUT_BINS {
+            push_edge(
+                lo + b as f32 * step,
+                bin_row(b),
+                &mut edge2,
+                &mut region_row,
+            );
+            bin_region.push((region_row.len() - 1) as u16);
+        }
+        push_edge(
+            lo + LUT_BINS as f32 * step,
+            LUT_OUTSIDE,
+            &mut edge2,
+            &mut region_row,
+        );
+        edge2.push(4.0);
         Ok(Self {
             lo,
             inv_step: if step > 0.0 { 1.0 / step } else { 0.0 },
-            rows,
+            bin_region,
+            edges: edge2.windows(2).map(|w| [w[0], w[1]]).collect(),
+            region_row,
         })
     }
 
@@ -1407,18 +1622,220 @@ impl RingLut {
         Self {
             lo: 0.0,
             inv_step: 0.0,
-            rows: Vec::new(),
+            bin_region: Vec::new(),
+            edges: Vec::new(),
+            region_row: Vec::new(),
         }
     }
 
-    /// The row for `sin_elev = z / range`.
-    #[inline]
-    fn row(&self, sin_elev: f32) -> u16 {
-        let b = (sin_elev - self.lo) * self.inv_step;
-        if b.is_nan() || b < 0.0 {
+    fn is_unset(&self) -> bool {
+        self.region_row.is_empty()
+    }
+
+    /// The row (or [`LUT_OUTSIDE`], [`LUT_DROPPED`]) of a point, seen from
+    /// `(0, 0, origin_z)`, searched from `region` (the previous point's; updated).
+    #[inline(always)]
+    fn row_searched(&self, p: &Point, origin_z: f32, region: &mut usize) -> u16 {
+        let z = p.z - origin_z;
+        let w = p.x * p.x + p.y * p.y + z * z;
+        // `w` is 0 only at the origin itself (NaN is excluded by the caller).
+        if w <= 0.0 {
             return LUT_OUTSIDE;
         }
-        self.rows.get(b as usize).copied().unwrap_or(LUT_OUTSIDE)
+        *region = self.region(z, w, *region);
+        self.region_row.get(*region).copied().unwrap_or(LUT_OUTSIDE)
+    }
+
+    /// The region of the bin of `sin_elev = z / range` (a starting guess).
+    #[inline]
+    fn bin_guess(&self, sin_elev: f32) -> usize {
+        let b = (sin_elev - self.lo) * self.inv_step;
+        if b.is_nan() || b < 0.0 {
+            return 0;
+        }
+        self.bin_region
+            .get(b as usize)
+            .map_or(self.region_row.len() - 1, |&r| r as usize)
+    }
+
+    /// The region holding a point with `q = z·|z|` and `w = r² > 0` (z and r from the
+    /// ring origin), searched from region `start` at most [`MAX_WALK`] steps away.
+    #[inline(always)]
+    fn walk(&self, q: f32, w: f32, start: usize) -> Option<usize> {
+        let mut j = start;
+        for _ in 0..MAX_WALK + 1 {
+            let e = self.edges.get(j)?;
+            if q < e[0] * w {
+                j = j.checked_sub(1)?;
+            } else if q >= e[1] * w {
+                j += 1;
+            } else {
+                return Some(j);
+            }
+        }
+        None
+    }
+
+    /// The region of a point with `z` and `w = r²` (from the ring origin; `w > 0`),
+    /// starting at the guess `start`.
+    #[inline(always)]
+    fn region(&self, z: f32, w: f32, start: usize) -> usize {
+        let q = z * z.abs();
+        match self.walk(q, w, start) {
+            Some(j) => j,
+            None => self.region_from_bin(q, z, w),
+        }
+    }
+
+    /// [`Self::region`] when the search from the previous point's region failed.
+    #[cold]
+    #[inline(never)]
+    fn region_from_bin(&self, q: f32, z: f32, w: f32) -> usize {
+        let guess = self.bin_guess(z / w.sqrt());
+        self.walk(q, w, guess).unwrap_or(guess)
+    }
+}
+
+/// The column of an unordered cloud's point, `column_of(fast_atan2(y, x))`, without the
+/// division and polynomial per point. Within an octant of the plane (the signs of x and
+/// y, and which of |x| and |y| is larger), that column is a step function of
+/// `t = min(|x|, |y|) / max(|x|, |y|)`; its steps are found once, exactly, by bisection
+/// over the `f32` values of `t` (`t_k`). A point's column is then the interval with
+/// `t_k · max ≤ min < t_(k+1) · max` (the same up to the rounding of the division, for
+/// points within an ulp of a step), searched from the previous point's interval (clouds
+/// sweep in azimuth, so it is mostly the same or the next one).
+#[derive(Debug, Clone)]
+struct ColumnEdges {
+    /// Per octant (x < 0, y < 0, |y| > |x| as bits 2, 1, 0), its intervals: the lower
+    /// and upper `t`, and the column.
+    octants: [Vec<([f32; 2], u16)>; 8],
+    inv_step: f32,
+    cols: usize,
+}
+
+impl ColumnEdges {
+    fn new(cols: usize, inv_azimuth_step: f32) -> Self {
+        let octants = std::array::from_fn(|o| {
+            let (x_neg, y_neg, swap) = (o & 4 != 0, o & 2 != 0, o & 1 != 0);
+            // The column before its wrap-around (monotone in `t`), as `column_of` has it.
+            let unwrapped = |bits: u32| -> isize {
+                let a = ground::quadrant(
+                    ground::atan_reduced(f32::from_bits(bits), swap),
+                    x_neg,
+                    y_neg,
+                );
+                ((std::f32::consts::PI - a) * inv_azimuth_step) as isize
+            };
+            let wrap = |c: isize| -> u16 {
+                let n = cols as isize;
+                (if c >= n {
+                    c - n
+                } else if c < 0 {
+                    c + n
+                } else {
+                    c
+                }) as u16
+            };
+            let end = 1.0f32.to_bits();
+            let last = unwrapped(end);
+            let mut at = 0u32;
+            let mut lower = -1.0f32;
+            let mut out = Vec::new();
+            loop {
+                let v = unwrapped(at);
+                if v == last {
+                    out.push(([lower, 2.0], wrap(v)));
+                    break;
+                }
+                // The first `t` after `at` whose column is past `v`.
+                let past = |bits: u32| (unwrapped(bits) - v) * (last - v).signum() > 0;
+                let (mut lo, mut hi) = (at, end);
+                while hi - lo > 1 {
+                    let mid = lo + (hi - lo) / 2;
+                    if past(mid) {
+                        hi = mid;
+                    } else {
+                        lo = mid;
+                    }
+                }
+                let t = f32::from_bits(hi);
+                out.push(([lower, t], wrap(v)));
+                lower = t;
+                at = hi;
+            }
+            out
+        });
+        Self {
+            octants,
+            inv_step: inv_azimuth_step,
+            cols,
+        }
+    }
+
+    /// Column of (x, y), searched from interval `start` of the previous point's octant
+    /// (updated to this point's).
+    #[inline(always)]
+    fn column(&self, x: f32, y: f32, state: (usize, usize)) -> (usize, (usize, usize)) {
+        let (ax, ay) = (x.abs(), y.abs());
+        let swap = ay > ax;
+        let (a, b) = if swap { (ax, ay) } else { (ay, ax) };
+        let o = (usize::from(x < 0.0) << 2) | (usize::from(y < 0.0) << 1) | usize::from(swap);
+        let intervals = &self.octants[o];
+        if b > 0.0 && o == state.0 {
+            let mut k = state.1;
+            for _ in 0..MAX_WALK + 1 {
+                let Some((e, col)) = intervals.get(k) else {
+                    break;
+                };
+                if a < e[0] * b {
+                    k = k.wrapping_sub(1);
+                } else if a >= e[1] * b {
+                    k += 1;
+                } else {
+                    return (*col as usize, (o, k));
+                }
+            }
+        }
+        self.column_from_division(x, y, a, b, o)
+    }
+
+    /// [`Self::column`] when the search from the previous point's interval failed.
+    #[cold]
+    #[inline(never)]
+    fn column_from_division(
+        &self,
+        x: f32,
+        y: f32,
+        a: f32,
+        b: f32,
+        o: usize,
+    ) -> (usize, (usize, usize)) {
+        let fallback = (
+            column_of(ground::fast_atan2(y, x), self.inv_step, self.cols),
+            (o, 0),
+        );
+        // `b` (the larger of |x| and |y|) is finite: 0 only on the z axis.
+        if b <= 0.0 {
+            return fallback;
+        }
+        let intervals = &self.octants[o];
+        // The interval whose upper edge is the first above t, then checked as above.
+        let t = a / b;
+        let mut k = intervals.partition_point(|(e, _)| e[1] <= t);
+        k = k.min(intervals.len() - 1);
+        for _ in 0..MAX_WALK + 1 {
+            let Some((e, col)) = intervals.get(k) else {
+                break;
+            };
+            if a < e[0] * b {
+                k = k.wrapping_sub(1);
+            } else if a >= e[1] * b {
+                k += 1;
+            } else {
+                return (*col as usize, (o, k));
+            }
+        }
+        fallback
     }
 }
 
@@ -1464,5 +1881,7 @@ fn summarise(pts: &[Point], info: &mut SegmentInfo) {
     info.features = EigenFeatures::from_covariance(&cov);
 }
 
+#[cfg(test)]
+mod breakdown;
 #[cfg(test)]
 mod tests;

@@ -227,6 +227,97 @@ fn fragment_merging_gathers_a_porous_object_and_keeps_touching_objects_apart() {
     assert_eq!(seg.segment(&pts, Some(&lay)).expect("segment").len(), 1);
 }
 
+/// Merging by footprint: returns scattered up to 2 m in depth (farther apart than any
+/// distance test here allows) over one box's footprint gather; two solid boxes whose
+/// footprints overlap stay apart when both exceed `merge_max_cells`.
+#[test]
+fn footprint_merging_gathers_a_deep_porous_object() {
+    let s = vlp16();
+    let b = Aabb {
+        min: [10.0, -2.0, -1.0],
+        max: [12.0, 2.0, 2.0],
+    };
+    let (all, all_lay) = scan(&s, Some(-1.73), &[b]);
+    let on_box = |p: &Point| p.z > -1.7;
+    let mut k = 7u32;
+    let mut rand = || {
+        k = k.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        (k >> 8) as f32 / (1u32 << 24) as f32
+    };
+    let (mut pts, mut lay) = (Vec::new(), Vec::new());
+    for (mut p, l) in all.into_iter().zip(all_lay) {
+        if on_box(&p) {
+            if rand() < 0.5 {
+                continue;
+            }
+            let r = p.range_m();
+            let f = (r + 2.0 * rand()) / r;
+            p.x *= f;
+            p.y *= f;
+            p.z *= f;
+        }
+        pts.push(p);
+        lay.push(l);
+    }
+    let total = pts.iter().filter(|p| on_box(p)).count();
+    let largest_share = |cfg: SegmentationConfig| {
+        let mut seg = Segmenter::new(&s, cfg).expect("segmenter");
+        let view = seg.segment(&pts, Some(&lay)).expect("segment");
+        let best = view.iter().map(|sg| sg.points.len()).max().unwrap_or(0);
+        best as f32 / total as f32
+    };
+    let off = largest_share(SegmentationConfig::default());
+    let on = largest_share(SegmentationConfig {
+        merge_footprint_m: 0.3,
+        merge_max_cells: 0,
+        merge_cols: 4,
+        merge_rows: 2,
+        ..Default::default()
+    });
+    // The distance test alone at the same 0.3 m and window gathers less.
+    let by_distance = largest_share(SegmentationConfig {
+        merge_distance_m: 0.3,
+        merge_max_cells: 0,
+        merge_cols: 4,
+        merge_rows: 2,
+        ..Default::default()
+    });
+    eprintln!(
+        "footprint merging: largest share {off}, by distance {by_distance}, by footprint {on}"
+    );
+    assert!(off < 0.3, "without merging {off}");
+    assert!(by_distance < 0.8, "by distance {by_distance}");
+    assert!(on > 0.9, "with merging {on}");
+
+    let boxes = [
+        Aabb {
+            min: [8.0, -2.0, -1.73],
+            max: [9.0, 0.2, 0.5],
+        },
+        Aabb {
+            min: [8.3, 0.0, -1.73],
+            max: [9.3, 2.0, 0.5],
+        },
+    ];
+    let (pts, lay) = scan(&s, Some(-1.73), &boxes);
+    let cfg = SegmentationConfig {
+        merge_footprint_m: 0.3,
+        merge_max_cells: 30,
+        ..Default::default()
+    };
+    let mut seg = Segmenter::new(&s, cfg.clone()).expect("segmenter");
+    assert_eq!(seg.segment(&pts, Some(&lay)).expect("segment").len(), 2);
+    let mut seg = Segmenter::new(
+        &s,
+        SegmentationConfig {
+            merge_max_cells: 0,
+            ..cfg
+        },
+    )
+    .expect("segmenter");
+    assert_eq!(seg.segment(&pts, Some(&lay)).expect("segment").len(), 1);
+}
+
 #[test]
 fn bad_points_are_skipped_and_counted_and_empty_gives_nothing() {
     let s = vlp16();
@@ -418,6 +509,122 @@ fn ring_recovery_on_real_kitti_scans() {
     assert!(k16 > 0.9, "{k16}");
 }
 
+/// The searches of the projection (ring regions from `z·|z|` against `r²`, columns from
+/// the octant intervals of `t`, each from the previous point's) against the direct forms
+/// they replace (the ring lookup at `z / r`, `column_of(fast_atan2(y, x))`): the same
+/// cell but for points within float rounding of an edge. On the synthetic street in
+/// storage order, reversed and shuffled (the searches' fallbacks), and on real KITTI.
+#[test]
+fn ring_and_column_searches_match_the_direct_forms() {
+    fn mismatches(seg: &Segmenter, points: &[Point]) -> (usize, usize, usize) {
+        let lut = &seg.lut;
+        let origin_z = seg.cfg.ring_origin_z_m;
+        let (mut region, mut col_state) = (0usize, (0usize, 0usize));
+        let (mut rings, mut cols, mut n) = (0, 0, 0);
+        for p in points {
+            let z = p.z - origin_z;
+            let w = p.x * p.x + p.y * p.y + z * z;
+            if w <= 0.0 {
+                continue;
+            }
+            n += 1;
+            region = lut.region(z, w, region);
+            let direct = lut.region_row[lut.bin_guess(z / w.sqrt())];
+            rings += usize::from(lut.region_row[region] != direct);
+            let (col, state) = seg.col_edges.column(p.x, p.y, col_state);
+            col_state = state;
+            let direct = column_of(
+                ground::fast_atan2(p.y, p.x),
+                1.0 / seg.sensor.azimuth_step_rad(),
+                seg.cols,
+            );
+            cols += usize::from(col != direct);
+        }
+        (rings, cols, n)
+    }
+    let h64 = SensorModel::by_name("hdl64").expect("hdl64");
+    let h16 = SensorModel::by_name("hdl64-16").expect("hdl64-16");
+    for sensor in [vlp16(), h64.clone()] {
+        let seg = Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter");
+        let (mut pts, _) = city(&sensor);
+        for order in 0..3 {
+            if order == 1 {
+                pts.reverse();
+            } else if order == 2 {
+                // A fixed shuffle: every 7919th point in turn.
+                let n = pts.len();
+                pts = (0..n).map(|i| pts[(i * 7919) % n]).collect();
+            }
+            let (rings, cols, n) = mismatches(&seg, &pts);
+            assert!(n > 20_000, "{n}");
+            assert_eq!((rings, cols), (0, 0), "{} order {order}", sensor.name);
+        }
+    }
+    let Some(dir) = crate::dataset::shared_data_dir() else {
+        eprintln!("skipped the KITTI part: ../shared/data absent");
+        return;
+    };
+    let kitti = Segmenter::with_kitti_hdl64_rings(SegmentationConfig::default());
+    let s64 = Segmenter::new(&h64, kitti.clone()).expect("segmenter");
+    let mut s16 = Segmenter::new(&h16, kitti).expect("segmenter");
+    s16.set_source_sensor(Some(&h64)).expect("source");
+    let (mut rings, mut cols, mut total) = (0, 0, 0);
+    for seq in ["00", "05"] {
+        let Ok(s) = crate::dataset::Sequence::open(&dir.join("kitti/sequences").join(seq)) else {
+            eprintln!("skipped the KITTI part: kitti/sequences/{seq} absent");
+            return;
+        };
+        for &f in s.frames() {
+            let pts = s.read_scan(f).expect("scan");
+            for seg in [&s64, &s16] {
+                let (r, c, n) = mismatches(seg, &pts);
+                rings += r;
+                cols += c;
+                total += n;
+            }
+        }
+    }
+    eprintln!("searches vs direct forms on KITTI: {rings} rings, {cols} columns differ of {total}");
+    assert!(total > 4_000_000, "{total}");
+    assert!(
+        rings * 100_000 < total && cols * 100_000 < total,
+        "{rings} {cols} of {total}"
+    );
+}
+
+#[test]
+fn division_by_multiplication_is_exact() {
+    let mut ns: Vec<u32> = (0..100_000).collect();
+    ns.extend([u32::MAX, u32::MAX - 1, 1 << 31, (1 << 31) - 1]);
+    for d in [
+        1u32,
+        2,
+        3,
+        7,
+        1024,
+        1800,
+        2083,
+        2084,
+        4000,
+        65_535,
+        u32::MAX,
+    ] {
+        let f = DivU32::new(d);
+        for &n in ns
+            .iter()
+            .chain(&[d.wrapping_mul(64).wrapping_sub(1), d.wrapping_mul(64)])
+        {
+            assert_eq!(f.div(n), n / d, "{n} / {d}");
+        }
+    }
+    // Every multiple and its neighbours for the HDL-64 table.
+    let f = DivU32::new(2083);
+    for k in 0..2_000_000u32 {
+        let n = k * 2083;
+        assert_eq!((f.div(n), f.div(n + 2082)), (k, k), "{n}");
+    }
+}
+
 /// FNV-1a over 32-bit words.
 struct Fnv(u64);
 
@@ -522,8 +729,8 @@ fn city(sensor: &SensorModel) -> (Vec<Point>, Vec<RingColumn>) {
 
 /// The output of the segmenter, bit for bit, on simulated scans and (when present) the
 /// real KITTI frames, against the hashes of the reference implementation (commit
-/// 5fa43d6, before the speed work of issue #3): optimisations must not change which
-/// point goes to which segment, nor any summary.
+/// 5fa43d6, before the speed work of issue #3; the KITTI ones updated where stated):
+/// optimisations must not change which point goes to which segment, nor any summary.
 #[test]
 fn output_is_unchanged_bit_for_bit() {
     let mut got = Vec::new();
@@ -579,9 +786,17 @@ fn output_is_unchanged_bit_for_bit() {
         }
         got.push((h.0, hs.0));
     }
+    // Updated for the projection's ring and column searches (issue #3, HDL-64 speed):
+    // they reproduce the ring lookup and `column_of(fast_atan2)` but for points within
+    // float rounding of an edge (2 rings and 8 columns of 5.5 M here, see
+    // `ring_and_column_searches_match_the_direct_forms`), which moves a few clusters
+    // and ground cells. `oneshot eval segmentation`, before → after: 00 hdl64 purity
+    // 0.9314 → 0.9314, completeness 0.8154 → 0.8154; 05 hdl64 0.9281 → 0.9278, 0.7233
+    // → 0.7233; 00 and 05 at hdl64-16 and the simulated urban-loop query drive
+    // unchanged to 4 decimals (0.9755 / 0.5298 → 0.9754 / 0.5299).
     let want_kitti: [(u64, u64); 2] = [
-        (0x1270_ca2f_dda7_740c, 0xe5d9_5e73_2068_a1d7),
-        (0xc025_3707_ecc1_ba9d, 0x246a_f644_a4e8_70c5),
+        (0x73b9_4f83_25cd_b67a, 0xe5d9_5e73_2068_a1d7),
+        (0xcdd0_c775_ce3b_3577, 0x6b28_e6df_7e89_44f4),
     ];
     assert_eq!(got, want_kitti);
 }
