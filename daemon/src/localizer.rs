@@ -593,6 +593,12 @@ impl Localizer {
         &self.candidates
     }
 
+    /// The segmentation of the scan of the last [`Localizer::localize`] call (`None`
+    /// before the first and when segmenting it failed).
+    pub fn last_segments(&self) -> Option<crate::segment::SegmentsView<'_>> {
+        self.segmenter.last_view()
+    }
+
     /// The maximum clique of the last [`Localizer::localize`] call: indices into
     /// [`Localizer::last_candidates`]; empty when there were no candidates.
     pub fn last_clique(&self) -> &[u32] {

@@ -454,6 +454,9 @@ pub struct Segmenter {
     ground_scratch: ground::GroundScratch,
     frames: u64,
     stage_s: StageTimes,
+    /// Input points, arena length and counters of the last frame that succeeded (`None`
+    /// before the first and after a failed one): what [`Segmenter::last_view`] returns.
+    last: Option<(usize, usize, FrameCounters)>,
 }
 
 /// Wall-clock seconds of the stages of the last frame (for benchmarks and profiling).
@@ -589,7 +592,23 @@ impl Segmenter {
             ground_scratch: ground::GroundScratch::new(rows),
             frames: 0,
             stage_s: StageTimes::default(),
+            last: None,
             cfg,
+        })
+    }
+
+    /// The segments of the last [`Segmenter::segment`] call, again (`None` before the first
+    /// call and when the last one failed): for whoever needs the segmentation that another
+    /// owner of the segmenter (the localizer) made, without segmenting twice.
+    pub fn last_view(&self) -> Option<SegmentsView<'_>> {
+        let (n, offset, counters) = self.last?;
+        Some(SegmentsView {
+            infos: &self.infos,
+            points: &self.arena_points[..offset],
+            indices: &self.arena_indices[..offset],
+            point_segment: &self.point_segment[..n],
+            point_cell: &self.point_cell[..n],
+            counters,
         })
     }
 
@@ -665,6 +684,7 @@ impl Segmenter {
         points: &[Point],
         layout: Option<&[RingColumn]>,
     ) -> Result<SegmentsView<'_>, SegmentError> {
+        self.last = None;
         if let Some(l) = layout
             && l.len() != points.len()
         {
@@ -1046,6 +1066,7 @@ impl Segmenter {
             merge_filter_s: (t_filtered - t_labelled).as_secs_f64(),
             segments_s: (t_end - t_filtered).as_secs_f64(),
         };
+        self.last = Some((n, offset, c));
         Ok(SegmentsView {
             infos: &self.infos,
             points: &self.arena_points[..offset],

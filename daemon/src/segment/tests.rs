@@ -800,3 +800,44 @@ fn output_is_unchanged_bit_for_bit() {
     ];
     assert_eq!(got, want_kitti);
 }
+
+#[test]
+fn last_view_repeats_the_last_frame_and_is_none_after_an_error() {
+    let s = vlp16();
+    let mut seg = Segmenter::new(&s, SegmentationConfig::default()).expect("segmenter");
+    assert!(seg.last_view().is_none(), "no frame yet");
+    let (pts, _) = scan(&s, Some(-1.73), &two_boxes());
+    let (labels, centroids, counters) = {
+        let v = seg.segment(&pts, None).expect("segment");
+        let c: Vec<[f32; 3]> = v.iter().map(|sg| sg.info.centroid).collect();
+        (v.point_segments().to_vec(), c, v.counters)
+    };
+    assert_eq!(centroids.len(), 2);
+    let last = seg.last_view().expect("last frame");
+    assert_eq!(last.point_segments(), &labels[..]);
+    assert_eq!(last.counters, counters);
+    let again: Vec<[f32; 3]> = last.iter().map(|sg| sg.info.centroid).collect();
+    assert_eq!(again, centroids);
+    for sg in last.iter() {
+        for (p, &i) in sg.points.iter().zip(sg.indices) {
+            assert_eq!(*p, pts[i as usize]);
+        }
+    }
+    // A failed frame (a layout of the wrong length) leaves no last view.
+    let (_, lay) = scan(&s, Some(-1.73), &two_boxes());
+    seg.segment(&pts, Some(&lay[..1]))
+        .expect_err("layout length");
+    assert!(seg.last_view().is_none(), "the failed frame left no view");
+    // Nor does a cloud outside the table at the first frame.
+    let os = SensorModel::by_name("os0-32").expect("os0");
+    let (outside, _) = scan(&os, Some(-1.73), &[]);
+    let mut fresh = Segmenter::new(&s, SegmentationConfig::default()).expect("segmenter");
+    fresh
+        .segment(&outside, None)
+        .map(|_| ())
+        .expect_err("does not fit");
+    assert!(fresh.last_view().is_none());
+    // An empty frame is a frame: an empty view.
+    seg.segment(&[], None).expect("empty");
+    assert!(seg.last_view().expect("empty frame").is_empty());
+}
