@@ -81,8 +81,7 @@ impl Recorder {
         _stamp_s: f64,
         _points: &[oneshot::cloud::Point],
         _outcome: &LocalizationOutcome,
-        _candidates: &[oneshot::verify::Candidate],
-        _clique: &[u32],
+        _loc: &Localizer,
     ) -> anyhow::Result<()> {
         match *self {}
     }
@@ -92,16 +91,13 @@ impl Recorder {
     }
 }
 
-/// The `--rerun` recorder, with the map logged; segments like `loc`.
+/// The `--rerun` recorder, with the map logged.
 #[cfg(feature = "rerun")]
 fn recorder(args: &Args, loc: &Localizer) -> anyhow::Result<Option<Recorder>> {
     let Some(path) = &args.rerun else {
         return Ok(None);
     };
-    let (table, source, _) = segmenter_for(&args.sensor, None)?;
-    let mut seg = oneshot::segment::Segmenter::new(&table, loc.config().segmentation.clone())?;
-    seg.set_source_sensor(source.as_ref())?;
-    let mut rec = Recorder::create(path, seg)?;
+    let mut rec = Recorder::create(path)?;
     rec.log_map(loc.map())?;
     Ok(Some(rec))
 }
@@ -219,14 +215,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .localize(&points)
             .with_context(|| format!("'{}'", scan.display()))?;
         if let Some(r) = rec.as_mut() {
-            r.log_scan(
-                0,
-                0.0,
-                &points,
-                &o,
-                loc.last_candidates(),
-                loc.last_clique(),
-            )?;
+            r.log_scan(0, 0.0, &points, &o, &loc)?;
         }
         eprintln!(
             "{}: {} segments, {} candidates, clique {}, ICP fitness {:.3}, confidence {:.3}{}",
@@ -279,14 +268,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         let stamp = seq.time_s(frame).unwrap_or(0.0);
         if let Some(r) = rec.as_mut() {
-            r.log_scan(
-                frame as u64,
-                stamp,
-                &points,
-                &o,
-                loc.last_candidates(),
-                loc.last_clique(),
-            )?;
+            r.log_scan(frame as u64, stamp, &points, &o, &loc)?;
         }
         writer.write(&record(frame as u64, stamp, &o, args.camera))?;
         pb.inc(1);

@@ -21,10 +21,9 @@
 use anyhow::{Context, bail};
 use nalgebra::{Isometry3, Point3, Vector3};
 use oneshot::cloud::Point;
-use oneshot::localizer::{LocalizationOutcome, OutcomeStatus};
+use oneshot::localizer::{LocalizationOutcome, Localizer, OutcomeStatus};
 use oneshot::map::Map;
-use oneshot::segment::{POINT_GROUND, Segmenter};
-use oneshot::verify::Candidate;
+use oneshot::segment::POINT_GROUND;
 use re_chunk::{Chunk, RowId, TimePoint, Timeline};
 use re_log_encoding::{CrateVersion, Encoder, EncodingOptions};
 use re_log_types::{EntityPath, LogMsg, SetStoreInfo, StoreId, StoreInfo, StoreKind, StoreSource};
@@ -95,7 +94,6 @@ pub struct Recorder {
     store_id: StoreId,
     path: PathBuf,
     tmp: PathBuf,
-    segmenter: Segmenter,
     frame: Timeline,
     stamp: Timeline,
     positions: Vec<[f32; 3]>,
@@ -105,9 +103,8 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Starts a recording at `path`. `segmenter` must segment like the localizer's (same
-    /// table, source table and configuration): it colours the points by segment.
-    pub fn create(path: &Path, segmenter: Segmenter) -> anyhow::Result<Self> {
+    /// Starts a recording at `path`.
+    pub fn create(path: &Path) -> anyhow::Result<Self> {
         let mut tmp = path.as_os_str().to_owned();
         tmp.push(".tmp");
         let tmp = PathBuf::from(tmp);
@@ -125,7 +122,6 @@ impl Recorder {
             store_id: store_id.clone(),
             path: path.to_path_buf(),
             tmp,
-            segmenter,
             frame: Timeline::new_sequence("frame"),
             stamp: Timeline::new_duration("stamp"),
             positions: Vec::new(),
@@ -188,18 +184,17 @@ impl Recorder {
         self.log(MAP_SEGMENTS.into(), TimePoint::default(), &points)
     }
 
-    /// Logs one scan and what the localizer made of it: `candidates` and `clique` are the
-    /// localizer's [`oneshot::localizer::Localizer::last_candidates`] and
-    /// [`oneshot::localizer::Localizer::last_clique`] after `outcome`.
+    /// Logs one scan and what `loc` made of it in its last call (`outcome`): its
+    /// segmentation ([`Localizer::last_segments`]), candidates and clique.
     pub fn log_scan(
         &mut self,
         frame: u64,
         stamp_s: f64,
         points: &[Point],
         outcome: &LocalizationOutcome,
-        candidates: &[Candidate],
-        clique: &[u32],
+        loc: &Localizer,
     ) -> anyhow::Result<()> {
+        let (candidates, clique) = (loc.last_candidates(), loc.last_clique());
         let frame_i = i64::try_from(frame).context("frame number out of range")?;
         let time = TimePoint::default().with(self.frame, frame_i).with(
             self.stamp,
@@ -213,8 +208,10 @@ impl Recorder {
             [q.x as f32, q.y as f32, q.z as f32]
         };
 
-        // Points by segment, from the same segmentation as the localizer's.
-        let view = self.segmenter.segment(points, None)?;
+        // Points by segment: the localizer's own segmentation of this scan.
+        let view = loc.last_segments().with_context(|| {
+            format!("rerun recording, frame {frame}: the localizer kept no segmentation")
+        })?;
         if view.len() != outcome.segments {
             bail!(
                 "rerun recording, frame {frame}: {} segments, the localizer found {}",
