@@ -158,6 +158,61 @@ impl Share {
     }
 }
 
+/// The daemon's ports around a frame loop, as `oneshot run` opens them: scan subscriber,
+/// a driver's scan publisher, pose and status publishers with a robot-side pose
+/// subscriber (so that publishing really delivers), under a prefix of this process.
+struct Rig {
+    node: iceoryx2::node::Node<oneshot_frames::transport::Ipc>,
+    prefix: String,
+    lidar: FrameSubscriber<LidarScanV1>,
+    driver: FramePublisher<LidarScanV1>,
+    poses: FrameSubscriber<oneshot_frames::PoseV1>,
+    fl: FrameLoop<CountingLocalizer>,
+}
+
+fn rig(name: &str, localizer: Localizer) -> Rig {
+    let prefix = format!("{name}-{}", std::process::id());
+    let (node, _) = create_node(name).expect("node");
+    let out = ServiceOptions::outputs();
+    let sensor_opts = ServiceOptions::default();
+    let lidar =
+        FrameSubscriber::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &sensor_opts)
+            .expect("subscriber");
+    let driver =
+        FramePublisher::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &sensor_opts)
+            .expect("driver");
+    let pose_pub =
+        FramePublisher::new(&node, &prefix, service::LOCALIZATION_POSE, &out).expect("pose");
+    let status_pub =
+        FramePublisher::new(&node, &prefix, service::LOCALIZATION_STATUS, &out).expect("status");
+    let poses = FrameSubscriber::<oneshot_frames::PoseV1>::new(
+        &node,
+        &prefix,
+        service::LOCALIZATION_POSE,
+        &out,
+    )
+    .expect("pose subscriber");
+    let fl = FrameLoop::new(
+        CountingLocalizer {
+            inner: localizer,
+            last: 0,
+        },
+        SensorModelCode::Vlp16,
+        LIDAR_MAX_POINTS,
+        Schedule::EveryScan,
+        pose_pub,
+        status_pub,
+    );
+    Rig {
+        node,
+        prefix,
+        lidar,
+        driver,
+        poses,
+        fl,
+    }
+}
+
 #[test]
 fn the_per_frame_loop_allocates_nothing_in_the_daemon_code() {
     let dir = tempfile::tempdir().expect("tmp");
@@ -192,40 +247,13 @@ fn the_per_frame_loop_allocates_nothing_in_the_daemon_code() {
     )
     .expect("localizer");
 
-    let prefix = format!("alloc-test-{}", std::process::id());
-    let (node, _) = create_node("alloc-test").expect("node");
-    let out = ServiceOptions::outputs();
-    let lidar_opts = ServiceOptions::default();
-    let lidar =
-        FrameSubscriber::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &lidar_opts)
-            .expect("subscriber");
-    let driver =
-        FramePublisher::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &lidar_opts)
-            .expect("driver");
-    let pose_pub =
-        FramePublisher::new(&node, &prefix, service::LOCALIZATION_POSE, &out).expect("pose");
-    let status_pub =
-        FramePublisher::new(&node, &prefix, service::LOCALIZATION_STATUS, &out).expect("status");
-    // A robot-side subscriber, so that publishing really delivers.
-    let poses = FrameSubscriber::<oneshot_frames::PoseV1>::new(
-        &node,
-        &prefix,
-        service::LOCALIZATION_POSE,
-        &out,
-    )
-    .expect("pose subscriber");
-    let mut fl = FrameLoop::new(
-        CountingLocalizer {
-            inner: localizer,
-            last: 0,
-        },
-        SensorModelCode::Vlp16,
-        LIDAR_MAX_POINTS,
-        Schedule::EveryScan,
-        pose_pub,
-        status_pub,
-    );
-
+    let Rig {
+        lidar,
+        driver,
+        poses,
+        mut fl,
+        ..
+    } = rig("alloc-test", localizer);
     let warm_up = 20u64;
     let frames = 1000u64;
     let (mut own, mut library, mut iox_publish, mut iox_receive, mut driver_share) = (
@@ -472,44 +500,21 @@ fn the_per_frame_loop_with_camera_images_allocates_nothing_in_the_daemon_code() 
         })
         .collect();
 
-    let prefix = format!("alloc-cam-test-{}", std::process::id());
-    let (node, _) = create_node("alloc-cam-test").expect("node");
-    let out = ServiceOptions::outputs();
+    let Rig {
+        node,
+        prefix,
+        lidar,
+        driver,
+        poses,
+        mut fl,
+    } = rig("alloc-cam-test", localizer);
     let sensor_opts = ServiceOptions::default();
-    let lidar =
-        FrameSubscriber::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &sensor_opts)
-            .expect("subscriber");
-    let driver =
-        FramePublisher::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &sensor_opts)
-            .expect("driver");
     let images =
         FrameSubscriber::<CameraImageV1>::new(&node, &prefix, service::CAMERA_IMAGE, &sensor_opts)
             .expect("image subscriber");
     let camera_driver =
         FramePublisher::<CameraImageV1>::new(&node, &prefix, service::CAMERA_IMAGE, &sensor_opts)
             .expect("camera driver");
-    let pose_pub =
-        FramePublisher::new(&node, &prefix, service::LOCALIZATION_POSE, &out).expect("pose");
-    let status_pub =
-        FramePublisher::new(&node, &prefix, service::LOCALIZATION_STATUS, &out).expect("status");
-    let poses = FrameSubscriber::<oneshot_frames::PoseV1>::new(
-        &node,
-        &prefix,
-        service::LOCALIZATION_POSE,
-        &out,
-    )
-    .expect("pose subscriber");
-    let mut fl = FrameLoop::new(
-        CountingLocalizer {
-            inner: localizer,
-            last: 0,
-        },
-        SensorModelCode::Vlp16,
-        LIDAR_MAX_POINTS,
-        Schedule::EveryScan,
-        pose_pub,
-        status_pub,
-    );
     let calibration_id = 4;
     fl.set_camera(Some(CameraSetup {
         max_offset_ns: 50_000_000,
