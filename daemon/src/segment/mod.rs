@@ -1529,6 +1529,29 @@ const LUT_BINS: usize = 16_384;
 /// the lookup (ring) or the polynomial azimuth (column).
 const MAX_WALK: usize = 3;
 
+/// From interval `k` of an octant's `([lower, upper) edge of a / b, column)` list, at most
+/// [`MAX_WALK`] steps to the interval holding `a / b` (compared as `a` against
+/// `edge · b`): its column and index, or `None` when the walk leaves the list or runs out.
+#[inline]
+fn walk_to_interval(
+    intervals: &[([f32; 2], u16)],
+    a: f32,
+    b: f32,
+    mut k: usize,
+) -> Option<(usize, usize)> {
+    for _ in 0..MAX_WALK + 1 {
+        let (e, col) = intervals.get(k)?;
+        if a < e[0] * b {
+            k = k.wrapping_sub(1);
+        } else if a >= e[1] * b {
+            k += 1;
+        } else {
+            return Some((*col as usize, k));
+        }
+    }
+    None
+}
+
 /// `SensorModel::nearest_ring` tabulated over `sin(elevation) = z / range`: 16,384 bins
 /// between the table's accepted limits (for `hdl64`, 0.002° per bin), merged into
 /// *regions*, runs of bins with the same row. A point's region is found without a square
@@ -1802,20 +1825,11 @@ impl ColumnEdges {
         let (a, b) = if swap { (ax, ay) } else { (ay, ax) };
         let o = (usize::from(x < 0.0) << 2) | (usize::from(y < 0.0) << 1) | usize::from(swap);
         let intervals = &self.octants[o];
-        if b > 0.0 && o == state.0 {
-            let mut k = state.1;
-            for _ in 0..MAX_WALK + 1 {
-                let Some((e, col)) = intervals.get(k) else {
-                    break;
-                };
-                if a < e[0] * b {
-                    k = k.wrapping_sub(1);
-                } else if a >= e[1] * b {
-                    k += 1;
-                } else {
-                    return (*col as usize, (o, k));
-                }
-            }
+        if b > 0.0
+            && o == state.0
+            && let Some((col, k)) = walk_to_interval(intervals, a, b, state.1)
+        {
+            return (col, (o, k));
         }
         self.column_from_division(x, y, a, b, o)
     }
@@ -1842,21 +1856,10 @@ impl ColumnEdges {
         let intervals = &self.octants[o];
         // The interval whose upper edge is the first above t, then checked as above.
         let t = a / b;
-        let mut k = intervals.partition_point(|(e, _)| e[1] <= t);
-        k = k.min(intervals.len() - 1);
-        for _ in 0..MAX_WALK + 1 {
-            let Some((e, col)) = intervals.get(k) else {
-                break;
-            };
-            if a < e[0] * b {
-                k = k.wrapping_sub(1);
-            } else if a >= e[1] * b {
-                k += 1;
-            } else {
-                return (*col as usize, (o, k));
-            }
-        }
-        fallback
+        let k = intervals
+            .partition_point(|(e, _)| e[1] <= t)
+            .min(intervals.len() - 1);
+        walk_to_interval(intervals, a, b, k).map_or(fallback, |(col, k)| (col, (o, k)))
     }
 }
 
