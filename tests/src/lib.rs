@@ -48,13 +48,41 @@ pub struct Drive {
     pub queries: PathBuf,
 }
 
-fn run_ok(cmd: &mut Command) {
+/// Runs `cmd`, asserts that it succeeded (its stderr in the message) and returns its stdout.
+pub fn run_ok(cmd: &mut Command) -> String {
     let out = cmd.output().expect("spawn");
     assert!(
         out.status.success(),
         "{cmd:?} failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// The repository root.
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The ONNX Runtime library: `ORT_DYLIB_PATH`, else `make ort`'s; `None` when absent.
+pub fn ort_lib() -> Option<PathBuf> {
+    let p = std::env::var_os("ORT_DYLIB_PATH")
+        .map(PathBuf::from)
+        .filter(|p| p.is_file())
+        .unwrap_or_else(|| repo().join(".ort/lib/libonnxruntime.so.1.31.1"));
+    p.is_file().then_some(p)
+}
+
+/// Translation (m) and rotation (°) error of a pose frame against ground truth.
+pub fn pose_error(p: &PoseV1, truth: &Isometry3<f64>) -> (f64, f64) {
+    let m = nalgebra::Matrix4::from_row_slice(&p.t_map_sensor);
+    let est_t = nalgebra::Vector3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]);
+    let dt = (est_t - truth.translation.vector).norm();
+    let r_est = m.fixed_view::<3, 3>(0, 0).into_owned();
+    let r_truth = truth.rotation.to_rotation_matrix().into_inner();
+    let r = r_est.transpose() * r_truth;
+    let cos = ((r.trace() - 1.0) / 2.0).clamp(-1.0, 1.0);
+    (dt, cos.acos().to_degrees())
 }
 
 /// The drive, simulated and mapped once per test process (`oneshot sim --scale 0.1`,

@@ -21,51 +21,18 @@
 //!
 //! Skipped with a message without the ONNX Runtime library (`make ort`).
 
-use nalgebra::Matrix4;
 use oneshot::dataset::Sequence;
 use oneshot::frames::error_code;
-use oneshot_e2e::{Client, Daemon, oneshot_bin, prefix, query, transport_now_ns};
+use oneshot_e2e::{
+    Client, Daemon, oneshot_bin, ort_lib, pose_error, prefix, query, repo, run_ok, transport_now_ns,
+};
 use oneshot_frames::transport::{FramePublisher, ServiceOptions};
 use oneshot_frames::{CameraImageV1, PoseStatus, PoseV1, pixel_format, service, stage};
-use std::path::{Path, PathBuf};
+
 use std::process::Command;
 use std::time::Duration;
 
 const WAIT: Duration = Duration::from_secs(20);
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn ort_lib() -> Option<PathBuf> {
-    let p = std::env::var_os("ORT_DYLIB_PATH")
-        .map(PathBuf::from)
-        .filter(|p| p.is_file())
-        .unwrap_or_else(|| repo().join(".ort/lib/libonnxruntime.so.1.31.1"));
-    p.is_file().then_some(p)
-}
-
-fn run_ok(cmd: &mut Command) -> String {
-    let out = cmd.output().expect("spawn");
-    assert!(
-        out.status.success(),
-        "{cmd:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-/// Translation (m) and rotation (°) error of a pose frame against ground truth.
-fn pose_error(p: &PoseV1, truth: &nalgebra::Isometry3<f64>) -> (f64, f64) {
-    let m = Matrix4::from_row_slice(&p.t_map_sensor);
-    let est_t = nalgebra::Vector3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]);
-    let dt = (est_t - truth.translation.vector).norm();
-    let r_est = m.fixed_view::<3, 3>(0, 0).into_owned();
-    let r_truth = truth.rotation.to_rotation_matrix().into_inner();
-    let r = r_est.transpose() * r_truth;
-    let cos = ((r.trace() - 1.0) / 2.0).clamp(-1.0, 1.0);
-    (dt, cos.acos().to_degrees())
-}
 
 /// A change that spoils an image header.
 type Spoil = dyn Fn(&mut CameraImageV1);

@@ -1,27 +1,16 @@
 //! `oneshot run` as a process, fed by drivers over iceoryx2 shared memory.
 //! Each test has its own service prefix, so they run in parallel.
 
-use nalgebra::Matrix4;
 use oneshot::dataset::Sequence;
 use oneshot::frames::error_code;
-use oneshot_e2e::{Client, Daemon, drive, prefix, query, services_with_prefix, target_dir};
-use oneshot_frames::{DaemonState, LIDAR_MAX_POINTS, PoseStatus, PoseV1};
+use oneshot_e2e::{
+    Client, Daemon, drive, pose_error, prefix, query, services_with_prefix, target_dir,
+};
+use oneshot_frames::{DaemonState, LIDAR_MAX_POINTS, PoseStatus};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 const WAIT: Duration = Duration::from_secs(20);
-
-/// Translation (m) and rotation (°) error of a pose frame against ground truth.
-fn pose_error(p: &PoseV1, truth: &nalgebra::Isometry3<f64>) -> (f64, f64) {
-    let m = Matrix4::from_row_slice(&p.t_map_sensor);
-    let est_t = nalgebra::Vector3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]);
-    let dt = (est_t - truth.translation.vector).norm();
-    let r_est = m.fixed_view::<3, 3>(0, 0).into_owned();
-    let r_truth = truth.rotation.to_rotation_matrix().into_inner();
-    let r = r_est.transpose() * r_truth;
-    let cos = ((r.trace() - 1.0) / 2.0).clamp(-1.0, 1.0);
-    (dt, cos.acos().to_degrees())
-}
 
 #[test]
 fn poses_of_a_simulated_drive_match_ground_truth() {
