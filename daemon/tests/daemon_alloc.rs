@@ -130,7 +130,7 @@ fn counted<R>(f: impl FnOnce() -> R) -> (R, u64) {
 }
 
 mod common;
-use common::run_ok;
+use common::{ort_lib, run_ok};
 
 #[derive(Default, Debug)]
 struct Share {
@@ -377,27 +377,6 @@ fn the_per_frame_loop_allocates_nothing_in_the_daemon_code() {
     assert_eq!(s.scans_rejected, rejected);
 }
 
-fn repo() -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn ort_lib() -> Option<std::path::PathBuf> {
-    let lib = std::env::var_os("ORT_DYLIB_PATH")
-        .map(std::path::PathBuf::from)
-        .filter(|p| p.is_file())
-        .unwrap_or_else(|| repo().join(".ort/lib/libonnxruntime.so.1.31.1"));
-    lib.is_file().then_some(lib)
-}
-
-fn isometry(m: &nalgebra::Matrix4<f64>) -> nalgebra::Isometry3<f64> {
-    use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
-    let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
-    nalgebra::Isometry3::from_parts(
-        Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
-    )
-}
-
 /// What a camera frame of the test is.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Shot {
@@ -413,92 +392,19 @@ enum Shot {
 
 #[test]
 fn the_per_frame_loop_with_camera_images_allocates_nothing_in_the_daemon_code() {
-    use oneshot::describe::SegmentDescriber;
-    use oneshot::describe::fused::{CameraFrame, FusedDescriber};
-    use oneshot::describe::onnx::OnnxConfig;
+    use common::{FusedFixture, fused_fixture};
     use oneshot::describe::patch::CameraModel;
-    use oneshot::map::{MapBuildConfig, MapBuilder};
-    use oneshot::segment::{SegmentationConfig, Segmenter};
-    use oneshot::sim::{Sim, SimConfig};
     use oneshot_frames::{CameraImageV1, pixel_format, stage};
     let Some(lib) = ort_lib() else {
         eprintln!("skipping the camera case: ONNX Runtime library not installed (run `make ort`)");
         return;
     };
-    let fused = || {
-        FusedDescriber::load(&OnnxConfig {
-            model_path: repo().join("models/fused.onnx"),
-            library_path: Some(lib.clone()),
-            ..OnnxConfig::default()
-        })
-        .expect("fused.onnx")
-    };
-    // The map: a small urban-loop with half-resolution images (as localize_alloc).
-    let sim = Sim::new(SimConfig::new("urban-loop", 1, 0.02)).expect("sim");
-    let cam = oneshot::sim::camera::Camera::kitti_left_colour().scaled(0.5);
-    let model = CameraModel::new(
-        cam.width,
-        cam.height,
-        &nalgebra::Matrix3x4::from_row_slice(&cam.p),
-        &cam.t_cam0_lidar,
-    );
-    let mut scratch = Default::default();
-    let sensor = SensorModel::by_name("vlp16").expect("vlp16");
-    let mut seg = Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter");
-    let mut eigen = EigenDescriber::new();
-    let mut f = fused();
-    let mut sha = [0u8; 32];
-    for (i, b) in sha.iter_mut().enumerate() {
-        *b = u8::from_str_radix(&f.model_sha256()[2 * i..2 * i + 2], 16).expect("hex");
-    }
-    let mut b = MapBuilder::new(
-        eigen.model_id(),
-        eigen.model_sha256(),
-        eigen.dim(),
-        "vlp16",
-        MapBuildConfig::default(),
-    )
-    .with_fused(f.model_id(), sha, f.dim());
-    let mut cs = oneshot::map::CameraScratch::default();
-    for fr in (0..sim.frames(0)).step_by(2) {
-        let pose = isometry(&sim.t_world_lidar(0, fr));
-        let pts = sim.scan(0, fr, &mut scratch).points;
-        let image = sim.render(0, fr, &cam, &mut scratch).image;
-        let frame = CameraFrame {
-            image: &image,
-            camera: &model,
-        };
-        b.add_points_with_camera(
-            &mut seg,
-            &mut eigen,
-            &mut f,
-            Some(&frame),
-            &mut cs,
-            fr as u32,
-            &pose,
-            &pts,
-        )
-        .expect("add");
-    }
-    let mut localizer = Localizer::new(
-        b.finish().expect("map"),
-        Box::new(eigen),
-        &sensor,
-        None,
-        LocalizerConfig::default(),
-    )
-    .expect("localizer");
-    assert!(localizer.set_fused(fused()).expect("set_fused"));
-    let n1 = sim.frames(1);
-    let queries: Vec<(Vec<oneshot::cloud::Point>, image::RgbImage)> = (0..n1)
-        .step_by((n1 / 10).max(1))
-        .map(|fr| {
-            (
-                sim.scan(1, fr, &mut scratch).points,
-                sim.render(1, fr, &cam, &mut scratch).image,
-            )
-        })
-        .collect();
+    // The map, localizer and queries of localize_alloc's camera case.
+    let FusedFixture {
+        localizer,
+        model,
+        queries,
+    } = fused_fixture(&lib);
 
     let Rig {
         node,

@@ -11,7 +11,9 @@
 //! ONNX Runtime's own C++ allocations do not go through Rust's allocator and are not
 //! counted here.
 
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::Isometry3;
+mod common;
+use common::{isometry, ort_lib as lib, repo};
 use oneshot::cloud::Point;
 use oneshot::describe::SegmentDescriber;
 use oneshot::describe::onnx::{OnnxConfig, OnnxDescriber};
@@ -22,7 +24,6 @@ use oneshot::sensor::SensorModel;
 use oneshot::sim::{Sim, SimConfig};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::path::{Path, PathBuf};
 
 struct Counting;
 
@@ -49,18 +50,6 @@ static GLOBAL: Counting = Counting;
 
 fn allocs() -> usize {
     ALLOCS.with(|c| c.get())
-}
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn isometry(m: &nalgebra::Matrix4<f64>) -> Isometry3<f64> {
-    let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
-    Isometry3::from_parts(
-        Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
-    )
 }
 
 /// A small urban-loop: the mapping drive's scans with poses, the query drive's scans.
@@ -146,14 +135,6 @@ fn scans_to_count() -> usize {
         .unwrap_or(if cfg!(debug_assertions) { 50 } else { 1000 })
 }
 
-fn lib() -> Option<PathBuf> {
-    let lib = std::env::var_os("ORT_DYLIB_PATH")
-        .map(PathBuf::from)
-        .filter(|p| p.is_file())
-        .unwrap_or_else(|| repo().join(".ort/lib/libonnxruntime.so.1.31.1"));
-    lib.is_file().then_some(lib)
-}
-
 fn check(name: &str, mut describer: Box<dyn SegmentDescriber>) {
     let d = drive();
     assert!(d.map_scans.len() >= 10 && d.queries.len() >= 10);
@@ -198,78 +179,16 @@ fn localize_with_edge_onnx_allocates_nothing_per_frame_after_warm_up() {
 /// other segments with the eigen describer).
 #[test]
 fn localize_with_camera_allocates_nothing_per_frame_after_warm_up() {
-    use oneshot::describe::fused::{CameraFrame, FusedDescriber};
-    use oneshot::describe::patch::CameraModel;
+    use oneshot::describe::fused::CameraFrame;
     let Some(lib) = lib() else {
         eprintln!("skipping the fused case: ONNX Runtime library not installed (run `make ort`)");
         return;
     };
-    let fused = || {
-        FusedDescriber::load(&OnnxConfig {
-            model_path: repo().join("models/fused.onnx"),
-            library_path: Some(lib.clone()),
-            ..OnnxConfig::default()
-        })
-        .expect("fused.onnx")
-    };
-    let sim = Sim::new(SimConfig::new("urban-loop", 1, 0.02)).expect("sim");
-    let cam = oneshot::sim::camera::Camera::kitti_left_colour().scaled(0.5);
-    let model = CameraModel::new(
-        cam.width,
-        cam.height,
-        &nalgebra::Matrix3x4::from_row_slice(&cam.p),
-        &cam.t_cam0_lidar,
-    );
-    let mut scratch = Default::default();
-    let sensor = SensorModel::by_name("vlp16").expect("vlp16");
-    let mut seg = Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter");
-    let mut eigen = oneshot::describe::EigenDescriber::new();
-    let mut f = fused();
-    let mut sha = [0u8; 32];
-    for (i, b) in sha.iter_mut().enumerate() {
-        *b = u8::from_str_radix(&f.model_sha256()[2 * i..2 * i + 2], 16).expect("hex");
-    }
-    let mut b = MapBuilder::new(
-        eigen.model_id(),
-        eigen.model_sha256(),
-        eigen.dim(),
-        "vlp16",
-        MapBuildConfig::default(),
-    )
-    .with_fused(f.model_id(), sha, f.dim());
-    let mut cs = oneshot::map::CameraScratch::default();
-    for fr in (0..sim.frames(0)).step_by(2) {
-        let pose = isometry(&sim.t_world_lidar(0, fr));
-        let pts = sim.scan(0, fr, &mut scratch).points;
-        let image = sim.render(0, fr, &cam, &mut scratch).image;
-        let frame = CameraFrame {
-            image: &image,
-            camera: &model,
-        };
-        b.add_points_with_camera(
-            &mut seg,
-            &mut eigen,
-            &mut f,
-            Some(&frame),
-            &mut cs,
-            fr as u32,
-            &pose,
-            &pts,
-        )
-        .expect("add");
-    }
-    let mut loc = localizer(b.finish().expect("map"), Box::new(eigen));
-    assert!(loc.set_fused(fused()).expect("set_fused"));
-    let n1 = sim.frames(1);
-    let queries: Vec<(Vec<Point>, image::RgbImage)> = (0..n1)
-        .step_by((n1 / 10).max(1))
-        .map(|fr| {
-            (
-                sim.scan(1, fr, &mut scratch).points,
-                sim.render(1, fr, &cam, &mut scratch).image,
-            )
-        })
-        .collect();
+    let common::FusedFixture {
+        localizer: mut loc,
+        model,
+        queries,
+    } = common::fused_fixture(&lib);
     let run = |loc: &mut Localizer, q: &(Vec<Point>, image::RgbImage)| {
         let frame = CameraFrame {
             image: &q.1,
