@@ -125,14 +125,7 @@ pub(crate) fn add_scan(
             let r = find(&mut seg.parent, l);
             *root_cells.entry(r).or_default() += 1;
             let p = seg.cell_xyzr[cell];
-            let b = root_box.entry(r).or_insert([
-                f32::INFINITY,
-                f32::INFINITY,
-                f32::INFINITY,
-                f32::NEG_INFINITY,
-                f32::NEG_INFINITY,
-                f32::NEG_INFINITY,
-            ]);
+            let b = root_box.entry(r).or_insert(super::EMPTY_BOX);
             for a in 0..3 {
                 b[a] = b[a].min(p[a]);
                 b[a + 3] = b[a + 3].max(p[a]);

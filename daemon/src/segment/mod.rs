@@ -924,14 +924,7 @@ impl Segmenter {
         // `root_cells` holds each root's cell count (the merge keeps it); boxes are
         // only gathered for roots within the count limits.
         for l in 1..nclusters + 1 {
-            self.root_box[l] = [
-                f32::INFINITY,
-                f32::INFINITY,
-                f32::INFINITY,
-                f32::NEG_INFINITY,
-                f32::NEG_INFINITY,
-                f32::NEG_INFINITY,
-            ];
+            self.root_box[l] = EMPTY_BOX;
         }
         for k in 0..nclusters {
             let root = find(&mut self.parent, k as u32 + 1) as usize;
@@ -1083,7 +1076,15 @@ impl Segmenter {
 /// [`ground::fast_atan2`]'s (as [`ColumnEdges`] reproduces it).
 #[inline]
 fn column_of(azimuth: f32, inv_azimuth_step: f32, cols: usize) -> usize {
-    let c = ((std::f32::consts::PI - azimuth) * inv_azimuth_step) as isize;
+    wrap_column(
+        ((std::f32::consts::PI - azimuth) * inv_azimuth_step) as isize,
+        cols,
+    )
+}
+
+/// A column index one turn out of `0..cols` (at most) brought back into it.
+#[inline]
+fn wrap_column(c: isize, cols: usize) -> usize {
     let n = cols as isize;
     (if c >= n {
         c - n
@@ -1093,6 +1094,16 @@ fn column_of(azimuth: f32, inv_azimuth_step: f32, cols: usize) -> usize {
         c
     }) as usize
 }
+
+/// An empty 3-D box (min x, y, z, max x, y, z) that any point grows.
+pub(crate) const EMPTY_BOX: [f32; 6] = [
+    f32::INFINITY,
+    f32::INFINITY,
+    f32::INFINITY,
+    f32::NEG_INFINITY,
+    f32::NEG_INFINITY,
+    f32::NEG_INFINITY,
+];
 
 /// Division of `u32`s by a fixed divisor as a multiplication: `⌊n / d⌋ = (M·n) >> 64`
 /// with `M = ⌈2⁶⁴ / d⌉`, exact for every 32-bit `n` and `d` (Lemire, Kaser & Kurz 2019);
@@ -1770,16 +1781,7 @@ impl ColumnEdges {
                 );
                 ((std::f32::consts::PI - a) * inv_azimuth_step) as isize
             };
-            let wrap = |c: isize| -> u16 {
-                let n = cols as isize;
-                (if c >= n {
-                    c - n
-                } else if c < 0 {
-                    c + n
-                } else {
-                    c
-                }) as u16
-            };
+            let wrap = |c: isize| -> u16 { wrap_column(c, cols) as u16 };
             let end = 1.0f32.to_bits();
             let last = unwrapped(end);
             let mut at = 0u32;
