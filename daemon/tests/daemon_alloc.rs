@@ -270,26 +270,7 @@ fn the_per_frame_loop_allocates_nothing_in_the_daemon_code() {
         let nan = i % 10 == 9;
         let ((), d) = counted(|| {
             driver
-                .publish(|s| {
-                    s.sequence = i;
-                    s.stamp_ns = i * 100_000_000;
-                    s.sensor_id = 0;
-                    s.sensor_model = SensorModelCode::Vlp16 as u32;
-                    s.point_count = points.len() as u32;
-                    s.rings = 16;
-                    s.columns = 0;
-                    s.layout = 0;
-                    s.reserved = 0;
-                    for (dst, p) in s.points.iter_mut().zip(points) {
-                        dst.x = p.x;
-                        dst.y = if nan { f32::NAN } else { p.y };
-                        dst.z = p.z;
-                        dst.intensity = p.intensity;
-                        dst.ring = 0;
-                        dst.column = 0;
-                        dst.time_offset_ns = 0;
-                    }
-                })
+                .publish(|s| common::fill_scan(s, i, i * 100_000_000, points, nan))
                 .expect("publish scan");
         });
         let (received, r) = counted(|| lidar.receive_latest().expect("receive"));
@@ -505,26 +486,7 @@ fn the_per_frame_loop_with_camera_images_allocates_nothing_in_the_daemon_code() 
         assert_eq!(held, shot != Shot::Bad, "frame {i} {shot:?}");
         let nan = shot == Shot::NanScan;
         driver
-            .publish(|s| {
-                s.sequence = i;
-                s.stamp_ns = scan_stamp;
-                s.sensor_id = 0;
-                s.sensor_model = SensorModelCode::Vlp16 as u32;
-                s.point_count = points.len() as u32;
-                s.rings = 16;
-                s.columns = 0;
-                s.layout = 0;
-                s.reserved = 0;
-                for (dst, p) in s.points.iter_mut().zip(points) {
-                    dst.x = p.x;
-                    dst.y = if nan { f32::NAN } else { p.y };
-                    dst.z = p.z;
-                    dst.intensity = p.intensity;
-                    dst.ring = 0;
-                    dst.column = 0;
-                    dst.time_offset_ns = 0;
-                }
-            })
+            .publish(|s| common::fill_scan(s, i, scan_stamp, points, nan))
             .expect("publish scan");
         let (received, r) = counted(|| lidar.receive_latest().expect("receive"));
         let (sample, _) = received.expect("the scan just published");
