@@ -143,6 +143,35 @@ fn box_behind_the_sensor_joins_across_the_azimuth_wrap() {
 /// A porous object: the returns of a box 10 m ahead scattered in depth by up to 0.6 m,
 /// and half of its rays passing through (as in a tree crown). The β test alone
 /// shatters it; fragment merging gathers it.
+/// Two solid boxes, the second 0.3 m behind the first and partly hidden by it, under a
+/// merging `cfg` with `merge_max_cells` set: two segments; without the size limit, one.
+fn large_boxes_stay_apart_only_with_the_size_limit(s: &SensorModel, cfg: SegmentationConfig) {
+    let boxes = [
+        Aabb {
+            min: [8.0, -2.0, -1.73],
+            max: [9.0, 0.2, 0.5],
+        },
+        Aabb {
+            min: [8.3, 0.0, -1.73],
+            max: [9.3, 2.0, 0.5],
+        },
+    ];
+    let (pts, lay) = scan(s, Some(-1.73), &boxes);
+    assert!(cfg.merge_max_cells > 0);
+    let mut seg = Segmenter::new(s, cfg.clone()).expect("segmenter");
+    assert_eq!(seg.segment(&pts, Some(&lay)).expect("segment").len(), 2);
+    // Without the size limit they merge.
+    let mut seg = Segmenter::new(
+        s,
+        SegmentationConfig {
+            merge_max_cells: 0,
+            ..cfg
+        },
+    )
+    .expect("segmenter");
+    assert_eq!(seg.segment(&pts, Some(&lay)).expect("segment").len(), 1);
+}
+
 #[test]
 fn fragment_merging_gathers_a_porous_object_and_keeps_touching_objects_apart() {
     let s = vlp16();
@@ -196,35 +225,15 @@ fn fragment_merging_gathers_a_porous_object_and_keeps_touching_objects_apart() {
     // Two solid boxes, the second 0.3 m behind the first and partly hidden by it: the
     // β test splits them at the depth jump, and as both are far larger than
     // `merge_max_cells` they stay two.
-    let boxes = [
-        Aabb {
-            min: [8.0, -2.0, -1.73],
-            max: [9.0, 0.2, 0.5],
-        },
-        Aabb {
-            min: [8.3, 0.0, -1.73],
-            max: [9.3, 2.0, 0.5],
-        },
-    ];
-    let (pts, lay) = scan(&s, Some(-1.73), &boxes);
-    let cfg = SegmentationConfig {
-        merge_distance_m: 0.7,
-        merge_cols: 4,
-        merge_max_cells: 30,
-        ..Default::default()
-    };
-    let mut seg = Segmenter::new(&s, cfg.clone()).expect("segmenter");
-    assert_eq!(seg.segment(&pts, Some(&lay)).expect("segment").len(), 2);
-    // Without the size limit they merge.
-    let mut seg = Segmenter::new(
+    large_boxes_stay_apart_only_with_the_size_limit(
         &s,
         SegmentationConfig {
-            merge_max_cells: 0,
-            ..cfg
+            merge_distance_m: 0.7,
+            merge_cols: 4,
+            merge_max_cells: 30,
+            ..Default::default()
         },
-    )
-    .expect("segmenter");
-    assert_eq!(seg.segment(&pts, Some(&lay)).expect("segment").len(), 1);
+    );
 }
 
 /// Merging by footprint: returns scattered up to 2 m in depth (farther apart than any
@@ -289,33 +298,14 @@ fn footprint_merging_gathers_a_deep_porous_object() {
     assert!(by_distance < 0.8, "by distance {by_distance}");
     assert!(on > 0.9, "with merging {on}");
 
-    let boxes = [
-        Aabb {
-            min: [8.0, -2.0, -1.73],
-            max: [9.0, 0.2, 0.5],
-        },
-        Aabb {
-            min: [8.3, 0.0, -1.73],
-            max: [9.3, 2.0, 0.5],
-        },
-    ];
-    let (pts, lay) = scan(&s, Some(-1.73), &boxes);
-    let cfg = SegmentationConfig {
-        merge_footprint_m: 0.3,
-        merge_max_cells: 30,
-        ..Default::default()
-    };
-    let mut seg = Segmenter::new(&s, cfg.clone()).expect("segmenter");
-    assert_eq!(seg.segment(&pts, Some(&lay)).expect("segment").len(), 2);
-    let mut seg = Segmenter::new(
+    large_boxes_stay_apart_only_with_the_size_limit(
         &s,
         SegmentationConfig {
-            merge_max_cells: 0,
-            ..cfg
+            merge_footprint_m: 0.3,
+            merge_max_cells: 30,
+            ..Default::default()
         },
-    )
-    .expect("segmenter");
-    assert_eq!(seg.segment(&pts, Some(&lay)).expect("segment").len(), 1);
+    );
 }
 
 #[test]
