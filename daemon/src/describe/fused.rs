@@ -403,14 +403,7 @@ impl FusedDescriber {
                 self.max_batch
             )));
         }
-        if out.len() < n * self.dim {
-            return Err(OnnxError::Output {
-                got: out.len(),
-                expected: n * self.dim,
-                segments: n,
-                dim: self.dim,
-            });
-        }
+        super::onnx::check_output(out, n, self.dim)?;
         self.tensors
             .run(&self.session, n, input_names(self.inputs))
             .map_err(rt)?;

@@ -391,6 +391,19 @@ pub(crate) fn open_session(cfg: &OnnxConfig) -> Result<(PathBuf, String, Session
     Ok((path, sha256, session))
 }
 
+/// `out` has room for `n` descriptors of `dim` values, else [`OnnxError::Output`].
+pub(super) fn check_output(out: &[f32], n: usize, dim: usize) -> Result<(), OnnxError> {
+    if out.len() < n * dim {
+        return Err(OnnxError::Output {
+            got: out.len(),
+            expected: n * dim,
+            segments: n,
+            dim,
+        });
+    }
+    Ok(())
+}
+
 /// Checks the shared settings of `cfg` and reads the model file: (ONNX Runtime library,
 /// model path, model bytes).
 pub(crate) fn read_model(cfg: &OnnxConfig) -> Result<(PathBuf, PathBuf, Vec<u8>), OnnxError> {
@@ -620,14 +633,7 @@ impl OnnxDescriber {
         if n == 0 {
             return Ok(());
         }
-        if out.len() < n * self.dim {
-            return Err(OnnxError::Output {
-                got: out.len(),
-                expected: n * self.dim,
-                segments: n,
-                dim: self.dim,
-            });
-        }
+        check_output(out, n, self.dim)?;
         self.infer(n)?;
         out[..n * self.dim].copy_from_slice(&self.output[..n * self.dim]);
         Ok(())
