@@ -198,14 +198,13 @@ struct Stages {
 }
 
 fn overhead(map: &std::path::Path, scans: &[Vec<oneshot::cloud::Point>]) {
-    let prefix = format!("bench-overhead-{}", std::process::id());
-    let (node, _) = create_node("bench-overhead").expect("node");
-    let opts = ServiceOptions::default();
+    let common::ScanPorts {
+        node,
+        prefix,
+        lidar: sub,
+        driver,
+    } = common::scan_ports("bench-overhead");
     let out = ServiceOptions::outputs();
-    let sub = FrameSubscriber::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &opts)
-        .expect("sub");
-    let driver = FramePublisher::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &opts)
-        .expect("driver");
     let mut fl = FrameLoop::new(
         localizer(map),
         SensorModelCode::Vlp16,
@@ -375,14 +374,14 @@ impl frame_loop::Localize for Recorded {
 
 fn camera(map: &std::path::Path, scans: &[Vec<oneshot::cloud::Point>]) {
     use oneshot_frames::{CameraImageV1, pixel_format};
-    let prefix = format!("bench-camera-{}", std::process::id());
-    let (node, _) = create_node("bench-camera").expect("node");
+    let common::ScanPorts {
+        node,
+        prefix,
+        lidar: sub,
+        driver,
+    } = common::scan_ports("bench-camera");
     let opts = ServiceOptions::default();
     let out = ServiceOptions::outputs();
-    let sub = FrameSubscriber::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &opts)
-        .expect("sub");
-    let driver = FramePublisher::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &opts)
-        .expect("driver");
     let images =
         FrameSubscriber::<CameraImageV1>::new(&node, &prefix, service::CAMERA_IMAGE, &opts)
             .expect("image sub");

@@ -12,8 +12,8 @@ mod frame_loop;
 use frame_loop::{FrameLoop, Schedule};
 use oneshot::localizer::{Localizer, LocalizerConfig};
 use oneshot::sensor::SensorModel;
-use oneshot_frames::transport::{FramePublisher, FrameSubscriber, ServiceOptions, create_node};
-use oneshot_frames::{LIDAR_MAX_POINTS, LidarScanV1, PoseV1, SensorModelCode, service};
+use oneshot_frames::transport::{FramePublisher, FrameSubscriber, ServiceOptions};
+use oneshot_frames::{LIDAR_MAX_POINTS, PoseV1, SensorModelCode, service};
 use std::time::Instant;
 
 fn main() {
@@ -40,14 +40,13 @@ fn main() {
         LocalizerConfig::default(),
     )
     .expect("localizer");
-    let prefix = format!("bench-soak-{}", std::process::id());
-    let (node, _) = create_node("bench-soak").expect("node");
-    let opts = ServiceOptions::default();
+    let common::ScanPorts {
+        node,
+        prefix,
+        lidar: sub,
+        driver,
+    } = common::scan_ports("bench-soak");
     let out = ServiceOptions::outputs();
-    let sub = FrameSubscriber::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &opts)
-        .expect("sub");
-    let driver = FramePublisher::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &opts)
-        .expect("driver");
     let poses = FrameSubscriber::<PoseV1>::new(&node, &prefix, service::LOCALIZATION_POSE, &out)
         .expect("pose subscriber");
     let mut fl = FrameLoop::new(

@@ -36,7 +36,7 @@ use oneshot::dataset::Sequence;
 use oneshot::describe::EigenDescriber;
 use oneshot::localizer::{Localizer, LocalizerConfig};
 use oneshot::sensor::SensorModel;
-use oneshot_frames::transport::{FramePublisher, FrameSubscriber, ServiceOptions, create_node};
+use oneshot_frames::transport::{FramePublisher, FrameSubscriber, ServiceOptions};
 use oneshot_frames::{LIDAR_MAX_POINTS, LidarScanV1, SensorModelCode, service};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -171,16 +171,13 @@ struct Rig {
 }
 
 fn rig(name: &str, localizer: Localizer) -> Rig {
-    let prefix = format!("{name}-{}", std::process::id());
-    let (node, _) = create_node(name).expect("node");
+    let common::ScanPorts {
+        node,
+        prefix,
+        lidar,
+        driver,
+    } = common::scan_ports(name);
     let out = ServiceOptions::outputs();
-    let sensor_opts = ServiceOptions::default();
-    let lidar =
-        FrameSubscriber::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &sensor_opts)
-            .expect("subscriber");
-    let driver =
-        FramePublisher::<LidarScanV1>::new(&node, &prefix, service::LIDAR_POINTS, &sensor_opts)
-            .expect("driver");
     let pose_pub =
         FramePublisher::new(&node, &prefix, service::LOCALIZATION_POSE, &out).expect("pose");
     let status_pub =

@@ -8,6 +8,11 @@ use oneshot::dataset::Sequence;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+#[path = "../../tests/common/ports.rs"]
+mod ports;
+#[allow(unused_imports)]
+pub use ports::*;
+
 /// Map and queries of one model (`eigen` or a `.onnx` path).
 pub struct Data {
     /// The map file.
@@ -91,26 +96,9 @@ pub fn scans(queries: &Path) -> Vec<Vec<Point>> {
         .collect()
 }
 
-/// Fills a VLP-16 scan frame in place.
+/// Fills a VLP-16 scan frame in place (finite points).
 pub fn fill(s: &mut oneshot_frames::LidarScanV1, sequence: u64, stamp_ns: u64, points: &[Point]) {
-    s.sequence = sequence;
-    s.stamp_ns = stamp_ns;
-    s.sensor_id = 0;
-    s.sensor_model = oneshot_frames::SensorModelCode::Vlp16 as u32;
-    s.point_count = points.len() as u32;
-    s.rings = 16;
-    s.columns = 0;
-    s.layout = 0;
-    s.reserved = 0;
-    for (d, p) in s.points.iter_mut().zip(points) {
-        d.x = p.x;
-        d.y = p.y;
-        d.z = p.z;
-        d.intensity = p.intensity;
-        d.ring = 0;
-        d.column = 0;
-        d.time_offset_ns = 0;
-    }
+    fill_scan(s, sequence, stamp_ns, points, false);
 }
 
 /// Percentile `q` (0..1) of `v` (sorted in place).

@@ -5,6 +5,10 @@
 use std::path::Path;
 use std::process::Command;
 
+mod ports;
+#[allow(unused_imports)]
+pub use ports::*;
+
 /// The `oneshot` binary of this build.
 pub fn oneshot() -> Command {
     Command::new(env!("CARGO_BIN_EXE_oneshot"))
@@ -154,34 +158,5 @@ pub fn fused_fixture(lib: &Path) -> FusedFixture {
         localizer,
         model,
         queries,
-    }
-}
-
-/// Fills a VLP-16 scan frame in place as a driver would (no ring/column layout); with
-/// `nan_y` every point's y is NaN (a frame the daemon must refuse).
-pub fn fill_scan(
-    s: &mut oneshot_frames::LidarScanV1,
-    sequence: u64,
-    stamp_ns: u64,
-    points: &[oneshot::cloud::Point],
-    nan_y: bool,
-) {
-    s.sequence = sequence;
-    s.stamp_ns = stamp_ns;
-    s.sensor_id = 0;
-    s.sensor_model = oneshot_frames::SensorModelCode::Vlp16 as u32;
-    s.point_count = points.len() as u32;
-    s.rings = 16;
-    s.columns = 0;
-    s.layout = 0;
-    s.reserved = 0;
-    for (dst, p) in s.points.iter_mut().zip(points) {
-        dst.x = p.x;
-        dst.y = if nan_y { f32::NAN } else { p.y };
-        dst.z = p.z;
-        dst.intensity = p.intensity;
-        dst.ring = 0;
-        dst.column = 0;
-        dst.time_offset_ns = 0;
     }
 }
