@@ -5,11 +5,15 @@ import numpy as np
 import onnx
 import torch
 
+from .graph import conv3d_as_conv2d
+
 INPUTS = ["voxels", "scales"]
 OUTPUTS = ["descriptor"]
 
 
 def export(model, path, shape=(16, 32, 32)):
+    """Exports `model`; its 3-D convolutions are folded into 2-D ones (graph.py) when the
+    class says `fold_conv3d`."""
     model.eval()
     v = torch.zeros((2, 1) + tuple(shape))
     s = torch.ones((2, 3))
@@ -25,6 +29,8 @@ def export(model, path, shape=(16, 32, 32)):
     for k, val in meta.items():
         p = m.metadata_props.add()
         p.key, p.value = k, val
+    if getattr(model, "fold_conv3d", False):
+        conv3d_as_conv2d(m)
     onnx.checker.check_model(m)
     onnx.save(m, path)
     return hashlib.sha256(open(path, "rb").read()).hexdigest()

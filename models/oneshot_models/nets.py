@@ -11,6 +11,9 @@ class SegMapNet(nn.Module):
     """Paper-faithful SegMap CNN: Conv3d 32/64/64 (3x3x3), two max-pools, dense 512, 64-d."""
 
     model_id = "segmap-v1"
+    # Exported with its 3-D convolutions as they are: folding them (graph.py) made it
+    # slower (8 segments 69 -> 104 ms, one thread; models/segmap.md).
+    fold_conv3d = False
 
     def __init__(self):
         super().__init__()
@@ -36,6 +39,8 @@ class EdgeNet(nn.Module):
     (edge-v1 had 16/16/32: 0.35 ms per segment, over the 0.3 ms budget; edge-v3 is edge-v2 retrained on more worlds, longer)."""
 
     model_id = "edge-v3"
+    # Exported with graph.conv3d_as_conv2d: 38 segments 9.0 -> 5.1 ms (models/edge.md).
+    fold_conv3d = True
 
     def __init__(self):
         super().__init__()

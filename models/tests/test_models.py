@@ -102,6 +102,15 @@ class Models(unittest.TestCase):
                 self.assertEqual(meta["oneshot.model_id"], m.model_id)
                 self.assertEqual(meta["oneshot.descriptor_dim"], "64")
                 self.assertEqual(meta["oneshot.grid"], "32x32x16")
+                # edge's 3-D convolutions are folded into 2-D ones, segmap's are not.
+                ranks = [len(i.dims) for i in onnx.load(p).graph.initializer
+                         if i.name.endswith("weight") and len(i.dims) >= 4]
+                if m.fold_conv3d:
+                    self.assertEqual(meta["oneshot.graph_passes"], "conv3d-as-conv2d")
+                    self.assertEqual(ranks, [4, 4, 4])
+                else:
+                    self.assertNotIn("oneshot.graph_passes", meta)
+                    self.assertEqual(ranks, [5, 5, 5])
                 # Batch 3 (dynamic batch) through ONNX Runtime matches torch.
                 self.assertLess(ex.parity(m, p, v[:3].numpy(), s[:3].numpy()), 1e-4)
 
