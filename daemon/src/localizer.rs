@@ -386,15 +386,21 @@ pub enum LocalizerError {
     },
     /// The describer does not fit the map.
     #[error(
-        "descriptor model '{model}' (dim {dim}) does not match the map's '{map_model}' (dim {map_dim})"
+        "descriptor model '{model}' (sha256 {sha}, dim {dim}) does not match the map's \
+         '{map_model}' (sha256 {map_sha}, dim {map_dim}): rebuild the map with this model or \
+         localize with the map's"
     )]
     ModelMismatch {
         /// Describer model.
         model: String,
+        /// Its SHA-256, hex.
+        sha: String,
         /// Describer dimension.
         dim: usize,
         /// Map model.
         map_model: String,
+        /// Its SHA-256, hex.
+        map_sha: String,
         /// Map dimension.
         map_dim: usize,
     },
@@ -476,8 +482,10 @@ impl Localizer {
         {
             return Err(LocalizerError::ModelMismatch {
                 model: describer.model_id().to_string(),
+                sha: crate::describe::hex(&describer.model_sha256()),
                 dim: describer.dim(),
                 map_model: map.meta.model_id.clone(),
+                map_sha: crate::describe::hex(&map.meta.model_sha256),
                 map_dim: map.meta.dim,
             });
         }
@@ -1262,5 +1270,22 @@ mod tests {
         )
         .expect_err("mismatch");
         assert!(e.to_string().contains("onnx-test"), "{e}");
+        // Same id and dimension, another file (e.g. the model re-exported): refused, and the
+        // message tells the two apart by their SHA-256.
+        let mut map = build_map(&boxes, &[[0.0, 0.0, 0.0]]);
+        let ours = crate::describe::hex(&map.meta.model_sha256);
+        map.meta.model_sha256[0] ^= 0xff;
+        let theirs = crate::describe::hex(&map.meta.model_sha256);
+        let e = Localizer::new(
+            map,
+            Box::new(EigenDescriber::new()),
+            &sensor(),
+            None,
+            LocalizerConfig::default(),
+        )
+        .expect_err("sha mismatch");
+        let msg = e.to_string();
+        assert!(msg.contains(&ours) && msg.contains(&theirs), "{msg}");
+        assert!(msg.contains("rebuild the map"), "{msg}");
     }
 }

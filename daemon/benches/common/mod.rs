@@ -58,8 +58,12 @@ pub fn data(model: &str) -> Data {
                 .arg(&sim),
         );
     }
-    let tag = if model == "eigen" { "eigen" } else { "onnx" };
-    let map = dir.join(format!("ul-0.3-{tag}.map"));
+    // The map's file name carries the model's SHA-256, so that a changed model file gets
+    // its own map instead of a stale one that the localizer would refuse.
+    let sha = oneshot::describe::by_name(model)
+        .map(|d| oneshot::describe::hex(&d.model_sha256()))
+        .unwrap_or_else(|e| panic!("model {model}: {e}"));
+    let map = dir.join(format!("ul-0.3-{}.map", &sha[..16]));
     if !map.exists() {
         run_ok(
             Command::new(env!("CARGO_BIN_EXE_oneshot"))
