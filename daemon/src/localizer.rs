@@ -1259,32 +1259,28 @@ mod tests {
     #[test]
     fn a_describer_of_another_model_is_refused() {
         let boxes = street(3);
+        let refusal = |map: Map| {
+            Localizer::new(
+                map,
+                Box::new(EigenDescriber::new()),
+                &sensor(),
+                None,
+                LocalizerConfig::default(),
+            )
+            .expect_err("mismatch")
+            .to_string()
+        };
         let mut map = build_map(&boxes, &[[0.0, 0.0, 0.0]]);
         map.meta.model_id = "onnx-test".to_string();
-        let e = Localizer::new(
-            map,
-            Box::new(EigenDescriber::new()),
-            &sensor(),
-            None,
-            LocalizerConfig::default(),
-        )
-        .expect_err("mismatch");
-        assert!(e.to_string().contains("onnx-test"), "{e}");
+        let msg = refusal(map);
+        assert!(msg.contains("onnx-test"), "{msg}");
         // Same id and dimension, another file (e.g. the model re-exported): refused, and the
         // message tells the two apart by their SHA-256.
         let mut map = build_map(&boxes, &[[0.0, 0.0, 0.0]]);
         let ours = crate::describe::hex(&map.meta.model_sha256);
         map.meta.model_sha256[0] ^= 0xff;
         let theirs = crate::describe::hex(&map.meta.model_sha256);
-        let e = Localizer::new(
-            map,
-            Box::new(EigenDescriber::new()),
-            &sensor(),
-            None,
-            LocalizerConfig::default(),
-        )
-        .expect_err("sha mismatch");
-        let msg = e.to_string();
+        let msg = refusal(map);
         assert!(msg.contains(&ours) && msg.contains(&theirs), "{msg}");
         assert!(msg.contains("rebuild the map"), "{msg}");
     }
