@@ -1101,7 +1101,7 @@ mod tests {
         b.finish().expect("map")
     }
 
-    fn localizer(map: Map) -> Localizer {
+    fn try_localizer(map: Map) -> Result<Localizer, LocalizerError> {
         Localizer::new(
             map,
             Box::new(EigenDescriber::new()),
@@ -1109,7 +1109,10 @@ mod tests {
             None,
             LocalizerConfig::default(),
         )
-        .expect("localizer")
+    }
+
+    fn localizer(map: Map) -> Localizer {
+        try_localizer(map).expect("localizer")
     }
 
     #[test]
@@ -1259,17 +1262,7 @@ mod tests {
     #[test]
     fn a_describer_of_another_model_is_refused() {
         let boxes = street(3);
-        let refusal = |map: Map| {
-            Localizer::new(
-                map,
-                Box::new(EigenDescriber::new()),
-                &sensor(),
-                None,
-                LocalizerConfig::default(),
-            )
-            .expect_err("mismatch")
-            .to_string()
-        };
+        let refusal = |map: Map| try_localizer(map).expect_err("mismatch").to_string();
         let mut map = build_map(&boxes, &[[0.0, 0.0, 0.0]]);
         map.meta.model_id = "onnx-test".to_string();
         let msg = refusal(map);
