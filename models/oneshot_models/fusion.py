@@ -31,7 +31,7 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
-from .graph import conv3d_as_conv2d
+from .graph import conv3d_as_conv2d, unfolded_initializers
 from .data import Patches, Segments
 from .nets import EdgeNet
 from .train import batch_all_loss, batch_hard_loss
@@ -49,9 +49,9 @@ class LidarTrunk(nn.Module):
         super().__init__()
         e = EdgeNet()
         if edge_onnx:
-            m = onnx.load(edge_onnx)
-            sd = {i.name: torch.from_numpy(onnx.numpy_helper.to_array(i).copy())
-                  for i in m.graph.initializer}
+            # A folded file (graph.py) gives back its 3-D weights.
+            sd = {k: torch.from_numpy(v.copy())
+                  for k, v in unfolded_initializers(onnx.load(edge_onnx)).items()}
             e.load_state_dict(sd)
         self.c1, self.c2, self.c3 = e.c1, e.c2, e.c3
         for p in self.parameters():

@@ -17,6 +17,7 @@ network (wide, stride 1) gets slower with it and does not use it.
     python -m oneshot_models.graph MODEL.onnx...   # rewrites in place, prints sha256
 """
 import hashlib
+import json
 import sys
 
 import numpy as np
@@ -75,8 +76,8 @@ def conv3d_as_conv2d(m):
                 if 0 <= di < d:
                     w2[:, dp, :, di] = w[:, :, k]
         w2 = w2.reshape(co * do, c * d, kh, kw)
-        bias = (numpy_helper.to_array(inits[node.input[2]]) if len(node.input) > 2 and node.input[2]
-                else np.zeros(co, np.float32))
+        has_bias = len(node.input) > 2 and bool(node.input[2])
+        bias = numpy_helper.to_array(inits[node.input[2]]) if has_bias else np.zeros(co, np.float32)
         p = node.name.strip("/").replace("/", "_") + "_2d"
         g.initializer.extend([
             numpy_helper.from_array(w2, p + ".weight"),
@@ -88,7 +89,12 @@ def conv3d_as_conv2d(m):
                              name=node.name + "_fold"),
             helper.make_node("Conv", [p + "_in", p + ".weight", p + ".bias"], [p + "_out"],
                              name=node.name + "_2d", kernel_shape=[kh, kw],
-                             pads=[ph, pw, ph2, pw2], strides=[sh, sw]),
+                             pads=[ph, pw, ph2, pw2], strides=[sh, sw],
+                             doc_string=json.dumps({
+                                 PASS: {"weight": node.input[1],
+                                        "bias": node.input[2] if has_bias else "",
+                                        "depth": d, "depth_out": do, "kernel_depth": kd,
+                                        "stride_depth": sd, "pad_depth": pd}})),
             helper.make_node("Reshape", [p + "_out", p + ".shape_out"], [node.output[0]],
                              name=node.name + "_unfold")]
         done.append(node.name)
@@ -109,6 +115,39 @@ def conv3d_as_conv2d(m):
             p.key, p.value = "oneshot.graph_passes", PASS
     onnx.checker.check_model(m)
     return done
+
+
+def unfolded_initializers(m):
+    """The model's initializers by name, with each folded convolution's original 3-D
+    weight and bias (as `conv3d_as_conv2d` found them, by their original names) instead
+    of the folded ones: what loading a folded model's weights into torch needs."""
+    out = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
+    for node in m.graph.node:
+        if node.op_type != "Conv" or not node.doc_string.startswith("{"):
+            continue
+        info = json.loads(node.doc_string).get(PASS)
+        if info is None:
+            continue
+        w2, b2 = out.pop(node.input[1]), out.pop(node.input[2])
+        d, do, kd = info["depth"], info["depth_out"], info["kernel_depth"]
+        sd, pd = info["stride_depth"], info["pad_depth"]
+        co, kh, kw = w2.shape[0] // do, w2.shape[2], w2.shape[3]
+        c = w2.shape[1] // d
+        w2 = w2.reshape(co, do, c, d, kh, kw)
+        w = np.zeros((co, c, kd, kh, kw), np.float32)
+        for k in range(kd):
+            # Any output depth whose window holds tap k within the input gives it.
+            dp = next((dp for dp in range(do) if 0 <= sd * dp + k - pd < d), None)
+            if dp is None:
+                raise ValueError(f"{node.name}: tap {k} of the depth kernel is never inside the input")
+            w[:, :, k] = w2[:, dp, :, sd * dp + k - pd]
+        out[info["weight"]] = w
+        if info["bias"]:
+            out[info["bias"]] = b2.reshape(co, do)[:, 0].copy()
+        stem = node.input[1].removesuffix(".weight")
+        out.pop(stem + ".shape_in", None)
+        out.pop(stem + ".shape_out", None)
+    return out
 
 
 def rewrite_file(path):

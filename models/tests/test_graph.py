@@ -12,7 +12,7 @@ import onnxruntime as ort
 import torch
 from torch import nn
 
-from oneshot_models.graph import conv3d_as_conv2d, rewrite_file
+from oneshot_models.graph import conv3d_as_conv2d, rewrite_file, unfolded_initializers
 
 
 class Net(nn.Module):
@@ -63,6 +63,11 @@ class Graph(unittest.TestCase):
             x1 = torch.rand(1, 2, 9, 10, 11)
             with torch.no_grad():
                 np.testing.assert_allclose(run(p, x1.numpy()), net(x1).numpy(), atol=1e-5)
+            # The original 3-D weights come back exactly (what loading into torch needs).
+            back = unfolded_initializers(onnx.load(p))
+            for name, t in net.state_dict().items():
+                np.testing.assert_array_equal(back[name], t.numpy(), err_msg=name)
+            self.assertEqual(set(back), set(net.state_dict()))
             self.assertEqual(rewrite_file(p)[0], [])
             self.assertEqual({q.key: q.value for q in onnx.load(p).metadata_props}
                              ["oneshot.graph_passes"], "conv3d-as-conv2d")
