@@ -5,8 +5,15 @@ import numpy as np
 MAGIC = b"OSSEGS01"
 
 
+FIELDS_V1 = ["scales", "object", "source", "frame", "points", "purity", "class", "voxels"]
+FIELDS = FIELDS_V1 + ["z_range"]
+
+
 class Segments:
-    """All arrays of one file. `voxels(idx)` unpacks occupancy grids to float32 (N, 1, nz, ny, nx)."""
+    """All arrays of one file. `voxels(idx)` unpacks occupancy grids to float32 (N, 1, nz, ny, nx);
+    `z_range` (N, 2) is the lowest and highest z of each segment in the sensor frame (metres),
+    None for files written before that field; `scale_inputs(idx, width)` is the `scales`
+    input of a model of that width (3: extent; 5: extent, z_min, z_max)."""
 
     def __init__(self, path):
         raw = np.fromfile(path, dtype=np.uint8)
@@ -18,6 +25,9 @@ class Segments:
         self.shape = (g["nz"], g["ny"], g["nx"])
         self.voxel_m = g["voxel_m"]
         n = self.count = self.header["count"]
+        fields = self.header.get("fields")
+        if fields not in (FIELDS, FIELDS_V1):
+            raise ValueError(f"{path}: unknown fields {fields}, expected {FIELDS} or {FIELDS_V1}")
         at = 12 + hl
         self.scales = raw[at:at + 12 * n].view("<f4").reshape(n, 3)
         at += 12 * n
@@ -31,9 +41,26 @@ class Segments:
         cells = int(np.prod(self.shape))
         nb = (cells + 7) // 8
         self.bits = raw[at:at + nb * n].reshape(n, nb)
-        if at + nb * n != raw.size:
-            raise ValueError(f"{path}: size {raw.size} does not match {n} segments")
+        at += nb * n
+        self.z_range = None
+        if fields == FIELDS:
+            self.z_range = raw[at:at + 8 * n].view("<f4").reshape(n, 2)
+            at += 8 * n
+        if at != raw.size:
+            raise ValueError(f"{path}: size {raw.size} does not match {n} segments with fields {fields}")
         self.cells = cells
+        self.path = path
+
+    def scale_inputs(self, idx, width=3):
+        """float32 (len(idx), width): extent x, y, z, then (width 5) z_min, z_max."""
+        if width == 3:
+            return np.ascontiguousarray(self.scales[idx])
+        if width != 5:
+            raise ValueError(f"scales of width {width}: 3 or 5 only")
+        if self.z_range is None:
+            raise ValueError(f"{getattr(self, 'path', 'segments')}: no z_range field "
+                             "(written before it existed): regenerate with `oneshot dataset segments`")
+        return np.ascontiguousarray(np.concatenate([self.scales[idx], self.z_range[idx]], 1))
 
     def voxels(self, idx):
         b = np.unpackbits(self.bits[idx], axis=-1, bitorder="little")[..., :self.cells]
@@ -62,6 +89,8 @@ def concat(paths):
     out.object, out.source = np.concatenate(objs), np.concatenate(srcs)
     for name in ["scales", "frame", "points", "purity", "cls", "bits"]:
         setattr(out, name, np.concatenate([getattr(p, name) for p in parts]))
+    out.z_range = None if any(p.z_range is None for p in parts) else np.concatenate([p.z_range for p in parts])
+    out.path = ", ".join(str(p) for p in paths)
     return out
 
 

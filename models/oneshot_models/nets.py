@@ -1,5 +1,7 @@
-"""The two descriptor networks. Inputs: `voxels` (B, 1, 16, 32, 32) occupancy (z, y, x) and
-`scales` (B, 3) aligned extent in metres; output `descriptor` (B, 64) (not normalised: compared by Euclidean distance)."""
+"""The descriptor networks. Inputs: `voxels` (B, 1, 16, 32, 32) occupancy (z, y, x) and
+`scales` (B, 3) aligned extent in metres (`scale_dims` 3), or (B, 5) the extent then z_min, z_max
+of the segment in the sensor frame (`scale_dims` 5, metadata `oneshot.scales`); output
+`descriptor` (B, 64) (not normalised: compared by Euclidean distance)."""
 import torch
 from torch import nn
 import torch.nn.functional as F
@@ -7,10 +9,14 @@ import torch.nn.functional as F
 DESCRIPTOR_DIM = 64
 
 
+SCALE_NAMES = {3: "extent_x,extent_y,extent_z", 5: "extent_x,extent_y,extent_z,z_min_m,z_max_m"}
+
+
 class SegMapNet(nn.Module):
     """Paper-faithful SegMap CNN: Conv3d 32/64/64 (3x3x3), two max-pools, dense 512, 64-d."""
 
     model_id = "segmap-v1"
+    scale_dims = 3
     # Exported with its 3-D convolutions as they are: folding them (graph.py) made it
     # slower (8 segments 69 -> 104 ms, one thread; models/segmap.md).
     fold_conv3d = False
@@ -39,6 +45,7 @@ class EdgeNet(nn.Module):
     (edge-v1 had 16/16/32: 0.35 ms per segment, over the 0.3 ms budget; edge-v3 is edge-v2 retrained on more worlds, longer)."""
 
     model_id = "edge-v3"
+    scale_dims = 3
     # Exported with graph.conv3d_as_conv2d: 38 segments 9.0 -> 5.1 ms (models/edge.md).
     fold_conv3d = True
 
@@ -47,7 +54,7 @@ class EdgeNet(nn.Module):
         self.c1 = nn.Conv3d(1, 8, 3, stride=2, padding=1)
         self.c2 = nn.Conv3d(8, 16, 3, stride=2, padding=1)
         self.c3 = nn.Conv3d(16, 24, 3, padding=1)
-        self.fc1 = nn.Linear(24 * 2 * 4 * 4 + 3, 256)
+        self.fc1 = nn.Linear(24 * 2 * 4 * 4 + self.scale_dims, 256)
         self.bn = nn.BatchNorm1d(256)
         self.fc2 = nn.Linear(256, DESCRIPTOR_DIM)
 
@@ -60,4 +67,13 @@ class EdgeNet(nn.Module):
         return self.fc2(x)
 
 
-ARCHS = {"segmap": SegMapNet, "edge": EdgeNet}
+class EdgeHeightNet(EdgeNet):
+    """EdgeNet with the segment's height relative to the sensor as input: `scales` of width 5
+    (extent x, y, z, then z_min, z_max in the sensor frame, metres), which the voxelizer's
+    centring removes from the grid; the same trunk and cost otherwise (issue #4)."""
+
+    model_id = "edge-v4"
+    scale_dims = 5
+
+
+ARCHS = {"segmap": SegMapNet, "edge": EdgeNet, "edge-height": EdgeHeightNet}

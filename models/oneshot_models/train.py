@@ -80,7 +80,8 @@ def describe(model, seg, idx, batch=256):
     with torch.no_grad():
         for i in range(0, len(idx), batch):
             j = idx[i:i + batch]
-            out.append(model(torch.from_numpy(seg.voxels(j)), torch.from_numpy(seg.scales[j])))
+            s = seg.scale_inputs(j, getattr(model, "scale_dims", 3))
+            out.append(model(torch.from_numpy(seg.voxels(j)), torch.from_numpy(s)))
     return torch.cat(out).numpy()
 
 
@@ -153,7 +154,7 @@ def main(argv=None):
             idx = np.concatenate([rng.choice(views[o], a.k, replace=len(views[o]) < a.k) for o in ob])
             lab = torch.from_numpy(np.repeat(np.arange(a.p), a.k))
             v = augment(torch.from_numpy(tr.voxels(idx)), rng)
-            s = torch.from_numpy(tr.scales[idx])
+            s = torch.from_numpy(tr.scale_inputs(idx, model.scale_dims))
             lossf = batch_all_loss if epoch < a.warmup_epochs else batch_hard_loss
             loss, acc = lossf(model(v, s), lab, a.margin)
             opt.zero_grad()
@@ -186,7 +187,7 @@ def main(argv=None):
     ex.write_fixture(model, a.out.removesuffix(".onnx") + ".fixture.json")
     va = vas[0]
     vb = va.voxels(np.arange(min(64, va.count)))
-    diff = ex.parity(model, a.out, vb, va.scales[:len(vb)].copy())
+    diff = ex.parity(model, a.out, vb, va.scale_inputs(np.arange(len(vb)), model.scale_dims))
     summary = {"arch": a.arch, "model_id": model.model_id, "onnx": a.out, "sha256": sha,
                "parity_max_abs_diff": diff, "train": a.train, "val": a.val,
                "train_segments": int(tr.count), "train_objects": int(len(usable)),

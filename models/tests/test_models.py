@@ -17,11 +17,13 @@ from oneshot_models.nets import ARCHS
 from oneshot_models.train import augment, batch_all_loss, batch_hard_loss
 
 
-def write_segments(path, n):
-    """A file in the OSSEGS01 layout written by daemon/src/describe/dataset.rs."""
+def write_segments(path, n, z_range=True):
+    """A file in the OSSEGS01 layout written by daemon/src/describe/dataset.rs (with
+    `z_range` = -k, 10 + k for segment k), or without `z_range` as written before it."""
+    fields = ["scales", "object", "source", "frame", "points", "purity", "class", "voxels"]
     header = {"grid": {"nx": 32, "ny": 32, "nz": 16, "voxel_m": 0.1}, "count": n,
               "sources": [{"dataset": "x", "world": "w"}],
-              "fields": ["scales", "object", "source", "frame", "points", "purity", "class", "voxels"]}
+              "fields": fields + (["z_range"] if z_range else [])}
     h = json.dumps(header).encode()
     rng = np.random.default_rng(0)
     vox = (rng.random((n, 16 * 32 * 32)) < 0.05)
@@ -31,6 +33,9 @@ def write_segments(path, n):
         for col in [np.arange(n) // 2, np.zeros(n), np.arange(n), np.full(n, 50), None, np.full(n, 10)]:
             f.write((np.full(n, 0.9, "<f4") if col is None else col.astype("<u4")).tobytes())
         f.write(np.packbits(vox, axis=1, bitorder="little").tobytes())
+        if z_range:
+            k = np.arange(n, dtype="<f4")
+            f.write(np.stack([-k, 10 + k], 1).astype("<f4").tobytes())
     return vox
 
 
@@ -44,6 +49,30 @@ class Models(unittest.TestCase):
             self.assertEqual(list(s.object), [0, 0, 1, 1, 2, 2])
             np.testing.assert_array_equal(s.voxels([3])[0, 0].reshape(-1), vox[3].astype(np.float32))
             self.assertEqual(s.scales[1].tolist(), [3.0, 4.0, 5.0])
+            self.assertEqual(s.scale_inputs([1, 2], 5).tolist(),
+                             [[3.0, 4.0, 5.0, -1.0, 11.0], [6.0, 7.0, 8.0, -2.0, 12.0]])
+            self.assertEqual(s.scale_inputs([1], 3).tolist(), [[3.0, 4.0, 5.0]])
+
+    def test_reader_of_files_without_z_range(self):
+        with tempfile.TemporaryDirectory() as d:
+            p = os.path.join(d, "old.seg")
+            vox = write_segments(p, 4, z_range=False)
+            s = Segments(p)
+            self.assertIsNone(s.z_range)
+            np.testing.assert_array_equal(s.voxels([2])[0, 0].reshape(-1), vox[2].astype(np.float32))
+            self.assertEqual(s.scale_inputs([0], 3).tolist(), [[0.0, 1.0, 2.0]])
+            with self.assertRaisesRegex(ValueError, "no z_range"):
+                s.scale_inputs([0], 5)
+            # Mixed with a new file, the concatenation has no z_range either.
+            q = os.path.join(d, "new.seg")
+            write_segments(q, 2)
+            self.assertIsNone(concat([p, q]).z_range)
+            self.assertEqual(concat([q, q]).z_range[:, 0].tolist(), [0.0, -1.0, 0.0, -1.0])
+            # A file whose size does not match its fields.
+            with open(p, "ab") as f:
+                f.write(b"\0" * 8)
+            with self.assertRaisesRegex(ValueError, "does not match"):
+                Segments(p)
 
     def test_concat_keeps_files_apart(self):
         with tempfile.TemporaryDirectory() as d:
@@ -85,7 +114,7 @@ class Models(unittest.TestCase):
             m = ARCHS[arch]()
             opt = torch.optim.Adam(m.parameters(), lr=1e-3)
             v = (torch.rand(8, 1, 16, 32, 32) < 0.05).float()
-            s = torch.rand(8, 3)
+            s = torch.rand(8, m.scale_dims)
             lab = torch.arange(4).repeat_interleave(2)
             before = [p.clone() for p in m.parameters()]
             loss, _ = batch_hard_loss(m(v, s), lab, 0.0)
@@ -102,6 +131,11 @@ class Models(unittest.TestCase):
                 self.assertEqual(meta["oneshot.model_id"], m.model_id)
                 self.assertEqual(meta["oneshot.descriptor_dim"], "64")
                 self.assertEqual(meta["oneshot.grid"], "32x32x16")
+                # Width 5 says what it holds; width 3 says nothing, as the shipped files.
+                if m.scale_dims == 5:
+                    self.assertEqual(meta["oneshot.scales"], "extent_x,extent_y,extent_z,z_min_m,z_max_m")
+                else:
+                    self.assertNotIn("oneshot.scales", meta)
                 # edge's 3-D convolutions are folded into 2-D ones, segmap's are not.
                 ranks = [len(i.dims) for i in onnx.load(p).graph.initializer
                          if i.name.endswith("weight") and len(i.dims) >= 4]

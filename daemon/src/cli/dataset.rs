@@ -136,12 +136,9 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
                 let next = u32::try_from(ids.len())?;
                 let object = *ids.entry((world.clone(), inst)).or_insert(next);
                 let mut scale = [0.0; 3];
-                if vox
-                    .voxelize_into(s.points, 0, &mut grid, &mut scale)
-                    .is_err()
-                {
+                let Ok(aligned) = vox.voxelize_into(s.points, 0, &mut grid, &mut scale) else {
                     continue;
-                }
+                };
                 if let (Some(file), Some(ex), Some(img)) = (&mut patches, &extractor, &image) {
                     let b = ex.extract(img, s.points, &mut patch)?;
                     file.push(b.as_ref(), &patch);
@@ -149,6 +146,7 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
                 table.push(
                     &grid,
                     scale,
+                    aligned.z_range_m,
                     Record {
                         object,
                         source: src,

@@ -21,6 +21,10 @@
 //! | 4 N | `purity`: `f32` share of points on the object |
 //! | 4 N | `class`: `u32` SemanticKITTI class of the object |
 //! | N · cells / 8 | `voxels`: occupancy bits of each `nz × ny × nx` grid (C order), least significant bit first (`numpy.unpackbits(..., bitorder="little")`) |
+//! | 8 N | `z_range`: `f32` N × 2 (lowest and highest z of the segment's points in the sensor frame, metres; the 4th and 5th scale inputs of [`super::voxel::ScaleInputs::ExtentHeight`]) |
+//!
+//! Files written before `z_range` existed list only the first eight fields; they are
+//! still read (with [`SegmentTable::z_range`] empty). Any other field list is an error.
 //!
 //! `models/oneshot_models/data.py` reads it.
 
@@ -93,11 +97,18 @@ pub struct SegmentTable {
     pub records: Vec<Record>,
     /// Packed occupancy, `cells / 8` bytes per segment.
     pub bits: Vec<u8>,
+    /// Lowest and highest z in the sensor frame, 2 per segment; empty when read from a
+    /// file of the older format (no `z_range` field).
+    pub z_range: Vec<f32>,
 }
 
-const FIELDS: [&str; 8] = [
-    "scales", "object", "source", "frame", "points", "purity", "class", "voxels",
+/// The fields of the current format, in file order.
+pub const FIELDS: [&str; 9] = [
+    "scales", "object", "source", "frame", "points", "purity", "class", "voxels", "z_range",
 ];
+
+/// The fields of files written before `z_range`: still read.
+const FIELDS_V1: usize = 8;
 
 impl SegmentTable {
     /// An empty table.
@@ -108,6 +119,7 @@ impl SegmentTable {
             scales: Vec::new(),
             records: Vec::new(),
             bits: Vec::new(),
+            z_range: Vec::new(),
         }
     }
 
@@ -116,13 +128,23 @@ impl SegmentTable {
         self.grid.cells().div_ceil(8)
     }
 
-    /// Appends a voxelized segment.
+    /// Appends a voxelized segment: its grid, aligned extent and `z_range_m` (lowest,
+    /// highest z in the sensor frame).
     pub fn push(
         &mut self,
         voxels: &[f32],
         scale: [f32; 3],
+        z_range_m: [f32; 2],
         record: Record,
     ) -> Result<(), super::voxel::VoxelError> {
+        if self.z_range.len() != 2 * self.records.len() {
+            return Err(super::voxel::VoxelError::Buffer {
+                what: "z_range (table read from an old file without it)",
+                got: self.z_range.len(),
+                expected: 2 * self.records.len(),
+                segments: self.records.len(),
+            });
+        }
         if voxels.len() != self.grid.cells() {
             return Err(super::voxel::VoxelError::Buffer {
                 what: "voxels",
@@ -139,6 +161,7 @@ impl SegmentTable {
             return Err(e);
         }
         self.scales.extend_from_slice(&scale);
+        self.z_range.extend_from_slice(&z_range_m);
         self.records.push(record);
         Ok(())
     }
@@ -151,8 +174,17 @@ impl SegmentTable {
         ids.len()
     }
 
-    /// The file's bytes.
+    /// The file's bytes (the current format: a table read from an old file, without
+    /// `z_range`, is an error).
     pub fn encode(&self) -> Result<Vec<u8>, SegmentFileError> {
+        if self.z_range.len() != 2 * self.records.len() {
+            return Err(SegmentFileError::Format(format!(
+                "{} z_range values for {} segments (a table read from a file without z_range \
+                 cannot be written in the current format)",
+                self.z_range.len(),
+                self.records.len()
+            )));
+        }
         let header = Header {
             grid: self.grid,
             count: self.records.len(),
@@ -183,6 +215,9 @@ impl SegmentTable {
             }
         }
         out.extend_from_slice(&self.bits);
+        for z in &self.z_range {
+            out.extend_from_slice(&z.to_le_bytes());
+        }
         Ok(out)
     }
 
@@ -202,12 +237,17 @@ impl SegmentTable {
         let hl = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize;
         let hb = bytes.get(12..12 + hl).ok_or_else(|| short("header", 12))?;
         let header: Header = serde_json::from_slice(hb)?;
-        if header.fields != FIELDS {
+        let with_z = if header.fields == FIELDS {
+            true
+        } else if header.fields == FIELDS[..FIELDS_V1] {
+            false
+        } else {
             return Err(SegmentFileError::Format(format!(
-                "unknown fields {:?}",
+                "unknown fields {:?} in the header (byte 12), expected {FIELDS:?} or, in \
+                 older files, the first {FIELDS_V1} of them",
                 header.fields
             )));
-        }
+        };
         let n = header.count;
         let mut at = 12 + hl;
         let mut words = |what: &str, k: usize| -> Result<Vec<[u8; 4]>, SegmentFileError> {
@@ -238,10 +278,21 @@ impl SegmentTable {
         let mut t = Self::new(header.grid);
         let nb = t.bytes_per_grid() * n;
         let bits = bytes.get(at..at + nb).ok_or_else(|| short("voxels", at))?;
-        if bytes.len() != at + nb {
+        let mut end = at + nb;
+        if with_z {
+            let zb = bytes
+                .get(end..end + 8 * n)
+                .ok_or_else(|| short("z_range", end))?;
+            t.z_range = zb
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            end += 8 * n;
+        }
+        if bytes.len() != end {
             return Err(SegmentFileError::Format(format!(
-                "{} trailing bytes after the voxels",
-                bytes.len() - at - nb
+                "{} trailing bytes after the last field, at byte {end}",
+                bytes.len() - end
             )));
         }
         t.bits = bits.to_vec();
@@ -338,19 +389,77 @@ mod tests {
             purity: 0.9,
             class: 10,
         };
-        t.push(&v, [1.0, 2.0, 3.0], r).expect("push");
-        t.push(&v, [4.0, 5.0, 6.0], Record { object: 4, ..r })
+        t.push(&v, [1.0, 2.0, 3.0], [-1.5, 0.25], r).expect("push");
+        t.push(&v, [4.0, 5.0, 6.0], [0.5, 6.5], Record { object: 4, ..r })
             .expect("push");
-        assert!(t.push(&v[1..], [0.0; 3], r).is_err());
+        assert!(t.push(&v[1..], [0.0; 3], [0.0; 2], r).is_err());
         let bytes = t.encode().expect("encode");
         let back = SegmentTable::decode(&bytes).expect("decode");
         assert_eq!(back.records, t.records);
         assert_eq!(back.scales, t.scales);
         assert_eq!(back.bits, t.bits);
+        assert_eq!(back.z_range, vec![-1.5, 0.25, 0.5, 6.5]);
+        // The last 16 bytes are the z_range column.
+        assert_eq!(bytes[bytes.len() - 4..], 6.5f32.to_le_bytes());
         assert_eq!(back.objects(), 2);
         assert_eq!(back.bits[0], 1);
         assert_eq!(back.bits[1023], 0x80);
         assert!(SegmentTable::decode(&bytes[..bytes.len() - 1]).is_err());
         assert!(SegmentTable::decode(b"OSSEGS02xxxx").is_err());
+    }
+
+    /// `t`'s file with the header's `fields` replaced and without the z column: with
+    /// the first eight fields, a file in the format before `z_range`.
+    fn old_file(t: &SegmentTable, fields: &[&str]) -> Vec<u8> {
+        let new = t.encode().expect("encode");
+        let hl = u32::from_le_bytes([new[8], new[9], new[10], new[11]]) as usize;
+        let mut header: serde_json::Value =
+            serde_json::from_slice(&new[12..12 + hl]).expect("header");
+        header["fields"] = serde_json::json!(fields);
+        let h = serde_json::to_vec(&header).expect("json");
+        let mut out = MAGIC.to_vec();
+        out.extend_from_slice(&(h.len() as u32).to_le_bytes());
+        out.extend_from_slice(&h);
+        out.extend_from_slice(&new[12 + hl..new.len() - 8 * t.records.len()]);
+        out
+    }
+
+    #[test]
+    fn old_files_without_z_range_are_read_and_unknown_fields_named() {
+        let mut t = SegmentTable::new(DEFAULT_GRID);
+        let v = vec![1.0; DEFAULT_GRID.cells()];
+        let r = Record {
+            object: 1,
+            source: 0,
+            frame: 0,
+            points: 5,
+            purity: 1.0,
+            class: 50,
+        };
+        t.push(&v, [1.0, 2.0, 3.0], [0.0, 1.0], r).expect("push");
+        let old = old_file(&t, &FIELDS[..FIELDS_V1]);
+        let mut back = SegmentTable::decode(&old).expect("old format");
+        assert_eq!(back.records, t.records);
+        assert_eq!(back.scales, t.scales);
+        assert_eq!(back.bits, t.bits);
+        assert!(back.z_range.is_empty());
+        // No z_range: neither appended to nor written in the new format.
+        assert!(back.push(&v, [1.0; 3], [0.0; 2], r).is_err());
+        let e = back.encode().expect_err("no z_range");
+        assert!(e.to_string().contains("z_range"), "{e}");
+        // An old file with the z column appended is not an old file.
+        let mut long = old.clone();
+        long.extend_from_slice(&[0u8; 8]);
+        let e = SegmentTable::decode(&long).expect_err("trailing");
+        assert!(e.to_string().contains("8 trailing bytes"), "{e}");
+        // A new file cut in its z column names it.
+        let new = t.encode().expect("encode");
+        let e = SegmentTable::decode(&new[..new.len() - 3]).expect_err("short");
+        assert!(e.to_string().contains("z_range"), "{e}");
+        // Unknown field lists name themselves.
+        let mut fields = FIELDS[..FIELDS_V1].to_vec();
+        fields[5] = "purety";
+        let e = SegmentTable::decode(&old_file(&t, &fields)).expect_err("unknown");
+        assert!(e.to_string().contains("purety"), "{e}");
     }
 }

@@ -1,11 +1,14 @@
 //! Learned segment descriptors run with ONNX Runtime (`ort`, library loaded at run time).
 //!
 //! A model takes `voxels` (`B × 1 × nz × ny × nx` f32, see [`super::voxel`]) and `scales`
-//! (`B × 3` f32) and returns `descriptor` (`B × dim` f32), with a dynamic batch axis. Its
-//! ONNX `metadata_props` must name it: `oneshot.model_id` (e.g. `edge-v3`),
-//! `oneshot.descriptor_dim` and `oneshot.grid` (`NXxNYxNZ`). All are checked against the
-//! session's inputs and outputs and the voxel grid at load, so a wrong file is an error
-//! there and never a wrong descriptor later.
+//! (`B × 3` or `B × 5` f32, [`ScaleInputs`]) and returns `descriptor` (`B × dim` f32), with
+//! a dynamic batch axis. Its ONNX `metadata_props` must name it: `oneshot.model_id` (e.g.
+//! `edge-v3`), `oneshot.descriptor_dim` and `oneshot.grid` (`NXxNYxNZ`); a model whose
+//! `scales` input has width 5 must also say `oneshot.scales` =
+//! `extent_x,extent_y,extent_z,z_min_m,z_max_m` (width 3 may say
+//! `extent_x,extent_y,extent_z` or nothing). All are checked against the session's inputs
+//! and outputs and the voxel grid at load, so a wrong file is an error there and never a
+//! wrong descriptor later.
 //!
 //! The ONNX Runtime library comes from [`OnnxConfig::library_path`], else from
 //! `ORT_DYLIB_PATH` (`make ort` installs it under `.ort/lib/`). One ONNX Runtime
@@ -20,7 +23,7 @@
 //! allocations a frame). The descriptors are then copied into the caller's `&mut [f32]`
 //! (`N × dim`). ONNX Runtime's own C++ allocations inside `Run` are not Rust's.
 
-use super::voxel::{DEFAULT_GRID, SCALE_DIMS, VoxelError, VoxelGrid, Voxelizer};
+use super::voxel::{DEFAULT_GRID, SCALE_DIMS, ScaleInputs, VoxelError, VoxelGrid, Voxelizer};
 use crate::cloud::Point;
 use ort::AsPointer;
 use ort::session::Session;
@@ -40,6 +43,8 @@ pub const INPUT_VOXELS: &str = "voxels";
 pub const INPUT_SCALES: &str = "scales";
 /// The descriptor output.
 pub const OUTPUT_DESCRIPTOR: &str = "descriptor";
+/// The metadata key naming the values of the `scales` input ([`ScaleInputs::names`]).
+pub const META_SCALES: &str = "oneshot.scales";
 
 const INPUT_NAMES: [&CStr; 2] = [c"voxels", c"scales"];
 const OUTPUT_NAMES: [&CStr; 1] = [c"descriptor"];
@@ -337,6 +342,7 @@ pub struct OnnxDescriber {
     session: Session,
     path: PathBuf,
     voxelizer: Voxelizer,
+    scale_inputs: ScaleInputs,
     dim: usize,
     model_id: String,
     sha256: String,
@@ -354,6 +360,7 @@ impl std::fmt::Debug for OnnxDescriber {
             .field("path", &self.path)
             .field("model_id", &self.model_id)
             .field("dim", &self.dim)
+            .field("scale_inputs", &self.scale_inputs)
             .field("max_batch", &self.max_batch)
             .finish()
     }
@@ -458,7 +465,11 @@ impl OnnxDescriber {
         let grid_s = meta
             .custom("oneshot.grid")
             .ok_or_else(|| mismatch("no oneshot.grid in metadata_props".into()))?;
+        let scales_s = meta.custom(META_SCALES);
         drop(meta);
+        let scale_inputs =
+            Self::scale_inputs_of(&session, scales_s.as_deref()).map_err(mismatch)?;
+        let sw = scale_inputs.width();
         let grid = DEFAULT_GRID;
         let want_grid = format!("{}x{}x{}", grid.nx, grid.ny, grid.nz);
         if grid_s != want_grid {
@@ -466,15 +477,15 @@ impl OnnxDescriber {
                 "grid {grid_s}, the voxelizer's is {want_grid}"
             )));
         }
-        Self::check_io(&session, &grid, dim).map_err(mismatch)?;
+        Self::check_io(&session, &grid, dim, sw).map_err(mismatch)?;
         let mut voxels = vec![0.0; cfg.max_batch * grid.cells()];
-        let mut scales = vec![0.0; cfg.max_batch * SCALE_DIMS];
+        let mut scales = vec![0.0; cfg.max_batch * sw];
         let mut output = vec![0.0; cfg.max_batch * dim];
         let (gz, gy, gx) = (grid.nz as i64, grid.ny as i64, grid.nx as i64);
         let tensors = BatchTensors::new(
             &mut [
                 (&mut voxels[..], vec![1, gz, gy, gx]),
-                (&mut scales[..], vec![SCALE_DIMS as i64]),
+                (&mut scales[..], vec![sw as i64]),
                 (&mut output[..], vec![dim as i64]),
             ],
             cfg.max_batch,
@@ -484,6 +495,7 @@ impl OnnxDescriber {
             session,
             path,
             voxelizer: Voxelizer::new(grid)?,
+            scale_inputs,
             dim,
             model_id,
             sha256,
@@ -500,7 +512,47 @@ impl OnnxDescriber {
         Ok(d)
     }
 
-    fn check_io(session: &Session, grid: &VoxelGrid, dim: usize) -> Result<(), String> {
+    /// What the model's `scales` input holds: its width (the last axis of its shape), checked
+    /// against the `oneshot.scales` metadata (`meta`): required for width 5, optional for 3.
+    fn scale_inputs_of(session: &Session, meta: Option<&str>) -> Result<ScaleInputs, String> {
+        let shape = session
+            .inputs()
+            .iter()
+            .find(|o| o.name() == INPUT_SCALES)
+            .and_then(|o| tensor_shape(o.dtype()))
+            .map(|(_, s)| s)
+            .ok_or_else(|| format!("no tensor named '{INPUT_SCALES}'"))?;
+        let width = match shape[..] {
+            [_, w] if w > 0 => w as usize,
+            _ => {
+                return Err(format!(
+                    "'{INPUT_SCALES}' has shape {shape:?}, expected [batch (dynamic), 3 or 5]"
+                ));
+            }
+        };
+        let inputs = ScaleInputs::from_width(width).ok_or_else(|| {
+            format!("'{INPUT_SCALES}' has width {width}, the voxelizer fills 3 or 5")
+        })?;
+        match (inputs, meta) {
+            (_, Some(m)) if m != inputs.names() => Err(format!(
+                "{META_SCALES} is '{m}' but the '{INPUT_SCALES}' input of width {width} holds '{}'",
+                inputs.names()
+            )),
+            (ScaleInputs::ExtentHeight, None) => Err(format!(
+                "'{INPUT_SCALES}' has width {width} but no {META_SCALES} in metadata_props \
+                 (expected '{}')",
+                inputs.names()
+            )),
+            _ => Ok(inputs),
+        }
+    }
+
+    fn check_io(
+        session: &Session,
+        grid: &VoxelGrid,
+        dim: usize,
+        scale_width: usize,
+    ) -> Result<(), String> {
         let find = |outlets: &[ort::value::Outlet], name: &str| {
             outlets
                 .iter()
@@ -517,7 +569,7 @@ impl OnnxDescriber {
             (
                 INPUT_SCALES,
                 find(session.inputs(), INPUT_SCALES)?,
-                vec![SCALE_DIMS as i64],
+                vec![scale_width as i64],
             ),
             (
                 OUTPUT_DESCRIPTOR,
@@ -570,6 +622,11 @@ impl OnnxDescriber {
         &self.voxelizer
     }
 
+    /// What the model's `scales` input holds per segment.
+    pub fn scale_inputs(&self) -> ScaleInputs {
+        self.scale_inputs
+    }
+
     /// Describes segments: descriptor `i` goes to `out[i · dim ..]`; `out` must hold
     /// `segments.len() × dim` values. Runs in chunks of `max_batch`.
     pub fn describe(&mut self, segments: &[&[Point]], out: &mut [f32]) -> Result<(), OnnxError> {
@@ -588,10 +645,12 @@ impl OnnxDescriber {
             .zip(out.chunks_mut(self.max_batch * self.dim))
         {
             let n = chunk.len();
-            self.voxelizer.voxelize_batch(
+            let sw = self.scale_inputs.width();
+            self.voxelizer.voxelize_batch_with(
                 chunk,
                 &mut self.voxels[..n * cells],
-                &mut self.scales[..n * SCALE_DIMS],
+                &mut self.scales[..n * sw],
+                self.scale_inputs,
             )?;
             self.run(n, o)?;
         }
@@ -599,7 +658,8 @@ impl OnnxDescriber {
     }
 
     /// Runs the model on already voxelized input (`n` segments in `voxels`, `scales`,
-    /// laid out as in [`super::voxel`]); `out` holds `n × dim` values.
+    /// laid out as in [`super::voxel`], [`Self::scale_inputs`]'s width per segment);
+    /// `out` holds `n × dim` values.
     pub fn describe_voxels(
         &mut self,
         voxels: &[f32],
@@ -607,10 +667,12 @@ impl OnnxDescriber {
         out: &mut [f32],
     ) -> Result<(), OnnxError> {
         let cells = self.voxelizer.grid().cells();
-        let n = scales.len() / SCALE_DIMS;
-        if voxels.len() != n * cells || scales.len() != n * SCALE_DIMS || n > self.max_batch {
+        let sw = self.scale_inputs.width();
+        let n = scales.len() / sw;
+        if voxels.len() != n * cells || scales.len() != n * sw || n > self.max_batch {
             return Err(OnnxError::Config(format!(
-                "describe_voxels: {} voxels and {} scales for at most {} segments of {cells} cells",
+                "describe_voxels: {} voxels and {} scales ({sw} per segment) for at most {} \
+                 segments of {cells} cells",
                 voxels.len(),
                 scales.len(),
                 self.max_batch
@@ -690,6 +752,7 @@ impl super::SegmentDescriber for OnnxDescriber {
         let n = segments.len();
         super::check_buffer(n, self.dim, out)?;
         let cells = self.voxelizer.grid().cells();
+        let sw = self.scale_inputs.width();
         let mut start = 0;
         while start < n {
             let m = self.max_batch.min(n - start);
@@ -698,16 +761,21 @@ impl super::SegmentDescriber for OnnxDescriber {
                     return Err(self.model_error(format!("segment {} missing", start + j)));
                 };
                 let mut scale = [0f32; SCALE_DIMS];
-                let r = self.voxelizer.voxelize_into(
-                    seg.points,
-                    start + j,
-                    &mut self.voxels[j * cells..(j + 1) * cells],
-                    &mut scale,
-                );
+                let r = self
+                    .voxelizer
+                    .voxelize_into(
+                        seg.points,
+                        start + j,
+                        &mut self.voxels[j * cells..(j + 1) * cells],
+                        &mut scale,
+                    )
+                    .and_then(|a| {
+                        self.scale_inputs
+                            .fill(&a, &mut self.scales[j * sw..(j + 1) * sw])
+                    });
                 if let Err(e) = r {
                     return Err(self.model_error(e.to_string()));
                 }
-                self.scales[j * SCALE_DIMS..(j + 1) * SCALE_DIMS].copy_from_slice(&scale);
             }
             let r = self.run(m, &mut out[start * self.dim..(start + m) * self.dim]);
             if let Err(e) = r {
@@ -729,6 +797,7 @@ impl super::SegmentDescriber for OnnxDescriber {
         let n = segments.len();
         super::check_buffer(n, self.dim, out)?;
         let cells = self.voxelizer.grid().cells();
+        let sw = self.scale_inputs.width();
         let dim = self.dim;
         let mut next = 0;
         while next < n {
@@ -741,16 +810,21 @@ impl super::SegmentDescriber for OnnxDescriber {
                         return Err(self.model_error(format!("segment {next} missing")));
                     };
                     let mut scale = [0f32; SCALE_DIMS];
-                    let r = self.voxelizer.voxelize_into(
-                        seg.points,
-                        next,
-                        &mut self.voxels[m * cells..(m + 1) * cells],
-                        &mut scale,
-                    );
+                    let r = self
+                        .voxelizer
+                        .voxelize_into(
+                            seg.points,
+                            next,
+                            &mut self.voxels[m * cells..(m + 1) * cells],
+                            &mut scale,
+                        )
+                        .and_then(|a| {
+                            self.scale_inputs
+                                .fill(&a, &mut self.scales[m * sw..(m + 1) * sw])
+                        });
                     if let Err(e) = r {
                         return Err(self.model_error(e.to_string()));
                     }
-                    self.scales[m * SCALE_DIMS..(m + 1) * SCALE_DIMS].copy_from_slice(&scale);
                     m += 1;
                 }
                 next += 1;
@@ -978,6 +1052,135 @@ mod tests {
             d.describe(&many, &mut out).expect("70");
             assert!((out[69 * 64] - want[0]).abs() < 1e-4);
         }
+    }
+
+    fn probe(name: &str, lib: PathBuf) -> OnnxConfig {
+        OnnxConfig {
+            model_path: repo().join("models/tests/scales_probe").join(name),
+            library_path: Some(lib),
+            max_batch: 2,
+            ..OnnxConfig::default()
+        }
+    }
+
+    /// `models/tests/scales_probe/width5.onnx` (`oneshot_models/probe.py`) returns its
+    /// `scales` input in descriptor[0..5] and the occupied voxel count in descriptor[5].
+    #[test]
+    fn width5_model_gets_the_height_of_the_segment() {
+        use crate::describe::SegmentDescriber;
+        use crate::segment::synth::{Aabb, scan};
+        use crate::segment::{SegmentationConfig, Segmenter};
+        let Some(lib) = lib() else { return };
+        let mut d = OnnxDescriber::load(&probe("width5.onnx", lib)).expect("load probe");
+        assert_eq!(d.scale_inputs(), ScaleInputs::ExtentHeight);
+        assert_eq!(d.model_id(), "scales-probe-5");
+        // The 2.0 × 1.0 × 0.8 m box (z −0.375..0.375), and a yawed copy raised by 1.2 m:
+        // same grid (1600 voxels) and extent, z range 0.825..1.575.
+        let b = lattice_box();
+        let (s, c) = 0.7f32.sin_cos();
+        let raised: Vec<Point> = b
+            .iter()
+            .map(|p| Point {
+                x: c * p.x - s * p.y + 9.0,
+                y: s * p.x + c * p.y - 3.0,
+                z: p.z + 1.2,
+                intensity: 0.0,
+            })
+            .collect();
+        let mut out = vec![0.0; 3 * 64];
+        d.describe(&[&b, &raised, &b], &mut out).expect("describe");
+        let want = [
+            [1.95, 0.95, 0.75, -0.375, 0.375, 1600.0],
+            [1.95, 0.95, 0.75, 0.825, 1.575, 1600.0],
+            [1.95, 0.95, 0.75, -0.375, 0.375, 1600.0],
+        ];
+        for (i, w) in want.iter().enumerate() {
+            let row = &out[i * 64..(i + 1) * 64];
+            for k in 0..6 {
+                assert!(
+                    (row[k] - w[k]).abs() < 1e-4,
+                    "row {i} [{k}] {} vs {}",
+                    row[k],
+                    w[k]
+                );
+            }
+            assert!(row[6..].iter().all(|&v| v == 0.0));
+        }
+        // Already voxelized input takes 5 scales per segment.
+        let cells = DEFAULT_GRID.cells();
+        let mut vox = vec![0.0; cells];
+        vox[..7].fill(1.0);
+        let mut one = vec![0.0; 64];
+        d.describe_voxels(&vox, &[1.0, 2.0, 3.0, 4.0, 5.0], &mut one)
+            .expect("voxels");
+        assert_eq!(one[..7], [1.0, 2.0, 3.0, 4.0, 5.0, 7.0, 0.0]);
+        let e = d
+            .describe_voxels(&vox, &[1.0, 2.0, 3.0], &mut one)
+            .expect_err("3 scales");
+        assert!(e.to_string().contains("5 per segment"), "{e}");
+        // Through the localizer's trait, on segments of a synthetic scan: each row's
+        // z_min, z_max are its points' lowest and highest z.
+        let sensor = crate::sensor::SensorModel::by_name("vlp16").expect("vlp16");
+        let boxes = [
+            Aabb {
+                min: [6.0, -1.0, -1.73],
+                max: [8.0, 1.0, 0.0],
+            },
+            Aabb {
+                min: [-3.0, 5.0, -1.73],
+                max: [-2.0, 9.0, 1.5],
+            },
+            Aabb {
+                min: [2.0, -9.0, -1.73],
+                max: [2.5, -8.5, 3.0],
+            },
+        ];
+        let (pts, layout) = scan(&sensor, Some(-1.73), &boxes);
+        let mut seg = Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter");
+        let view = seg.segment(&pts, Some(&layout)).expect("segment");
+        assert!(view.len() >= 3, "{} segments", view.len());
+        let mut rows = vec![0f32; view.len() * 64];
+        SegmentDescriber::describe(&mut d, &view, &mut rows).expect("trait");
+        let mut some = vec![-7f32; view.len() * 64];
+        let mut skip = vec![false; view.len()];
+        skip[0] = true;
+        SegmentDescriber::describe_except(&mut d, &view, &skip, &mut some).expect("except");
+        for (i, s) in view.iter().enumerate() {
+            let zs = s.points.iter().filter(|p| p.is_finite()).map(|p| p.z);
+            let lo = zs.clone().fold(f32::INFINITY, f32::min);
+            let hi = zs.fold(f32::NEG_INFINITY, f32::max);
+            let row = &rows[i * 64..(i + 1) * 64];
+            assert!(
+                (row[3] - lo).abs() < 1e-5 && (row[4] - hi).abs() < 1e-5,
+                "row {i}"
+            );
+            assert!(lo < hi && row[5] >= 1.0, "row {i}: {:?}", &row[..6]);
+            if i > 0 {
+                assert_eq!(some[i * 64..(i + 1) * 64], rows[i * 64..(i + 1) * 64]);
+            }
+        }
+        assert!(some[..64].iter().all(|&v| v == -7.0));
+    }
+
+    #[test]
+    fn scales_width_and_metadata_must_agree() {
+        let Some(lib) = lib() else { return };
+        for (name, says) in [
+            ("width5_no_meta.onnx", "no oneshot.scales"),
+            (
+                "width3_wrong_meta.onnx",
+                "oneshot.scales is 'extent_x,extent_y,extent_z,z_min_m",
+            ),
+            ("width4.onnx", "width 4"),
+        ] {
+            let e = OnnxDescriber::load(&probe(name, lib.clone())).expect_err(name);
+            assert!(matches!(e, OnnxError::Mismatch { .. }), "{name}: {e}");
+            let msg = e.to_string();
+            assert!(msg.contains(says) && msg.contains(name), "{name}: {msg}");
+        }
+        // The shipped width-3 model, without the key, is read as the extent only.
+        let d = OnnxDescriber::load(&cfg("edge.onnx", lib)).expect("edge");
+        assert_eq!(d.scale_inputs(), ScaleInputs::Extent);
     }
 
     #[test]

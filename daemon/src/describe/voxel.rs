@@ -14,7 +14,10 @@
 //!
 //! Layout of the batch tensors (what the ONNX models take):
 //! - `voxels`: `B × 1 × nz × ny × nx` f32, C order (index `((z · ny) + y) · nx + x`);
-//! - `scales`: `B × 3` f32, metres.
+//! - `scales`: `B × 3` f32, metres ([`ScaleInputs::Extent`]), or `B × 5` f32
+//!   ([`ScaleInputs::ExtentHeight`]): the extent, then the lowest and highest z of the
+//!   segment in the input (sensor) frame, metres — the height above or below the sensor
+//!   that the centring removes from the grid.
 //!
 //! Nothing allocates after [`Voxelizer::new`]: points are rotated on the fly twice (once
 //! for the moments and the box, once to fill the grid).
@@ -30,8 +33,67 @@ pub const DEFAULT_GRID: VoxelGrid = VoxelGrid {
     voxel_m: 0.1,
 };
 
-/// Number of scale inputs per segment.
+/// Number of scale inputs per segment of [`ScaleInputs::Extent`] (the shipped models).
 pub const SCALE_DIMS: usize = 3;
+
+/// The most scale inputs per segment ([`ScaleInputs::ExtentHeight`]).
+pub const MAX_SCALE_DIMS: usize = 5;
+
+/// What a model's `scales` input holds per segment (its width).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScaleInputs {
+    /// Aligned extent x, y, z in metres (width 3).
+    Extent,
+    /// The extent, then `z_min`, `z_max` of the segment in the sensor frame, metres
+    /// (width 5).
+    ExtentHeight,
+}
+
+impl ScaleInputs {
+    /// Values per segment.
+    pub fn width(self) -> usize {
+        match self {
+            Self::Extent => SCALE_DIMS,
+            Self::ExtentHeight => MAX_SCALE_DIMS,
+        }
+    }
+
+    /// The input of that width, if any.
+    pub fn from_width(width: usize) -> Option<Self> {
+        match width {
+            SCALE_DIMS => Some(Self::Extent),
+            MAX_SCALE_DIMS => Some(Self::ExtentHeight),
+            _ => None,
+        }
+    }
+
+    /// The names of its values, comma-separated: what the ONNX metadata key
+    /// `oneshot.scales` of a model says.
+    pub fn names(self) -> &'static str {
+        match self {
+            Self::Extent => "extent_x,extent_y,extent_z",
+            Self::ExtentHeight => "extent_x,extent_y,extent_z,z_min_m,z_max_m",
+        }
+    }
+
+    /// Writes the values of alignment `a` into `out` (exactly [`Self::width`] values, else
+    /// a [`VoxelError::Buffer`]).
+    pub fn fill(self, a: &Alignment, out: &mut [f32]) -> Result<(), VoxelError> {
+        if out.len() != self.width() {
+            return Err(VoxelError::Buffer {
+                what: "scales",
+                got: out.len(),
+                expected: self.width(),
+                segments: 1,
+            });
+        }
+        out[..SCALE_DIMS].copy_from_slice(&a.extent_m);
+        if self == Self::ExtentHeight {
+            out[SCALE_DIMS..].copy_from_slice(&a.z_range_m);
+        }
+        Ok(())
+    }
+}
 
 /// Grid geometry.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -116,6 +178,8 @@ pub struct Alignment {
     pub centre: [f32; 3],
     /// Aligned extent, metres (the scale inputs).
     pub extent_m: [f32; 3],
+    /// Lowest and highest z of the segment's points in the input frame, metres.
+    pub z_range_m: [f32; 2],
     /// Finite points used.
     pub points: usize,
 }
@@ -225,6 +289,7 @@ impl Voxelizer {
                 (hi[1] - lo[1]) as f32,
                 (hi[2] - lo[2]) as f32,
             ],
+            z_range_m: [lo[2] as f32, hi[2] as f32],
             points: n,
         })
     }
@@ -281,6 +346,19 @@ impl Voxelizer {
         voxels: &mut [f32],
         scales: &mut [f32],
     ) -> Result<(), VoxelError> {
+        self.voxelize_batch_with(segments, voxels, scales, ScaleInputs::Extent)
+    }
+
+    /// [`Self::voxelize_batch`] with `inputs.width()` scale values per segment
+    /// (`scales[w i ..]`).
+    pub fn voxelize_batch_with(
+        &self,
+        segments: &[&[Point]],
+        voxels: &mut [f32],
+        scales: &mut [f32],
+        inputs: ScaleInputs,
+    ) -> Result<(), VoxelError> {
+        let w = inputs.width();
         let cells = self.grid.cells();
         let b = segments.len();
         if voxels.len() != b * cells {
@@ -291,23 +369,23 @@ impl Voxelizer {
                 segments: b,
             });
         }
-        if scales.len() != b * SCALE_DIMS {
+        if scales.len() != b * w {
             return Err(VoxelError::Buffer {
                 what: "scales",
                 got: scales.len(),
-                expected: b * SCALE_DIMS,
+                expected: b * w,
                 segments: b,
             });
         }
         for (i, ((pts, vox), sc)) in segments
             .iter()
             .zip(voxels.chunks_exact_mut(cells))
-            .zip(scales.chunks_exact_mut(SCALE_DIMS))
+            .zip(scales.chunks_exact_mut(w))
             .enumerate()
         {
             let mut s = [0.0f32; SCALE_DIMS];
-            self.voxelize_into(pts, i, vox, &mut s)?;
-            sc.copy_from_slice(&s);
+            let a = self.voxelize_into(pts, i, vox, &mut s)?;
+            inputs.fill(&a, sc)?;
         }
         Ok(())
     }
@@ -435,6 +513,48 @@ mod tests {
             );
             assert!((s[2] - 0.75).abs() < 1e-4, "{s:?}");
         }
+    }
+
+    #[test]
+    fn height_inputs_are_the_z_range_in_the_input_frame() {
+        // The 2.0 × 1.0 × 0.8 m lattice box spans z ±0.375 about its centre; moved to
+        // z + 1.2 (yawed, shifted): z_min 0.825, z_max 1.575; the grid is unchanged.
+        let b = lattice_box(2.0, 1.0, 0.8);
+        let moved = transform(&b, 0.6, [12.0, -7.0, 1.2]);
+        let vz = Voxelizer::new(DEFAULT_GRID).expect("grid");
+        let cells = DEFAULT_GRID.cells();
+        let mut vox = vec![0.0; 2 * cells];
+        let mut sc = vec![0.0; 10];
+        vz.voxelize_batch_with(&[&b, &moved], &mut vox, &mut sc, ScaleInputs::ExtentHeight)
+            .expect("batch");
+        let want = [
+            [1.95, 0.95, 0.75, -0.375, 0.375],
+            [1.95, 0.95, 0.75, 0.825, 1.575],
+        ];
+        for (got, want) in sc.chunks_exact(5).zip(want) {
+            for (g, w) in got.iter().zip(want) {
+                assert!((g - w).abs() < 1e-4, "{got:?} vs {want:?}");
+            }
+        }
+        assert_eq!(vox[..cells], vox[cells..]);
+        // Width 3 is the extent only, as before; a wrong width is an error.
+        let mut sc3 = vec![0.0; 6];
+        vz.voxelize_batch(&[&b, &moved], &mut vox, &mut sc3)
+            .expect("batch");
+        assert_eq!(sc3[..3], sc[..3]);
+        assert_eq!(sc3[3..], sc[5..8]);
+        assert!(matches!(
+            vz.voxelize_batch_with(&[&b, &moved], &mut vox, &mut sc3, ScaleInputs::ExtentHeight),
+            Err(VoxelError::Buffer {
+                what: "scales",
+                expected: 10,
+                ..
+            })
+        ));
+        assert_eq!(ScaleInputs::from_width(5), Some(ScaleInputs::ExtentHeight));
+        assert_eq!(ScaleInputs::from_width(3), Some(ScaleInputs::Extent));
+        assert_eq!(ScaleInputs::from_width(4), None);
+        assert_eq!(ScaleInputs::ExtentHeight.names().split(',').count(), 5);
     }
 
     #[test]
