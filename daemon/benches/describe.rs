@@ -59,8 +59,23 @@ fn main() {
         eprintln!("skipping inference: ONNX Runtime library not installed (make ort)");
         return;
     }
-    for (name, reps) in [("edge", 20), ("segmap", 3)] {
-        let model = repo.join("models").join(format!("{name}.onnx"));
+    // DESCRIBE_BENCH_MODEL=PATH.onnx times one more model (a candidate), named by its
+    // file stem, after the shipped ones.
+    let mut models: Vec<(String, PathBuf, usize)> = [("edge", 20), ("segmap", 3)]
+        .into_iter()
+        .map(|(n, r)| {
+            (
+                n.to_string(),
+                repo.join("models").join(format!("{n}.onnx")),
+                r,
+            )
+        })
+        .collect();
+    if let Some(p) = std::env::var_os("DESCRIBE_BENCH_MODEL").map(PathBuf::from) {
+        let stem = p.file_stem().map(|s| s.to_string_lossy().into_owned());
+        models.push((stem.unwrap_or_else(|| "extra".into()), p, 20));
+    }
+    for (name, model, reps) in models {
         if !model.is_file() {
             eprintln!("skipping {name}: {} absent", model.display());
             continue;

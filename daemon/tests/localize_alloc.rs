@@ -1,7 +1,7 @@
 //! Zero heap allocations per frame in `Localizer::localize` after warm-up: a counting
 //! global allocator over many scans (40 scans of a small simulated urban-loop query
 //! drive, plus scans of another simulated town and an empty scan, which are refused,
-//! repeated), for the eigen describer and for `models/edge.onnx` (skipped
+//! repeated), for the eigen describer and for `models/edge.onnx` and `models/edge-v4.onnx` (skipped
 //! with a message when the ONNX Runtime library is not installed).
 //!
 //! Scans counted: 1000 per describer in an optimised build (`cargo test --release --test
@@ -171,6 +171,24 @@ fn localize_with_edge_onnx_allocates_nothing_per_frame_after_warm_up() {
     check(
         "edge.onnx",
         Box::new(OnnxDescriber::load(&cfg).expect("edge.onnx")),
+    );
+}
+
+/// `models/edge-v4.onnx`: its `scales` input has width 5 (the height of the segment).
+#[test]
+fn localize_with_edge_v4_onnx_allocates_nothing_per_frame_after_warm_up() {
+    let Some(lib) = lib() else {
+        eprintln!("skipping the ONNX case: ONNX Runtime library not installed (run `make ort`)");
+        return;
+    };
+    let cfg = OnnxConfig {
+        model_path: repo().join("models/edge-v4.onnx"),
+        library_path: Some(lib),
+        ..OnnxConfig::default()
+    };
+    check(
+        "edge-v4.onnx",
+        Box::new(OnnxDescriber::load(&cfg).expect("edge-v4.onnx")),
     );
 }
 

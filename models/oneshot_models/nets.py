@@ -46,15 +46,17 @@ class EdgeNet(nn.Module):
 
     model_id = "edge-v3"
     scale_dims = 3
+    channels = (8, 16, 24)
     # Exported with graph.conv3d_as_conv2d: 38 segments 9.0 -> 5.1 ms (models/edge.md).
     fold_conv3d = True
 
     def __init__(self):
         super().__init__()
-        self.c1 = nn.Conv3d(1, 8, 3, stride=2, padding=1)
-        self.c2 = nn.Conv3d(8, 16, 3, stride=2, padding=1)
-        self.c3 = nn.Conv3d(16, 24, 3, padding=1)
-        self.fc1 = nn.Linear(24 * 2 * 4 * 4 + self.scale_dims, 256)
+        a, b, c = self.channels
+        self.c1 = nn.Conv3d(1, a, 3, stride=2, padding=1)
+        self.c2 = nn.Conv3d(a, b, 3, stride=2, padding=1)
+        self.c3 = nn.Conv3d(b, c, 3, padding=1)
+        self.fc1 = nn.Linear(c * 2 * 4 * 4 + self.scale_dims, 256)
         self.bn = nn.BatchNorm1d(256)
         self.fc2 = nn.Linear(256, DESCRIPTOR_DIM)
 
@@ -76,4 +78,11 @@ class EdgeHeightNet(EdgeNet):
     scale_dims = 5
 
 
-ARCHS = {"segmap": SegMapNet, "edge": EdgeNet, "edge-height": EdgeHeightNet}
+class EdgeHeightWideNet(EdgeHeightNet):
+    """EdgeHeightNet with a wider trunk, 12/24/32 channels (affordable since the fold)."""
+
+    channels = (12, 24, 32)
+
+
+ARCHS = {"segmap": SegMapNet, "edge": EdgeNet, "edge-height": EdgeHeightNet,
+         "edge-height-wide": EdgeHeightWideNet}

@@ -993,7 +993,11 @@ mod tests {
     #[test]
     fn shipped_models_match_torch_on_the_box() {
         let Some(lib) = lib() else { return };
-        for (name, id) in [("edge", "edge-v3"), ("segmap", "segmap-v1")] {
+        for (name, id) in [
+            ("edge", "edge-v3"),
+            ("edge-v4", "edge-v4"),
+            ("segmap", "segmap-v1"),
+        ] {
             let file = format!("{name}.onnx");
             if name == "segmap" && !repo().join("models").join(&file).is_file() {
                 eprintln!("skipping: models/segmap.onnx not shipped");
@@ -1023,19 +1027,32 @@ mod tests {
                 .map(|v| v.as_f64().expect("number") as f32)
                 .collect();
             let b = lattice_box();
-            // A yawed, shifted copy voxelizes identically: same descriptor.
+            // A yawed, shifted copy voxelizes identically: same descriptor. A model of
+            // width 5 (edge-v4) sees the height, so its copy keeps z, and the same box
+            // raised by 0.5 m (third row) gets another descriptor.
+            let height = d.scale_inputs() == ScaleInputs::ExtentHeight;
+            assert_eq!(height, name == "edge-v4", "{name}");
+            let dz = if height { 0.0 } else { 0.5 };
             let (s, c) = 0.7f32.sin_cos();
             let moved: Vec<Point> = b
                 .iter()
                 .map(|p| Point {
                     x: c * p.x - s * p.y + 9.0,
                     y: s * p.x + c * p.y - 3.0,
-                    z: p.z + 0.5,
+                    z: p.z + dz,
                     intensity: 0.0,
                 })
                 .collect();
+            let raised: Vec<Point> = b.iter().map(|p| Point { z: p.z + 0.5, ..*p }).collect();
             let mut out = vec![0.0; 3 * 64];
-            d.describe(&[&b, &moved, &b], &mut out).expect("describe");
+            d.describe(&[&b, &moved, &raised], &mut out)
+                .expect("describe");
+            let moved_by: f32 = (0..64).map(|k| (out[128 + k] - out[k]).powi(2)).sum();
+            if height {
+                assert!(moved_by.sqrt() > 1e-2, "{name}: raising changes nothing");
+            } else {
+                assert!(moved_by.sqrt() < 1e-4, "{name}: raised {}", moved_by.sqrt());
+            }
             for k in 0..64 {
                 assert!(
                     (out[k] - want[k]).abs() < 1e-4,
