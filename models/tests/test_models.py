@@ -148,6 +148,20 @@ class Models(unittest.TestCase):
                 # Batch 3 (dynamic batch) through ONNX Runtime matches torch.
                 self.assertLess(ex.parity(m, p, v[:3].numpy(), s[:3].numpy()), 1e-4)
 
+    def test_scales_probes_are_what_probe_py_writes(self):
+        """The committed probe models of the Rust tests: known answers through ONNX Runtime."""
+        import onnxruntime as ort
+        from oneshot_models import probe
+        here = os.path.join(os.path.dirname(__file__), "scales_probe")
+        for name, (w, meta) in probe.PROBES.items():
+            with open(os.path.join(here, name), "rb") as f:
+                self.assertEqual(f.read(), probe.probe(w, meta).SerializeToString(), name)
+        sess = ort.InferenceSession(os.path.join(here, "width5.onnx"), providers=["CPUExecutionProvider"])
+        v = np.zeros((1, 1, 16, 32, 32), np.float32)
+        v[0, 0, 3, 4, :6] = 1.0
+        d = sess.run(None, {"voxels": v, "scales": np.array([[1, 2, 3, -1.5, 2.5]], np.float32)})[0]
+        self.assertEqual(d[0, :7].tolist(), [1.0, 2.0, 3.0, -1.5, 2.5, 6.0, 0.0])
+
 
 if __name__ == "__main__":
     unittest.main()
