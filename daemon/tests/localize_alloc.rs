@@ -157,39 +157,29 @@ fn localize_with_eigen_allocates_nothing_per_frame_after_warm_up() {
     check("eigen", Box::new(oneshot::describe::EigenDescriber::new()));
 }
 
-#[test]
-fn localize_with_edge_onnx_allocates_nothing_per_frame_after_warm_up() {
+/// `check` with the shipped ONNX model `models/{file}` (skipped without ONNX Runtime).
+fn check_onnx(file: &str) {
     let Some(lib) = lib() else {
         eprintln!("skipping the ONNX case: ONNX Runtime library not installed (run `make ort`)");
         return;
     };
     let cfg = OnnxConfig {
-        model_path: repo().join("models/edge.onnx"),
+        model_path: repo().join("models").join(file),
         library_path: Some(lib),
         ..OnnxConfig::default()
     };
-    check(
-        "edge.onnx",
-        Box::new(OnnxDescriber::load(&cfg).expect("edge.onnx")),
-    );
+    check(file, Box::new(OnnxDescriber::load(&cfg).expect(file)));
+}
+
+#[test]
+fn localize_with_edge_onnx_allocates_nothing_per_frame_after_warm_up() {
+    check_onnx("edge.onnx");
 }
 
 /// `models/edge-v4.onnx`: its `scales` input has width 5 (the height of the segment).
 #[test]
 fn localize_with_edge_v4_onnx_allocates_nothing_per_frame_after_warm_up() {
-    let Some(lib) = lib() else {
-        eprintln!("skipping the ONNX case: ONNX Runtime library not installed (run `make ort`)");
-        return;
-    };
-    let cfg = OnnxConfig {
-        model_path: repo().join("models/edge-v4.onnx"),
-        library_path: Some(lib),
-        ..OnnxConfig::default()
-    };
-    check(
-        "edge-v4.onnx",
-        Box::new(OnnxDescriber::load(&cfg).expect("edge-v4.onnx")),
-    );
+    check_onnx("edge-v4.onnx");
 }
 
 /// The camera path: segments in view described with `models/fused.onnx` against a map

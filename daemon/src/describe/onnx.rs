@@ -901,12 +901,27 @@ mod tests {
         v
     }
 
-    #[test]
-    fn segment_describer_trait_matches_the_point_api() {
-        use crate::describe::SegmentDescriber;
+    /// `pts` turned by 0.7 rad about z, moved by (9, −3) m and raised by `dz_m`.
+    fn yawed_copy(pts: &[Point], dz_m: f32) -> Vec<Point> {
+        let (s, c) = 0.7f32.sin_cos();
+        pts.iter()
+            .map(|p| Point {
+                x: c * p.x - s * p.y + 9.0,
+                y: s * p.x + c * p.y - 3.0,
+                z: p.z + dz_m,
+                intensity: 0.0,
+            })
+            .collect()
+    }
+
+    /// A VLP-16 scan of three boxes on the ground (two low, one tall and thin), with its
+    /// ring/column layout: segments of known, different heights.
+    fn three_boxes_scan() -> (
+        crate::sensor::SensorModel,
+        Vec<crate::cloud::Point>,
+        Vec<crate::segment::RingColumn>,
+    ) {
         use crate::segment::synth::{Aabb, scan};
-        use crate::segment::{SegmentationConfig, Segmenter};
-        let Some(lib) = lib() else { return };
         let sensor = crate::sensor::SensorModel::by_name("vlp16").expect("vlp16");
         let boxes = [
             Aabb {
@@ -923,6 +938,15 @@ mod tests {
             },
         ];
         let (pts, layout) = scan(&sensor, Some(-1.73), &boxes);
+        (sensor, pts, layout)
+    }
+
+    #[test]
+    fn segment_describer_trait_matches_the_point_api() {
+        use crate::describe::SegmentDescriber;
+        use crate::segment::{SegmentationConfig, Segmenter};
+        let Some(lib) = lib() else { return };
+        let (sensor, pts, layout) = three_boxes_scan();
         let mut seg = Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter");
         let view = seg.segment(&pts, Some(&layout)).expect("segment");
         assert!(view.len() >= 3, "{} segments", view.len());
@@ -1033,16 +1057,7 @@ mod tests {
             let height = d.scale_inputs() == ScaleInputs::ExtentHeight;
             assert_eq!(height, name == "edge-v4", "{name}");
             let dz = if height { 0.0 } else { 0.5 };
-            let (s, c) = 0.7f32.sin_cos();
-            let moved: Vec<Point> = b
-                .iter()
-                .map(|p| Point {
-                    x: c * p.x - s * p.y + 9.0,
-                    y: s * p.x + c * p.y - 3.0,
-                    z: p.z + dz,
-                    intensity: 0.0,
-                })
-                .collect();
+            let moved = yawed_copy(&b, dz);
             let raised: Vec<Point> = b.iter().map(|p| Point { z: p.z + 0.5, ..*p }).collect();
             let mut out = vec![0.0; 3 * 64];
             d.describe(&[&b, &moved, &raised], &mut out)
@@ -1085,7 +1100,6 @@ mod tests {
     #[test]
     fn width5_model_gets_the_height_of_the_segment() {
         use crate::describe::SegmentDescriber;
-        use crate::segment::synth::{Aabb, scan};
         use crate::segment::{SegmentationConfig, Segmenter};
         let Some(lib) = lib() else { return };
         let mut d = OnnxDescriber::load(&probe("width5.onnx", lib)).expect("load probe");
@@ -1094,16 +1108,7 @@ mod tests {
         // The 2.0 × 1.0 × 0.8 m box (z −0.375..0.375), and a yawed copy raised by 1.2 m:
         // same grid (1600 voxels) and extent, z range 0.825..1.575.
         let b = lattice_box();
-        let (s, c) = 0.7f32.sin_cos();
-        let raised: Vec<Point> = b
-            .iter()
-            .map(|p| Point {
-                x: c * p.x - s * p.y + 9.0,
-                y: s * p.x + c * p.y - 3.0,
-                z: p.z + 1.2,
-                intensity: 0.0,
-            })
-            .collect();
+        let raised = yawed_copy(&b, 1.2);
         let mut out = vec![0.0; 3 * 64];
         d.describe(&[&b, &raised, &b], &mut out).expect("describe");
         let want = [
@@ -1137,22 +1142,7 @@ mod tests {
         assert!(e.to_string().contains("5 per segment"), "{e}");
         // Through the localizer's trait, on segments of a synthetic scan: each row's
         // z_min, z_max are its points' lowest and highest z.
-        let sensor = crate::sensor::SensorModel::by_name("vlp16").expect("vlp16");
-        let boxes = [
-            Aabb {
-                min: [6.0, -1.0, -1.73],
-                max: [8.0, 1.0, 0.0],
-            },
-            Aabb {
-                min: [-3.0, 5.0, -1.73],
-                max: [-2.0, 9.0, 1.5],
-            },
-            Aabb {
-                min: [2.0, -9.0, -1.73],
-                max: [2.5, -8.5, 3.0],
-            },
-        ];
-        let (pts, layout) = scan(&sensor, Some(-1.73), &boxes);
+        let (sensor, pts, layout) = three_boxes_scan();
         let mut seg = Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter");
         let view = seg.segment(&pts, Some(&layout)).expect("segment");
         assert!(view.len() >= 3, "{} segments", view.len());
