@@ -37,6 +37,61 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::time::{Duration, Instant};
 
+/// A frame loop (every scan) around `localizer`, publishing pose and status under `prefix`.
+fn frame_loop_on<L: frame_loop::Localize>(
+    node: &iceoryx2::node::Node<oneshot_frames::transport::Ipc>,
+    prefix: &str,
+    localizer: L,
+) -> FrameLoop<L> {
+    let out = ServiceOptions::outputs();
+    FrameLoop::new(
+        localizer,
+        SensorModelCode::Vlp16,
+        LIDAR_MAX_POINTS,
+        Schedule::EveryScan,
+        FramePublisher::<PoseV1>::new(node, prefix, service::LOCALIZATION_POSE, &out)
+            .expect("pose"),
+        FramePublisher::new(node, prefix, service::LOCALIZATION_STATUS, &out).expect("status"),
+    )
+}
+
+/// Publishes `points` as scan `seq` and times the frame loop's `handle_scan` of it, µs.
+fn handle_us<L: frame_loop::Localize>(
+    ports: (&FramePublisher<LidarScanV1>, &FrameSubscriber<LidarScanV1>),
+    fl: &mut FrameLoop<L>,
+    seq: u64,
+    stamp: u64,
+    points: &[oneshot::cloud::Point],
+) -> f64 {
+    let (driver, sub) = ports;
+    driver
+        .publish(|s| common::fill(s, seq, stamp, points))
+        .expect("publish");
+    let (sample, _) = sub.receive_latest().expect("receive").expect("scan");
+    let t = Instant::now();
+    fl.handle_scan(sample.payload(), Instant::now())
+        .expect("handle");
+    t.elapsed().as_secs_f64() * 1e6
+}
+
+/// Scan `i` through `off` and `on`, taking turns at going first (even `i`: `off`); returns
+/// the (off, on) values of `time(loop, sequence)`, with sequences `2 i` and `2 i + 1`.
+fn paired<T>(
+    i: usize,
+    off: &mut T,
+    on: &mut T,
+    mut time: impl FnMut(&mut T, u64) -> f64,
+) -> (f64, f64) {
+    let (so, sn) = (2 * i as u64, 2 * i as u64 + 1);
+    if i.is_multiple_of(2) {
+        let a = time(off, so);
+        (a, time(on, sn))
+    } else {
+        let b = time(on, sn);
+        (time(off, so), b)
+    }
+}
+
 fn localizer(map: &std::path::Path) -> Localizer {
     Localizer::new(
         oneshot::map::load(map).expect("map"),
@@ -204,16 +259,7 @@ fn overhead(map: &std::path::Path, scans: &[Vec<oneshot::cloud::Point>]) {
         lidar: sub,
         driver,
     } = common::scan_ports("bench-overhead");
-    let out = ServiceOptions::outputs();
-    let mut fl = FrameLoop::new(
-        localizer(map),
-        SensorModelCode::Vlp16,
-        LIDAR_MAX_POINTS,
-        Schedule::EveryScan,
-        FramePublisher::<PoseV1>::new(&node, &prefix, service::LOCALIZATION_POSE, &out)
-            .expect("pose"),
-        FramePublisher::new(&node, &prefix, service::LOCALIZATION_STATUS, &out).expect("status"),
-    );
+    let mut fl = frame_loop_on(&node, &prefix, localizer(map));
     let mut lib = localizer(map);
     let frames: Vec<&Vec<oneshot::cloud::Point>> = scans.iter().step_by(3).collect();
     // Warm-up.
@@ -372,6 +418,33 @@ impl frame_loop::Localize for Recorded {
     }
 }
 
+/// Publishes a packed 3-byte image of calibration 0: `(sequence, stamp_ns, format)`,
+/// `(width, height)`, every byte set to `fill` when given (else the loan's bytes as they are).
+fn publish_image(
+    driver: &FramePublisher<oneshot_frames::CameraImageV1>,
+    (sequence, stamp_ns, format): (u64, u64, u32),
+    (w, h): (u32, u32),
+    fill: Option<u8>,
+) {
+    driver
+        .publish(|m| {
+            m.sequence = sequence;
+            m.stamp_ns = stamp_ns;
+            m.camera_id = 0;
+            m.format = format;
+            m.width = w;
+            m.height = h;
+            m.stride_bytes = w * 3;
+            m.calibration_id = 0;
+            m.data_bytes = w * h * 3;
+            m.reserved = 0;
+            if let Some(v) = fill {
+                m.pixels[..(w * h * 3) as usize].fill(v);
+            }
+        })
+        .expect("publish image");
+}
+
 fn camera(map: &std::path::Path, scans: &[Vec<oneshot::cloud::Point>]) {
     use oneshot_frames::{CameraImageV1, pixel_format};
     let common::ScanPorts {
@@ -381,27 +454,14 @@ fn camera(map: &std::path::Path, scans: &[Vec<oneshot::cloud::Point>]) {
         driver,
     } = common::scan_ports("bench-camera");
     let opts = ServiceOptions::default();
-    let out = ServiceOptions::outputs();
     let images =
         FrameSubscriber::<CameraImageV1>::new(&node, &prefix, service::CAMERA_IMAGE, &opts)
             .expect("image sub");
     let camera_driver =
         FramePublisher::<CameraImageV1>::new(&node, &prefix, service::CAMERA_IMAGE, &opts)
             .expect("camera driver");
-    let make = |tag: &str| {
-        let p = format!("{prefix}-{tag}");
-        FrameLoop::new(
-            localizer(map),
-            SensorModelCode::Vlp16,
-            LIDAR_MAX_POINTS,
-            Schedule::EveryScan,
-            FramePublisher::<PoseV1>::new(&node, &p, service::LOCALIZATION_POSE, &out)
-                .expect("pose"),
-            FramePublisher::new(&node, &p, service::LOCALIZATION_STATUS, &out).expect("status"),
-        )
-    };
-    let mut plain = make("plain");
-    let mut with_camera = make("camera");
+    let mut plain = frame_loop_on(&node, &format!("{prefix}-plain"), localizer(map));
+    let mut with_camera = frame_loop_on(&node, &format!("{prefix}-camera"), localizer(map));
     let cam = oneshot::sim::camera::Camera::kitti_left_colour();
     let (w, h) = (cam.width, cam.height);
     let model = oneshot::describe::patch::CameraModel::new(
@@ -417,33 +477,11 @@ fn camera(map: &std::path::Path, scans: &[Vec<oneshot::cloud::Point>]) {
     let frames: Vec<&Vec<oneshot::cloud::Point>> = scans.iter().step_by(3).collect();
     let (mut diff_us, mut t_plain, mut t_cam) = (Vec::new(), Vec::new(), Vec::new());
     let (mut t_image, mut t_empty, mut t_drain) = (Vec::new(), Vec::new(), Vec::new());
-    let handle = |fl: &mut FrameLoop, seq: u64, stamp: u64, pts: &[oneshot::cloud::Point]| {
-        driver
-            .publish(|s| common::fill(s, seq, stamp, pts))
-            .expect("publish");
-        let (sample, _) = sub.receive_latest().expect("receive").expect("scan");
-        let t = Instant::now();
-        fl.handle_scan(sample.payload(), Instant::now())
-            .expect("handle");
-        t.elapsed().as_secs_f64() * 1e6
-    };
+    let ports = (&driver, &sub);
     for (i, p) in frames.iter().enumerate() {
         let stamp = 1_000_000_000_000 + i as u64 * 100_000_000;
-        camera_driver
-            .publish(|m| {
-                m.sequence = i as u64;
-                m.stamp_ns = stamp - 1_000_000_000;
-                m.camera_id = 0;
-                m.format = pixel_format::RGB8;
-                m.width = w;
-                m.height = h;
-                m.stride_bytes = w * 3;
-                m.calibration_id = 0;
-                m.data_bytes = w * h * 3;
-                m.reserved = 0;
-                m.pixels[..(w * h * 3) as usize].fill(i as u8);
-            })
-            .expect("publish image");
+        let shot = (i as u64, stamp - 1_000_000_000, pixel_format::RGB8);
+        publish_image(&camera_driver, shot, (w, h), Some(i as u8));
         let t = Instant::now();
         let image = images.receive().expect("receive image").expect("image");
         assert!(with_camera.handle_image(image).expect("handle image"));
@@ -457,13 +495,9 @@ fn camera(map: &std::path::Path, scans: &[Vec<oneshot::cloud::Point>]) {
         images.drain_events().expect("drain");
         t_drain.push(t.elapsed().as_secs_f64() * 1e6);
         // The same scan through both loops, in turns first.
-        let (a, b) = if i % 2 == 0 {
-            let a = handle(&mut plain, 2 * i as u64, stamp, p);
-            (a, handle(&mut with_camera, 2 * i as u64 + 1, stamp, p))
-        } else {
-            let b = handle(&mut with_camera, 2 * i as u64 + 1, stamp, p);
-            (handle(&mut plain, 2 * i as u64, stamp, p), b)
-        };
+        let (a, b) = paired(i, &mut plain, &mut with_camera, |fl, seq| {
+            handle_us(ports, fl, seq, stamp, p)
+        });
         assert_eq!(with_camera.pose().stage_us[oneshot_frames::stage::FUSED], 0);
         t_plain.push(a);
         t_cam.push(b);
@@ -478,16 +512,8 @@ fn camera(map: &std::path::Path, scans: &[Vec<oneshot::cloud::Point>]) {
         real.map().segments.len(),
     );
     let make_fixed = |tag: &str| {
-        let p = format!("{prefix}-{tag}");
-        FrameLoop::new(
-            Recorded(recorded.0.clone(), recorded.1),
-            SensorModelCode::Vlp16,
-            LIDAR_MAX_POINTS,
-            Schedule::EveryScan,
-            FramePublisher::<PoseV1>::new(&node, &p, service::LOCALIZATION_POSE, &out)
-                .expect("pose"),
-            FramePublisher::new(&node, &p, service::LOCALIZATION_STATUS, &out).expect("status"),
-        )
+        let stand_in = Recorded(recorded.0.clone(), recorded.1);
+        frame_loop_on(&node, &format!("{prefix}-{tag}"), stand_in)
     };
     let mut fixed_plain = make_fixed("fixed-plain");
     let mut fixed_camera = make_fixed("fixed-camera");
@@ -498,47 +524,23 @@ fn camera(map: &std::path::Path, scans: &[Vec<oneshot::cloud::Point>]) {
     let held = images.receive().expect("receive");
     assert!(held.is_none());
     let last_stamp = 1_000_000_000_000 + frames.len() as u64 * 100_000_000;
-    camera_driver
-        .publish(|m| {
-            m.sequence = 1;
-            m.stamp_ns = last_stamp;
-            m.format = pixel_format::RGB8;
-            m.width = w;
-            m.height = h;
-            m.stride_bytes = w * 3;
-            m.calibration_id = 0;
-            m.data_bytes = w * h * 3;
-        })
-        .expect("publish image");
+    publish_image(
+        &camera_driver,
+        (1, last_stamp, pixel_format::RGB8),
+        (w, h),
+        None,
+    );
     let image = images.receive().expect("receive").expect("image");
     assert!(fixed_camera.handle_image(image).expect("hold"));
     let (mut f_plain, mut f_cam, mut f_diff) = (Vec::new(), Vec::new(), Vec::new());
-    let handle_fixed =
-        |fl: &mut FrameLoop<Recorded>, seq: u64, stamp: u64, pts: &[oneshot::cloud::Point]| {
-            driver
-                .publish(|s| common::fill(s, seq, stamp, pts))
-                .expect("publish");
-            let (sample, _) = sub.receive_latest().expect("receive").expect("scan");
-            let t = Instant::now();
-            fl.handle_scan(sample.payload(), Instant::now())
-                .expect("handle");
-            t.elapsed().as_secs_f64() * 1e6
-        };
     let reps = 2000usize;
     for i in 0..reps {
         let p = frames[i % frames.len()];
         // 1 s after the held image: beyond the tolerance, the LiDAR path.
         let stamp = last_stamp + 1_000_000_000 + i as u64;
-        let (a, b) = if i % 2 == 0 {
-            let a = handle_fixed(&mut fixed_plain, 2 * i as u64, stamp, p);
-            (
-                a,
-                handle_fixed(&mut fixed_camera, 2 * i as u64 + 1, stamp, p),
-            )
-        } else {
-            let b = handle_fixed(&mut fixed_camera, 2 * i as u64 + 1, stamp, p);
-            (handle_fixed(&mut fixed_plain, 2 * i as u64, stamp, p), b)
-        };
+        let (a, b) = paired(i, &mut fixed_plain, &mut fixed_camera, |fl, seq| {
+            handle_us(ports, fl, seq, stamp, p)
+        });
         f_plain.push(a);
         f_cam.push(b);
         f_diff.push(b - a);
@@ -557,16 +559,12 @@ fn camera(map: &std::path::Path, scans: &[Vec<oneshot::cloud::Point>]) {
     // The RGB conversion of a matching image (only scans that fuse pay it).
     let mut rgb = Vec::with_capacity((w * h * 3) as usize);
     let mut t_rgb = Vec::new();
-    camera_driver
-        .publish(|m| {
-            m.sequence = 0;
-            m.format = pixel_format::BGR8;
-            m.width = w;
-            m.height = h;
-            m.stride_bytes = w * 3;
-            m.data_bytes = w * h * 3;
-        })
-        .expect("publish image");
+    publish_image(
+        &camera_driver,
+        (0, last_stamp, pixel_format::BGR8),
+        (w, h),
+        None,
+    );
     let image = images.receive().expect("receive").expect("image");
     for _ in 0..50 {
         let t = Instant::now();
