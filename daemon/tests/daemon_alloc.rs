@@ -210,6 +210,19 @@ fn rig(name: &str, localizer: Localizer) -> Rig {
     }
 }
 
+/// The process pool's statistics now, after asserting that it never fell back to the heap
+/// since `before` (every iceoryx2 shared state of the frames came from the pool).
+fn pool_not_exhausted_since(
+    before: &oneshot_frames::pooled::PoolStats,
+) -> oneshot_frames::pooled::PoolStats {
+    let after = oneshot_frames::pooled::process_pool_stats();
+    assert_eq!(
+        after.heap_exhausted, before.heap_exhausted,
+        "{before:?} {after:?}"
+    );
+    after
+}
+
 #[test]
 fn the_per_frame_loop_allocates_nothing_in_the_daemon_code() {
     let dir = tempfile::tempdir().expect("tmp");
@@ -339,11 +352,7 @@ fn the_per_frame_loop_allocates_nothing_in_the_daemon_code() {
     assert_eq!(iox_publish.total, 0, "{iox_publish:?}");
     assert_eq!(iox_receive.total, 0, "{iox_receive:?}");
     assert_eq!(driver_share.total, 0, "{driver_share:?}");
-    let pool_after = oneshot_frames::pooled::process_pool_stats();
-    assert_eq!(
-        pool_after.heap_exhausted, pool_before.heap_exhausted,
-        "{pool_before:?} {pool_after:?}"
-    );
+    let pool_after = pool_not_exhausted_since(&pool_before);
     assert!(
         pool_after.pooled >= pool_before.pooled + 3 * frames,
         "{pool_before:?} {pool_after:?}"
@@ -540,11 +549,7 @@ fn the_per_frame_loop_with_camera_images_allocates_nothing_in_the_daemon_code() 
     assert_eq!(own_image.total, 0, "{own_image:?}");
     assert_eq!(library.total, 0, "{library:?}");
     assert_eq!(iox_receive.total, 0, "{iox_receive:?}");
-    let pool_after = oneshot_frames::pooled::process_pool_stats();
-    assert_eq!(
-        pool_after.heap_exhausted, pool_before.heap_exhausted,
-        "{pool_before:?} {pool_after:?}"
-    );
+    pool_not_exhausted_since(&pool_before);
     assert!(
         fused_frames * 2 > matching_frames,
         "{fused_frames} of {matching_frames} matching frames fused"
