@@ -429,6 +429,9 @@ pub struct Segmenter {
     prov_parent: Vec<u32>,
     prov_final: Vec<u32>,
     queue: Vec<u32>,
+    /// The cells the labelling gave a label, in row-major order (the gathering walks
+    /// these instead of testing every cell of the image again).
+    labelled: Vec<u32>,
     cluster_start: Vec<u32>,
     cluster_keep: Vec<u32>,
     /// Union-find parent per cluster label (fragment merging), and per root its cell
@@ -573,6 +576,7 @@ impl Segmenter {
             prov_parent: vec![0; cells + 1],
             prov_final: vec![0; cells + 1],
             queue: vec![0; cells],
+            labelled: vec![0; cells],
             cluster_start: Vec::with_capacity(cells + 1),
             cluster_keep: Vec::with_capacity(cells + 1),
             parent: vec![0; cells + 1],
@@ -861,8 +865,13 @@ impl Segmenter {
             gr: self.cfg.max_gap_rows + 1,
             gc: (self.cfg.max_gap_cells + 1).min(cols - 1),
         };
-        let nprov =
-            join.provisional_labels(rows, cols, &mut self.cell_label, &mut self.prov_parent);
+        let (nprov, nlabelled) = join.provisional_labels(
+            rows,
+            cols,
+            &mut self.cell_label,
+            &mut self.prov_parent,
+            &mut self.labelled,
+        );
         self.cluster_start.clear();
         let tail = gather_clusters(
             &mut self.cell_label[..rows * cols],
@@ -871,6 +880,7 @@ impl Segmenter {
             &mut self.root_cells,
             &mut self.cluster_start,
             &mut self.queue,
+            &self.labelled[..nlabelled],
         );
         c.clusters = self.cluster_start.len();
         let clusters_end = tail;
@@ -1375,15 +1385,18 @@ impl Join<'_> {
     /// cell with a return within `gr` rows or `gc` columns (across empty cells; a ground
     /// cell ends the look), wrapping in azimuth; it joins by [`Self::joins`]. Each pair
     /// is tested once, from its lower or right cell (from its left cell across the
-    /// wrap). Returns the number of provisional labels.
+    /// wrap). Returns the number of provisional labels and of labelled cells, whose
+    /// indices go to `labelled` in row-major order.
     fn provisional_labels(
         &self,
         rows: usize,
         cols: usize,
         labels: &mut [u32],
         parent: &mut [u32],
-    ) -> usize {
+        labelled: &mut [u32],
+    ) -> (usize, usize) {
         let mut next = 0u32;
+        let mut nl = 0usize;
         let labels = &mut labels[..rows * cols];
         for row in 0..rows {
             let base = row * cols;
@@ -1432,6 +1445,8 @@ impl Join<'_> {
                     l = next;
                 }
                 labels[cell] = l;
+                labelled[nl] = cell as u32;
+                nl += 1;
             }
             // Across the wrap: the last columns look right into the first ones.
             for col in cols - self.gc..cols {
@@ -1463,7 +1478,7 @@ impl Join<'_> {
                 }
             }
         }
-        next as usize
+        (next as usize, nl)
     }
 }
 
@@ -1482,7 +1497,8 @@ fn union(parent: &mut [u32], a: u32, b: u32) -> u32 {
 /// The second pass of the labelling: each provisional set becomes a cluster, numbered
 /// from 1 by its first cell in row-major order (written to `labels`); `cluster_start`
 /// gets each cluster's start in `queue`, which gets their cells (row-major within each).
-/// `counts` is scratch (cells + 1). Returns the number of cells in clusters.
+/// `counts` is scratch (cells + 1); `labelled` the labelled cells in row-major order.
+/// Returns the number of cells in clusters.
 fn gather_clusters(
     labels: &mut [u32],
     parent: &mut [u32],
@@ -1490,6 +1506,7 @@ fn gather_clusters(
     counts: &mut [u32],
     cluster_start: &mut Vec<u32>,
     queue: &mut [u32],
+    labelled: &[u32],
 ) -> usize {
     final_of.fill(LABEL_NONE);
     // A root is the smallest label of its set (`union`), so every parent is smaller than
@@ -1499,10 +1516,8 @@ fn gather_clusters(
         parent[l] = parent[p];
     }
     let mut nclusters = 0u32;
-    for l in labels.iter_mut() {
-        if *l == LABEL_EMPTY || *l == LABEL_GROUND {
-            continue;
-        }
+    for &cell in labelled {
+        let l = &mut labels[cell as usize];
         let root = parent[*l as usize] as usize;
         if final_of[root] == LABEL_NONE {
             nclusters += 1;
@@ -1520,12 +1535,9 @@ fn gather_clusters(
         *c = at;
         at += n;
     }
-    for (cell, &l) in labels.iter().enumerate() {
-        if l == LABEL_EMPTY || l == LABEL_GROUND {
-            continue;
-        }
-        let pos = &mut counts[l as usize];
-        queue[*pos as usize] = cell as u32;
+    for &cell in labelled {
+        let pos = &mut counts[labels[cell as usize] as usize];
+        queue[*pos as usize] = cell;
         *pos += 1;
     }
     at as usize
