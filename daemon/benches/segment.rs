@@ -85,6 +85,20 @@ fn bench(
     }
 }
 
+/// Ring and column of every point as the segmenter placed it (a point it skipped gets a
+/// ring outside the table, so it is skipped again).
+fn driver_layout(seg: &mut Segmenter, pts: &[Point]) -> Vec<RingColumn> {
+    let view = seg.segment(pts, None).expect("segment");
+    (0..pts.len())
+        .map(|i| {
+            view.point_ring_column(i).unwrap_or(RingColumn {
+                ring: u16::MAX,
+                column: 0,
+            })
+        })
+        .collect()
+}
+
 fn main() {
     let cfg = SegmentationConfig::default();
     let vlp = SensorModel::by_name("vlp16").expect("vlp16");
@@ -150,6 +164,20 @@ fn main() {
             &mut seg64,
             &real,
             None,
+            20,
+        );
+        // The same scans as an HDL-64 driver delivers them: ring and column per point
+        // (here the cells the ring recovery found, so the segments are the same).
+        let layouts: Vec<Vec<RingColumn>> = real
+            .iter()
+            .map(|pts| driver_layout(&mut seg64, pts))
+            .collect();
+        bench(
+            "kitti_hdl64_layout",
+            "real KITTI 00 scans, 64 beams, driver ring/column",
+            &mut seg64,
+            &real,
+            Some(&layouts),
             20,
         );
     }

@@ -346,6 +346,7 @@ pub struct SegmentsView<'a> {
     indices: &'a [u32],
     point_segment: &'a [u32],
     point_cell: &'a [u32],
+    cols: usize,
     /// Counters of the frame.
     pub counters: FrameCounters,
 }
@@ -386,6 +387,17 @@ impl<'a> SegmentsView<'a> {
     /// invalid, outside the table, on a dropped ring or beyond the point limit).
     pub fn point_used(&self, i: usize) -> bool {
         self.point_cell.get(i).is_some_and(|&c| c != EMPTY)
+    }
+
+    /// Per input point: the range-image cell it was placed in, as the ring and column a
+    /// driver would report (`None` where [`Self::point_used`] is false). Giving these as
+    /// the layout of the same points gives the same segments.
+    pub fn point_ring_column(&self, i: usize) -> Option<RingColumn> {
+        let cell = *self.point_cell.get(i).filter(|&&c| c != EMPTY)? as usize;
+        Some(RingColumn {
+            ring: u16::try_from(cell / self.cols).ok()?,
+            column: u16::try_from(cell % self.cols).ok()?,
+        })
     }
 }
 
@@ -612,6 +624,7 @@ impl Segmenter {
             indices: &self.arena_indices[..offset],
             point_segment: &self.point_segment[..n],
             point_cell: &self.point_cell[..n],
+            cols: self.cols,
             counters,
         })
     }
@@ -1076,6 +1089,7 @@ impl Segmenter {
             indices: &self.arena_indices[..offset],
             point_segment: &self.point_segment[..n],
             point_cell: &self.point_cell[..n],
+            cols: self.cols,
             counters: c,
         })
     }

@@ -831,3 +831,42 @@ fn last_view_repeats_the_last_frame_and_is_none_after_an_error() {
     seg.segment(&[], None).expect("empty");
     assert!(seg.last_view().expect("empty frame").is_empty());
 }
+
+/// The cells the ring recovery found, given back as a driver's layout, give the same
+/// segments (what `benches/segment.rs` times as `kitti_hdl64_layout`).
+#[test]
+fn the_recovered_cells_as_a_driver_layout_give_the_same_segments() {
+    let Some(dir) = crate::dataset::shared_data_dir() else {
+        eprintln!("skipping: ../shared/data absent");
+        return;
+    };
+    let seq = crate::dataset::Sequence::open(&dir.join("kitti/sequences/00")).expect("00");
+    let h64 = SensorModel::by_name("hdl64").expect("hdl64");
+    let cfg = Segmenter::with_kitti_hdl64_rings(SegmentationConfig::default());
+    let mut seg = Segmenter::new(&h64, cfg).expect("segmenter");
+    for &f in &seq.frames()[..3] {
+        let pts = seq.read_scan(f).expect("scan");
+        let v = seg.segment(&pts, None).expect("segment");
+        let unused = v.counters.skipped_outside_table + v.counters.skipped_dropped_ring;
+        let layout: Vec<RingColumn> = (0..pts.len())
+            .map(|i| {
+                v.point_ring_column(i).unwrap_or(RingColumn {
+                    ring: u16::MAX,
+                    column: 0,
+                })
+            })
+            .collect();
+        let (segments, count) = (v.point_segments().to_vec(), v.len());
+        assert!(count > 100, "frame {f}: {count} segments");
+        let (_, summaries) = output_hashes(&mut seg, &pts, None);
+        let v = seg
+            .segment(&pts, Some(&layout))
+            .expect("segment with layout");
+        assert_eq!(v.len(), count, "frame {f}");
+        assert_eq!(v.point_segments(), &segments[..], "frame {f}");
+        // Skipped points come back as outside the table (ring u16::MAX).
+        let c = v.counters;
+        assert_eq!(c.skipped_outside_table, unused, "frame {f}");
+        assert_eq!(output_hashes(&mut seg, &pts, Some(&layout)).1, summaries);
+    }
+}
