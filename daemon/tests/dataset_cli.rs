@@ -1,7 +1,7 @@
 //! `oneshot dataset segments` writes each segment's height relative to the sensor
 //! (`z_range`: z_min, z_max in the sensor frame) beside its aligned extent, and
 //! `oneshot eval descriptors` runs a model whose `scales` input has width 5
-//! (`models/edge-v4.onnx`) on a tiny simulated world.
+//! (`models/edge.onnx`, edge-v4) on a tiny simulated world.
 
 mod common;
 use common::{oneshot, ort_lib, repo, run_ok, sim};
@@ -62,7 +62,7 @@ fn segment_file_has_the_z_range_of_each_segment_and_edge_v4_evaluates() {
             .arg("--query")
             .arg(&s1)
             .arg("--model")
-            .arg(repo().join("models/edge-v4.onnx"))
+            .arg(repo().join("models/edge.onnx"))
             .arg("--out")
             .arg(&out),
     );

@@ -1,8 +1,9 @@
 //! Zero heap allocations per frame in `Localizer::localize` after warm-up: a counting
 //! global allocator over many scans (40 scans of a small simulated urban-loop query
 //! drive, plus scans of another simulated town and an empty scan, which are refused,
-//! repeated), for the eigen describer and for `models/edge.onnx` and `models/edge-v4.onnx` (skipped
-//! with a message when the ONNX Runtime library is not installed).
+//! repeated), for the eigen describer and for `models/edge.onnx` (edge-v4) and
+//! `models/edge-v3.onnx` (skipped with a message when the ONNX Runtime library is not
+//! installed).
 //!
 //! Scans counted: 1000 per describer in an optimised build (`cargo test --release --test
 //! localize_alloc`), 50 in a debug build (a debug scan costs ~40–60 ms here, which would
@@ -171,15 +172,16 @@ fn check_onnx(file: &str) {
     check(file, Box::new(OnnxDescriber::load(&cfg).expect(file)));
 }
 
+/// `models/edge.onnx` (edge-v4): its `scales` input has width 5 (the height of the segment).
 #[test]
 fn localize_with_edge_onnx_allocates_nothing_per_frame_after_warm_up() {
     check_onnx("edge.onnx");
 }
 
-/// `models/edge-v4.onnx`: its `scales` input has width 5 (the height of the segment).
+/// `models/edge-v3.onnx`: `scales` of width 3 (the extent only).
 #[test]
-fn localize_with_edge_v4_onnx_allocates_nothing_per_frame_after_warm_up() {
-    check_onnx("edge-v4.onnx");
+fn localize_with_edge_v3_onnx_allocates_nothing_per_frame_after_warm_up() {
+    check_onnx("edge-v3.onnx");
 }
 
 /// The camera path: segments in view described with `models/fused.onnx` against a map

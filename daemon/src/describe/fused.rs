@@ -4,18 +4,25 @@
 //!
 //! A model declares its inputs in the ONNX `metadata_props` `oneshot.inputs`:
 //! `voxels,scales,patches` (fused), `voxels,scales` (LiDAR only) or `patches` (vision
-//! only); a model without it (`edge.onnx`, `segmap.onnx`) is taken as LiDAR only; `oneshot.patch_size` gives the side `S` of `patches` (`B × 3 × S × S` f32, RGB
-//! 0–255, see [`super::patch`]). `voxels` and `scales` are as in [`super::onnx`]. Every
-//! declared input is checked against the session at load, as are `oneshot.model_id`,
-//! `oneshot.descriptor_dim` and the output `descriptor` (`B × dim`).
+//! only); a model without it (`edge.onnx`, `segmap.onnx`) is taken as LiDAR only;
+//! `oneshot.patch_size` gives the side `S` of `patches` (`B × 3 × S × S` f32, RGB 0–255, see
+//! [`super::patch`]). `voxels` and `scales` are as in [`super::onnx`]: the width of `scales`
+//! (3, the extent, or 5, the extent then z_min, z_max in the sensor frame) is read from each
+//! model at load and checked against its `oneshot.scales` exactly as
+//! [`super::onnx::OnnxDescriber`] does (the same function), and the voxelizer fills scales of
+//! that width ([`ScaleInputs`]). Every declared input is checked against the session at
+//! load, as are `oneshot.model_id`, `oneshot.descriptor_dim` and the output `descriptor`
+//! (`B × dim`).
 //!
 //! Buffers for `max_batch` segments are allocated at load; [`FusedDescriber::describe`]
 //! voxelizes and converts patches into them and writes descriptors into the caller's slice.
 
 use super::onnx::BatchTensors;
-use super::onnx::{OnnxConfig, OnnxError, open_session, tensor_shape};
+use super::onnx::{
+    META_SCALES, OnnxConfig, OnnxError, open_session, scale_inputs_of, tensor_shape,
+};
 use super::patch::{CameraModel, PatchConfig, PatchError, PatchExtractor, patch_to_chw};
-use super::voxel::{DEFAULT_GRID, SCALE_DIMS, Voxelizer};
+use super::voxel::{DEFAULT_GRID, SCALE_DIMS, ScaleInputs, Voxelizer};
 use crate::cloud::Point;
 use crate::segment::SegmentsView;
 use image::RgbImage;
@@ -102,6 +109,8 @@ pub struct FusedDescriber {
     path: PathBuf,
     inputs: Inputs,
     voxelizer: Voxelizer,
+    /// What `scales` holds per segment (unused by a vision-only model).
+    scale_inputs: ScaleInputs,
     dim: usize,
     patch_size: usize,
     model_id: String,
@@ -121,6 +130,7 @@ impl std::fmt::Debug for FusedDescriber {
             .field("path", &self.path)
             .field("model_id", &self.model_id)
             .field("inputs", &self.inputs)
+            .field("scale_inputs", &self.scale_inputs)
             .field("dim", &self.dim)
             .field("patch_size", &self.patch_size)
             .finish()
@@ -184,7 +194,16 @@ impl FusedDescriber {
         } else {
             0
         };
+        let scales_meta = meta.custom(META_SCALES);
         drop(meta);
+        // The width of `scales`, as `OnnxDescriber::load` reads it (3 or 5, with the
+        // `oneshot.scales` check); a vision-only model has no `scales`.
+        let scale_inputs = if inputs.lidar() {
+            scale_inputs_of(&session, scales_meta.as_deref()).map_err(mismatch)?
+        } else {
+            ScaleInputs::Extent
+        };
+        let sw = scale_inputs.width();
         let mut want: Vec<(&str, Vec<i64>, bool)> = Vec::new();
         if inputs.lidar() {
             want.push((
@@ -192,7 +211,7 @@ impl FusedDescriber {
                 vec![1, grid.nz as i64, grid.ny as i64, grid.nx as i64],
                 true,
             ));
-            want.push((super::onnx::INPUT_SCALES, vec![SCALE_DIMS as i64], true));
+            want.push((super::onnx::INPUT_SCALES, vec![sw as i64], true));
         }
         if inputs.image() {
             let s = patch_size as i64;
@@ -229,7 +248,7 @@ impl FusedDescriber {
         let b = cfg.max_batch;
         let cells = grid.cells();
         let mut voxels = vec![0.0; if inputs.lidar() { b * cells } else { 0 }];
-        let mut scales = vec![0.0; if inputs.lidar() { b * SCALE_DIMS } else { 0 }];
+        let mut scales = vec![0.0; if inputs.lidar() { b * sw } else { 0 }];
         let mut patches = vec![0.0; b * 3 * patch_size * patch_size];
         let mut output = vec![0.0; b * dim];
         let (gz, gy, gx) = (grid.nz as i64, grid.ny as i64, grid.nx as i64);
@@ -237,7 +256,7 @@ impl FusedDescriber {
         let mut buffers: Vec<(&mut [f32], Vec<i64>)> = Vec::new();
         if inputs.lidar() {
             buffers.push((&mut voxels, vec![1, gz, gy, gx]));
-            buffers.push((&mut scales, vec![SCALE_DIMS as i64]));
+            buffers.push((&mut scales, vec![sw as i64]));
         }
         if inputs.image() {
             buffers.push((&mut patches, vec![3, ps, ps]));
@@ -253,6 +272,7 @@ impl FusedDescriber {
             path,
             inputs,
             voxelizer: Voxelizer::new(grid)?,
+            scale_inputs,
             dim,
             patch_size,
             model_id,
@@ -283,6 +303,12 @@ impl FusedDescriber {
     /// The model's inputs.
     pub fn inputs(&self) -> Inputs {
         self.inputs
+    }
+
+    /// What the model's `scales` input holds per segment (width 3 or 5; meaningless for a
+    /// vision-only model, which has no `scales`).
+    pub fn scale_inputs(&self) -> ScaleInputs {
+        self.scale_inputs
     }
 
     /// Side of the patches it takes (0 for a LiDAR-only model).
@@ -357,6 +383,7 @@ impl FusedDescriber {
             )));
         }
         let cells = self.voxelizer.grid().cells();
+        let sw = self.scale_inputs.width();
         let mb = self.max_batch;
         for (c, o) in out.chunks_mut(mb * self.dim).enumerate() {
             let lo = c * mb;
@@ -365,14 +392,15 @@ impl FusedDescriber {
                 for j in 0..k {
                     let pts = segment(lo + j)
                         .ok_or_else(|| OnnxError::Config(format!("segment {} missing", lo + j)))?;
-                    let mut scale = [0f32; SCALE_DIMS];
-                    self.voxelizer.voxelize_into(
+                    let mut extent = [0f32; SCALE_DIMS];
+                    let a = self.voxelizer.voxelize_into(
                         pts,
                         lo + j,
                         &mut self.voxels[j * cells..(j + 1) * cells],
-                        &mut scale,
+                        &mut extent,
                     )?;
-                    self.scales[j * SCALE_DIMS..(j + 1) * SCALE_DIMS].copy_from_slice(&scale);
+                    self.scale_inputs
+                        .fill(&a, &mut self.scales[j * sw..(j + 1) * sw])?;
                 }
             }
             if self.inputs.image() {
@@ -519,33 +547,195 @@ mod tests {
                 assert!(d.describe(&segs, &patches[1..], &mut out).is_err());
             }
         }
-        // The edge model has no oneshot.inputs: loaded as LiDAR only, it reproduces its
-        // own fixture (torch's descriptor of the same box).
-        let cfg = OnnxConfig {
-            model_path: repo().join("models/edge.onnx"),
-            library_path: Some(lib),
+        // The edge models have no oneshot.inputs: loaded as LiDAR only, each reproduces
+        // its own fixture (torch's descriptor of the same box), edge.onnx (edge-v4) with
+        // scales of width 5, edge-v3.onnx with width 3.
+        for (name, id, scales) in [
+            ("edge", "edge-v4", ScaleInputs::ExtentHeight),
+            ("edge-v3", "edge-v3", ScaleInputs::Extent),
+        ] {
+            let cfg = OnnxConfig {
+                model_path: repo().join("models").join(format!("{name}.onnx")),
+                library_path: Some(lib.clone()),
+                ..OnnxConfig::default()
+            };
+            let mut d = FusedDescriber::load(&cfg).expect("edge model as a LiDAR-only model");
+            assert_eq!(
+                (d.model_id(), d.inputs(), d.patch_size(), d.scale_inputs()),
+                (id, Inputs::Lidar, 0, scales)
+            );
+            let fx: serde_json::Value = serde_json::from_str(
+                &std::fs::read_to_string(
+                    repo().join("models").join(format!("{name}.fixture.json")),
+                )
+                .expect("fixture"),
+            )
+            .expect("json");
+            let b = lattice_box();
+            let mut out = vec![0.0; 64];
+            d.describe(&[&b], &[], &mut out).expect("describe");
+            for (k, w) in fx["descriptor"]
+                .as_array()
+                .expect("array")
+                .iter()
+                .enumerate()
+            {
+                let w = w.as_f64().expect("number") as f32;
+                assert!((out[k] - w).abs() < 1e-4, "{name} [{k}] {} vs {w}", out[k]);
+            }
+        }
+    }
+
+    /// A fused scan with the LiDAR-only model of width 5 (`edge.onnx`, edge-v4) loaded
+    /// here: the segments in the camera's view go through `fused.onnx` (width 3), the
+    /// others through the LiDAR model, whose descriptors are exactly those of
+    /// `OnnxDescriber` with the same file; the width-5 probe model (it returns its `scales`
+    /// input) gets each out-of-view segment's own z_min, z_max.
+    #[test]
+    fn fused_scan_with_a_width5_lidar_model_matches_onnx_describer() {
+        use crate::describe::SegmentDescriber;
+        use crate::describe::onnx::OnnxDescriber;
+        use crate::segment::synth::{Aabb, scan};
+        use crate::segment::{SegmentationConfig, Segmenter};
+        let Some(lib) = lib() else { return };
+        let sensor = crate::sensor::SensorModel::by_name("vlp16").expect("vlp16");
+        // One box ahead of the camera (+x), four beside or behind it.
+        let boxes = [
+            Aabb {
+                min: [12.0, -1.0, -1.73],
+                max: [14.0, 1.0, 0.5],
+            },
+            Aabb {
+                min: [-3.0, 5.0, -1.73],
+                max: [-2.0, 9.0, 1.5],
+            },
+            Aabb {
+                min: [2.0, -9.0, -1.73],
+                max: [2.5, -8.5, 3.0],
+            },
+            Aabb {
+                min: [-9.0, -2.0, -1.73],
+                max: [-7.0, 2.0, -0.5],
+            },
+            Aabb {
+                min: [-5.0, -9.0, -1.73],
+                max: [-4.0, -6.0, 0.8],
+            },
+        ];
+        let (pts, layout) = scan(&sensor, Some(-1.73), &boxes);
+        let mut seg = Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter");
+        let view = seg.segment(&pts, Some(&layout)).expect("segment");
+        let cfg = |path: PathBuf| OnnxConfig {
+            model_path: path,
+            library_path: Some(lib.clone()),
+            max_batch: 2,
             ..OnnxConfig::default()
         };
-        let mut d = FusedDescriber::load(&cfg).expect("edge.onnx as a LiDAR-only model");
+        let edge = repo().join("models/edge.onnx");
+        let mut fused =
+            FusedDescriber::load(&cfg(repo().join("models/fused.onnx"))).expect("fused");
+        let mut lidar = FusedDescriber::load(&cfg(edge.clone())).expect("edge.onnx");
+        assert_eq!(fused.scale_inputs(), ScaleInputs::Extent);
         assert_eq!(
-            (d.model_id(), d.inputs(), d.patch_size()),
-            ("edge-v3", Inputs::Lidar, 0)
+            (lidar.model_id(), lidar.inputs(), lidar.scale_inputs()),
+            ("edge-v4", Inputs::Lidar, ScaleInputs::ExtentHeight)
         );
-        let fx: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(repo().join("models/edge.fixture.json")).expect("fixture"),
-        )
-        .expect("json");
-        let b = lattice_box();
-        let mut out = vec![0.0; 64];
-        d.describe(&[&b], &[], &mut out).expect("describe");
-        for (k, w) in fx["descriptor"]
-            .as_array()
-            .expect("array")
-            .iter()
-            .enumerate()
-        {
-            let w = w.as_f64().expect("number") as f32;
-            assert!((out[k] - w).abs() < 1e-4, "edge [{k}] {} vs {w}", out[k]);
+        let camera = CameraModel::new(
+            1241,
+            376,
+            &nalgebra::Matrix3x4::from_row_slice(&crate::sim::output::KITTI_P[2]),
+            &crate::sim::output::kitti_tr(),
+        );
+        let image = RgbImage::from_pixel(1241, 376, image::Rgb([90, 120, 150]));
+        let frame = CameraFrame {
+            image: &image,
+            camera: &camera,
+        };
+        let s = fused.patch_size();
+        let plen = 3 * s * s;
+        let mut in_view = Vec::with_capacity(view.len());
+        let mut patches = vec![0u8; view.len() * plen];
+        patches_in_view(s, &frame, &view, &mut in_view, &mut patches).expect("patches");
+        let others: Vec<u32> = (0..view.len() as u32)
+            .filter(|i| !in_view.contains(i))
+            .collect();
+        assert!(
+            !in_view.is_empty() && others.len() >= 3,
+            "{} in view, {} out of view",
+            in_view.len(),
+            others.len()
+        );
+        let nv = in_view.len();
+        let mut fused_out = vec![0.0; nv * 64];
+        fused
+            .describe_view(&view, &in_view, &patches[..nv * plen], &mut fused_out)
+            .expect("fused");
+        assert!(fused_out.iter().all(|v| v.is_finite()));
+        let mut lidar_out = vec![0.0; others.len() * 64];
+        lidar
+            .describe_view(&view, &others, &[], &mut lidar_out)
+            .expect("lidar");
+        // The localizer's way: OnnxDescriber on the segments not in view (same batches of 2).
+        let mut onnx = OnnxDescriber::load(&cfg(edge)).expect("edge.onnx");
+        let mut skip = vec![false; view.len()];
+        for &i in &in_view {
+            skip[i as usize] = true;
+        }
+        let mut want = vec![0f32; view.len() * 64];
+        SegmentDescriber::describe_except(&mut onnx, &view, &skip, &mut want).expect("onnx");
+        for (j, &i) in others.iter().enumerate() {
+            let i = i as usize;
+            assert_eq!(
+                lidar_out[j * 64..(j + 1) * 64],
+                want[i * 64..(i + 1) * 64],
+                "segment {i}"
+            );
+        }
+        // The height of each segment reaches a width-5 model loaded here.
+        let probe = repo().join("models/tests/scales_probe/width5.onnx");
+        let mut probe = FusedDescriber::load(&cfg(probe)).expect("probe");
+        assert_eq!(probe.scale_inputs(), ScaleInputs::ExtentHeight);
+        probe
+            .describe_view(&view, &others, &[], &mut lidar_out)
+            .expect("probe");
+        for (j, &i) in others.iter().enumerate() {
+            let seg = view.get(i as usize).expect("segment");
+            let zs = seg.points.iter().filter(|p| p.is_finite()).map(|p| p.z);
+            let lo = zs.clone().fold(f32::INFINITY, f32::min);
+            let hi = zs.fold(f32::NEG_INFINITY, f32::max);
+            let row = &lidar_out[j * 64..(j + 1) * 64];
+            assert!(
+                (row[3] - lo).abs() < 1e-5 && (row[4] - hi).abs() < 1e-5 && lo < hi,
+                "segment {i}: {:?} vs z {lo}..{hi}",
+                &row[..5]
+            );
+        }
+    }
+
+    /// The scales checks of `OnnxDescriber` apply to the models loaded here: width 5
+    /// without `oneshot.scales`, or a width the voxelizer cannot fill, is a mismatch that
+    /// names the file.
+    #[test]
+    fn fused_loader_checks_the_scales_width() {
+        let Some(lib) = lib() else { return };
+        for (name, says) in [
+            ("width5_no_meta.onnx", "no oneshot.scales"),
+            (
+                "width3_wrong_meta.onnx",
+                "oneshot.scales is 'extent_x,extent_y,extent_z,z_min_m",
+            ),
+            ("width4.onnx", "width 4"),
+        ] {
+            let e = FusedDescriber::load(&OnnxConfig {
+                model_path: repo().join("models/tests/scales_probe").join(name),
+                library_path: Some(lib.clone()),
+                max_batch: 2,
+                ..OnnxConfig::default()
+            })
+            .expect_err(name);
+            assert!(matches!(e, OnnxError::Mismatch { .. }), "{name}: {e}");
+            let msg = e.to_string();
+            assert!(msg.contains(says) && msg.contains(name), "{name}: {msg}");
         }
     }
 }

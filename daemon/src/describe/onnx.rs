@@ -3,7 +3,7 @@
 //! A model takes `voxels` (`B × 1 × nz × ny × nx` f32, see [`super::voxel`]) and `scales`
 //! (`B × 3` or `B × 5` f32, [`ScaleInputs`]) and returns `descriptor` (`B × dim` f32), with
 //! a dynamic batch axis. Its ONNX `metadata_props` must name it: `oneshot.model_id` (e.g.
-//! `edge-v3`), `oneshot.descriptor_dim` and `oneshot.grid` (`NXxNYxNZ`); a model whose
+//! `edge-v4`), `oneshot.descriptor_dim` and `oneshot.grid` (`NXxNYxNZ`); a model whose
 //! `scales` input has width 5 must also say `oneshot.scales` =
 //! `extent_x,extent_y,extent_z,z_min_m,z_max_m` (width 3 may say
 //! `extent_x,extent_y,extent_z` or nothing). All are checked against the session's inputs
@@ -434,6 +434,46 @@ pub(crate) fn read_model(cfg: &OnnxConfig) -> Result<(PathBuf, PathBuf, Vec<u8>)
     Ok((lib, path, bytes))
 }
 
+/// What the `scales` input of `session`'s model holds: its width (the last axis of its
+/// shape), checked against the model's `oneshot.scales` metadata (`meta`, [`META_SCALES`]):
+/// required for width 5, optional for 3. Every loader of a model with a `scales` input
+/// ([`OnnxDescriber`], [`super::fused::FusedDescriber`]) reads it here; the error (what
+/// differs) goes into the caller's [`OnnxError::Mismatch`], which names the file.
+pub(super) fn scale_inputs_of(
+    session: &Session,
+    meta: Option<&str>,
+) -> Result<ScaleInputs, String> {
+    let shape = session
+        .inputs()
+        .iter()
+        .find(|o| o.name() == INPUT_SCALES)
+        .and_then(|o| tensor_shape(o.dtype()))
+        .map(|(_, s)| s)
+        .ok_or_else(|| format!("no tensor named '{INPUT_SCALES}'"))?;
+    let width = match shape[..] {
+        [_, w] if w > 0 => w as usize,
+        _ => {
+            return Err(format!(
+                "'{INPUT_SCALES}' has shape {shape:?}, expected [batch (dynamic), 3 or 5]"
+            ));
+        }
+    };
+    let inputs = ScaleInputs::from_width(width)
+        .ok_or_else(|| format!("'{INPUT_SCALES}' has width {width}, the voxelizer fills 3 or 5"))?;
+    match (inputs, meta) {
+        (_, Some(m)) if m != inputs.names() => Err(format!(
+            "{META_SCALES} is '{m}' but the '{INPUT_SCALES}' input of width {width} holds '{}'",
+            inputs.names()
+        )),
+        (ScaleInputs::ExtentHeight, None) => Err(format!(
+            "'{INPUT_SCALES}' has width {width} but no {META_SCALES} in metadata_props \
+             (expected '{}')",
+            inputs.names()
+        )),
+        _ => Ok(inputs),
+    }
+}
+
 impl OnnxDescriber {
     /// Loads the model, checks its metadata and allocates the buffers.
     pub fn load(cfg: &OnnxConfig) -> Result<Self, OnnxError> {
@@ -467,8 +507,7 @@ impl OnnxDescriber {
             .ok_or_else(|| mismatch("no oneshot.grid in metadata_props".into()))?;
         let scales_s = meta.custom(META_SCALES);
         drop(meta);
-        let scale_inputs =
-            Self::scale_inputs_of(&session, scales_s.as_deref()).map_err(mismatch)?;
+        let scale_inputs = scale_inputs_of(&session, scales_s.as_deref()).map_err(mismatch)?;
         let sw = scale_inputs.width();
         let grid = DEFAULT_GRID;
         let want_grid = format!("{}x{}x{}", grid.nx, grid.ny, grid.nz);
@@ -510,41 +549,6 @@ impl OnnxDescriber {
         // saw RSS step up by ~1 MiB a few hundred scans in without it).
         d.infer(d.max_batch)?;
         Ok(d)
-    }
-
-    /// What the model's `scales` input holds: its width (the last axis of its shape), checked
-    /// against the `oneshot.scales` metadata (`meta`): required for width 5, optional for 3.
-    fn scale_inputs_of(session: &Session, meta: Option<&str>) -> Result<ScaleInputs, String> {
-        let shape = session
-            .inputs()
-            .iter()
-            .find(|o| o.name() == INPUT_SCALES)
-            .and_then(|o| tensor_shape(o.dtype()))
-            .map(|(_, s)| s)
-            .ok_or_else(|| format!("no tensor named '{INPUT_SCALES}'"))?;
-        let width = match shape[..] {
-            [_, w] if w > 0 => w as usize,
-            _ => {
-                return Err(format!(
-                    "'{INPUT_SCALES}' has shape {shape:?}, expected [batch (dynamic), 3 or 5]"
-                ));
-            }
-        };
-        let inputs = ScaleInputs::from_width(width).ok_or_else(|| {
-            format!("'{INPUT_SCALES}' has width {width}, the voxelizer fills 3 or 5")
-        })?;
-        match (inputs, meta) {
-            (_, Some(m)) if m != inputs.names() => Err(format!(
-                "{META_SCALES} is '{m}' but the '{INPUT_SCALES}' input of width {width} holds '{}'",
-                inputs.names()
-            )),
-            (ScaleInputs::ExtentHeight, None) => Err(format!(
-                "'{INPUT_SCALES}' has width {width} but no {META_SCALES} in metadata_props \
-                 (expected '{}')",
-                inputs.names()
-            )),
-            _ => Ok(inputs),
-        }
     }
 
     fn check_io(
@@ -1018,8 +1022,8 @@ mod tests {
     fn shipped_models_match_torch_on_the_box() {
         let Some(lib) = lib() else { return };
         for (name, id) in [
-            ("edge", "edge-v3"),
-            ("edge-v4", "edge-v4"),
+            ("edge", "edge-v4"),
+            ("edge-v3", "edge-v3"),
             ("segmap", "segmap-v1"),
         ] {
             let file = format!("{name}.onnx");
@@ -1055,7 +1059,7 @@ mod tests {
             // width 5 (edge-v4) sees the height, so its copy keeps z, and the same box
             // raised by 0.5 m (third row) gets another descriptor.
             let height = d.scale_inputs() == ScaleInputs::ExtentHeight;
-            assert_eq!(height, name == "edge-v4", "{name}");
+            assert_eq!(height, id == "edge-v4", "{name}");
             let dz = if height { 0.0 } else { 0.5 };
             let moved = yawed_copy(&b, dz);
             let raised: Vec<Point> = b.iter().map(|p| Point { z: p.z + 0.5, ..*p }).collect();
@@ -1186,7 +1190,7 @@ mod tests {
             assert!(msg.contains(says) && msg.contains(name), "{name}: {msg}");
         }
         // The shipped width-3 model, without the key, is read as the extent only.
-        let d = OnnxDescriber::load(&cfg("edge.onnx", lib)).expect("edge");
+        let d = OnnxDescriber::load(&cfg("edge-v3.onnx", lib)).expect("edge-v3");
         assert_eq!(d.scale_inputs(), ScaleInputs::Extent);
     }
 
@@ -1199,6 +1203,6 @@ mod tests {
         };
         let e = OnnxDescriber::load(&c).expect_err("mismatch");
         assert!(matches!(e, OnnxError::Mismatch { .. }), "{e}");
-        assert!(e.to_string().contains("edge-v3"), "{e}");
+        assert!(e.to_string().contains("edge-v4"), "{e}");
     }
 }
