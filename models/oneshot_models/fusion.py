@@ -5,13 +5,17 @@ baselines of the same output size.
         --val VAL.seg --val-patches VAL.patch --out-dir .
 
 Networks (all output `descriptor` (B, 64), compared by Euclidean distance):
-- `fused`: inputs `voxels` (B, 1, 16, 32, 32), `scales` (B, 3), `patches` (B, 3, S, S)
-  RGB 0-255. The LiDAR branch is edge-v2's convolution trunk (`models/edge.onnx`, frozen),
-  flattened (768) with the scales; the image branch is EfficientNet-Lite0 (ImageNet,
-  frozen) up to stage 5 under a NetVLAD layer trained here (256); both concatenated,
-  dense 256 (BatchNorm, ReLU), dense 64.
-- `lidar`: the same LiDAR features, dense 256, dense 64 (inputs `voxels`, `scales`: the
-  Rust `OnnxDescriber` loads it).
+- `fused`: inputs `voxels` (B, 1, 16, 32, 32), `scales` (B, W), `patches` (B, 3, S, S)
+  RGB 0-255. The LiDAR branch is the convolution trunk of the edge model given by `--edge`
+  (default `edge.onnx`, frozen; `LidarTrunk` builds the net its metadata names: edge-v2 and
+  edge-v3 are `EdgeNet` with W = 3 scales, edge-v4 is `EdgeHeightNet` with W = 5, the
+  extent then z_min, z_max), flattened (768) with the W scales; the image branch is
+  EfficientNet-Lite0 (ImageNet, frozen) up to stage 5 under a NetVLAD layer trained here
+  (256); both concatenated, dense 256 (BatchNorm, ReLU), dense 64. The shipped
+  fused.onnx / lidar.onnx / vision.onnx were trained on edge-v2's trunk (W = 3; see
+  models/fused.md).
+- `lidar`: the same LiDAR features, dense 256, dense 64 (inputs `voxels`, `scales` of the
+  trunk's width W: the Rust `OnnxDescriber` loads it).
 - `vision`: the same image branch, dense 256, dense 64 (input `patches`).
 
 Training: the backbones are frozen, so their features are computed once per segment and
@@ -33,26 +37,64 @@ import torch.nn.functional as F
 
 from .graph import conv3d_as_conv2d, unfolded_initializers
 from .data import Patches, Segments
-from .nets import EdgeNet
+from .nets import SCALE_NAMES, EdgeHeightNet, EdgeNet
 from .train import batch_all_loss, batch_hard_loss
 from .vision import Backbone, NetVLAD
 
 DIM = 64
-LIDAR_FEATURES = 24 * 2 * 4 * 4 + 3
+TRUNK_FEATURES = 24 * 2 * 4 * 4
 STAGE = 5
+# The edge models whose trunk a fused family can use, by `oneshot.model_id`.
+TRUNK_NETS = {"edge-v2": EdgeNet, "edge-v3": EdgeNet, "edge-v4": EdgeHeightNet}
+
+
+def lidar_features(scale_dims=3):
+    """Width of the LiDAR features: the flattened trunk (768) and the scales."""
+    return TRUNK_FEATURES + scale_dims
+
+
+def trunk_net(model, path="edge model"):
+    """The network class of an exported edge model (`onnx.ModelProto`) from its metadata:
+    `oneshot.model_id` in TRUNK_NETS, its `scales` width (the graph input's last axis)
+    that of the class and named by `oneshot.scales` (optional for width 3), as the Rust
+    loader checks it."""
+    meta = {p.key: p.value for p in model.metadata_props}
+    mid = meta.get("oneshot.model_id")
+    if mid not in TRUNK_NETS:
+        raise ValueError(f"{path}: oneshot.model_id {mid!r} is not a known edge trunk "
+                         f"({', '.join(TRUNK_NETS)})")
+    cls = TRUNK_NETS[mid]
+    dims = [i for i in model.graph.input if i.name == "scales"]
+    if not dims:
+        raise ValueError(f"{path}: no 'scales' input")
+    width = dims[0].type.tensor_type.shape.dim[-1].dim_value
+    names = meta.get("oneshot.scales", SCALE_NAMES[3] if width == 3 else None)
+    if width != cls.scale_dims or names != SCALE_NAMES.get(width):
+        raise ValueError(f"{path}: {mid} has 'scales' of width {width} named {names!r}, "
+                         f"{cls.__name__} takes {cls.scale_dims} ({SCALE_NAMES[cls.scale_dims]})")
+    return cls
 
 
 class LidarTrunk(nn.Module):
-    """edge-v2's convolutions (frozen): flattened features and the scales (B, 771)."""
+    """An edge model's convolutions (frozen): flattened features and the scales
+    (B, 768 + scale_dims). From `edge_onnx`, the net its metadata names (`trunk_net`) with
+    its weights; without a file, an untrained `EdgeNet` (3 scales)."""
 
     def __init__(self, edge_onnx=None):
         super().__init__()
-        e = EdgeNet()
+        self.model_id, self.sha256 = None, None
         if edge_onnx:
+            m = onnx.load(edge_onnx)
+            e = trunk_net(m, edge_onnx)()
             # A folded file (graph.py) gives back its 3-D weights.
-            sd = {k: torch.from_numpy(v.copy())
-                  for k, v in unfolded_initializers(onnx.load(edge_onnx)).items()}
+            sd = {k: torch.from_numpy(v.copy()) for k, v in unfolded_initializers(m).items()}
             e.load_state_dict(sd)
+            self.model_id = {p.key: p.value for p in m.metadata_props}["oneshot.model_id"]
+            with open(edge_onnx, "rb") as f:
+                self.sha256 = hashlib.sha256(f.read()).hexdigest()
+        else:
+            e = EdgeNet()
+        self.scale_dims = e.scale_dims
         self.c1, self.c2, self.c3 = e.c1, e.c2, e.c3
         for p in self.parameters():
             p.requires_grad_(False)
@@ -72,7 +114,7 @@ class Head(nn.Module):
     """Trainable part: NetVLAD over the image feature map (when `vision`), concatenated
     with the LiDAR features (when `lidar`), dense 256 (BatchNorm, ReLU), dense 64."""
 
-    def __init__(self, lidar, vision, channels, clusters=16, vlad_dim=256):
+    def __init__(self, lidar, vision, channels, clusters=16, vlad_dim=256, scale_dims=3):
         super().__init__()
         self.lidar, self.vision = lidar, vision
         n = 0
@@ -80,7 +122,7 @@ class Head(nn.Module):
             self.vlad = NetVLAD(channels, clusters, vlad_dim)
             n += vlad_dim
         if lidar:
-            n += LIDAR_FEATURES
+            n += lidar_features(scale_dims)
         self.fc1 = nn.Linear(n, 256)
         self.bn = nn.BatchNorm1d(256)
         self.fc2 = nn.Linear(256, DIM)
@@ -120,7 +162,8 @@ class Full(nn.Module):
 
 def export(full, path, patch_size):
     full.eval()
-    ex = {"voxels": torch.zeros(2, 1, 16, 32, 32), "scales": torch.ones(2, 3),
+    width = full.trunk.scale_dims if full.trunk is not None else 3
+    ex = {"voxels": torch.zeros(2, 1, 16, 32, 32), "scales": torch.ones(2, width),
           "patches": torch.full((2, 3, patch_size, patch_size), 128.0)}
     names = full.inputs()
     dyn = {n: {0: "batch"} for n in names + ["descriptor"]}
@@ -131,6 +174,10 @@ def export(full, path, patch_size):
     meta = {"oneshot.model_id": full.model_id, "oneshot.descriptor_dim": str(DIM),
             "oneshot.grid": "32x32x16", "oneshot.voxel_m": "0.1",
             "oneshot.patch_size": str(patch_size), "oneshot.inputs": ",".join(names)}
+    if "scales" in names and width != 3:
+        meta["oneshot.scales"] = SCALE_NAMES[width]
+    if full.trunk is not None and full.trunk.model_id:
+        meta["oneshot.lidar_trunk"] = full.trunk.model_id
     for k, v in meta.items():
         p = m.metadata_props.add()
         p.key, p.value = k, v
@@ -166,7 +213,7 @@ def fixture_patch(size):
 def write_fixture(full, path, patch_size):
     """torch's descriptor of the box fixture (export.box_fixture) with the fixture patch."""
     from .export import box_fixture
-    v, sc = box_fixture()
+    v, sc = box_fixture(full.trunk.scale_dims if full.trunk is not None else 3)
     feeds = {"voxels": v, "scales": sc, "patches": fixture_patch(patch_size)}
     full.eval()
     with torch.no_grad():
@@ -187,7 +234,8 @@ class Features:
         with torch.no_grad():
             for i in range(0, len(self.idx), batch):
                 j = self.idx[i:i + batch]
-                lf.append(trunk(torch.from_numpy(seg.voxels(j)), torch.from_numpy(seg.scales[j])))
+                sc = seg.scale_inputs(j, trunk.scale_dims)
+                lf.append(trunk(torch.from_numpy(seg.voxels(j)), torch.from_numpy(sc)))
                 im.append(backbone(torch.from_numpy(pat.chw(j))))
         self.lidar, self.image = torch.cat(lf), torch.cat(im)
 
@@ -239,7 +287,7 @@ def init_from(fused, lidar, vision=None):
     fc1 at zero) and, when given, the vision head's NetVLAD: the fused descriptor begins
     as the LiDAR-only one and training adds what the image tells."""
     with torch.no_grad():
-        n = LIDAR_FEATURES
+        n = lidar.fc1.weight.shape[1]
         fused.fc1.weight.zero_()
         fused.fc1.weight[:, :n] = lidar.fc1.weight
         fused.fc1.bias.copy_(lidar.fc1.bias)
@@ -249,10 +297,10 @@ def init_from(fused, lidar, vision=None):
             fused.vlad.load_state_dict(vision.vlad.state_dict())
 
 
-def train_head(kind, tr, va, channels, a, log_prefix="", init=None):
+def train_head(kind, tr, va, channels, a, log_prefix="", init=None, scale_dims=3):
     torch.manual_seed(a.seed)
     rng = np.random.default_rng(a.seed)
-    head = Head(kind != "vision", kind != "lidar", channels)
+    head = Head(kind != "vision", kind != "lidar", channels, scale_dims=scale_dims)
     if init is not None:
         init_from(head, *init)
     opt = torch.optim.Adam(head.parameters(), lr=a.lr, weight_decay=1e-4)
@@ -296,7 +344,8 @@ def main(argv=None):
     ap.add_argument("--train-patches", nargs="+", required=True)
     ap.add_argument("--val", required=True)
     ap.add_argument("--val-patches", required=True)
-    ap.add_argument("--edge", default="edge.onnx", help="LiDAR trunk weights (edge-v2)")
+    ap.add_argument("--edge", default="edge.onnx",
+                    help="the edge model whose frozen trunk is the LiDAR branch (edge-v2/v3/v4)")
     ap.add_argument("--out-dir", default=".")
     ap.add_argument("--kinds", nargs="+", default=["lidar", "vision", "fused"])
     ap.add_argument("--fused-epochs", type=int, default=12)
@@ -350,16 +399,19 @@ def main(argv=None):
             init = (heads["lidar"], heads["vision"])
             fa = argparse.Namespace(**{**vars(a), "epochs": a.fused_epochs, "warmup_epochs": 0,
                                        "lr": a.fused_lr})
-            head, log, best = train_head(kind, tr, va, backbone.channels, fa, init=init)
+            head, log, best = train_head(kind, tr, va, backbone.channels, fa, init=init,
+                                         scale_dims=trunk.scale_dims)
         else:
-            head, log, best = train_head(kind, tr, va, backbone.channels, a)
+            head, log, best = train_head(kind, tr, va, backbone.channels, a,
+                                         scale_dims=trunk.scale_dims)
         heads[kind] = head
         full = Full(kind, head, trunk, backbone)
         path = f"{a.out_dir}/{kind}.onnx"
         sha = export(full, path, size)
         write_fixture(full, f"{a.out_dir}/{kind}.fixture.json", size)
         n = min(32, len(va.idx))
-        feeds = {"voxels": vseg.voxels(va.idx[:n]), "scales": vseg.scales[va.idx[:n]].copy(),
+        feeds = {"voxels": vseg.voxels(va.idx[:n]),
+                 "scales": vseg.scale_inputs(va.idx[:n], trunk.scale_dims),
                  "patches": vpat.chw(va.idx[:n])}
         diff = parity(full, path, feeds)
         summary[kind] = {"model_id": full.model_id, "onnx": path, "sha256": sha,
@@ -370,7 +422,10 @@ def main(argv=None):
                                   "exported_val_" + a.select]}}), flush=True)
         if diff > 1e-3:
             raise SystemExit(f"{kind}: parity check failed: max |torch - ort| = {diff}")
-    info = {"args": vars(a), "train_in_view": int(len(tr.object)),
+    info = {"args": vars(a),
+            "trunk": {"file": a.edge, "model_id": trunk.model_id, "sha256": trunk.sha256,
+                      "scale_dims": trunk.scale_dims},
+            "train_in_view": int(len(tr.object)),
             "train_objects": int(len(np.unique(tr.object))),
             "val_in_view": int(len(va.object)), "patch_size": size, "stage": STAGE,
             "models": summary}
