@@ -69,7 +69,8 @@ bench: ort
 	@test -f $(DEMO_DIR)/urban-loop.map || $(MAKE) demo
 	scripts/bench.sh
 
-## model: train the descriptors from scratch (models/edge.onnx, edge-v4.onnx, segmap.onnx, model cards' data)
+## model: train the descriptors from scratch (models/edge.onnx = edge-v4, the default; edge-v3.onnx, its
+## width-3 comparison; segmap.onnx; model cards' data)
 VENV_TRAIN := $(CURDIR)/.venv-train
 MODEL_DATA ?= out/model-data
 $(VENV_TRAIN)/.installed: models/requirements.txt
@@ -90,16 +91,17 @@ model: $(VENV_TRAIN)/.installed build
 	for w in s5 s2 s3 s6 s7 v11; do $(ONESHOT) dataset segments --dataset $(MODEL_DATA)/$$w/sequences/00 $(MODEL_DATA)/$$w/sequences/01 \
 	    --out $(MODEL_DATA)/$$w.seg || exit 1; done
 	cd models && $(VENV_TRAIN)/bin/python -m oneshot_models.train --arch edge --train ../$(MODEL_DATA)/s5.seg ../$(MODEL_DATA)/s2.seg \
-	    ../$(MODEL_DATA)/s3.seg ../$(MODEL_DATA)/s6.seg --val ../$(MODEL_DATA)/v11.seg ../$(MODEL_DATA)/s7.seg --out edge.onnx \
+	    ../$(MODEL_DATA)/s3.seg ../$(MODEL_DATA)/s6.seg --val ../$(MODEL_DATA)/v11.seg ../$(MODEL_DATA)/s7.seg --out edge-v3.onnx \
 	    --epochs 14 --steps-per-epoch 200 --warmup-epochs 11 --p 32 --k 4 --lr 5e-4 --cosine --val-segments 3000 --time-limit-s 2280
 	cd models && $(VENV_TRAIN)/bin/python -m oneshot_models.train --arch edge-height --train ../$(MODEL_DATA)/s5.seg ../$(MODEL_DATA)/s2.seg \
-	    ../$(MODEL_DATA)/s3.seg ../$(MODEL_DATA)/s6.seg --val ../$(MODEL_DATA)/v11.seg ../$(MODEL_DATA)/s7.seg --out edge-v4.onnx \
+	    ../$(MODEL_DATA)/s3.seg ../$(MODEL_DATA)/s6.seg --val ../$(MODEL_DATA)/v11.seg ../$(MODEL_DATA)/s7.seg --out edge.onnx \
 	    --epochs 14 --steps-per-epoch 200 --warmup-epochs 11 --p 32 --k 4 --lr 5e-4 --cosine --val-segments 3000 --time-limit-s 2280
 	cd models && $(VENV_TRAIN)/bin/python -m oneshot_models.train --arch segmap --train ../$(MODEL_DATA)/s5.seg ../$(MODEL_DATA)/s2.seg \
 	    --val ../$(MODEL_DATA)/s7.seg --out segmap.onnx --epochs 6 --steps-per-epoch 80 --warmup-epochs 5 --val-segments 1000 --time-limit-s 600
 
 ## fusion-model: the fused LiDAR-vision descriptor and its baselines from scratch
-## (models/fused.onnx, lidar.onnx, vision.onnx; needs models/edge.onnx, its LiDAR trunk)
+## (models/fused.onnx, lidar.onnx, vision.onnx; needs models/edge.onnx, its LiDAR trunk: now edge-v4, 5 scales;
+## the shipped files were trained on edge-v2's trunk, models/fused.md)
 FUSION_DATA ?= out/fusion-data
 fusion-model: $(VENV_TRAIN)/.installed build
 	$(ONESHOT) sim --preset urban-loop --seed 5 --scale 0.1 --camera --out $(FUSION_DATA)/s5

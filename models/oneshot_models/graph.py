@@ -1,7 +1,7 @@
 """Graph pass: every 3-D convolution as an equivalent 2-D one over (channel x depth).
 
 ONNX Runtime's CPU kernels run the edge network's small, strided 3-D convolutions far below
-the speed of its 2-D ones (measured in models/edge.md: 38 segments through edge-v3 took
+the speed of its 2-D ones (measured in models/edge.md, section Graph pass: 38 segments through edge-v3 took
 9.0 ms with Conv3d and 5.1 ms with this pass, one thread). A 3-D convolution whose input
 depth D is known folds depth into channels: input [N, C, D, H, W] is read as
 [N, C*D, H, W] (a free reshape), and the output channel (c', d') of a 2-D convolution with

@@ -47,7 +47,7 @@ class EdgeNet(nn.Module):
     model_id = "edge-v3"
     scale_dims = 3
     channels = (8, 16, 24)
-    # Exported with graph.conv3d_as_conv2d: 38 segments 9.0 -> 5.1 ms (models/edge.md).
+    # Exported with graph.conv3d_as_conv2d: 38 segments 9.0 -> 5.1 ms (models/edge.md, Graph pass).
     fold_conv3d = True
 
     def __init__(self):
@@ -76,6 +76,7 @@ class EdgeHeightNet(EdgeNet):
 
     model_id = "edge-v4"
     scale_dims = 5
+    # models/edge.onnx (the default) since edge-v4 replaced edge-v3 (models/edge-v3.onnx).
 
 
 class EdgeHeightWideNet(EdgeHeightNet):

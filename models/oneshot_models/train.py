@@ -1,6 +1,8 @@
 """Train a descriptor with the triplet loss and batch-hard mining, then export it.
 
-    python -m oneshot_models.train --arch edge --train TRAIN.seg --val VAL.seg --out edge.onnx
+    python -m oneshot_models.train --arch edge-height --train TRAIN.seg --val VAL.seg --out edge.onnx
+
+(`edge-height`: edge-v4, the default `models/edge.onnx`; `--arch edge`: edge-v3, `edge-v3.onnx`.)
 
 Batches hold P objects x K views. Augmentation on the voxel grid: a random rotation about
 z (nearest-neighbour resampling of the x-y plane), dropout of 0-10% of the occupied voxels,
