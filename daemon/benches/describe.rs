@@ -99,8 +99,9 @@ fn main() {
         }
         let mean = t.elapsed().as_secs_f64() / reps as f64;
         println!(
-            "BENCH\tdescribe/{name}_ms_per_segment\t{:.3}\tms\tbatch 64, 1 thread, mean of {reps} (voxelization included)",
-            mean * 1e3 / BATCH as f64
+            "BENCH\tdescribe/{name}_ms_per_segment\t{:.3}\tms\t{}, batch 64, 1 thread, mean of {reps} (voxelization included)",
+            mean * 1e3 / BATCH as f64,
+            d.model_id()
         );
         println!(
             "BENCH\tdescribe/{name}_ms_per_segment_best\t{:.3}\tms\tbatch 64, 1 thread, best of {reps}",

@@ -175,7 +175,9 @@ fn main() {
                 best = best.min(t.elapsed().as_secs_f64() * 1e3);
             }
             println!(
-                "BENCH\tfused/scan_{SEGMENTS}seg_edge_only\t{best:.2}\tms/scan\tedge.onnx for all {SEGMENTS} (LiDAR-only reference, same run)"
+                "BENCH\tfused/scan_{SEGMENTS}seg_edge_only\t{best:.2}\tms/scan\tedge.onnx ({}, {} scales) for all {SEGMENTS} (LiDAR-only reference, same run)",
+                p.edge.model_id(),
+                p.edge.scale_inputs().width()
             );
             // Where the time of the fused scan goes: the three parts alone.
             let plen = p.ex.patch_len();
