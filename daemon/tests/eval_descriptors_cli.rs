@@ -8,8 +8,14 @@ mod common;
 use common::oneshot;
 
 fn eval(map: &Path, query: &Path, out: &Path) -> serde_json::Value {
+    eval_with(map, query, out, &[])
+}
+
+fn eval_with(map: &Path, query: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
     let o = oneshot()
-        .args(["eval", "descriptors", "--model", "eigen", "--map"])
+        .args(["eval", "descriptors", "--model", "eigen"])
+        .args(extra)
+        .arg("--map")
         .arg(map)
         .arg("--query")
         .arg(query)
@@ -68,4 +74,28 @@ fn eigen_baseline_is_the_localizers_describer_with_a_breakdown() {
     }
     let t10 = r["top10_retrieval"].as_f64().expect("top10");
     assert!((0.0..=1.0).contains(&t10));
+
+    // SegMap's criterion instead of the labels: with query = map every segment overlaps
+    // its own copy completely (intersection over union 1), so every query is matchable
+    // and finds that copy at distance 0 first.
+    let hull = ["--truth", "hull"];
+    let r = eval_with(&s0, &s0, &tmp.path().join("hull-self"), &hull);
+    assert_eq!(r["truth"], "hull");
+    let n = r["retrieval"]["query_segments"].as_u64().expect("count");
+    assert!(n > 10, "{n} segments");
+    assert_eq!(r["retrieval"]["queries_with_match"].as_u64(), Some(n));
+    assert_eq!(r["top1_retrieval"].as_f64(), Some(1.0));
+    // The other drive (the same world frame): some queries overlap a map segment, and
+    // a stricter overlap leaves no more of them.
+    let r = eval_with(&s0, &s1, &tmp.path().join("hull-other"), &hull);
+    let m = r["retrieval"]["queries_with_match"]
+        .as_u64()
+        .expect("count");
+    assert!(m > 0);
+    let strict = ["--truth", "hull", "--hull-min-iou", "0.8"];
+    let r = eval_with(&s0, &s1, &tmp.path().join("hull-strict"), &strict);
+    let m_strict = r["retrieval"]["queries_with_match"]
+        .as_u64()
+        .expect("count");
+    assert!(m_strict <= m, "{m_strict} > {m}");
 }

@@ -2,6 +2,11 @@
 //! descriptor (`.onnx`) or the eigenvalue baseline (`eigen`: the localizer's
 //! `describe::EigenDescriber`, `eigen-v1`) on labelled sequences, with a per-query
 //! breakdown (class, size, map views, same physical place) in `report.json`.
+//!
+//! Ground truth: the segments' majority instance labels (`--truth labels`, the default),
+//! or, for sequences without labels (the KITTI 05 revisit), SegMap's criterion
+//! (`--truth hull`: overlap of the segments' convex hulls in the world frame, from the
+//! sequence poses; `describe::overlap`).
 
 use anyhow::{Context, bail};
 use oneshot::dataset::Sequence;
@@ -9,6 +14,7 @@ use oneshot::describe::SegmentDescriber;
 use oneshot::describe::dataset::majority_instance;
 use oneshot::describe::fused::FusedDescriber;
 use oneshot::describe::onnx::{OnnxConfig, OnnxDescriber};
+use oneshot::describe::overlap::{Footprint, hull_objects};
 use oneshot::describe::patch::PatchConfig;
 use oneshot::describe::retrieval::{evaluate, nearest};
 use oneshot::segment::Segmenter;
@@ -59,6 +65,19 @@ pub struct Args {
     /// Segments count only with this share of points on their majority instance.
     #[arg(long, default_value_t = 0.8)]
     pub min_purity: f32,
+    /// Ground truth: `labels` (instance labels, labels/) or `hull` (SegMap's criterion:
+    /// segments of different frames whose grown convex hulls in the world frame overlap
+    /// by `--hull-min-iou` of their union are one object; needs poses, not labels; the map
+    /// and the query must share one world frame: one sequence, or drives of one world).
+    #[arg(long, default_value = "labels", value_parser = ["labels", "hull"])]
+    pub truth: String,
+    /// `--truth hull`: growth of each hull (metres; pose and range noise).
+    #[arg(long, default_value_t = oneshot::describe::overlap::DEFAULT_MARGIN_M)]
+    pub hull_margin_m: f64,
+    /// `--truth hull`: overlap (intersection over union of the grown prisms) that makes
+    /// two segments one object.
+    #[arg(long, default_value_t = oneshot::describe::overlap::DEFAULT_MIN_IOU)]
+    pub hull_min_iou: f64,
     /// Diagnostics: a map segment of the query's object counts as the same place when
     /// their world-frame centroids are within this distance (metres).
     #[arg(long, default_value_t = 3.0)]
@@ -86,6 +105,9 @@ struct Set {
     points: Vec<u32>,
     /// World-frame centroid (sequence poses; NaN without poses).
     centroid_world_m: Vec<[f32; 3]>,
+    /// `--truth hull`: each segment's frame and world-frame footprint.
+    frame: Vec<usize>,
+    footprint: Vec<Option<Footprint>>,
     frames: usize,
 }
 
@@ -96,6 +118,7 @@ fn collect(
     frames: Option<&str>,
     every: usize,
     min_purity: f32,
+    hull_margin_m: Option<f64>,
     seg: &mut Segmenter,
     d: &mut Describer,
     dim: usize,
@@ -116,6 +139,8 @@ fn collect(
         class: Vec::new(),
         points: Vec::new(),
         centroid_world_m: Vec::new(),
+        frame: Vec::new(),
+        footprint: Vec::new(),
         frames: 0,
     };
     let mut scratch = Vec::new();
@@ -123,12 +148,20 @@ fn collect(
     for frame in frames {
         // One label per point, checked by the reader.
         let fr = seq.read_frame(frame)?;
-        let Some(labels) = fr.labels else {
-            continue;
+        let labels = match (fr.labels, hull_margin_m) {
+            (Some(l), None) => Some(l),
+            (None, None) => continue,
+            (_, Some(_)) => None,
         };
         let points = fr.points;
         set.frames += 1;
         let t_world_lidar = seq.t_world_lidar(frame);
+        if hull_margin_m.is_some() && t_world_lidar.is_none() {
+            bail!(
+                "--truth hull needs the pose of frame {frame} in '{}' (poses.txt, calib.txt)",
+                dir.display()
+            );
+        }
         let view = seg
             .segment(&points, None)
             .with_context(|| format!("segmenting '{}'", seq.scan_path(frame).display()))?;
@@ -138,15 +171,35 @@ fn collect(
         }
         let mut pts: Vec<&[oneshot::cloud::Point]> = Vec::new();
         for (i, s) in view.iter().enumerate() {
-            let Some((inst, class, purity)) = majority_instance(&labels, s.indices, &mut scratch)
-            else {
-                continue;
-            };
-            if purity < min_purity || !s.points.iter().any(|p| p.is_finite()) {
+            if !s.points.iter().any(|p| p.is_finite()) {
                 continue;
             }
-            set.obj.push(inst as u32);
-            set.class.push(class as u32);
+            let (inst, class) = match (&labels, hull_margin_m, t_world_lidar) {
+                (Some(labels), _, _) => {
+                    let Some((inst, class, purity)) =
+                        majority_instance(labels, s.indices, &mut scratch)
+                    else {
+                        continue;
+                    };
+                    if purity < min_purity {
+                        continue;
+                    }
+                    (inst as u32, class as u32)
+                }
+                // Object ids come from the footprints once both sets are in; no class.
+                (None, Some(margin_m), Some(t)) => {
+                    let world = s.points.iter().map(|p| {
+                        let w = t * nalgebra::Point3::new(p.x as f64, p.y as f64, p.z as f64);
+                        [w.x, w.y, w.z]
+                    });
+                    set.footprint.push(Footprint::of_points(world, margin_m));
+                    set.frame.push(frame);
+                    (0, 0)
+                }
+                _ => continue,
+            };
+            set.obj.push(inst);
+            set.class.push(class);
             set.points.push(s.points.len() as u32);
             let c = s.info.centroid;
             set.centroid_world_m.push(match t_world_lidar {
@@ -205,26 +258,32 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             (Describer::Onnx(Box::new(m)), dim, id, Some(sha))
         };
     let t0 = std::time::Instant::now();
-    let map = collect(
+    let hull_margin_m = (args.truth == "hull").then_some(args.hull_margin_m);
+    let mut map = collect(
         &args.map,
         &args.map_frames,
         args.frames.as_deref(),
         args.every,
         args.min_purity,
+        hull_margin_m,
         &mut seg,
         &mut d,
         dim,
     )?;
-    let query = collect(
+    let mut query = collect(
         &args.query,
         &args.query_frames,
         args.frames.as_deref(),
         args.every,
         args.min_purity,
+        hull_margin_m,
         &mut seg,
         &mut d,
         dim,
     )?;
+    if hull_margin_m.is_some() {
+        hull_truth(&mut map, &mut query, args.hull_min_iou);
+    }
     if map.obj.is_empty() || query.obj.is_empty() {
         bail!(
             "no labelled segment in the map ({}) or the query ({})",
@@ -245,6 +304,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "query_frames": args.query_frames,
         "every": args.every,
         "min_purity": args.min_purity,
+        "truth": args.truth,
+        "hull_margin_m": hull_margin_m,
+        "hull_min_iou": hull_margin_m.map(|_| args.hull_min_iou),
         "map_frames_used": map.frames,
         "query_frames_used": query.frames,
         "elapsed_s": t0.elapsed().as_secs_f64(),
@@ -272,6 +334,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.out.display()
     );
     Ok(())
+}
+
+/// `--truth hull`: object ids of both sets from their footprints (`hull_objects` over the
+/// map's and the query's segments together; a query frame is never the map's frame of the
+/// same number, so a sequence's frame in both sets still links). A segment left alone is
+/// an object of its own: a query with no map segment of its object is not matchable.
+fn hull_truth(map: &mut Set, query: &mut Set, min_iou: f64) {
+    let offset = map.frame.iter().copied().max().map_or(0, |m| m + 1);
+    let frames: Vec<usize> = map
+        .frame
+        .iter()
+        .copied()
+        .chain(query.frame.iter().map(|&f| f + offset))
+        .collect();
+    let footprints: Vec<Option<Footprint>> = map
+        .footprint
+        .iter()
+        .chain(&query.footprint)
+        .cloned()
+        .collect();
+    let ids = hull_objects(&frames, &footprints, min_iou);
+    let (m, q) = ids.split_at(map.obj.len());
+    map.obj.copy_from_slice(m);
+    query.obj.copy_from_slice(q);
 }
 
 /// Per-query diagnostics of the retrieval: hits by class, segment size and number of map

@@ -17,6 +17,7 @@ pub mod dataset;
 pub mod eigen;
 pub mod fused;
 pub mod onnx;
+pub mod overlap;
 pub mod patch;
 pub mod retrieval;
 pub mod voxel;
