@@ -1,7 +1,8 @@
 //! `oneshot dataset segments` writes each segment's height relative to the sensor
 //! (`z_range`: z_min, z_max in the sensor frame) beside its aligned extent, and
 //! `oneshot eval descriptors` runs a model whose `scales` input has width 5
-//! (`models/edge.onnx`, edge-v4) on a tiny simulated world.
+//! (`models/edge.onnx`, edge-v4) on a tiny simulated world; `--truth hull` gives object
+//! ids without labels.
 
 mod common;
 use common::{oneshot, ort_lib, repo, run_ok, sim};
@@ -72,4 +73,52 @@ fn segment_file_has_the_z_range_of_each_segment_and_edge_v4_evaluates() {
     assert_eq!(r["model_id"], "edge-v4");
     let top10 = r["top10_retrieval"].as_f64().expect("top10");
     assert!((0.0..=1.0).contains(&top10) && top10 > 0.0, "top10 {top10}");
+}
+
+/// `--truth hull` (no labels needed): the same drive given twice makes every segment of the
+/// second copy overlap its twin completely, so the twins share their object ids; purity is
+/// NaN and class 0 (unknown without labels).
+#[test]
+fn hull_truth_links_the_twins_of_a_drive_given_twice() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("w");
+    run_ok(&mut sim("urban-loop", 1, "0.003", &world));
+    let s0 = world.join("sequences/00");
+    let seg = tmp.path().join("hull.seg");
+    run_ok(
+        oneshot()
+            .args([
+                "dataset",
+                "segments",
+                "--truth",
+                "hull",
+                "--every",
+                "5",
+                "--dataset",
+            ])
+            .args([&s0, &s0])
+            .arg("--out")
+            .arg(&seg),
+    );
+    let t = SegmentTable::decode(&std::fs::read(&seg).expect("read")).expect("decode");
+    let n = t.records.len();
+    assert!(n > 20 && n.is_multiple_of(2), "{n} segments");
+    let (a, b) = t.records.split_at(n / 2);
+    for (x, y) in a.iter().zip(b) {
+        assert_eq!((x.source, y.source), (0, 1));
+        assert_eq!((x.frame, x.points), (y.frame, y.points));
+        assert_eq!(
+            x.object, y.object,
+            "frame {} segment of {} points",
+            x.frame, x.points
+        );
+        assert!(x.purity.is_nan() && x.class == 0);
+    }
+    // Objects seen in several scans of the drive (every 5th frame) exist.
+    assert!(
+        t.objects() < n / 2,
+        "{} objects, {} segments a copy",
+        t.objects(),
+        n / 2
+    );
 }

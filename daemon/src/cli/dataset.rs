@@ -3,6 +3,7 @@
 use anyhow::{Context, bail};
 use oneshot::dataset::Sequence;
 use oneshot::describe::dataset::{Record, SegmentTable, Source, majority_instance};
+use oneshot::describe::overlap::{Footprint, hull_objects};
 use oneshot::describe::patch::{CameraModel, PatchConfig, PatchExtractor, PatchFile};
 use oneshot::describe::voxel::{DEFAULT_GRID, Voxelizer};
 use std::collections::HashMap;
@@ -29,7 +30,8 @@ pub fn extractor_for(seq: &Sequence, cfg: PatchConfig) -> anyhow::Result<PatchEx
 /// What to build.
 #[derive(clap::Subcommand, Debug)]
 pub enum DatasetCommand {
-    /// Segments of every scan with object ids from instance labels (format: see
+    /// Segments of every scan with object ids from instance labels, or for unlabelled
+    /// sequences from SegMap's criterion (`--truth hull`) (format: see
     /// `describe::dataset`).
     Segments(SegmentsArgs),
 }
@@ -52,6 +54,18 @@ pub struct SegmentsArgs {
     /// Minimum share of a segment's points on its majority instance.
     #[arg(long, default_value_t = 0.8)]
     pub min_purity: f32,
+    /// Object ids from `labels` (instance labels, labels/) or `hull` (SegMap's criterion,
+    /// `describe::overlap`: segments of different scans of one world whose grown convex
+    /// hulls in the world frame overlap by `--hull-min-iou` of their union are one
+    /// object; needs poses, not labels; such segments get purity NaN and class 0).
+    #[arg(long, default_value = "labels", value_parser = ["labels", "hull"])]
+    pub truth: String,
+    /// `--truth hull`: growth of each hull (metres).
+    #[arg(long, default_value_t = oneshot::describe::overlap::DEFAULT_MARGIN_M)]
+    pub hull_margin_m: f64,
+    /// `--truth hull`: overlap that makes two segments one object.
+    #[arg(long, default_value_t = oneshot::describe::overlap::DEFAULT_MIN_IOU)]
+    pub hull_min_iou: f64,
     /// Output file.
     #[arg(long)]
     pub out: PathBuf,
@@ -62,6 +76,39 @@ pub struct SegmentsArgs {
     /// Side of the patches, pixels.
     #[arg(long, default_value_t = 64)]
     pub patch_size: usize,
+}
+
+/// `--truth hull`: object ids from the footprints, world by world (`hull_objects`), numbered
+/// from 0 over the file.
+fn hull_ids(
+    table: &mut SegmentTable,
+    pending: &[(String, usize, Option<Footprint>)],
+    min_iou: f64,
+) -> anyhow::Result<()> {
+    let mut worlds: Vec<&str> = pending.iter().map(|p| p.0.as_str()).collect();
+    worlds.sort_unstable();
+    worlds.dedup();
+    let mut next = 0u32;
+    for w in worlds {
+        let at: Vec<usize> = (0..pending.len()).filter(|&i| pending[i].0 == w).collect();
+        let scans: Vec<usize> = at.iter().map(|&i| pending[i].1).collect();
+        let footprints: Vec<Option<Footprint>> = at.iter().map(|&i| pending[i].2.clone()).collect();
+        let ids = hull_objects(&scans, &footprints, min_iou);
+        let most = ids.iter().copied().max().unwrap_or(0);
+        for (k, (&i, &id)) in at.iter().zip(&ids).enumerate() {
+            // Id 0: no footprint (no finite point); such a segment is its own object.
+            let object = if id == 0 {
+                next + most + u32::try_from(k)?
+            } else {
+                next + id - 1
+            };
+            table.records[i].object = object;
+        }
+        next = next
+            .checked_add(most + u32::try_from(at.len())?)
+            .context("too many objects")?;
+    }
+    Ok(())
 }
 
 /// Runs the subcommand.
@@ -86,6 +133,9 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
         .as_ref()
         .map(|_| PatchFile::new(patch_cfg.size));
     let mut patch = vec![0u8; patch_cfg.size * patch_cfg.size * 3];
+    let hull = args.truth == "hull";
+    // `--truth hull`: per record, its world, its scan (source, frame) and its footprint.
+    let mut pending: Vec<(String, usize, Option<Footprint>)> = Vec::new();
     for dir in &args.dataset {
         let seq = Sequence::open(dir)?;
         let extractor = match &patches {
@@ -109,9 +159,18 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
         for &frame in seq.frames().iter().step_by(args.every) {
             // One label per point, checked by the reader.
             let fr = seq.read_frame(frame)?;
-            let Some(labels) = fr.labels else {
-                continue;
+            let labels = match (fr.labels, hull) {
+                (Some(l), false) => Some(l),
+                (None, false) => continue,
+                (_, true) => None,
             };
+            let t_world_lidar = seq.t_world_lidar(frame);
+            if hull && t_world_lidar.is_none() {
+                bail!(
+                    "--truth hull needs the pose of frame {frame} in '{}' (poses.txt, calib.txt)",
+                    dir.display()
+                );
+            }
             let points = fr.points;
             let image = match &extractor {
                 Some(_) => Some(seq.read_image(frame)?.with_context(|| {
@@ -124,21 +183,44 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
                 .with_context(|| format!("segmenting '{}'", seq.scan_path(frame).display()))?;
             for s in view.iter() {
                 seen += 1;
-                let Some((inst, class, purity)) =
-                    majority_instance(&labels, s.indices, &mut scratch)
-                else {
-                    continue;
+                let (object, class, purity) = match (&labels, t_world_lidar) {
+                    (Some(labels), _) => {
+                        let Some((inst, class, purity)) =
+                            majority_instance(labels, s.indices, &mut scratch)
+                        else {
+                            continue;
+                        };
+                        if purity < args.min_purity {
+                            impure += 1;
+                            continue;
+                        }
+                        let next = u32::try_from(ids.len())?;
+                        (
+                            *ids.entry((world.clone(), inst)).or_insert(next),
+                            class,
+                            purity,
+                        )
+                    }
+                    // The object id is set below, once every scan's footprints are in.
+                    (None, Some(_)) => (0, 0, f32::NAN),
+                    (None, None) => continue,
                 };
-                if purity < args.min_purity {
-                    impure += 1;
-                    continue;
-                }
-                let next = u32::try_from(ids.len())?;
-                let object = *ids.entry((world.clone(), inst)).or_insert(next);
                 let mut scale = [0.0; 3];
                 let Ok(aligned) = vox.voxelize_into(s.points, 0, &mut grid, &mut scale) else {
                     continue;
                 };
+                if let (true, Some(t)) = (hull, t_world_lidar) {
+                    let w = s.points.iter().map(|p| {
+                        let w = t * nalgebra::Point3::new(p.x as f64, p.y as f64, p.z as f64);
+                        [w.x, w.y, w.z]
+                    });
+                    let scan = (src as usize) << 32 | frame;
+                    pending.push((
+                        world.clone(),
+                        scan,
+                        Footprint::of_points(w, args.hull_margin_m),
+                    ));
+                }
                 if let (Some(file), Some(ex), Some(img)) = (&mut patches, &extractor, &image) {
                     let b = ex.extract(img, s.points, &mut patch)?;
                     file.push(b.as_ref(), &patch);
@@ -164,6 +246,9 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
             table.records.len(),
             table.objects()
         );
+    }
+    if hull {
+        hull_ids(&mut table, &pending, args.hull_min_iou)?;
     }
     let bytes = table.encode()?;
     oneshot::io::write_atomic(&args.out, &bytes)?;
