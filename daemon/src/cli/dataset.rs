@@ -54,18 +54,9 @@ pub struct SegmentsArgs {
     /// Minimum share of a segment's points on its majority instance.
     #[arg(long, default_value_t = 0.8)]
     pub min_purity: f32,
-    /// Object ids from `labels` (instance labels, labels/) or `hull` (SegMap's criterion,
-    /// `describe::overlap`: segments of different scans of one world whose grown convex
-    /// hulls in the world frame overlap by `--hull-min-iou` of their union are one
-    /// object; needs poses, not labels; such segments get purity NaN and class 0).
-    #[arg(long, default_value = "labels", value_parser = ["labels", "hull"])]
-    pub truth: String,
-    /// `--truth hull`: growth of each hull (metres).
-    #[arg(long, default_value_t = oneshot::describe::overlap::DEFAULT_MARGIN_M)]
-    pub hull_margin_m: f64,
-    /// `--truth hull`: overlap that makes two segments one object.
-    #[arg(long, default_value_t = oneshot::describe::overlap::DEFAULT_MIN_IOU)]
-    pub hull_min_iou: f64,
+    /// Ground truth.
+    #[command(flatten)]
+    pub truth: TruthArgs,
     /// Output file.
     #[arg(long)]
     pub out: PathBuf,
@@ -111,6 +102,48 @@ fn hull_ids(
     Ok(())
 }
 
+/// Where object ids come from (`oneshot dataset segments`, `oneshot eval descriptors`).
+#[derive(clap::Args, Debug, Clone)]
+pub struct TruthArgs {
+    /// Object ids from `labels` (instance labels, labels/) or `hull` (SegMap's criterion,
+    /// `describe::overlap`: segments of different scans whose grown convex hulls in the
+    /// world frame overlap by `--hull-min-iou` of their union are one object; needs
+    /// poses, not labels; the scans must share one world frame: one sequence, or drives
+    /// of one world).
+    #[arg(long = "truth", default_value = "labels", value_parser = ["labels", "hull"])]
+    pub truth: String,
+    /// `--truth hull`: growth of each hull (metres; range noise and pose error).
+    #[arg(long, default_value_t = oneshot::describe::overlap::DEFAULT_MARGIN_M)]
+    pub hull_margin_m: f64,
+    /// `--truth hull`: overlap (intersection over union of the grown prisms) that makes two
+    /// segments one object.
+    #[arg(long, default_value_t = oneshot::describe::overlap::DEFAULT_MIN_IOU)]
+    pub hull_min_iou: f64,
+}
+
+impl TruthArgs {
+    /// The hulls' margin with `--truth hull`, else `None` (labels).
+    pub fn hull_margin_m(&self) -> Option<f64> {
+        (self.truth == "hull").then_some(self.hull_margin_m)
+    }
+
+    /// A frame's pose, which `--truth hull` needs (an error naming the frame without it).
+    pub fn pose(
+        &self,
+        seq: &Sequence,
+        frame: usize,
+    ) -> anyhow::Result<Option<nalgebra::Isometry3<f64>>> {
+        let t = seq.t_world_lidar(frame);
+        if self.truth == "hull" && t.is_none() {
+            bail!(
+                "--truth hull needs the pose of frame {frame} in '{}' (poses.txt, calib.txt)",
+                seq.root().display()
+            );
+        }
+        Ok(t)
+    }
+}
+
 /// Runs the subcommand.
 pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
     let DatasetCommand::Segments(args) = cmd;
@@ -133,7 +166,8 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
         .as_ref()
         .map(|_| PatchFile::new(patch_cfg.size));
     let mut patch = vec![0u8; patch_cfg.size * patch_cfg.size * 3];
-    let hull = args.truth == "hull";
+    let hull_margin_m = args.truth.hull_margin_m();
+    let hull = hull_margin_m.is_some();
     // `--truth hull`: per record, its world, its scan (source, frame) and its footprint.
     let mut pending: Vec<(String, usize, Option<Footprint>)> = Vec::new();
     for dir in &args.dataset {
@@ -164,13 +198,7 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
                 (None, false) => continue,
                 (_, true) => None,
             };
-            let t_world_lidar = seq.t_world_lidar(frame);
-            if hull && t_world_lidar.is_none() {
-                bail!(
-                    "--truth hull needs the pose of frame {frame} in '{}' (poses.txt, calib.txt)",
-                    dir.display()
-                );
-            }
+            let t_world_lidar = args.truth.pose(&seq, frame)?;
             let points = fr.points;
             let image = match &extractor {
                 Some(_) => Some(seq.read_image(frame)?.with_context(|| {
@@ -209,17 +237,10 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
                 let Ok(aligned) = vox.voxelize_into(s.points, 0, &mut grid, &mut scale) else {
                     continue;
                 };
-                if let (true, Some(t)) = (hull, t_world_lidar) {
-                    let w = s.points.iter().map(|p| {
-                        let w = t * nalgebra::Point3::new(p.x as f64, p.y as f64, p.z as f64);
-                        [w.x, w.y, w.z]
-                    });
+                if let (Some(margin_m), Some(t)) = (hull_margin_m, t_world_lidar) {
                     let scan = (src as usize) << 32 | frame;
-                    pending.push((
-                        world.clone(),
-                        scan,
-                        Footprint::of_points(w, args.hull_margin_m),
-                    ));
+                    let footprint = Footprint::of_segment(&t, s.points, margin_m);
+                    pending.push((world.clone(), scan, footprint));
                 }
                 if let (Some(file), Some(ex), Some(img)) = (&mut patches, &extractor, &image) {
                     let b = ex.extract(img, s.points, &mut patch)?;
@@ -248,7 +269,7 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
         );
     }
     if hull {
-        hull_ids(&mut table, &pending, args.hull_min_iou)?;
+        hull_ids(&mut table, &pending, args.truth.hull_min_iou)?;
     }
     let bytes = table.encode()?;
     oneshot::io::write_atomic(&args.out, &bytes)?;

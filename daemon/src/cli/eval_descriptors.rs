@@ -65,19 +65,9 @@ pub struct Args {
     /// Segments count only with this share of points on their majority instance.
     #[arg(long, default_value_t = 0.8)]
     pub min_purity: f32,
-    /// Ground truth: `labels` (instance labels, labels/) or `hull` (SegMap's criterion:
-    /// segments of different frames whose grown convex hulls in the world frame overlap
-    /// by `--hull-min-iou` of their union are one object; needs poses, not labels; the map
-    /// and the query must share one world frame: one sequence, or drives of one world).
-    #[arg(long, default_value = "labels", value_parser = ["labels", "hull"])]
-    pub truth: String,
-    /// `--truth hull`: growth of each hull (metres; pose and range noise).
-    #[arg(long, default_value_t = oneshot::describe::overlap::DEFAULT_MARGIN_M)]
-    pub hull_margin_m: f64,
-    /// `--truth hull`: overlap (intersection over union of the grown prisms) that makes
-    /// two segments one object.
-    #[arg(long, default_value_t = oneshot::describe::overlap::DEFAULT_MIN_IOU)]
-    pub hull_min_iou: f64,
+    /// Ground truth.
+    #[command(flatten)]
+    pub truth: super::dataset::TruthArgs,
     /// Diagnostics: a map segment of the query's object counts as the same place when
     /// their world-frame centroids are within this distance (metres).
     #[arg(long, default_value_t = 3.0)]
@@ -118,7 +108,7 @@ fn collect(
     frames: Option<&str>,
     every: usize,
     min_purity: f32,
-    hull_margin_m: Option<f64>,
+    truth: &super::dataset::TruthArgs,
     seg: &mut Segmenter,
     d: &mut Describer,
     dim: usize,
@@ -148,6 +138,7 @@ fn collect(
     for frame in frames {
         // One label per point, checked by the reader.
         let fr = seq.read_frame(frame)?;
+        let hull_margin_m = truth.hull_margin_m();
         let labels = match (fr.labels, hull_margin_m) {
             (Some(l), None) => Some(l),
             (None, None) => continue,
@@ -155,13 +146,7 @@ fn collect(
         };
         let points = fr.points;
         set.frames += 1;
-        let t_world_lidar = seq.t_world_lidar(frame);
-        if hull_margin_m.is_some() && t_world_lidar.is_none() {
-            bail!(
-                "--truth hull needs the pose of frame {frame} in '{}' (poses.txt, calib.txt)",
-                dir.display()
-            );
-        }
+        let t_world_lidar = truth.pose(&seq, frame)?;
         let view = seg
             .segment(&points, None)
             .with_context(|| format!("segmenting '{}'", seq.scan_path(frame).display()))?;
@@ -188,11 +173,8 @@ fn collect(
                 }
                 // Object ids come from the footprints once both sets are in; no class.
                 (None, Some(margin_m), Some(t)) => {
-                    let world = s.points.iter().map(|p| {
-                        let w = t * nalgebra::Point3::new(p.x as f64, p.y as f64, p.z as f64);
-                        [w.x, w.y, w.z]
-                    });
-                    set.footprint.push(Footprint::of_points(world, margin_m));
+                    set.footprint
+                        .push(Footprint::of_segment(&t, s.points, margin_m));
                     set.frame.push(frame);
                     (0, 0)
                 }
@@ -258,14 +240,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             (Describer::Onnx(Box::new(m)), dim, id, Some(sha))
         };
     let t0 = std::time::Instant::now();
-    let hull_margin_m = (args.truth == "hull").then_some(args.hull_margin_m);
+    let hull_margin_m = args.truth.hull_margin_m();
     let mut map = collect(
         &args.map,
         &args.map_frames,
         args.frames.as_deref(),
         args.every,
         args.min_purity,
-        hull_margin_m,
+        &args.truth,
         &mut seg,
         &mut d,
         dim,
@@ -276,13 +258,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.frames.as_deref(),
         args.every,
         args.min_purity,
-        hull_margin_m,
+        &args.truth,
         &mut seg,
         &mut d,
         dim,
     )?;
     if hull_margin_m.is_some() {
-        hull_truth(&mut map, &mut query, args.hull_min_iou);
+        hull_truth(&mut map, &mut query, args.truth.hull_min_iou);
     }
     if map.obj.is_empty() || query.obj.is_empty() {
         bail!(
@@ -304,9 +286,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "query_frames": args.query_frames,
         "every": args.every,
         "min_purity": args.min_purity,
-        "truth": args.truth,
+        "truth": args.truth.truth,
         "hull_margin_m": hull_margin_m,
-        "hull_min_iou": hull_margin_m.map(|_| args.hull_min_iou),
+        "hull_min_iou": hull_margin_m.map(|_| args.truth.hull_min_iou),
         "map_frames_used": map.frames,
         "query_frames_used": query.frames,
         "elapsed_s": t0.elapsed().as_secs_f64(),

@@ -89,6 +89,20 @@ impl Footprint {
         })
     }
 
+    /// The footprint of a segment's points (sensor frame) placed in the world by
+    /// `t_world_sensor`.
+    pub fn of_segment(
+        t_world_sensor: &nalgebra::Isometry3<f64>,
+        points: &[crate::cloud::Point],
+        margin_m: f64,
+    ) -> Option<Self> {
+        let world = points.iter().map(|p| {
+            let w = t_world_sensor * nalgebra::Point3::new(p.x as f64, p.y as f64, p.z as f64);
+            [w.x, w.y, w.z]
+        });
+        Self::of_points(world, margin_m)
+    }
+
     /// Area of the grown hull (m²).
     pub fn area_m2(&self) -> f64 {
         self.area_m2
