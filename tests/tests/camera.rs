@@ -110,6 +110,17 @@ fn camera_images_within_the_tolerance_fuse_and_bad_ones_fall_back_to_lidar() {
             .arg(&map),
     );
     assert!(built.contains("with a fused descriptor"), "{built}");
+    // The same map without fused descriptors, for a reload below (built now: building it
+    // while the daemon waits for scans could outlast its sensor timeout on a loaded
+    // machine, whose error would then stand in the status instead of "reloaded").
+    let plain = dir.path().join("plain.map");
+    run_ok(
+        Command::new(oneshot_bin())
+            .args(["map", "build", "--sensor", "vlp16", "--dataset"])
+            .arg(sim.join("sequences/00"))
+            .arg("--out")
+            .arg(&plain),
+    );
     let queries = sim.join("sequences/01");
     let seq = Sequence::open(&queries).expect("queries");
     let first = seq.read_image(0).expect("read").expect("an image");
@@ -274,14 +285,6 @@ fn camera_images_within_the_tolerance_fuse_and_bad_ones_fall_back_to_lidar() {
     let (pose, _) = shot(frames[3], Some(10_000_000), false, &keep);
     assert!(pose.stage_us[stage::FUSED] > 0, "{:?}", pose.stage_us);
     // SIGHUP to a map without fused descriptors: logged, the images are not used.
-    let plain = dir.path().join("plain.map");
-    run_ok(
-        Command::new(oneshot_bin())
-            .args(["map", "build", "--sensor", "vlp16", "--dataset"])
-            .arg(sim.join("sequences/00"))
-            .arg("--out")
-            .arg(&plain),
-    );
     let map_s = map.display().to_string();
     std::fs::write(
         &daemon.config,
