@@ -9,6 +9,11 @@ z (nearest-neighbour resampling of the x-y plane), dropout of 0-10% of the occup
 and partial occlusion (voxels beyond a random vertical plane removed, up to ~30% of the
 segment). Validation each epoch: descriptors of the validation segments, every segment of
 drive 1 whose object is seen in drive 0 queries drive 0; top-1 and top-10 object retrieval.
+
+`--class-weight W` (default 0: no head, the training exactly as without the option) adds an
+auxiliary linear classifier (`ClassHead`) on the 64-d descriptor that predicts each segment's
+SemanticKITTI class (the segment files' `class` column); the loss becomes triplet + W x cross-entropy.
+The head is used only in training: the export is the descriptor network alone (same inputs, output).
 """
 import argparse
 import json
@@ -18,6 +23,7 @@ import time
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from . import export as ex
 from .data import concat
@@ -76,6 +82,46 @@ def batch_all_loss(emb, labels, margin):
     return loss[valid].mean(), (pos < neg).float().mean()
 
 
+class ClassHead(nn.Module):
+    """Auxiliary classifier over the descriptor: `classes` are the SemanticKITTI class ids of the
+    training segments, in order; `labels(cls)` maps ids to indices (ids unseen in training: -1,
+    ignored by the loss)."""
+
+    def __init__(self, classes, dim=64):
+        super().__init__()
+        self.classes = np.asarray(classes, np.int64)
+        self.fc = nn.Linear(dim, len(self.classes))
+
+    def labels(self, cls):
+        cls = np.asarray(cls, np.int64)
+        at = np.clip(np.searchsorted(self.classes, cls), 0, len(self.classes) - 1)
+        return torch.from_numpy(np.where(self.classes[at] == cls, at, -1))
+
+    def loss(self, emb, target):
+        """Cross-entropy (ignoring -1 targets) and the accuracy over the counted segments."""
+        logits = self.fc(emb)
+        ok = target >= 0
+        if not ok.any():
+            return logits.sum() * 0.0, float("nan")
+        ce = F.cross_entropy(logits, target, ignore_index=-1)
+        return ce, (logits.argmax(1) == target)[ok].float().mean().item()
+
+
+def train_step(model, opt, v, s, lab, lossf, margin, head=None, cls=None, class_weight=0.0):
+    """One optimiser step of the triplet loss (plus `class_weight` x the head's cross-entropy
+    when `head` is given); returns (loss, batch accuracy, class accuracy or nan)."""
+    emb = model(v, s)
+    loss, acc = lossf(emb, lab, margin)
+    cacc = float("nan")
+    if head is not None and class_weight > 0:
+        ce, cacc = head.loss(emb, cls)
+        loss = loss + class_weight * ce
+    opt.zero_grad()
+    loss.backward()
+    opt.step()
+    return loss, acc, cacc
+
+
 def describe(model, seg, idx, batch=256):
     model.eval()
     out = []
@@ -126,6 +172,9 @@ def main(argv=None):
     ap.add_argument("--time-limit-s", type=float, default=0, help="stop training after this (0 = none)")
     ap.add_argument("--cosine", action="store_true",
                     help="cosine decay of the learning rate to 5%% over epochs x steps-per-epoch")
+    ap.add_argument("--class-weight", type=float, default=0.0,
+                    help="weight of an auxiliary class head's cross-entropy on the descriptor "
+                         "(training only, not exported; 0 = no head)")
     a = ap.parse_args(argv)
     torch.manual_seed(a.seed)
     torch.set_num_threads(a.threads)
@@ -139,7 +188,15 @@ def main(argv=None):
     views = [np.array(v) for v in views]
     usable = np.nonzero(counts >= 2)[0]
     model = ARCHS[a.arch]()
-    opt = torch.optim.Adam(model.parameters(), lr=a.lr)
+    head, params = None, list(model.parameters())
+    if a.class_weight > 0:
+        # Its own RNG stream: the network's initialisation and the augmentation's torch draws
+        # stay those of the run without the head.
+        with torch.random.fork_rng():
+            torch.manual_seed(a.seed + 1000)
+            head = ClassHead(np.unique(tr.cls[np.isin(inv, usable)]), model.fc2.out_features)
+        params += list(head.parameters())
+    opt = torch.optim.Adam(params, lr=a.lr)
     total_steps = a.epochs * a.steps_per_epoch
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda i: 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(i, total_steps) / total_steps))
@@ -150,7 +207,9 @@ def main(argv=None):
     best = (-1.0, None, -1)
     for epoch in range(a.epochs):
         model.train()
-        losses, accs = [], []
+        losses, accs, caccs = [], [], []
+        if head is not None:
+            head.train()
         for step in range(a.steps_per_epoch):
             ob = rng.choice(usable, a.p, replace=False)
             idx = np.concatenate([rng.choice(views[o], a.k, replace=len(views[o]) < a.k) for o in ob])
@@ -158,13 +217,12 @@ def main(argv=None):
             v = augment(torch.from_numpy(tr.voxels(idx)), rng)
             s = torch.from_numpy(tr.scale_inputs(idx, model.scale_dims))
             lossf = batch_all_loss if epoch < a.warmup_epochs else batch_hard_loss
-            loss, acc = lossf(model(v, s), lab, a.margin)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
+            cls = head.labels(tr.cls[idx]) if head is not None else None
+            loss, acc, cacc = train_step(model, opt, v, s, lab, lossf, a.margin, head, cls, a.class_weight)
             sched.step()
             losses.append(loss.item())
             accs.append(acc.item())
+            caccs.append(cacc)
             if a.time_limit_s and time.time() - t0 > a.time_limit_s:
                 stop = True
                 break
@@ -177,6 +235,8 @@ def main(argv=None):
         e = {"epoch": epoch, "steps": len(losses), "loss": float(np.mean(losses)),
              "batch_acc": float(np.mean(accs)), "lr": opt.param_groups[0]["lr"], "val": r,
              "elapsed_s": time.time() - t0}
+        if head is not None:
+            e["class_acc"] = float(np.nanmean(caccs)) if np.isfinite(caccs).any() else float("nan")
         log.append(e)
         print(json.dumps(e), flush=True)
         if r["top10"] > best[0]:
@@ -195,6 +255,9 @@ def main(argv=None):
                "train_segments": int(tr.count), "train_objects": int(len(usable)),
                "val_segments": [int(v.count) for v in vas], "args": vars(a), "epochs": log,
                "exported_epoch": best[2], "exported_val_top10": best[0]}
+    if head is not None:
+        summary["class_head"] = {"classes": head.classes.tolist(), "weight": a.class_weight,
+                                 "exported": False}
     with open(a.out + ".train.json", "w") as f:
         json.dump(summary, f, indent=1)
     print(json.dumps({k: summary[k] for k in ["sha256", "parity_max_abs_diff"]}))

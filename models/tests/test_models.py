@@ -14,12 +14,14 @@ import torch
 from oneshot_models import export as ex
 from oneshot_models.data import Segments, concat
 from oneshot_models.nets import ARCHS
-from oneshot_models.train import augment, batch_all_loss, batch_hard_loss
+from oneshot_models import train as tr
+from oneshot_models.train import ClassHead, augment, batch_all_loss, batch_hard_loss, train_step
 
 
-def write_segments(path, n, z_range=True):
+def write_segments(path, n, z_range=True, classes=None, sources=None):
     """A file in the OSSEGS01 layout written by daemon/src/describe/dataset.rs (with
-    `z_range` = -k, 10 + k for segment k), or without `z_range` as written before it."""
+    `z_range` = -k, 10 + k for segment k), or without `z_range` as written before it; every
+    segment of class 10 and source 0 unless `classes` / `sources` (length n) say otherwise."""
     fields = ["scales", "object", "source", "frame", "points", "purity", "class", "voxels"]
     header = {"grid": {"nx": 32, "ny": 32, "nz": 16, "voxel_m": 0.1}, "count": n,
               "sources": [{"dataset": "x", "world": "w"}],
@@ -30,7 +32,9 @@ def write_segments(path, n, z_range=True):
     with open(path, "wb") as f:
         f.write(b"OSSEGS01" + struct.pack("<I", len(h)) + h)
         f.write(np.arange(3 * n, dtype="<f4").tobytes())
-        for col in [np.arange(n) // 2, np.zeros(n), np.arange(n), np.full(n, 50), None, np.full(n, 10)]:
+        cls = np.full(n, 10) if classes is None else np.asarray(classes)
+        src = np.zeros(n) if sources is None else np.asarray(sources)
+        for col in [np.arange(n) // 2, src, np.arange(n), np.full(n, 50), None, cls]:
             f.write((np.full(n, 0.9, "<f4") if col is None else col.astype("<u4")).tobytes())
         f.write(np.packbits(vox, axis=1, bitorder="little").tobytes())
         if z_range:
@@ -147,6 +151,70 @@ class Models(unittest.TestCase):
                     self.assertEqual(ranks, [5, 5, 5])
                 # Batch 3 (dynamic batch) through ONNX Runtime matches torch.
                 self.assertLess(ex.parity(m, p, v[:3].numpy(), s[:3].numpy()), 1e-4)
+
+    def test_class_head_labels_and_step(self):
+        head = ClassHead([10, 50, 70])
+        self.assertEqual(head.labels([50, 10, 99, 70]).tolist(), [1, 0, -1, 2])
+        torch.manual_seed(0)
+        m0 = ARCHS["edge-height"]()
+        m1 = ARCHS["edge-height"]()
+        m1.load_state_dict(m0.state_dict())
+        v = (torch.rand(8, 1, 16, 32, 32) < 0.05).float()
+        s = torch.rand(8, 5)
+        lab = torch.arange(4).repeat_interleave(2)
+        cls = head.labels([10, 10, 50, 50, 70, 70, 99, 99])
+        m0.train()
+        m1.train()
+        # The same network and batch: the loss with the head is the triplet loss + W x CE
+        # (the unknown class 99 ignored), and the head's weights and the network's change.
+        with torch.no_grad():
+            ce = torch.nn.functional.cross_entropy(head.fc(m1(v, s))[:6], cls[:6]).item()
+        h_before = head.fc.weight.clone()
+        o0 = torch.optim.Adam(m0.parameters(), lr=1e-3)
+        o1 = torch.optim.Adam(list(m1.parameters()) + list(head.parameters()), lr=1e-3)
+        l0, _, c0 = train_step(m0, o0, v, s, lab, batch_hard_loss, 0.0)
+        l1, _, c1 = train_step(m1, o1, v, s, lab, batch_hard_loss, 0.0, head, cls, 0.3)
+        self.assertTrue(np.isnan(c0))
+        self.assertTrue(0.0 <= c1 <= 1.0)
+        self.assertAlmostEqual(l1.item() - l0.item(), 0.3 * ce, places=4)
+        self.assertTrue((head.fc.weight != h_before).any())
+        self.assertTrue(any((a != b).any() for a, b in zip(m0.parameters(), m1.parameters())))
+        # No counted segment: zero cross-entropy, nan accuracy.
+        z, acc = head.loss(m1(v, s), torch.full((8,), -1))
+        self.assertEqual(z.item(), 0.0)
+        self.assertTrue(np.isnan(acc))
+
+    def test_train_with_class_head_exports_the_descriptor_only(self):
+        """`train.main` with --class-weight on tiny files: the head trains (logged) and the
+        export has the same inputs, outputs and shapes as the network without it."""
+        import onnx
+        with tempfile.TemporaryDirectory() as d:
+            a, va = os.path.join(d, "a.seg"), os.path.join(d, "v.seg")
+            n = 16
+            write_segments(a, n, classes=[(10, 50, 70)[k // 2 % 3] for k in range(n)])
+            write_segments(va, n, sources=np.arange(n) % 2)
+            outs = {}
+            for w in [0.0, 0.3]:
+                out = os.path.join(d, f"m{w}.onnx")
+                tr.main(["--arch", "edge-height", "--train", a, "--val", va, "--out", out,
+                         "--epochs", "2", "--steps-per-epoch", "2", "--warmup-epochs", "1",
+                         "--p", "4", "--k", "2", "--class-weight", str(w)])
+                with open(out + ".train.json") as f:
+                    outs[w] = (onnx.load(out), json.load(f))
+            log = outs[0.3][1]
+            self.assertEqual(log["class_head"], {"classes": [10, 50, 70], "weight": 0.3, "exported": False})
+            self.assertTrue(all(0.0 <= e["class_acc"] <= 1.0 for e in log["epochs"]))
+            self.assertNotIn("class_head", outs[0.0][1])
+            self.assertNotIn("class_acc", outs[0.0][1]["epochs"][0])
+
+            def io(m):
+                dims = lambda t: [x.dim_param or x.dim_value for x in t.type.tensor_type.shape.dim]
+                return ([(i.name, dims(i)) for i in m.graph.input],
+                        [(o.name, dims(o)) for o in m.graph.output],
+                        sorted(i.name for i in m.graph.initializer))
+            self.assertEqual(io(outs[0.3][0]), io(outs[0.0][0]))
+            self.assertEqual(io(outs[0.3][0])[1], [("descriptor", ["batch", 64])])
+            self.assertEqual(io(outs[0.3][0])[0], [("voxels", ["batch", 1, 16, 32, 32]), ("scales", ["batch", 5])])
 
     def test_scales_probes_are_what_probe_py_writes(self):
         """The committed probe models of the Rust tests: known answers through ONNX Runtime."""
