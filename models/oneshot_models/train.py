@@ -11,7 +11,8 @@ segment). Validation each epoch: descriptors of the validation segments, every s
 drive 1 whose object is seen in drive 0 queries drive 0; top-1 and top-10 object retrieval.
 
 `--class-weight W` (default 0: no head, the training exactly as without the option) adds an
-auxiliary linear classifier (`ClassHead`) on the 64-d descriptor that predicts each segment's
+auxiliary linear classifier (`ClassHead`) on the 64-d descriptor (`--class-head-on hidden`: on the
+layer before it) that predicts each segment's
 SemanticKITTI class (the segment files' `class` column); the loss becomes triplet + W x cross-entropy.
 The head is used only in training: the export is the descriptor network alone (same inputs, output).
 """
@@ -83,23 +84,50 @@ def batch_all_loss(emb, labels, margin):
 
 
 class ClassHead(nn.Module):
-    """Auxiliary classifier over the descriptor: `classes` are the SemanticKITTI class ids of the
-    training segments, in order; `labels(cls)` maps ids to indices (ids unseen in training: -1,
-    ignored by the loss)."""
+    """Auxiliary classifier: `classes` are the SemanticKITTI class ids of the training segments,
+    in order; `labels(cls)` maps ids to indices (ids unseen in training: -1, ignored by the loss).
+    `on` "descriptor": a linear layer on the 64-d output; "hidden": on the layer before it (the
+    input of the network's `fc2`, read by a forward hook that `attach(model)` registers and
+    `detach()` removes)."""
 
-    def __init__(self, classes, dim=64):
+    def __init__(self, classes, dim=64, on="descriptor"):
         super().__init__()
+        if on not in ("descriptor", "hidden"):
+            raise ValueError(f"class head on {on!r}: 'descriptor' or 'hidden'")
         self.classes = np.asarray(classes, np.int64)
+        self.on = on
         self.fc = nn.Linear(dim, len(self.classes))
+        self._seen, self._hook = {}, None
+
+    @classmethod
+    def for_model(cls, classes, model, on="descriptor"):
+        dim = model.fc2.out_features if on == "descriptor" else model.fc2.in_features
+        head = cls(classes, dim, on)
+        head.attach(model)
+        return head
+
+    def attach(self, model):
+        if self.on == "hidden":
+            self._hook = model.fc2.register_forward_hook(
+                lambda m, inp, out: self._seen.__setitem__("x", inp[0]))
+
+    def detach(self):
+        if self._hook is not None:
+            self._hook.remove()
+            self._hook = None
+
+    def features(self, emb):
+        """What the head classifies for the forward pass that gave `emb`."""
+        return self._seen.pop("x") if self.on == "hidden" else emb
 
     def labels(self, cls):
         cls = np.asarray(cls, np.int64)
         at = np.clip(np.searchsorted(self.classes, cls), 0, len(self.classes) - 1)
         return torch.from_numpy(np.where(self.classes[at] == cls, at, -1))
 
-    def loss(self, emb, target):
+    def loss(self, x, target):
         """Cross-entropy (ignoring -1 targets) and the accuracy over the counted segments."""
-        logits = self.fc(emb)
+        logits = self.fc(x)
         ok = target >= 0
         if not ok.any():
             return logits.sum() * 0.0, float("nan")
@@ -114,7 +142,7 @@ def train_step(model, opt, v, s, lab, lossf, margin, head=None, cls=None, class_
     loss, acc = lossf(emb, lab, margin)
     cacc = float("nan")
     if head is not None and class_weight > 0:
-        ce, cacc = head.loss(emb, cls)
+        ce, cacc = head.loss(head.features(emb), cls)
         loss = loss + class_weight * ce
     opt.zero_grad()
     loss.backward()
@@ -175,6 +203,8 @@ def main(argv=None):
     ap.add_argument("--class-weight", type=float, default=0.0,
                     help="weight of an auxiliary class head's cross-entropy on the descriptor "
                          "(training only, not exported; 0 = no head)")
+    ap.add_argument("--class-head-on", choices=["descriptor", "hidden"], default="descriptor",
+                    help="the class head reads the descriptor or the layer before it")
     a = ap.parse_args(argv)
     torch.manual_seed(a.seed)
     torch.set_num_threads(a.threads)
@@ -194,7 +224,7 @@ def main(argv=None):
         # stay those of the run without the head.
         with torch.random.fork_rng():
             torch.manual_seed(a.seed + 1000)
-            head = ClassHead(np.unique(tr.cls[np.isin(inv, usable)]), model.fc2.out_features)
+            head = ClassHead.for_model(np.unique(tr.cls[np.isin(inv, usable)]), model, a.class_head_on)
         params += list(head.parameters())
     opt = torch.optim.Adam(params, lr=a.lr)
     total_steps = a.epochs * a.steps_per_epoch
@@ -245,6 +275,8 @@ def main(argv=None):
             break
     # The epoch with the best validation top-10 retrieval is exported.
     model.load_state_dict(best[1])
+    if head is not None:
+        head.detach()
     sha = ex.export(model, a.out)
     ex.write_fixture(model, a.out.removesuffix(".onnx") + ".fixture.json")
     va = vas[0]
@@ -257,7 +289,7 @@ def main(argv=None):
                "exported_epoch": best[2], "exported_val_top10": best[0]}
     if head is not None:
         summary["class_head"] = {"classes": head.classes.tolist(), "weight": a.class_weight,
-                                 "exported": False}
+                                 "on": head.on, "exported": False}
     with open(a.out + ".train.json", "w") as f:
         json.dump(summary, f, indent=1)
     print(json.dumps({k: summary[k] for k in ["sha256", "parity_max_abs_diff"]}))

@@ -179,6 +179,22 @@ class Models(unittest.TestCase):
         self.assertAlmostEqual(l1.item() - l0.item(), 0.3 * ce, places=4)
         self.assertTrue((head.fc.weight != h_before).any())
         self.assertTrue(any((a != b).any() for a, b in zip(m0.parameters(), m1.parameters())))
+        # On the layer before the descriptor (256-d for edge): the loss adds W x CE of that
+        # layer's classification; detached, the head sees no more forward passes.
+        hh = ClassHead.for_model([10, 50, 70], m1, "hidden")
+        self.assertEqual(hh.fc.in_features, 256)
+        with torch.no_grad():
+            e = m1(v, s)
+            ce_h = torch.nn.functional.cross_entropy(hh.fc(hh.features(e))[:6], cls[:6]).item()
+            l_tr = batch_hard_loss(e, lab, 0.0)[0].item()
+        oh = torch.optim.Adam(list(m1.parameters()) + list(hh.parameters()), lr=1e-3)
+        lh, _, _ = train_step(m1, oh, v, s, lab, batch_hard_loss, 0.0, hh, cls, 0.5)
+        self.assertAlmostEqual(lh.item(), l_tr + 0.5 * ce_h, places=4)
+        hh.detach()
+        m1(v, s)
+        self.assertEqual(hh._seen, {})
+        with self.assertRaises(ValueError):
+            ClassHead([10], on="fc1")
         # No counted segment: zero cross-entropy, nan accuracy.
         z, acc = head.loss(m1(v, s), torch.full((8,), -1))
         self.assertEqual(z.item(), 0.0)
@@ -188,30 +204,34 @@ class Models(unittest.TestCase):
         """`train.main` with --class-weight on tiny files: the head trains (logged) and the
         export has the same inputs, outputs and shapes as the network without it."""
         import onnx
+
+        def io(m):
+            dims = lambda t: [x.dim_param or x.dim_value for x in t.type.tensor_type.shape.dim]
+            return ([(i.name, dims(i)) for i in m.graph.input],
+                    [(o.name, dims(o)) for o in m.graph.output],
+                    sorted(i.name for i in m.graph.initializer))
         with tempfile.TemporaryDirectory() as d:
             a, va = os.path.join(d, "a.seg"), os.path.join(d, "v.seg")
             n = 16
             write_segments(a, n, classes=[(10, 50, 70)[k // 2 % 3] for k in range(n)])
             write_segments(va, n, sources=np.arange(n) % 2)
             outs = {}
-            for w in [0.0, 0.3]:
-                out = os.path.join(d, f"m{w}.onnx")
+            for w, on in [(0.0, "descriptor"), (0.3, "descriptor"), (0.3, "hidden")]:
+                out = os.path.join(d, f"m{w}{on}.onnx")
                 tr.main(["--arch", "edge-height", "--train", a, "--val", va, "--out", out,
                          "--epochs", "2", "--steps-per-epoch", "2", "--warmup-epochs", "1",
-                         "--p", "4", "--k", "2", "--class-weight", str(w)])
+                         "--p", "4", "--k", "2", "--class-weight", str(w), "--class-head-on", on])
                 with open(out + ".train.json") as f:
-                    outs[w] = (onnx.load(out), json.load(f))
+                    outs[w if on == "descriptor" else on] = (onnx.load(out), json.load(f))
             log = outs[0.3][1]
-            self.assertEqual(log["class_head"], {"classes": [10, 50, 70], "weight": 0.3, "exported": False})
+            self.assertEqual(log["class_head"], {"classes": [10, 50, 70], "weight": 0.3,
+                                                 "on": "descriptor", "exported": False})
+            self.assertEqual(outs["hidden"][1]["class_head"]["on"], "hidden")
+            self.assertEqual(io(outs["hidden"][0]), io(outs[0.0][0]))
             self.assertTrue(all(0.0 <= e["class_acc"] <= 1.0 for e in log["epochs"]))
             self.assertNotIn("class_head", outs[0.0][1])
             self.assertNotIn("class_acc", outs[0.0][1]["epochs"][0])
 
-            def io(m):
-                dims = lambda t: [x.dim_param or x.dim_value for x in t.type.tensor_type.shape.dim]
-                return ([(i.name, dims(i)) for i in m.graph.input],
-                        [(o.name, dims(o)) for o in m.graph.output],
-                        sorted(i.name for i in m.graph.initializer))
             self.assertEqual(io(outs[0.3][0]), io(outs[0.0][0]))
             self.assertEqual(io(outs[0.3][0])[1], [("descriptor", ["batch", 64])])
             self.assertEqual(io(outs[0.3][0])[0], [("voxels", ["batch", 1, 16, 32, 32]), ("scales", ["batch", 5])])
