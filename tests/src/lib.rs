@@ -48,6 +48,17 @@ pub struct Drive {
     pub queries: PathBuf,
 }
 
+/// `oneshot map build --sensor vlp16` of `sequence` (the LiDAR-only map) into `out`.
+pub fn build_map(sequence: &Path, out: &Path) {
+    run_ok(
+        Command::new(oneshot_bin())
+            .args(["map", "build", "--sensor", "vlp16", "--dataset"])
+            .arg(sequence)
+            .arg("--out")
+            .arg(out),
+    );
+}
+
 /// Runs `cmd`, asserts that it succeeded (its stderr in the message) and returns its stdout.
 pub fn run_ok(cmd: &mut Command) -> String {
     let out = cmd.output().expect("spawn");
@@ -107,13 +118,7 @@ pub fn drive() -> &'static Drive {
                 .arg(&sim),
         );
         let map = dir.path().join("ul.map");
-        run_ok(
-            Command::new(oneshot_bin())
-                .args(["map", "build", "--sensor", "vlp16", "--dataset"])
-                .arg(sim.join("sequences/00"))
-                .arg("--out")
-                .arg(&map),
-        );
+        build_map(&sim.join("sequences/00"), &map);
         Drive {
             map,
             queries: sim.join("sequences/01"),

@@ -24,7 +24,8 @@
 use oneshot::dataset::Sequence;
 use oneshot::frames::error_code;
 use oneshot_e2e::{
-    Client, Daemon, oneshot_bin, ort_lib, pose_error, prefix, query, repo, run_ok, transport_now_ns,
+    Client, Daemon, build_map, oneshot_bin, ort_lib, pose_error, prefix, query, repo, run_ok,
+    transport_now_ns,
 };
 use oneshot_frames::transport::{FramePublisher, ServiceOptions};
 use oneshot_frames::{CameraImageV1, PoseStatus, PoseV1, pixel_format, service, stage};
@@ -114,13 +115,7 @@ fn camera_images_within_the_tolerance_fuse_and_bad_ones_fall_back_to_lidar() {
     // while the daemon waits for scans could outlast its sensor timeout on a loaded
     // machine, whose error would then stand in the status instead of "reloaded").
     let plain = dir.path().join("plain.map");
-    run_ok(
-        Command::new(oneshot_bin())
-            .args(["map", "build", "--sensor", "vlp16", "--dataset"])
-            .arg(sim.join("sequences/00"))
-            .arg("--out")
-            .arg(&plain),
-    );
+    build_map(&sim.join("sequences/00"), &plain);
     let queries = sim.join("sequences/01");
     let seq = Sequence::open(&queries).expect("queries");
     let first = seq.read_image(0).expect("read").expect("an image");
