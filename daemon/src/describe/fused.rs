@@ -595,34 +595,25 @@ mod tests {
     fn fused_scan_with_a_width5_lidar_model_matches_onnx_describer() {
         use crate::describe::SegmentDescriber;
         use crate::describe::onnx::OnnxDescriber;
-        use crate::segment::synth::{Aabb, scan};
+        use crate::describe::onnx::tests::{SIDE_BOXES, boxes_scan};
+        use crate::segment::synth::Aabb;
         use crate::segment::{SegmentationConfig, Segmenter};
         let Some(lib) = lib() else { return };
-        let sensor = crate::sensor::SensorModel::by_name("vlp16").expect("vlp16");
         // One box ahead of the camera (+x), four beside or behind it.
-        let boxes = [
-            Aabb {
-                min: [12.0, -1.0, -1.73],
-                max: [14.0, 1.0, 0.5],
-            },
-            Aabb {
-                min: [-3.0, 5.0, -1.73],
-                max: [-2.0, 9.0, 1.5],
-            },
-            Aabb {
-                min: [2.0, -9.0, -1.73],
-                max: [2.5, -8.5, 3.0],
-            },
-            Aabb {
-                min: [-9.0, -2.0, -1.73],
-                max: [-7.0, 2.0, -0.5],
-            },
-            Aabb {
-                min: [-5.0, -9.0, -1.73],
-                max: [-4.0, -6.0, 0.8],
-            },
-        ];
-        let (pts, layout) = scan(&sensor, Some(-1.73), &boxes);
+        let [left, right] = SIDE_BOXES;
+        let ahead = Aabb {
+            min: [12.0, -1.0, -1.73],
+            max: [14.0, 1.0, 0.5],
+        };
+        let behind = Aabb {
+            min: [-9.0, -2.0, -1.73],
+            max: [-7.0, 2.0, -0.5],
+        };
+        let behind_right = Aabb {
+            min: [-5.0, -9.0, -1.73],
+            max: [-4.0, -6.0, 0.8],
+        };
+        let (sensor, pts, layout) = boxes_scan(&[ahead, left, right, behind, behind_right]);
         let mut seg = Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter");
         let view = seg.segment(&pts, Some(&layout)).expect("segment");
         let cfg = |path: PathBuf| OnnxConfig {

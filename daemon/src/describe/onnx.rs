@@ -875,7 +875,7 @@ pub(crate) fn test_library() -> Option<PathBuf> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::test_library as lib;
     use super::test_repo as repo;
     use super::*;
@@ -925,23 +925,37 @@ mod tests {
         Vec<crate::cloud::Point>,
         Vec<crate::segment::RingColumn>,
     ) {
-        use crate::segment::synth::{Aabb, scan};
+        use crate::segment::synth::Aabb;
+        let [left, right] = SIDE_BOXES;
+        let ahead = Aabb {
+            min: [6.0, -1.0, -1.73],
+            max: [8.0, 1.0, 0.0],
+        };
+        boxes_scan(&[ahead, left, right])
+    }
+
+    /// Two boxes on the ground beside a VLP-16 (one low and wide, one tall and thin).
+    pub(crate) const SIDE_BOXES: [crate::segment::synth::Aabb; 2] = [
+        crate::segment::synth::Aabb {
+            min: [-3.0, 5.0, -1.73],
+            max: [-2.0, 9.0, 1.5],
+        },
+        crate::segment::synth::Aabb {
+            min: [2.0, -9.0, -1.73],
+            max: [2.5, -8.5, 3.0],
+        },
+    ];
+
+    /// A VLP-16 scan of `boxes` on the ground 1.73 m below it, with its ring/column layout.
+    pub(crate) fn boxes_scan(
+        boxes: &[crate::segment::synth::Aabb],
+    ) -> (
+        crate::sensor::SensorModel,
+        Vec<crate::cloud::Point>,
+        Vec<crate::segment::RingColumn>,
+    ) {
         let sensor = crate::sensor::SensorModel::by_name("vlp16").expect("vlp16");
-        let boxes = [
-            Aabb {
-                min: [6.0, -1.0, -1.73],
-                max: [8.0, 1.0, 0.0],
-            },
-            Aabb {
-                min: [-3.0, 5.0, -1.73],
-                max: [-2.0, 9.0, 1.5],
-            },
-            Aabb {
-                min: [2.0, -9.0, -1.73],
-                max: [2.5, -8.5, 3.0],
-            },
-        ];
-        let (pts, layout) = scan(&sensor, Some(-1.73), &boxes);
+        let (pts, layout) = crate::segment::synth::scan(&sensor, Some(-1.73), boxes);
         (sensor, pts, layout)
     }
 
