@@ -709,14 +709,7 @@ mod tests {
     #[test]
     fn fused_loader_checks_the_scales_width() {
         let Some(lib) = lib() else { return };
-        for (name, says) in [
-            ("width5_no_meta.onnx", "no oneshot.scales"),
-            (
-                "width3_wrong_meta.onnx",
-                "oneshot.scales is 'extent_x,extent_y,extent_z,z_min_m",
-            ),
-            ("width4.onnx", "width 4"),
-        ] {
+        for (name, says) in crate::describe::onnx::tests::BAD_SCALES_PROBES {
             let e = FusedDescriber::load(&OnnxConfig {
                 model_path: repo().join("models/tests/scales_probe").join(name),
                 library_path: Some(lib.clone()),

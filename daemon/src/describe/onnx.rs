@@ -1187,17 +1187,21 @@ pub(crate) mod tests {
         assert!(some[..64].iter().all(|&v| v == -7.0));
     }
 
+    /// Probe models (`models/tests/scales_probe/`) whose `scales` input a loader must refuse,
+    /// with what its error says.
+    pub(crate) const BAD_SCALES_PROBES: [(&str, &str); 3] = [
+        ("width5_no_meta.onnx", "no oneshot.scales"),
+        (
+            "width3_wrong_meta.onnx",
+            "oneshot.scales is 'extent_x,extent_y,extent_z,z_min_m",
+        ),
+        ("width4.onnx", "width 4"),
+    ];
+
     #[test]
     fn scales_width_and_metadata_must_agree() {
         let Some(lib) = lib() else { return };
-        for (name, says) in [
-            ("width5_no_meta.onnx", "no oneshot.scales"),
-            (
-                "width3_wrong_meta.onnx",
-                "oneshot.scales is 'extent_x,extent_y,extent_z,z_min_m",
-            ),
-            ("width4.onnx", "width 4"),
-        ] {
+        for (name, says) in BAD_SCALES_PROBES {
             let e = OnnxDescriber::load(&probe(name, lib.clone())).expect_err(name);
             assert!(matches!(e, OnnxError::Mismatch { .. }), "{name}: {e}");
             let msg = e.to_string();
