@@ -428,16 +428,15 @@ fn publish_image(
 ) {
     driver
         .publish(|m| {
-            m.sequence = sequence;
-            m.stamp_ns = stamp_ns;
-            m.camera_id = 0;
-            m.format = format;
-            m.width = w;
-            m.height = h;
-            m.stride_bytes = w * 3;
-            m.calibration_id = 0;
-            m.data_bytes = w * h * 3;
-            m.reserved = 0;
+            m.set_header(&oneshot_frames::ImageHeader {
+                sequence,
+                stamp_ns,
+                format,
+                width: w,
+                height: h,
+                stride_bytes: w * 3,
+                ..Default::default()
+            });
             if let Some(v) = fill {
                 m.pixels[..(w * h * 3) as usize].fill(v);
             }

@@ -731,13 +731,15 @@ mod tests {
     fn image(format: u32, w: u32, h: u32, stride: u32) -> Box<CameraImageV1> {
         // SAFETY: CameraImageV1 is plain numeric data; all-zero is a valid value.
         let mut m: Box<CameraImageV1> = unsafe { Box::new_zeroed().assume_init() };
-        m.sequence = 31;
-        m.format = format;
-        m.width = w;
-        m.height = h;
-        m.stride_bytes = stride;
-        m.calibration_id = 2;
-        m.data_bytes = stride * h;
+        m.set_header(&oneshot_frames::ImageHeader {
+            sequence: 31,
+            format,
+            width: w,
+            height: h,
+            stride_bytes: stride,
+            calibration_id: 2,
+            ..Default::default()
+        });
         let ch = pixel_channels(format).unwrap_or(3) as usize;
         for y in 0..h as usize {
             for x in 0..w as usize {

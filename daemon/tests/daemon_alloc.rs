@@ -456,16 +456,16 @@ fn the_per_frame_loop_with_camera_images_allocates_nothing_in_the_daemon_code() 
         camera_driver
             .publish(|m| {
                 let stride = w as usize * 3 + pad;
-                m.sequence = i;
-                m.stamp_ns = image_stamp;
-                m.camera_id = 0;
-                m.format = format;
-                m.width = w;
-                m.height = h;
-                m.stride_bytes = stride as u32;
-                m.calibration_id = calibration_id;
-                m.data_bytes = (stride * h as usize) as u32;
-                m.reserved = 0;
+                m.set_header(&oneshot_frames::ImageHeader {
+                    sequence: i,
+                    stamp_ns: image_stamp,
+                    camera_id: 0,
+                    format,
+                    width: w,
+                    height: h,
+                    stride_bytes: stride as u32,
+                    calibration_id,
+                });
                 if shot == Shot::Bad {
                     if i % 20 < 10 {
                         m.calibration_id = 9;

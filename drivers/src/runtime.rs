@@ -373,16 +373,17 @@ impl Sink {
                     &mut p.warned,
                     &mut p.camera,
                     |m| {
-                        m.sequence = seq;
-                        m.stamp_ns = stamp_ns;
-                        m.camera_id = out.sensor_id;
-                        m.format = oneshot_frames::pixel_format::RGB8;
-                        m.width = w;
-                        m.height = h;
-                        m.stride_bytes = w * 3;
-                        m.calibration_id = out.calibration_id;
-                        m.data_bytes = bytes.len() as u32;
-                        m.reserved = 0;
+                        // `bytes` is w × h × 3 long: `data_bytes` = stride × h.
+                        m.set_header(&oneshot_frames::ImageHeader {
+                            sequence: seq,
+                            stamp_ns,
+                            camera_id: out.sensor_id,
+                            format: oneshot_frames::pixel_format::RGB8,
+                            width: w,
+                            height: h,
+                            stride_bytes: w * 3,
+                            calibration_id: out.calibration_id,
+                        });
                         m.pixels[..bytes.len()].copy_from_slice(bytes);
                     },
                 )

@@ -28,7 +28,9 @@ use oneshot_e2e::{
     transport_now_ns,
 };
 use oneshot_frames::transport::{FramePublisher, ServiceOptions};
-use oneshot_frames::{CameraImageV1, PoseStatus, PoseV1, pixel_format, service, stage};
+use oneshot_frames::{
+    CameraImageV1, ImageHeader, PoseStatus, PoseV1, pixel_format, service, stage,
+};
 
 use std::process::Command;
 use std::time::Duration;
@@ -55,20 +57,20 @@ fn publish_image(
     let stride = row + if bgr { 8 } else { 0 };
     camera
         .publish(|m| {
-            m.sequence = sequence;
-            m.stamp_ns = stamp_ns;
-            m.camera_id = 0;
-            m.format = if bgr {
-                pixel_format::BGR8
-            } else {
-                pixel_format::RGB8
-            };
-            m.width = w;
-            m.height = h;
-            m.stride_bytes = stride as u32;
-            m.calibration_id = CALIBRATION;
-            m.data_bytes = (stride * h as usize) as u32;
-            m.reserved = 0;
+            m.set_header(&ImageHeader {
+                sequence,
+                stamp_ns,
+                camera_id: 0,
+                format: if bgr {
+                    pixel_format::BGR8
+                } else {
+                    pixel_format::RGB8
+                },
+                width: w,
+                height: h,
+                stride_bytes: stride as u32,
+                calibration_id: CALIBRATION,
+            });
             for (y, src) in pixels.chunks_exact(row).enumerate() {
                 let dst = &mut m.pixels[y * stride..y * stride + row];
                 if bgr {

@@ -222,6 +222,45 @@ pub struct CameraImageV1 {
     pub pixels: [u8; CAMERA_MAX_BYTES],
 }
 
+/// The header of a [`CameraImageV1`] a publisher chooses (the rest follows from it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ImageHeader {
+    /// [`CameraImageV1::sequence`].
+    pub sequence: u64,
+    /// [`CameraImageV1::stamp_ns`].
+    pub stamp_ns: u64,
+    /// [`CameraImageV1::camera_id`].
+    pub camera_id: u32,
+    /// [`CameraImageV1::format`], a [`pixel_format`] value.
+    pub format: u32,
+    /// [`CameraImageV1::width`].
+    pub width: u32,
+    /// [`CameraImageV1::height`].
+    pub height: u32,
+    /// [`CameraImageV1::stride_bytes`].
+    pub stride_bytes: u32,
+    /// [`CameraImageV1::calibration_id`].
+    pub calibration_id: u32,
+}
+
+impl CameraImageV1 {
+    /// Writes every header field: `header`'s, `data_bytes` = `stride_bytes × height`
+    /// (saturating; the daemon refuses more than [`CAMERA_MAX_BYTES`]) and `reserved` = 0.
+    /// The pixels are the caller's to write.
+    pub fn set_header(&mut self, header: &ImageHeader) {
+        self.sequence = header.sequence;
+        self.stamp_ns = header.stamp_ns;
+        self.camera_id = header.camera_id;
+        self.format = header.format;
+        self.width = header.width;
+        self.height = header.height;
+        self.stride_bytes = header.stride_bytes;
+        self.calibration_id = header.calibration_id;
+        self.data_bytes = header.stride_bytes.saturating_mul(header.height);
+        self.reserved = 0;
+    }
+}
+
 /// Values of [`PoseV1::status`].
 #[repr(u32)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -266,3 +266,35 @@ fn driver_status_texts_and_kinds() {
     assert_eq!(s.last_warning_str(), "");
     assert_eq!(service::driver_status("ouster"), "drivers/ouster/status");
 }
+
+#[test]
+fn image_header_sets_every_header_field() {
+    // SAFETY: CameraImageV1 is plain numeric data; all-ones bytes are a valid value.
+    let mut m: Box<CameraImageV1> = unsafe {
+        let mut b = Box::<CameraImageV1>::new_uninit();
+        std::ptr::write_bytes(b.as_mut_ptr(), 0xFF, 1);
+        b.assume_init()
+    };
+    m.set_header(&ImageHeader {
+        sequence: 7,
+        stamp_ns: 9,
+        camera_id: 2,
+        format: pixel_format::BGR8,
+        width: 4,
+        height: 3,
+        stride_bytes: 16,
+        calibration_id: 5,
+    });
+    assert_eq!((m.sequence, m.stamp_ns, m.camera_id), (7, 9, 2));
+    assert_eq!((m.format, m.width, m.height), (pixel_format::BGR8, 4, 3));
+    assert_eq!((m.stride_bytes, m.calibration_id), (16, 5));
+    assert_eq!((m.data_bytes, m.reserved), (48, 0));
+    // The pixels are left as they were.
+    assert_eq!(m.pixels[0], 0xFF);
+    m.set_header(&ImageHeader {
+        stride_bytes: u32::MAX,
+        height: 2,
+        ..ImageHeader::default()
+    });
+    assert_eq!(m.data_bytes, u32::MAX);
+}
