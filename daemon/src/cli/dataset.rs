@@ -83,7 +83,8 @@ fn hull_ids(
     for w in worlds {
         let at: Vec<usize> = (0..pending.len()).filter(|&i| pending[i].0 == w).collect();
         let scans: Vec<usize> = at.iter().map(|&i| pending[i].1).collect();
-        let footprints: Vec<Option<Footprint>> = at.iter().map(|&i| pending[i].2.clone()).collect();
+        let footprints: Vec<Option<&Footprint>> =
+            at.iter().map(|&i| pending[i].2.as_ref()).collect();
         let ids = hull_objects(&scans, &footprints, min_iou);
         let most = ids.iter().copied().max().unwrap_or(0);
         for (k, (&i, &id)) in at.iter().zip(&ids).enumerate() {

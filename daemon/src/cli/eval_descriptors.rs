@@ -330,11 +330,11 @@ fn hull_truth(map: &mut Set, query: &mut Set, min_iou: f64) {
         .copied()
         .chain(query.frame.iter().map(|&f| f + offset))
         .collect();
-    let footprints: Vec<Option<Footprint>> = map
+    let footprints: Vec<Option<&Footprint>> = map
         .footprint
         .iter()
         .chain(&query.footprint)
-        .cloned()
+        .map(Option::as_ref)
         .collect();
     let ids = hull_objects(&frames, &footprints, min_iou);
     let (m, q) = ids.split_at(map.obj.len());

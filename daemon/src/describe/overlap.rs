@@ -143,7 +143,7 @@ impl Footprint {
 /// frames[j]`) whose footprints overlap by at least `min_iou` get the same id, and so do
 /// chains of such pairs. Ids are numbered from 1 in the order of each group's first
 /// segment. Segments without a footprint get id 0 (no object).
-pub fn hull_objects(frames: &[usize], footprints: &[Option<Footprint>], min_iou: f64) -> Vec<u32> {
+pub fn hull_objects(frames: &[usize], footprints: &[Option<&Footprint>], min_iou: f64) -> Vec<u32> {
     let n = footprints.len().min(frames.len());
     let mut parent: Vec<usize> = (0..n).collect();
     fn find(parent: &mut [usize], mut i: usize) -> usize {
@@ -155,18 +155,14 @@ pub fn hull_objects(frames: &[usize], footprints: &[Option<Footprint>], min_iou:
     }
     // Sweep over the boxes' x: only pairs whose x ranges overlap are tested.
     let mut order: Vec<usize> = (0..n).filter(|&i| footprints[i].is_some()).collect();
-    let min_x = |i: usize| {
-        footprints[i]
-            .as_ref()
-            .map_or(f64::INFINITY, |f| f.bbox_m[0])
-    };
+    let min_x = |i: usize| footprints[i].map_or(f64::INFINITY, |f| f.bbox_m[0]);
     order.sort_by(|&a, &b| min_x(a).total_cmp(&min_x(b)));
     for (k, &i) in order.iter().enumerate() {
-        let Some(fi) = footprints[i].as_ref() else {
+        let Some(fi) = footprints[i] else {
             continue;
         };
         for &j in &order[k + 1..] {
-            let Some(fj) = footprints[j].as_ref() else {
+            let Some(fj) = footprints[j] else {
                 continue;
             };
             if fj.bbox_m[0] > fi.bbox_m[2] {
@@ -279,21 +275,15 @@ mod tests {
         let box1 = f([0.0, 0.0, 0.0], [2.0, 2.0, 1.0]);
         let box1_moved = f([0.1, 0.0, 0.0], [2.1, 2.0, 1.0]);
         let box2 = f([10.0, 0.0, 0.0], [12.0, 2.0, 1.0]);
-        let segments = [
-            box1.clone(),
-            box2.clone(),
-            box1_moved.clone(),
-            None,
-            box2.clone(),
-            box1,
-        ];
+        let (b1, b2, moved) = (box1.as_ref(), box2.as_ref(), box1_moved.as_ref());
+        let segments = [b1, b2, moved, None, b2, b1];
         let frames = [0, 0, 1, 1, 1, 0];
         let ids = hull_objects(&frames, &segments, DEFAULT_MIN_IOU);
         // Frame 0's two views of box 1 (segments 0 and 5) are linked through frame 1's
         // (segment 2); box 2 in both frames is one object; no footprint: 0.
         assert_eq!(ids, vec![1, 2, 1, 0, 2, 1]);
         // Within one frame nothing links.
-        let ids = hull_objects(&[0, 0], &[box1_moved.clone(), box1_moved], DEFAULT_MIN_IOU);
+        let ids = hull_objects(&[0, 0], &[moved, moved], DEFAULT_MIN_IOU);
         assert_eq!(ids, vec![1, 2]);
     }
 }
