@@ -79,14 +79,7 @@ impl ScaleInputs {
     /// Writes the values of alignment `a` into `out` (exactly [`Self::width`] values, else
     /// a [`VoxelError::Buffer`]).
     pub fn fill(self, a: &Alignment, out: &mut [f32]) -> Result<(), VoxelError> {
-        if out.len() != self.width() {
-            return Err(VoxelError::Buffer {
-                what: "scales",
-                got: out.len(),
-                expected: self.width(),
-                segments: 1,
-            });
-        }
+        check_buffer("scales", out.len(), self.width(), 1)?;
         out[..SCALE_DIMS].copy_from_slice(&a.extent_m);
         if self == Self::ExtentHeight {
             out[SCALE_DIMS..].copy_from_slice(&a.z_range_m);
@@ -166,6 +159,26 @@ pub enum VoxelError {
         /// Its index in the batch.
         index: usize,
     },
+}
+
+/// `Ok` when buffer `what` holds exactly `expected` values (for `segments` segments), else
+/// the [`VoxelError::Buffer`] that says so.
+fn check_buffer(
+    what: &'static str,
+    got: usize,
+    expected: usize,
+    segments: usize,
+) -> Result<(), VoxelError> {
+    if got == expected {
+        Ok(())
+    } else {
+        Err(VoxelError::Buffer {
+            what,
+            got,
+            expected,
+            segments,
+        })
+    }
 }
 
 /// The alignment found for one segment.
@@ -304,14 +317,7 @@ impl Voxelizer {
         scale: &mut [f32; SCALE_DIMS],
     ) -> Result<Alignment, VoxelError> {
         let g = &self.grid;
-        if voxels.len() != g.cells() {
-            return Err(VoxelError::Buffer {
-                what: "voxels",
-                got: voxels.len(),
-                expected: g.cells(),
-                segments: 1,
-            });
-        }
+        check_buffer("voxels", voxels.len(), g.cells(), 1)?;
         let a = self.align(points).ok_or(VoxelError::Empty { index })?;
         voxels.fill(0.0);
         let n = [g.nx, g.ny, g.nz];
@@ -361,22 +367,8 @@ impl Voxelizer {
         let w = inputs.width();
         let cells = self.grid.cells();
         let b = segments.len();
-        if voxels.len() != b * cells {
-            return Err(VoxelError::Buffer {
-                what: "voxels",
-                got: voxels.len(),
-                expected: b * cells,
-                segments: b,
-            });
-        }
-        if scales.len() != b * w {
-            return Err(VoxelError::Buffer {
-                what: "scales",
-                got: scales.len(),
-                expected: b * w,
-                segments: b,
-            });
-        }
+        check_buffer("voxels", voxels.len(), b * cells, b)?;
+        check_buffer("scales", scales.len(), b * w, b)?;
         for (i, ((pts, vox), sc)) in segments
             .iter()
             .zip(voxels.chunks_exact_mut(cells))
@@ -395,14 +387,7 @@ impl Voxelizer {
 /// `unpackbits(..., bitorder="little")`); `bits` must hold `ceil(voxels.len() / 8)` bytes.
 pub fn pack_bits(voxels: &[f32], bits: &mut [u8]) -> Result<(), VoxelError> {
     let need = voxels.len().div_ceil(8);
-    if bits.len() != need {
-        return Err(VoxelError::Buffer {
-            what: "bits",
-            got: bits.len(),
-            expected: need,
-            segments: 1,
-        });
-    }
+    check_buffer("bits", bits.len(), need, 1)?;
     bits.fill(0);
     for (i, &v) in voxels.iter().enumerate() {
         if v > 0.5 {
