@@ -12,8 +12,18 @@ fn eval(map: &Path, query: &Path, out: &Path) -> serde_json::Value {
 }
 
 fn eval_with(map: &Path, query: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
+    eval_model("eigen", map, query, out, extra)
+}
+
+fn eval_model(
+    model: &str,
+    map: &Path,
+    query: &Path,
+    out: &Path,
+    extra: &[&str],
+) -> serde_json::Value {
     let o = oneshot()
-        .args(["eval", "descriptors", "--model", "eigen"])
+        .args(["eval", "descriptors", "--model", model])
         .args(extra)
         .arg("--map")
         .arg(map)
@@ -56,6 +66,19 @@ fn eigen_baseline_is_the_localizers_describer_with_a_breakdown() {
         .map(|t| t["queries"].as_u64().expect("queries"))
         .sum();
     assert_eq!(by_class, n);
+
+    // With the scan context (`+ctx`): the same segments, the context describer's id and
+    // SHA-256, and still every query finds itself first.
+    let c = eval_model("eigen+ctx", &s0, &s0, &tmp.path().join("ctx-self"), &[]);
+    assert_eq!(c["model_id"], "eigen-v1+ctx-v1");
+    let sha = oneshot::describe::context::sha256_of(&oneshot::describe::eigen::MODEL_SHA256);
+    assert_eq!(
+        c["model_sha256"].as_str(),
+        Some(oneshot::describe::hex(&sha).as_str())
+    );
+    assert_eq!(c["retrieval"]["query_segments"].as_u64(), Some(n));
+    assert_eq!(c["retrieval"]["queries_with_match"].as_u64(), Some(n));
+    assert_eq!(c["top1_retrieval"].as_f64(), Some(1.0));
 
     // The other drive: fewer matchable queries, each breakdown adds up to them.
     let r = eval(&s0, &s1, &tmp.path().join("other"));

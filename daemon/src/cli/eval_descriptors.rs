@@ -10,13 +10,13 @@
 
 use anyhow::{Context, bail};
 use oneshot::dataset::Sequence;
-use oneshot::describe::SegmentDescriber;
 use oneshot::describe::dataset::majority_instance;
 use oneshot::describe::fused::FusedDescriber;
 use oneshot::describe::onnx::{OnnxConfig, OnnxDescriber};
 use oneshot::describe::overlap::{Footprint, hull_objects};
 use oneshot::describe::patch::PatchConfig;
 use oneshot::describe::retrieval::{evaluate, nearest};
+use oneshot::describe::{SegmentDescriber, context};
 use oneshot::segment::Segmenter;
 use std::path::{Path, PathBuf};
 
@@ -29,7 +29,9 @@ pub struct Args {
     /// Query sequence (may be the map's, with other frames).
     #[arg(long)]
     pub query: PathBuf,
-    /// An `.onnx` model, or `eigen` (the localizer's `eigen-v1` describer, as it is).
+    /// An `.onnx` model, or `eigen` (the localizer's `eigen-v1` describer, as it is);
+    /// either with `+ctx` appended: the segment's scan context after its descriptor
+    /// (`describe::context`, as the localizer's `ContextDescriber`).
     #[arg(long, required_unless_present = "fused")]
     pub model: Option<String>,
     /// A fused LiDAR-vision model (`models/fused.onnx`): evaluates it and its LiDAR-only
@@ -99,6 +101,9 @@ struct Set {
     frame: Vec<usize>,
     footprint: Vec<Option<Footprint>>,
     frames: usize,
+    /// Each segment's scan context (`describe::context`, `context::DIM` values), for
+    /// `--model ...+ctx`.
+    ctx: Vec<f32>,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -132,6 +137,7 @@ fn collect(
         frame: Vec::new(),
         footprint: Vec::new(),
         frames: 0,
+        ctx: Vec::new(),
     };
     let mut scratch = Vec::new();
     let mut frame_desc = Vec::new();
@@ -180,6 +186,9 @@ fn collect(
                 }
                 _ => continue,
             };
+            let mut ctx = [0f32; context::DIM];
+            context::context_of(&view, i, &mut ctx);
+            set.ctx.extend_from_slice(&ctx);
             set.obj.push(inst);
             set.class.push(class);
             set.points.push(s.points.len() as u32);
@@ -217,27 +226,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return run_fused(&args, &fused, &mut seg);
     }
     let model = args.model.clone().unwrap_or_default();
+    let (inner, with_context) = match model.strip_suffix(oneshot::describe::CONTEXT_SUFFIX) {
+        Some(inner) => (inner.to_string(), true),
+        None => (model.clone(), false),
+    };
     let (mut d, dim, model_id, sha) =
-        if model == "eigen" || model == oneshot::describe::eigen::MODEL_ID {
+        if inner == "eigen" || inner == oneshot::describe::eigen::MODEL_ID {
             let e = oneshot::describe::EigenDescriber::new();
-            let (dim, id, sha) = (
-                e.dim(),
-                e.model_id().to_string(),
-                oneshot::describe::hex(&e.model_sha256()),
-            );
-            (Describer::Eigen(e), dim, id, Some(sha))
+            let (dim, id, sha) = (e.dim(), e.model_id().to_string(), e.model_sha256());
+            (Describer::Eigen(e), dim, id, sha)
         } else {
             let m = OnnxDescriber::load(&OnnxConfig {
-                model_path: PathBuf::from(&model),
+                model_path: PathBuf::from(&inner),
                 library_path: args.ort_library.clone(),
                 ..OnnxConfig::default()
             })?;
             let (dim, id, sha) = (
                 m.dim(),
                 m.model_id().to_string(),
-                m.model_sha256().to_string(),
+                SegmentDescriber::model_sha256(&m),
             );
-            (Describer::Onnx(Box::new(m)), dim, id, Some(sha))
+            (Describer::Onnx(Box::new(m)), dim, id, sha)
         };
     let t0 = std::time::Instant::now();
     let hull_margin_m = args.truth.hull_margin_m();
@@ -263,6 +272,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &mut d,
         dim,
     )?;
+    // `+ctx`: the model id and SHA-256 the localizer's `ContextDescriber` gives, and its
+    // rows (the inner descriptor, then the context).
+    let (dim, model_id, sha) = if with_context {
+        for set in [&mut map, &mut query] {
+            set.desc = set
+                .desc
+                .chunks_exact(dim)
+                .zip(set.ctx.chunks_exact(context::DIM))
+                .flat_map(|(row, ctx)| row.iter().chain(ctx).copied())
+                .collect();
+        }
+        let id = format!("{model_id}+{}", context::CONTEXT_ID);
+        (dim + context::DIM, id, context::sha256_of(&sha))
+    } else {
+        (dim, model_id, sha)
+    };
     if hull_margin_m.is_some() {
         hull_truth(&mut map, &mut query, args.truth.hull_min_iou);
     }
@@ -279,7 +304,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "query": args.query.display().to_string(),
         "model": model,
         "model_id": model_id,
-        "model_sha256": sha,
+        "model_sha256": oneshot::describe::hex(&sha),
         "sensor": seg.sensor().name,
         "frames": args.frames,
         "map_frames": args.map_frames,

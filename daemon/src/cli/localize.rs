@@ -26,7 +26,7 @@ pub struct Args {
     /// Sensor table, as for `map build`.
     #[arg(long, default_value = "vlp16")]
     pub sensor: String,
-    /// Descriptor model (must be the map's).
+    /// Descriptor model (must be the map's): `eigen`, an `.onnx` file, either with `+ctx`.
     #[arg(long, default_value = "eigen")]
     pub model: String,
     /// Use the camera (the sequence's image_2/ and calib.txt, --dataset only): segments in

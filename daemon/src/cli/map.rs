@@ -29,7 +29,8 @@ pub struct BuildArgs {
     /// 64-beam KITTI clouds.
     #[arg(long, default_value = "vlp16")]
     pub sensor: String,
-    /// Descriptor model.
+    /// Descriptor model: `eigen`, an `.onnx` file, either with `+ctx` appended (the
+    /// segment's scan context after its descriptor, `describe::context`).
     #[arg(long, default_value = "eigen")]
     pub model: String,
     /// Also store fused LiDAR–vision descriptors of the segments seen in the camera

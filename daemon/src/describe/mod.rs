@@ -13,6 +13,7 @@
 //! put behind this trait. [`dataset`] writes training segments, [`retrieval`] scores
 //! descriptors with the paper's retrieval protocol.
 
+pub mod context;
 pub mod dataset;
 pub mod eigen;
 pub mod fused;
@@ -42,7 +43,9 @@ pub enum DescribeError {
         dim: usize,
     },
     /// No describer of that name is known.
-    #[error("unknown descriptor model '{0}' (known: eigen, or an .onnx file)")]
+    #[error(
+        "unknown descriptor model '{0}' (known: eigen, or an .onnx file; either with '+ctx' appended)"
+    )]
     UnknownModel(String),
     /// The model failed on a batch (learned describers).
     #[error("descriptor model '{model}': {why}")]
@@ -98,8 +101,12 @@ pub fn check_buffer(segments: usize, dim: usize, out: &[f32]) -> Result<(), Desc
 }
 
 /// The describer for a `--model` name: `eigen` (the default), or the path of an `.onnx`
-/// model (ONNX Runtime from `ORT_DYLIB_PATH`, one thread, batches of 64).
+/// model (ONNX Runtime from `ORT_DYLIB_PATH`, one thread, batches of 64); either with
+/// `+ctx` appended gets the scan context of [`context`] after its rows.
 pub fn by_name(name: &str) -> Result<Box<dyn SegmentDescriber>, DescribeError> {
+    if let Some(inner) = name.strip_suffix(CONTEXT_SUFFIX) {
+        return Ok(Box::new(context::ContextDescriber::new(by_name(inner)?)));
+    }
     match name {
         "eigen" | eigen::MODEL_ID => Ok(Box::new(EigenDescriber::new())),
         path if path.ends_with(".onnx") => {
@@ -116,6 +123,9 @@ pub fn by_name(name: &str) -> Result<Box<dyn SegmentDescriber>, DescribeError> {
         other => Err(DescribeError::UnknownModel(other.to_string())),
     }
 }
+
+/// What a `--model` name ends with to add the scan context (`eigen+ctx`).
+pub const CONTEXT_SUFFIX: &str = "+ctx";
 
 /// Lower-case hex of a digest.
 pub fn hex(bytes: &[u8]) -> String {

@@ -400,9 +400,15 @@ impl DaemonConfig {
         if self.map.path.as_os_str().is_empty() {
             bail!("config key map.path is empty");
         }
-        if self.map.model != "eigen" && !self.map.model.ends_with(".onnx") {
+        let inner = self
+            .map
+            .model
+            .strip_suffix(oneshot::describe::CONTEXT_SUFFIX)
+            .unwrap_or(&self.map.model);
+        if inner != "eigen" && !inner.ends_with(".onnx") {
             bail!(
-                "config key map.model = {:?}: must be \"eigen\" or a .onnx file",
+                "config key map.model = {:?}: must be \"eigen\" or a .onnx file, either \
+                 with \"+ctx\" appended",
                 self.map.model
             );
         }
