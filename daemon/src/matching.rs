@@ -57,13 +57,19 @@ const BLOCK: usize = 256;
 
 /// Dimension of the descriptors searched with a k-d tree.
 pub const KD_DIM: usize = crate::describe::eigen::DIM;
+/// The dimension of `eigen+ctx` (the eigen descriptor, then its scan context), which
+/// also gets a k-d tree: the context's counts take few distinct values, so the tree
+/// prunes well (`benches/matching.rs` measures it).
+pub const KD_CONTEXT_DIM: usize = crate::describe::eigen::DIM + crate::describe::context::DIM;
 
 /// A search structure over a map's descriptors.
 pub enum MatchIndex {
     /// Exact brute force over the row-major array.
     BruteForce,
-    /// A k-d tree over the rows (dimension [`KD_DIM`] only).
+    /// A k-d tree over the rows (dimension [`KD_DIM`], the eigen descriptor's).
     KdTree(Box<KdTree>),
+    /// A k-d tree for [`KD_CONTEXT_DIM`] (the eigen descriptor with its scan context).
+    KdTreeContext(Box<KdTree<KD_CONTEXT_DIM>>),
 }
 
 impl std::fmt::Debug for MatchIndex {
@@ -71,6 +77,7 @@ impl std::fmt::Debug for MatchIndex {
         f.write_str(match self {
             MatchIndex::BruteForce => "BruteForce",
             MatchIndex::KdTree(_) => "KdTree",
+            MatchIndex::KdTreeContext(_) => "KdTreeContext",
         })
     }
 }
@@ -79,8 +86,11 @@ impl MatchIndex {
     /// The index that wins for `dim`: a k-d tree for [`KD_DIM`] (when it can be built),
     /// else brute force.
     pub fn build(map: &[f32], dim: usize) -> Self {
-        match KdTree::build(map, dim) {
-            Some(t) => MatchIndex::KdTree(Box::new(t)),
+        if let Some(t) = KdTree::<KD_DIM>::build(map, dim) {
+            return MatchIndex::KdTree(Box::new(t));
+        }
+        match KdTree::<KD_CONTEXT_DIM>::build(map, dim) {
+            Some(t) => MatchIndex::KdTreeContext(Box::new(t)),
             None => MatchIndex::BruteForce,
         }
     }
@@ -101,8 +111,8 @@ enum KdNode {
     Split { dim: u8, split: f32, right: u32 },
 }
 
-/// A static, balanced k-d tree for exact k-nearest-neighbour queries in
-/// [`KD_DIM`] dimensions, queried without heap allocation.
+/// A static, balanced k-d tree for exact k-nearest-neighbour queries in `D`
+/// dimensions ([`KD_DIM`] by default), queried without heap allocation.
 ///
 /// Built by median splits on the axis of largest spread down to leaves of at most 16
 /// rows; the rows are stored reordered and contiguous. A query walks depth-first, the
@@ -111,28 +121,28 @@ enum KdNode {
 /// Distances are summed axis by axis in order, as `kiddo`'s squared Euclidean metric
 /// does, so both give bit-identical distances.
 #[derive(Debug, Clone)]
-pub struct KdTree {
+pub struct KdTree<const D: usize = KD_DIM> {
     nodes: Vec<KdNode>,
-    points: Vec<[f32; KD_DIM]>,
+    points: Vec<[f32; D]>,
     ids: Vec<u32>,
 }
 
-impl KdTree {
+impl<const D: usize> KdTree<D> {
     /// A tree over `map` (row-major, `dim` floats a row); `None` when `dim` is not
-    /// [`KD_DIM`], the map is empty or not a whole number of rows, or has more rows than
+    /// `D`, the map is empty or not a whole number of rows, or has more rows than
     /// `u32` indexes.
-    pub fn build(map: &[f32], dim: usize) -> Option<KdTree> {
-        if dim != KD_DIM || map.is_empty() || !map.len().is_multiple_of(dim) {
+    pub fn build(map: &[f32], dim: usize) -> Option<Self> {
+        if dim != D || map.is_empty() || !map.len().is_multiple_of(dim) {
             return None;
         }
         let n = map.len() / dim;
         if u32::try_from(n).is_err() {
             return None;
         }
-        let rows: Vec<[f32; KD_DIM]> = map
-            .chunks_exact(KD_DIM)
+        let rows: Vec<[f32; D]> = map
+            .chunks_exact(D)
             .map(|c| {
-                let mut a = [0.0; KD_DIM];
+                let mut a = [0.0; D];
                 a.copy_from_slice(c);
                 a
             })
@@ -141,11 +151,11 @@ impl KdTree {
         let mut nodes = Vec::with_capacity(2 * n / LEAF + 2);
         Self::split(&rows, &mut ids, 0, &mut nodes, 0);
         let points = ids.iter().map(|&i| rows[i as usize]).collect();
-        Some(KdTree { nodes, points, ids })
+        Some(Self { nodes, points, ids })
     }
 
     fn split(
-        rows: &[[f32; KD_DIM]],
+        rows: &[[f32; D]],
         ids: &mut [u32],
         offset: usize,
         nodes: &mut Vec<KdNode>,
@@ -160,15 +170,15 @@ impl KdTree {
             return;
         }
         // The axis of largest spread.
-        let mut lo = [f32::INFINITY; KD_DIM];
-        let mut hi = [f32::NEG_INFINITY; KD_DIM];
+        let mut lo = [f32::INFINITY; D];
+        let mut hi = [f32::NEG_INFINITY; D];
         for &i in ids.iter() {
             for (d, &v) in rows[i as usize].iter().enumerate() {
                 lo[d] = lo[d].min(v);
                 hi[d] = hi[d].max(v);
             }
         }
-        let (dim, spread) = (0..KD_DIM)
+        let (dim, spread) = (0..D)
             .map(|d| (d, hi[d] - lo[d]))
             .fold((0, f32::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
         if spread.is_nan() || spread <= 0.0 {
@@ -209,7 +219,7 @@ impl KdTree {
     /// The `out.len()` nearest rows of `query` into `out`, nearest first; returns how
     /// many were found (fewer when the tree is smaller). Rows at a NaN distance are
     /// never returned.
-    pub fn nearest_into(&self, query: &[f32; KD_DIM], out: &mut [Neighbour]) -> usize {
+    pub fn nearest_into(&self, query: &[f32; D], out: &mut [Neighbour]) -> usize {
         let k = out.len();
         if k == 0 || self.nodes.is_empty() {
             return 0;
@@ -219,25 +229,18 @@ impl KdTree {
             count: 0,
             worst: f32::INFINITY,
         };
-        let mut off = [0.0f32; KD_DIM];
+        let mut off = [0.0f32; D];
         self.search(0, query, 0.0, &mut off, &mut state);
         state.count
     }
 
-    fn search(
-        &self,
-        node: usize,
-        q: &[f32; KD_DIM],
-        rd: f32,
-        off: &mut [f32; KD_DIM],
-        s: &mut Search<'_>,
-    ) {
+    fn search(&self, node: usize, q: &[f32; D], rd: f32, off: &mut [f32; D], s: &mut Search<'_>) {
         match self.nodes[node] {
             KdNode::Leaf { start, end } => {
                 let (start, end) = (start as usize, end as usize);
                 for (p, &id) in self.points[start..end].iter().zip(&self.ids[start..end]) {
                     let mut d = 0.0f32;
-                    for a in 0..KD_DIM {
+                    for a in 0..D {
                         let x = p[a] - q[a];
                         d += x * x;
                     }
@@ -356,11 +359,20 @@ impl Matcher {
         map: &[f32],
         queries: &[f32],
     ) -> Result<usize, MatchError> {
-        let MatchIndex::KdTree(tree) = index else {
-            return self.knn(map, queries);
-        };
+        match index {
+            MatchIndex::KdTree(tree) => self.knn_tree(tree, queries),
+            MatchIndex::KdTreeContext(tree) => self.knn_tree(tree, queries),
+            MatchIndex::BruteForce => self.knn(map, queries),
+        }
+    }
+
+    fn knn_tree<const D: usize>(
+        &mut self,
+        tree: &KdTree<D>,
+        queries: &[f32],
+    ) -> Result<usize, MatchError> {
         let dim = self.dim;
-        if dim != KD_DIM || !queries.len().is_multiple_of(dim) {
+        if dim != D || !queries.len().is_multiple_of(dim) {
             return Err(MatchError::BadLength {
                 len: queries.len(),
                 dim,
@@ -374,7 +386,7 @@ impl Matcher {
             });
         }
         for (q, row) in queries.chunks_exact(dim).enumerate() {
-            let mut a = [0.0; KD_DIM];
+            let mut a = [0.0; D];
             a.copy_from_slice(row);
             let out = &mut self.results[q * self.k..(q + 1) * self.k];
             self.counts[q] = tree.nearest_into(&a, out);
@@ -517,8 +529,51 @@ mod tests {
         let mut out = [Neighbour::default(); 5];
         assert_eq!(t.nearest_into(&[0.0; KD_DIM], &mut out), 3);
         assert_eq!(t.nearest_into(&[0.0; KD_DIM], &mut []), 0);
-        assert!(KdTree::build(&map[..dim * 2], 2 * dim).is_none());
-        assert!(KdTree::build(&[], dim).is_none());
+        assert!(KdTree::<KD_DIM>::build(&map[..dim * 2], 2 * dim).is_none());
+        assert!(KdTree::<KD_DIM>::build(&[], dim).is_none());
+    }
+
+    /// `eigen+ctx` rows (15 continuous values, then 16 context values of a few levels)
+    /// get the context tree, and it finds the brute force's neighbours exactly.
+    #[test]
+    fn the_context_tree_agrees_with_brute_force() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let dim = KD_CONTEXT_DIM;
+        let levels: Vec<f32> = (0..6).map(|n| 2.0 * (n as f32).ln_1p()).collect();
+        let row = |rng: &mut ChaCha8Rng| -> Vec<f32> {
+            (0..dim)
+                .map(|d| {
+                    if d < KD_DIM {
+                        rng.random_range(0.0..1.0)
+                    } else {
+                        levels[rng.random_range(0..levels.len())]
+                    }
+                })
+                .collect()
+        };
+        let (nm, nq, k) = (4000, 30, 10);
+        let map: Vec<f32> = (0..nm).flat_map(|_| row(&mut rng)).collect();
+        let mut queries: Vec<f32> = (0..nq).flat_map(|_| row(&mut rng)).collect();
+        queries[..dim].copy_from_slice(&map[9 * dim..10 * dim]);
+        let index = MatchIndex::build(&map, dim);
+        assert!(matches!(index, MatchIndex::KdTreeContext(_)), "{index:?}");
+        let mut a = Matcher::new(k, dim, nq);
+        let mut b = Matcher::new(k, dim, nq);
+        a.knn(&map, &queries).expect("brute");
+        b.knn_indexed(&index, &map, &queries).expect("tree");
+        for q in 0..nq {
+            let (x, y) = (a.neighbours(q), b.neighbours(q));
+            assert_eq!(x.len(), k);
+            assert_eq!(y.len(), k);
+            for (u, v) in x.iter().zip(y) {
+                assert!((u.distance_sq - v.distance_sq).abs() < 1e-4, "{u:?} {v:?}");
+            }
+        }
+        assert_eq!(b.neighbours(0)[0].map, 9);
+        assert_eq!(b.neighbours(0)[0].distance_sq, 0.0);
+        // A width neither tree takes is searched by brute force.
+        let other = MatchIndex::build(&map[..(dim - 1) * 100], dim - 1);
+        assert!(matches!(other, MatchIndex::BruteForce));
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! Zero heap allocations per frame in `Localizer::localize` after warm-up: a counting
 //! global allocator over many scans (40 scans of a small simulated urban-loop query
 //! drive, plus scans of another simulated town and an empty scan, which are refused,
-//! repeated), for the eigen describer and for `models/edge.onnx` (edge-v4) and
+//! repeated), for the eigen describer (alone and with its scan context, `eigen+ctx`) and for `models/edge.onnx` (edge-v4) and
 //! `models/edge-v3.onnx` (skipped with a message when the ONNX Runtime library is not
 //! installed).
 //!
@@ -94,7 +94,10 @@ fn build_map(d: &Drive, describer: &mut dyn SegmentDescriber) -> Map {
         describer.model_sha256(),
         describer.dim(),
         "vlp16",
-        MapBuildConfig::default(),
+        MapBuildConfig {
+            merge_descriptor_dims: describer.shape_dim(),
+            ..MapBuildConfig::default()
+        },
     );
     let mut scratch = Vec::new();
     for (i, (pose, pts)) in d.map_scans.iter().enumerate() {
@@ -156,6 +159,15 @@ fn check(name: &str, mut describer: Box<dyn SegmentDescriber>) {
 #[test]
 fn localize_with_eigen_allocates_nothing_per_frame_after_warm_up() {
     check("eigen", Box::new(oneshot::describe::EigenDescriber::new()));
+}
+
+/// `eigen+ctx`: the scan context after each row, matched with the context k-d tree.
+#[test]
+fn localize_with_eigen_and_context_allocates_nothing_per_frame_after_warm_up() {
+    check(
+        "eigen+ctx",
+        oneshot::describe::by_name("eigen+ctx").expect("eigen+ctx"),
+    );
 }
 
 /// `check` with the shipped ONNX model `models/{file}` (skipped without ONNX Runtime).

@@ -187,6 +187,7 @@ pub fn run(cmd: MapCommand) -> anyhow::Result<()> {
     seg.set_source_sensor(source.as_ref())?;
     let config = MapBuildConfig {
         merge_radius_m: args.merge_radius_m,
+        merge_descriptor_dims: describer.shape_dim(),
         ..MapBuildConfig::default()
     };
     let mut builder = MapBuilder::new(

@@ -110,6 +110,10 @@ impl SegmentDescriber for ContextDescriber {
         self.inner.dim() + DIM
     }
 
+    fn shape_dim(&self) -> usize {
+        self.inner.shape_dim()
+    }
+
     fn model_id(&self) -> &str {
         &self.id
     }
@@ -212,6 +216,7 @@ mod tests {
         plain.describe(&view, &mut inner_rows).expect("eigen");
         let mut with = ContextDescriber::new(Box::new(EigenDescriber::new()));
         assert_eq!(with.dim(), d_in + DIM);
+        assert_eq!(with.shape_dim(), d_in);
         assert_eq!(with.model_id(), "eigen-v1+ctx-v1");
         assert_ne!(with.model_sha256(), plain.model_sha256());
         let d = with.dim();

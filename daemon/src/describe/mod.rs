@@ -61,6 +61,12 @@ pub enum DescribeError {
 pub trait SegmentDescriber: Send {
     /// Length of one descriptor.
     fn dim(&self) -> usize;
+    /// The leading values of a row that describe the segment itself (its shape), not
+    /// its surroundings: all of them, except for [`context::ContextDescriber`] (its inner
+    /// describer's). The map merges repeated observations of a segment on these.
+    fn shape_dim(&self) -> usize {
+        self.dim()
+    }
     /// The model's name and version, e.g. `eigen-v1`.
     fn model_id(&self) -> &str;
     /// SHA-256 of the model's weights (for a weight-free describer: of its definition).

@@ -5,7 +5,8 @@
 //! Building ([`MapBuilder`]): every scan is segmented and described; each segment's
 //! centroid goes to the map frame with the scan's `T_world_lidar`. A segment whose
 //! map-frame centroid lies within `merge_radius_m` of a map segment with a descriptor
-//! within `merge_descriptor_distance` is a repeated observation: the map segment counts
+//! within `merge_descriptor_distance` (over its first `merge_descriptor_dims` values, the
+//! segment's shape) is a repeated observation: the map segment counts
 //! it and keeps the observation with the most points (the most complete view: its
 //! centroid, extent, descriptor and source frame). Otherwise it becomes a new map
 //! segment. So the map grows with the distance driven, not with the scans. Scan points
@@ -136,8 +137,12 @@ impl Map {
 pub struct MapBuildConfig {
     /// Observations closer than this (map-frame centroids) may merge, metres.
     pub merge_radius_m: f32,
-    /// … when their descriptors are closer than this (Euclidean).
+    /// … when their descriptors are closer than this (Euclidean) …
     pub merge_descriptor_distance: f32,
+    /// … over their first this many values (0: all; the describer's
+    /// [`crate::describe::SegmentDescriber::shape_dim`]: a segment's scan context differs
+    /// from scan to scan, its shape less).
+    pub merge_descriptor_dims: usize,
     /// Point map voxel edge and normals.
     pub point_map: PointMapConfig,
     /// Scan points farther than this do not go into the point map, metres.
@@ -151,6 +156,7 @@ impl Default for MapBuildConfig {
         MapBuildConfig {
             merge_radius_m: 0.5,
             merge_descriptor_distance: 1.0,
+            merge_descriptor_dims: 0,
             point_map: PointMapConfig::default(),
             max_point_range_m: 60.0,
             min_point_range_m: 2.0,
@@ -304,6 +310,10 @@ impl MapBuilder {
         let radius = self.config.merge_radius_m.max(1e-3);
         let inv = 1.0 / radius;
         let max_d2 = self.config.merge_descriptor_distance.powi(2);
+        let merge_dims = match self.config.merge_descriptor_dims {
+            0 => dim,
+            d => d.min(dim),
+        };
         for (i, c) in centroids.iter().enumerate() {
             let w = t_world_lidar * Point3::new(f64::from(c[0]), f64::from(c[1]), f64::from(c[2]));
             let w = [w.x as f32, w.y as f32, w.z as f32];
@@ -331,8 +341,8 @@ impl MapBuilder {
                                 continue;
                             }
                             let md = &self.segments.descriptors
-                                [m as usize * dim..(m as usize + 1) * dim];
-                            let dd = dist2(md, desc);
+                                [m as usize * dim..m as usize * dim + merge_dims];
+                            let dd = dist2(md, &desc[..merge_dims]);
                             if dd <= max_d2 && best.is_none_or(|(_, b)| dd < b) {
                                 best = Some((m, dd));
                             }
@@ -610,6 +620,37 @@ mod tests {
             fused_desc,
             &[],
         );
+    }
+
+    /// Two observations at one place whose descriptors agree on their first values (the
+    /// shape) and differ after them (the scan context) are one segment when the merge
+    /// looks at the first values only, two when it looks at all.
+    #[test]
+    fn merge_compares_the_leading_descriptor_values_only_when_told() {
+        let a = [[0.0f32, 0.0, 0.0]];
+        let scans: [[f32; 3]; 2] = [[0.2, 0.1, 0.0], [0.2, 0.1, 3.0]];
+        for (dims, want) in [(0usize, vec![1, 1]), (2, vec![2]), (3, vec![1, 1])] {
+            let cfg = MapBuildConfig {
+                merge_descriptor_dims: dims,
+                ..MapBuildConfig::default()
+            };
+            let mut b = MapBuilder::new("m", [0; 32], 3, "vlp16", cfg);
+            for (frame, desc) in scans.iter().enumerate() {
+                b.add_scan(
+                    frame as u32,
+                    &Isometry3::identity(),
+                    &a,
+                    &[[1.0; 3]],
+                    &[10],
+                    desc,
+                    &[],
+                );
+            }
+            assert_eq!(
+                b.segments.observations, want,
+                "merge_descriptor_dims {dims}"
+            );
+        }
     }
 
     /// A map segment keeps the fused descriptor of its in-view observation with the most
