@@ -247,9 +247,11 @@ mod tests {
             d.model_sha256(),
             sha256_of(&crate::describe::eigen::MODEL_SHA256)
         );
-        assert!(matches!(
-            crate::describe::by_name("nope+ctx"),
-            Err(DescribeError::UnknownModel(m)) if m == "nope"
-        ));
+        for (name, unknown) in [("nope+ctx", "nope"), ("eigen+ctx+ctx", "eigen+ctx")] {
+            assert!(matches!(
+                crate::describe::by_name(name),
+                Err(DescribeError::UnknownModel(m)) if m == unknown
+            ));
+        }
     }
 }

@@ -110,9 +110,16 @@ pub fn check_buffer(segments: usize, dim: usize, out: &[f32]) -> Result<(), Desc
 /// model (ONNX Runtime from `ORT_DYLIB_PATH`, one thread, batches of 64); either with
 /// `+ctx` appended gets the scan context of [`context`] after its rows.
 pub fn by_name(name: &str) -> Result<Box<dyn SegmentDescriber>, DescribeError> {
-    if let Some(inner) = name.strip_suffix(CONTEXT_SUFFIX) {
-        return Ok(Box::new(context::ContextDescriber::new(by_name(inner)?)));
+    match name.strip_suffix(CONTEXT_SUFFIX) {
+        Some(inner) => Ok(Box::new(context::ContextDescriber::new(plain_by_name(
+            inner,
+        )?))),
+        None => plain_by_name(name),
     }
+}
+
+/// [`by_name`] without the context suffix.
+fn plain_by_name(name: &str) -> Result<Box<dyn SegmentDescriber>, DescribeError> {
     match name {
         "eigen" | eigen::MODEL_ID => Ok(Box::new(EigenDescriber::new())),
         path if path.ends_with(".onnx") => {

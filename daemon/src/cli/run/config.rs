@@ -590,6 +590,14 @@ mod tests {
         assert!(format!("{e:#}").contains("buffers.max_points"), "{e:#}");
         let e = load(None, env(&[("ONESHOT_MODE__KIND", "sometimes")])).expect_err("mode");
         assert!(format!("{e:#}").contains("mode.kind"), "{e:#}");
+        for good in ["eigen+ctx", "/m/edge.onnx+ctx", "/m/edge.onnx"] {
+            let c = load(None, env(&[("ONESHOT_MAP__MODEL", good)])).expect(good);
+            assert_eq!(c.map.model, good);
+        }
+        for bad in ["eigen2", "edge+ctx", "eigen+ctx+ctx"] {
+            let e = load(None, env(&[("ONESHOT_MAP__MODEL", bad)])).expect_err(bad);
+            assert!(format!("{e:#}").contains("map.model"), "{e:#}");
+        }
         let e = load(None, env(&[("ONESHOT_SENSOR__TIMEOUT_MS", "soon")])).expect_err("type");
         assert!(format!("{e:#}").contains("timeout_ms"), "{e:#}");
         let dir = tempfile::tempdir().expect("tmp");
