@@ -472,6 +472,18 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
+    /// Both matchers found `k` neighbours of every query at the same distances.
+    fn same_distances(a: &Matcher, b: &Matcher, nq: usize, k: usize) {
+        for q in 0..nq {
+            let (x, y) = (a.neighbours(q), b.neighbours(q));
+            assert_eq!(x.len(), k);
+            assert_eq!(y.len(), k);
+            for (u, v) in x.iter().zip(y) {
+                assert!((u.distance_sq - v.distance_sq).abs() < 1e-4, "{u:?} {v:?}");
+            }
+        }
+    }
+
     #[test]
     fn the_kd_tree_agrees_with_brute_force_and_kiddo() {
         use kiddo::{ImmutableKdTree, SquaredEuclidean};
@@ -503,13 +515,9 @@ mod tests {
             .collect();
         let kd: ImmutableKdTree<f32, KD_DIM> =
             ImmutableKdTree::new_from_slice(&rows).expect("kiddo");
+        same_distances(&a, &b, nq, k);
         for q in 0..nq {
             let (x, y) = (a.neighbours(q), b.neighbours(q));
-            assert_eq!(x.len(), k);
-            assert_eq!(y.len(), k);
-            for (u, v) in x.iter().zip(y) {
-                assert!((u.distance_sq - v.distance_sq).abs() < 1e-4, "{u:?} {v:?}");
-            }
             assert_eq!(x[0].map, y[0].map);
             let qa: [f32; KD_DIM] = queries[q * dim..(q + 1) * dim].try_into().expect("q");
             let want = kd
@@ -561,14 +569,7 @@ mod tests {
         let mut b = Matcher::new(k, dim, nq);
         a.knn(&map, &queries).expect("brute");
         b.knn_indexed(&index, &map, &queries).expect("tree");
-        for q in 0..nq {
-            let (x, y) = (a.neighbours(q), b.neighbours(q));
-            assert_eq!(x.len(), k);
-            assert_eq!(y.len(), k);
-            for (u, v) in x.iter().zip(y) {
-                assert!((u.distance_sq - v.distance_sq).abs() < 1e-4, "{u:?} {v:?}");
-            }
-        }
+        same_distances(&a, &b, nq, k);
         assert_eq!(b.neighbours(0)[0].map, 9);
         assert_eq!(b.neighbours(0)[0].distance_sq, 0.0);
         // A width neither tree takes is searched by brute force.
