@@ -481,9 +481,9 @@ pub struct StageTimes {
     pub projection_s: f64,
     /// Ground removal.
     pub ground_s: f64,
-    /// Breadth-first labelling.
+    /// Breadth-first labelling (without fragment merging, with the clusters' boxes).
     pub labelling_s: f64,
-    /// Fragment merging and the size/extent filters.
+    /// Fragment merging (with the boxes of its roots) and the size/extent filters.
     pub merge_filter_s: f64,
     /// Points to segments, and per-segment centroid, box and features.
     pub segments_s: f64,
@@ -886,89 +886,44 @@ impl Segmenter {
             &mut self.labelled,
         );
         self.cluster_start.clear();
-        let tail = gather_clusters(
-            &mut self.cell_label[..rows * cols],
-            &mut self.prov_parent[..nprov + 1],
-            &mut self.prov_final[..nprov + 1],
-            &mut self.root_cells,
-            &mut self.cluster_start,
-            &mut self.queue,
-            &self.labelled[..nlabelled],
-        );
-        c.clusters = self.cluster_start.len();
-        let clusters_end = tail;
+        // Fragment merging reads the clusters' cells from the queue; without it, the
+        // clusters' cell counts and boxes are all the filter needs, and they are gathered
+        // in the same pass that numbers the clusters.
+        let merging = self.cfg.merge_distance_m > 0.0 || self.cfg.merge_footprint_m > 0.0;
+        let (nclusters, clusters_end) = if merging {
+            let tail = gather_clusters(
+                &mut self.cell_label[..rows * cols],
+                &mut self.prov_parent[..nprov + 1],
+                &mut self.prov_final[..nprov + 1],
+                &mut self.root_cells,
+                &mut self.cluster_start,
+                &mut self.queue,
+                &self.labelled[..nlabelled],
+            );
+            (self.cluster_start.len(), tail)
+        } else {
+            let nclusters = gather_cluster_boxes(
+                &mut self.cell_label[..rows * cols],
+                &mut self.prov_parent[..nprov + 1],
+                &mut self.prov_final[..nprov + 1],
+                &mut self.root_cells,
+                &mut self.root_box,
+                &self.cell_xyzr,
+                &self.labelled[..nlabelled],
+            );
+            (nclusters, 0)
+        };
+        c.clusters = nclusters;
 
         let t_labelled = std::time::Instant::now();
         // (3b) Merge fragments (union-find over cluster labels; see `merge_distance_m`).
-        let nclusters = self.cluster_start.len();
         for l in 0..nclusters + 1 {
             self.parent[l] = l as u32;
         }
-        for k in 0..nclusters {
-            let e = self
-                .cluster_start
-                .get(k + 1)
-                .map_or(clusters_end, |&v| v as usize);
-            self.root_cells[k + 1] = e as u32 - self.cluster_start[k];
-            self.cluster_cells[k + 1] = self.root_cells[k + 1];
-        }
-        if self.cfg.merge_footprint_m > 0.0 {
-            for k in 0..nclusters {
-                let s = self.cluster_start[k] as usize;
-                let e = self
-                    .cluster_start
-                    .get(k + 1)
-                    .map_or(clusters_end, |&v| v as usize);
-                let mut b = [
-                    f32::INFINITY,
-                    f32::INFINITY,
-                    f32::NEG_INFINITY,
-                    f32::NEG_INFINITY,
-                ];
-                for &cell in &self.queue[s..e] {
-                    let p = &self.cell_xyzr[cell as usize];
-                    b = [
-                        b[0].min(p[0]),
-                        b[1].min(p[1]),
-                        b[2].max(p[0]),
-                        b[3].max(p[1]),
-                    ];
-                }
-                self.cluster_xy[k + 1] = b;
-            }
-        }
-        if self.cfg.merge_distance_m > 0.0 || self.cfg.merge_footprint_m > 0.0 {
-            if self.cfg.merge_max_cells > 0 {
-                self.merge_fragments(true, clusters_end);
-            }
-            self.merge_fragments(false, clusters_end);
+        if merging {
+            self.merge_and_box(nclusters, clusters_end);
         }
         // (4) Filter clusters (merged) by cell count and extent; assign segment ids.
-        // `root_cells` holds each root's cell count (the merge keeps it); boxes are
-        // only gathered for roots within the count limits.
-        for l in 1..nclusters + 1 {
-            self.root_box[l] = EMPTY_BOX;
-        }
-        for k in 0..nclusters {
-            let root = find(&mut self.parent, k as u32 + 1) as usize;
-            let cells = self.root_cells[root] as usize;
-            if cells < self.cfg.min_points || cells > self.cfg.max_points {
-                continue;
-            }
-            let s = self.cluster_start[k] as usize;
-            let e = self
-                .cluster_start
-                .get(k + 1)
-                .map_or(clusters_end, |&v| v as usize);
-            let b = &mut self.root_box[root];
-            for &cell in &self.queue[s..e] {
-                let p = &self.cell_xyzr[cell as usize];
-                for a in 0..3 {
-                    b[a] = b[a].min(p[a]);
-                    b[a + 3] = b[a + 3].max(p[a]);
-                }
-            }
-        }
         // Roots get their segment id in `root_cells` (u32::MAX = dropped).
         for l in 1..nclusters + 1 {
             if self.parent[l] as usize != l {
@@ -1171,6 +1126,72 @@ fn find(parent: &mut [u32], mut l: u32) -> u32 {
 }
 
 impl Segmenter {
+    /// Fragment merging (see `merge_distance_m`) over the clusters in the queue, then
+    /// each root's box (min xyz, max xyz) for the roots within the cell-count limits
+    /// (`root_cells` holds each root's cell count; the merge keeps it).
+    fn merge_and_box(&mut self, nclusters: usize, clusters_end: usize) {
+        for k in 0..nclusters {
+            let e = self
+                .cluster_start
+                .get(k + 1)
+                .map_or(clusters_end, |&v| v as usize);
+            self.root_cells[k + 1] = e as u32 - self.cluster_start[k];
+            self.cluster_cells[k + 1] = self.root_cells[k + 1];
+        }
+        if self.cfg.merge_footprint_m > 0.0 {
+            for k in 0..nclusters {
+                let s = self.cluster_start[k] as usize;
+                let e = self
+                    .cluster_start
+                    .get(k + 1)
+                    .map_or(clusters_end, |&v| v as usize);
+                let mut b = [
+                    f32::INFINITY,
+                    f32::INFINITY,
+                    f32::NEG_INFINITY,
+                    f32::NEG_INFINITY,
+                ];
+                for &cell in &self.queue[s..e] {
+                    let p = &self.cell_xyzr[cell as usize];
+                    b = [
+                        b[0].min(p[0]),
+                        b[1].min(p[1]),
+                        b[2].max(p[0]),
+                        b[3].max(p[1]),
+                    ];
+                }
+                self.cluster_xy[k + 1] = b;
+            }
+        }
+        if self.cfg.merge_max_cells > 0 {
+            self.merge_fragments(true, clusters_end);
+        }
+        self.merge_fragments(false, clusters_end);
+        for l in 1..nclusters + 1 {
+            self.root_box[l] = EMPTY_BOX;
+        }
+        for k in 0..nclusters {
+            let root = find(&mut self.parent, k as u32 + 1) as usize;
+            let cells = self.root_cells[root] as usize;
+            if cells < self.cfg.min_points || cells > self.cfg.max_points {
+                continue;
+            }
+            let s = self.cluster_start[k] as usize;
+            let e = self
+                .cluster_start
+                .get(k + 1)
+                .map_or(clusters_end, |&v| v as usize);
+            let b = &mut self.root_box[root];
+            for &cell in &self.queue[s..e] {
+                let p = &self.cell_xyzr[cell as usize];
+                for a in 0..3 {
+                    b[a] = b[a].min(p[a]);
+                    b[a + 3] = b[a + 3].max(p[a]);
+                }
+            }
+        }
+    }
+
     /// Fragment merging over the labelled image (see `merge_distance_m`). With a size
     /// limit, only the cells of fragments (clusters of the β test below
     /// `merge_max_cells`) look around them, at `merge_rows` rows up and down and
@@ -1555,6 +1576,48 @@ fn gather_clusters(
         *pos += 1;
     }
     at as usize
+}
+
+/// [`gather_clusters`] without the queue (for the filter when no fragments merge): the
+/// same cluster numbers in `labels`, and per cluster its cell count in `counts` and its
+/// box (min xyz, max xyz of `cell_xyzr`) in `boxes`, grown over its cells in row-major
+/// order (the order the queue holds them in, so the same box). Returns the number of
+/// clusters.
+fn gather_cluster_boxes(
+    labels: &mut [u32],
+    parent: &mut [u32],
+    final_of: &mut [u32],
+    counts: &mut [u32],
+    boxes: &mut [[f32; 6]],
+    cell_xyzr: &[[f32; 4]],
+    labelled: &[u32],
+) -> usize {
+    final_of.fill(LABEL_NONE);
+    // As in `gather_clusters`: one pass in label order points every label at its root.
+    for l in 1..parent.len() {
+        let p = parent[l] as usize;
+        parent[l] = parent[p];
+    }
+    let mut nclusters = 0u32;
+    for &cell in labelled {
+        let l = &mut labels[cell as usize];
+        let root = parent[*l as usize] as usize;
+        if final_of[root] == LABEL_NONE {
+            nclusters += 1;
+            final_of[root] = nclusters;
+            counts[nclusters as usize] = 0;
+            boxes[nclusters as usize] = EMPTY_BOX;
+        }
+        let f = final_of[root];
+        *l = f;
+        counts[f as usize] += 1;
+        let (p, b) = (&cell_xyzr[cell as usize], &mut boxes[f as usize]);
+        for a in 0..3 {
+            b[a] = b[a].min(p[a]);
+            b[a + 3] = b[a + 3].max(p[a]);
+        }
+    }
+    nclusters as usize
 }
 
 /// Lookup value: the elevation is outside the table.
