@@ -459,9 +459,15 @@ pub struct Segmenter {
     /// sin of the vertical angle between row r and row r+k (k = 0..=merge_rows).
     merge_row_sin: Vec<f32>,
     merge_col_sin: Vec<f32>,
+    /// Returns that fell in each cell this frame (read only for cells with one).
+    cell_points: Vec<u32>,
+    /// Per cluster (root, after merging) the returns of its cells: at least the points
+    /// of its segment, so the arena can be laid out before the points are assigned.
+    root_points: Vec<u32>,
     point_cell: Vec<u32>,
     point_range: Vec<f32>,
     point_segment: Vec<u32>,
+    /// Per segment: its points (or, laying out by bounds, its `root_points`).
     seg_count: Vec<u32>,
     infos: Vec<SegmentInfo>,
     arena_points: Vec<Point>,
@@ -598,6 +604,8 @@ impl Segmenter {
             cluster_xy: vec![[0.0; 4]; cells + 1],
             merge_row_sin,
             merge_col_sin,
+            cell_points: vec![0; cells],
+            root_points: vec![0; cells + 1],
             point_cell: vec![EMPTY; cfg.max_points_per_frame],
             point_range: vec![0.0; cfg.max_points_per_frame],
             point_segment: vec![POINT_NONE; cfg.max_points_per_frame],
@@ -758,6 +766,7 @@ impl Segmenter {
         let point_range = &mut self.point_range[..n];
         let cell_label = &mut self.cell_label[..rows * cols];
         let cell_xyzr = &mut self.cell_xyzr[..rows * cols];
+        let cell_points = &mut self.cell_points[..rows * cols];
         for (i, p) in points.iter().enumerate() {
             let r = p.range_m();
             // A finite range above 1 mm implies finite coordinates (a NaN or infinite
@@ -817,6 +826,7 @@ impl Segmenter {
             if !empty {
                 c.cell_collisions += 1;
             }
+            cell_points[cell] = if empty { 1 } else { cell_points[cell] + 1 };
             if empty || r < cell_xyzr[cell][3] {
                 cell_label[cell] = LABEL_NONE;
                 cell_xyzr[cell] = [p.x, p.y, p.z, r];
@@ -908,7 +918,9 @@ impl Segmenter {
                 &mut self.prov_final[..nprov + 1],
                 &mut self.root_cells,
                 &mut self.root_box,
+                &mut self.root_points,
                 &self.cell_xyzr,
+                &self.cell_points,
                 &self.labelled[..nlabelled],
             );
             (nclusters, 0)
@@ -943,6 +955,7 @@ impl Segmenter {
                 keep = false;
             }
             if keep {
+                self.seg_count[self.infos.len()] = self.root_points[l];
                 self.root_cells[l] = self.infos.len() as u32;
                 self.infos.push(SegmentInfo {
                     cells: cells as u32,
@@ -959,69 +972,87 @@ impl Segmenter {
         }
 
         let t_filtered = std::time::Instant::now();
-        // (5) Points → segments (counting sort into the arena).
+        // (5) Points → segments. `seg_count` holds each segment's `root_points`, the
+        // most points it can get.
         let nseg = self.infos.len();
-        self.seg_count[..nseg].fill(0);
-        // Every point's entry is written here (no clearing beforehand).
-        let cell_join_m = self.cfg.cell_join_m;
-        let (cell_label, cell_xyzr) = (&self.cell_label[..], &self.cell_xyzr[..]);
-        let (cluster_keep, seg_count) = (&self.cluster_keep[..], &mut self.seg_count[..]);
-        for ((out, &cell), &range) in self.point_segment[..n]
-            .iter_mut()
-            .zip(&self.point_cell[..n])
-            .zip(&self.point_range[..n])
-        {
-            *out = POINT_NONE;
-            if cell == EMPTY {
-                continue;
-            }
-            let cell = cell as usize;
-            let lab = cell_label[cell];
-            if lab == LABEL_GROUND {
-                *out = POINT_GROUND;
-                continue;
-            }
-            if lab == LABEL_NONE || lab == LABEL_EMPTY {
-                continue;
-            }
-            // The cell's own return has the cell's range exactly, so it passes (no need
-            // to know which point it was).
-            if (range - cell_xyzr[cell][3]).abs() > cell_join_m {
-                continue;
-            }
-            let seg = cluster_keep[lab as usize - 1];
-            if seg != u32::MAX {
-                *out = seg;
-                seg_count[seg as usize] += 1;
-            }
-        }
-        let mut offset = 0usize;
         let cap = self.arena_points.len();
-        for s in 0..nseg {
-            let want = self.seg_count[s] as usize;
-            let got = want.min(cap - offset);
-            c.truncated_segment_points += want - got;
-            self.infos[s].offset = offset as u32;
-            self.infos[s].len = 0;
-            self.seg_count[s] = got as u32;
-            offset += got;
-        }
-        let (infos, seg_count) = (&mut self.infos[..], &self.seg_count[..]);
+        let bound: usize = self.seg_count[..nseg].iter().map(|&b| b as usize).sum();
+        let assign = PointAssign {
+            cell_join_m: self.cfg.cell_join_m,
+            cell_label: &self.cell_label,
+            cell_xyzr: &self.cell_xyzr,
+            cluster_keep: &self.cluster_keep,
+        };
+        let (infos, seg_count) = (&mut self.infos[..nseg], &mut self.seg_count[..nseg]);
         let (arena_points, arena_indices) =
             (&mut self.arena_points[..], &mut self.arena_indices[..]);
-        for (i, (seg, p)) in self.point_segment[..n].iter_mut().zip(points).enumerate() {
-            if *seg >= POINT_GROUND {
-                continue;
+        // Every point's entry is written here (no clearing beforehand).
+        let (point_segment, point_cell, point_range) = (
+            &mut self.point_segment[..n],
+            &self.point_cell[..n],
+            &self.point_range[..n],
+        );
+        let mut offset = 0usize;
+        if bound <= cap {
+            // One pass: each segment has room for its bound in the arena, so every point
+            // goes straight to its place (in input order; room a segment does not use
+            // stays a gap between it and the next).
+            for (info, &b) in infos.iter_mut().zip(seg_count.iter()) {
+                info.offset = offset as u32;
+                info.len = 0;
+                offset += b as usize;
             }
-            let s = *seg as usize;
-            let info = &mut infos[s];
-            if info.len < seg_count[s] {
-                let at = (info.offset + info.len) as usize;
-                arena_points[at] = *p;
-                arena_indices[at] = i as u32;
-                info.len += 1;
-            } else {
-                *seg = POINT_NONE;
+            for (i, (((out, &cell), &range), p)) in point_segment
+                .iter_mut()
+                .zip(point_cell)
+                .zip(point_range)
+                .zip(points)
+                .enumerate()
+            {
+                let seg = assign.segment(cell, range);
+                *out = seg;
+                if seg < POINT_GROUND {
+                    let info = &mut infos[seg as usize];
+                    let at = (info.offset + info.len) as usize;
+                    arena_points[at] = *p;
+                    arena_indices[at] = i as u32;
+                    info.len += 1;
+                }
+            }
+        } else {
+            // The bounds do not fit: count exactly, then truncate (counting sort).
+            seg_count.fill(0);
+            for ((out, &cell), &range) in point_segment.iter_mut().zip(point_cell).zip(point_range)
+            {
+                let seg = assign.segment(cell, range);
+                *out = seg;
+                if seg < POINT_GROUND {
+                    seg_count[seg as usize] += 1;
+                }
+            }
+            for (info, count) in infos.iter_mut().zip(seg_count.iter_mut()) {
+                let want = *count as usize;
+                let got = want.min(cap - offset);
+                c.truncated_segment_points += want - got;
+                info.offset = offset as u32;
+                info.len = 0;
+                *count = got as u32;
+                offset += got;
+            }
+            for (i, (seg, p)) in point_segment.iter_mut().zip(points).enumerate() {
+                if *seg >= POINT_GROUND {
+                    continue;
+                }
+                let s = *seg as usize;
+                let info = &mut infos[s];
+                if info.len < seg_count[s] {
+                    let at = (info.offset + info.len) as usize;
+                    arena_points[at] = *p;
+                    arena_indices[at] = i as u32;
+                    info.len += 1;
+                } else {
+                    *seg = POINT_NONE;
+                }
             }
         }
         // (6) Centroid, box and features.
@@ -1127,7 +1158,8 @@ fn find(parent: &mut [u32], mut l: u32) -> u32 {
 
 impl Segmenter {
     /// Fragment merging (see `merge_distance_m`) over the clusters in the queue, then
-    /// each root's box (min xyz, max xyz) for the roots within the cell-count limits
+    /// each root's box (min xyz, max xyz) and returns (`root_points`), for the roots
+    /// within the cell-count limits
     /// (`root_cells` holds each root's cell count; the merge keeps it).
     fn merge_and_box(&mut self, nclusters: usize, clusters_end: usize) {
         for k in 0..nclusters {
@@ -1169,6 +1201,7 @@ impl Segmenter {
         self.merge_fragments(false, clusters_end);
         for l in 1..nclusters + 1 {
             self.root_box[l] = EMPTY_BOX;
+            self.root_points[l] = 0;
         }
         for k in 0..nclusters {
             let root = find(&mut self.parent, k as u32 + 1) as usize;
@@ -1188,6 +1221,7 @@ impl Segmenter {
                     b[a] = b[a].min(p[a]);
                     b[a + 3] = b[a + 3].max(p[a]);
                 }
+                self.root_points[root] += self.cell_points[cell as usize];
             }
         }
     }
@@ -1366,6 +1400,40 @@ impl MergeCtx<'_> {
                 size[root as usize] += size[child as usize];
             }
         }
+    }
+}
+
+/// What decides an input point's segment, after the filter.
+struct PointAssign<'a> {
+    cell_join_m: f32,
+    cell_label: &'a [u32],
+    cell_xyzr: &'a [[f32; 4]],
+    /// Per cluster label − 1, its segment or `u32::MAX` (= [`POINT_NONE`]).
+    cluster_keep: &'a [u32],
+}
+
+impl PointAssign<'_> {
+    /// The segment of a point in `cell` ([`EMPTY`]: none) at `range`, or
+    /// [`POINT_GROUND`] or [`POINT_NONE`].
+    #[inline(always)]
+    fn segment(&self, cell: u32, range: f32) -> u32 {
+        if cell == EMPTY {
+            return POINT_NONE;
+        }
+        let cell = cell as usize;
+        let lab = self.cell_label[cell];
+        if lab == LABEL_GROUND {
+            return POINT_GROUND;
+        }
+        if lab == LABEL_NONE || lab == LABEL_EMPTY {
+            return POINT_NONE;
+        }
+        // The cell's own return has the cell's range exactly, so it passes (no need to
+        // know which point it was).
+        if (range - self.cell_xyzr[cell][3]).abs() > self.cell_join_m {
+            return POINT_NONE;
+        }
+        self.cluster_keep[lab as usize - 1]
     }
 }
 
@@ -1579,17 +1647,21 @@ fn gather_clusters(
 }
 
 /// [`gather_clusters`] without the queue (for the filter when no fragments merge): the
-/// same cluster numbers in `labels`, and per cluster its cell count in `counts` and its
+/// same cluster numbers in `labels`, and per cluster its cell count in `counts`, the
+/// returns in its cells (`cell_points`) in `points` and its
 /// box (min xyz, max xyz of `cell_xyzr`) in `boxes`, grown over its cells in row-major
 /// order (the order the queue holds them in, so the same box). Returns the number of
 /// clusters.
+#[allow(clippy::too_many_arguments)]
 fn gather_cluster_boxes(
     labels: &mut [u32],
     parent: &mut [u32],
     final_of: &mut [u32],
     counts: &mut [u32],
     boxes: &mut [[f32; 6]],
+    points: &mut [u32],
     cell_xyzr: &[[f32; 4]],
+    cell_points: &[u32],
     labelled: &[u32],
 ) -> usize {
     final_of.fill(LABEL_NONE);
@@ -1607,10 +1679,12 @@ fn gather_cluster_boxes(
             final_of[root] = nclusters;
             counts[nclusters as usize] = 0;
             boxes[nclusters as usize] = EMPTY_BOX;
+            points[nclusters as usize] = 0;
         }
         let f = final_of[root];
         *l = f;
         counts[f as usize] += 1;
+        points[f as usize] += cell_points[cell as usize];
         let (p, b) = (&cell_xyzr[cell as usize], &mut boxes[f as usize]);
         for a in 0..3 {
             b[a] = b[a].min(p[a]);
