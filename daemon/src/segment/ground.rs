@@ -172,12 +172,16 @@ pub(crate) fn mark_ground(
                 }
                 _ => false,
             };
+            // What is left: the borders (or everything). The interior is skipped by its
+            // index range, not tested centre by centre.
+            let (head, tail) = if interior_done {
+                (0..half, m - half..m)
+            } else {
+                (0..m, m..m)
+            };
             #[allow(clippy::needless_range_loop)] // `k` is the filter's centre
-            for k in 0..m {
+            for k in head.chain(tail) {
                 let interior = k >= half && k + half < m;
-                if interior && interior_done {
-                    continue;
-                }
                 let acc: f32 = if interior {
                     let window = &alpha[k - half..k + half + 1];
                     window.iter().zip(weights).map(|(a, w)| a * w).sum()
