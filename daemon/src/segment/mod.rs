@@ -453,6 +453,9 @@ pub struct Segmenter {
     /// Cells of each cluster of the β test.
     cluster_cells: Vec<u32>,
     root_box: Vec<[f32; 6]>,
+    /// Without fragment merging, per cluster its box as min and max of the cells' x, y,
+    /// z and range (whole records, one SIMD operation each; the range is not used).
+    cluster_box: Vec<[[f32; 4]; 2]>,
     /// Per cluster of the β test, its horizontal box (min x, min y, max x, max y),
     /// for merging by footprint.
     cluster_xy: Vec<[f32; 4]>,
@@ -601,6 +604,7 @@ impl Segmenter {
             root_cells: vec![0; cells + 1],
             cluster_cells: vec![0; cells + 1],
             root_box: vec![[0.0; 6]; cells + 1],
+            cluster_box: vec![[[0.0; 4]; 2]; cells + 1],
             cluster_xy: vec![[0.0; 4]; cells + 1],
             merge_row_sin,
             merge_col_sin,
@@ -917,7 +921,7 @@ impl Segmenter {
                 &mut self.prov_parent[..nprov + 1],
                 &mut self.prov_final[..nprov + 1],
                 &mut self.root_cells,
-                &mut self.root_box,
+                &mut self.cluster_box,
                 &mut self.root_points,
                 &self.cell_xyzr,
                 &self.cell_points,
@@ -942,8 +946,13 @@ impl Segmenter {
                 continue;
             }
             let cells = self.root_cells[l] as usize;
-            let b = &self.root_box[l];
-            let ext = [b[3] - b[0], b[4] - b[1], b[5] - b[2]];
+            let ext = if merging {
+                let b = &self.root_box[l];
+                [b[3] - b[0], b[4] - b[1], b[5] - b[2]]
+            } else {
+                let [lo, hi] = &self.cluster_box[l];
+                [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]]
+            };
             let largest = ext[0].max(ext[1]).max(ext[2]);
             let horizontal = ext[0].max(ext[1]);
             let mut keep = cells >= self.cfg.min_points
@@ -1658,7 +1667,7 @@ fn gather_cluster_boxes(
     parent: &mut [u32],
     final_of: &mut [u32],
     counts: &mut [u32],
-    boxes: &mut [[f32; 6]],
+    boxes: &mut [[[f32; 4]; 2]],
     points: &mut [u32],
     cell_xyzr: &[[f32; 4]],
     cell_points: &[u32],
@@ -1678,17 +1687,19 @@ fn gather_cluster_boxes(
             nclusters += 1;
             final_of[root] = nclusters;
             counts[nclusters as usize] = 0;
-            boxes[nclusters as usize] = EMPTY_BOX;
+            boxes[nclusters as usize] = [[f32::INFINITY; 4], [f32::NEG_INFINITY; 4]];
             points[nclusters as usize] = 0;
         }
         let f = final_of[root];
         *l = f;
         counts[f as usize] += 1;
         points[f as usize] += cell_points[cell as usize];
-        let (p, b) = (&cell_xyzr[cell as usize], &mut boxes[f as usize]);
-        for a in 0..3 {
-            b[a] = b[a].min(p[a]);
-            b[a + 3] = b[a + 3].max(p[a]);
+        let (p, [lo, hi]) = (&cell_xyzr[cell as usize], &mut boxes[f as usize]);
+        // Cells hold finite returns: plain comparisons (no NaN handling) suffice. Which
+        // of +0 and −0 a tie keeps does not matter: only extents (max − min) are used.
+        for a in 0..4 {
+            lo[a] = if p[a] < lo[a] { p[a] } else { lo[a] };
+            hi[a] = if p[a] > hi[a] { p[a] } else { hi[a] };
         }
     }
     nclusters as usize
