@@ -202,8 +202,11 @@ pub(crate) fn mark_ground(
                 };
                 smooth[k] = acc * inv_norm;
             }
-            // Chains from the bottom.
-            let mut last_ground_z: Option<f32> = None;
+            // Chains from the bottom. `g`: the height of the last ground return, NaN
+            // before the first (every comparison with it is then false, as with none);
+            // the tests are combined without branches.
+            let mut g = f32::NAN;
+            let rescue = cfg.raw_rescue_m > 0.0;
             for (k, (((&sk, &ak), &zk), &cell)) in smooth[..m]
                 .iter()
                 .zip(&alpha[..m])
@@ -211,21 +214,18 @@ pub(crate) fn mark_ground(
                 .zip(&cells[..m])
                 .enumerate()
             {
+                let dz = (zk - g).abs();
                 // The smoothed angle of a ground return next to an object's foot is raised by
                 // the object's steep angles above it; its own (raw) angle to the return below
                 // still says flat. Accept that when it stays close in height.
-                let flat = sk < max_angle
-                    || (cfg.raw_rescue_m > 0.0
-                        && ak < max_angle
-                        && last_ground_z.is_some_and(|g| (zk - g).abs() <= cfg.raw_rescue_m));
-                let joins = match last_ground_z {
-                    Some(g) => (zk - g).abs() <= cfg.max_step_m,
-                    None => k == 0 && zk <= cfg.max_start_z_m,
-                };
-                if flat && joins {
+                let flat =
+                    (sk < max_angle) | (rescue & (ak < max_angle) & (dz <= cfg.raw_rescue_m));
+                // A chain starts at the lowest return only.
+                let joins = (dz <= cfg.max_step_m) | ((k == 0) & (zk <= cfg.max_start_z_m));
+                if flat & joins {
                     label[cell as usize] = ground_label;
                     count += 1;
-                    last_ground_z = Some(zk);
+                    g = zk;
                 }
             }
         }
