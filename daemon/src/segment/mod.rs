@@ -453,15 +453,24 @@ pub struct Segmenter {
     /// Cells of each cluster of the β test.
     cluster_cells: Vec<u32>,
     root_box: Vec<[f32; 6]>,
+    /// Without fragment merging, per cluster its box as min and max of the cells' x, y,
+    /// z and range (whole records, one SIMD operation each; the range is not used).
+    cluster_box: Vec<[[f32; 4]; 2]>,
     /// Per cluster of the β test, its horizontal box (min x, min y, max x, max y),
     /// for merging by footprint.
     cluster_xy: Vec<[f32; 4]>,
     /// sin of the vertical angle between row r and row r+k (k = 0..=merge_rows).
     merge_row_sin: Vec<f32>,
     merge_col_sin: Vec<f32>,
+    /// Returns that fell in each cell this frame (read only for cells with one).
+    cell_points: Vec<u32>,
+    /// Per cluster (root, after merging) the returns of its cells: at least the points
+    /// of its segment, so the arena can be laid out before the points are assigned.
+    root_points: Vec<u32>,
     point_cell: Vec<u32>,
     point_range: Vec<f32>,
     point_segment: Vec<u32>,
+    /// Per segment: its points (or, laying out by bounds, its `root_points`).
     seg_count: Vec<u32>,
     infos: Vec<SegmentInfo>,
     arena_points: Vec<Point>,
@@ -481,9 +490,9 @@ pub struct StageTimes {
     pub projection_s: f64,
     /// Ground removal.
     pub ground_s: f64,
-    /// Breadth-first labelling.
+    /// Breadth-first labelling (without fragment merging, with the clusters' boxes).
     pub labelling_s: f64,
-    /// Fragment merging and the size/extent filters.
+    /// Fragment merging (with the boxes of its roots) and the size/extent filters.
     pub merge_filter_s: f64,
     /// Points to segments, and per-segment centroid, box and features.
     pub segments_s: f64,
@@ -595,9 +604,12 @@ impl Segmenter {
             root_cells: vec![0; cells + 1],
             cluster_cells: vec![0; cells + 1],
             root_box: vec![[0.0; 6]; cells + 1],
+            cluster_box: vec![[[0.0; 4]; 2]; cells + 1],
             cluster_xy: vec![[0.0; 4]; cells + 1],
             merge_row_sin,
             merge_col_sin,
+            cell_points: vec![0; cells],
+            root_points: vec![0; cells + 1],
             point_cell: vec![EMPTY; cfg.max_points_per_frame],
             point_range: vec![0.0; cfg.max_points_per_frame],
             point_segment: vec![POINT_NONE; cfg.max_points_per_frame],
@@ -758,6 +770,7 @@ impl Segmenter {
         let point_range = &mut self.point_range[..n];
         let cell_label = &mut self.cell_label[..rows * cols];
         let cell_xyzr = &mut self.cell_xyzr[..rows * cols];
+        let cell_points = &mut self.cell_points[..rows * cols];
         for (i, p) in points.iter().enumerate() {
             let r = p.range_m();
             // A finite range above 1 mm implies finite coordinates (a NaN or infinite
@@ -817,6 +830,7 @@ impl Segmenter {
             if !empty {
                 c.cell_collisions += 1;
             }
+            cell_points[cell] = if empty { 1 } else { cell_points[cell] + 1 };
             if empty || r < cell_xyzr[cell][3] {
                 cell_label[cell] = LABEL_NONE;
                 cell_xyzr[cell] = [p.x, p.y, p.z, r];
@@ -886,97 +900,59 @@ impl Segmenter {
             &mut self.labelled,
         );
         self.cluster_start.clear();
-        let tail = gather_clusters(
-            &mut self.cell_label[..rows * cols],
-            &mut self.prov_parent[..nprov + 1],
-            &mut self.prov_final[..nprov + 1],
-            &mut self.root_cells,
-            &mut self.cluster_start,
-            &mut self.queue,
-            &self.labelled[..nlabelled],
-        );
-        c.clusters = self.cluster_start.len();
-        let clusters_end = tail;
+        // Fragment merging reads the clusters' cells from the queue; without it, the
+        // clusters' cell counts and boxes are all the filter needs, and they are gathered
+        // in the same pass that numbers the clusters.
+        let merging = self.cfg.merge_distance_m > 0.0 || self.cfg.merge_footprint_m > 0.0;
+        let (nclusters, clusters_end) = if merging {
+            let tail = gather_clusters(
+                &mut self.cell_label[..rows * cols],
+                &mut self.prov_parent[..nprov + 1],
+                &mut self.prov_final[..nprov + 1],
+                &mut self.root_cells,
+                &mut self.cluster_start,
+                &mut self.queue,
+                &self.labelled[..nlabelled],
+            );
+            (self.cluster_start.len(), tail)
+        } else {
+            let nclusters = gather_cluster_boxes(
+                &mut self.cell_label[..rows * cols],
+                &mut self.prov_parent[..nprov + 1],
+                &mut self.prov_final[..nprov + 1],
+                &mut self.root_cells,
+                &mut self.cluster_box,
+                &mut self.root_points,
+                &self.cell_xyzr,
+                &self.cell_points,
+                &self.labelled[..nlabelled],
+            );
+            (nclusters, 0)
+        };
+        c.clusters = nclusters;
 
         let t_labelled = std::time::Instant::now();
         // (3b) Merge fragments (union-find over cluster labels; see `merge_distance_m`).
-        let nclusters = self.cluster_start.len();
         for l in 0..nclusters + 1 {
             self.parent[l] = l as u32;
         }
-        for k in 0..nclusters {
-            let e = self
-                .cluster_start
-                .get(k + 1)
-                .map_or(clusters_end, |&v| v as usize);
-            self.root_cells[k + 1] = e as u32 - self.cluster_start[k];
-            self.cluster_cells[k + 1] = self.root_cells[k + 1];
-        }
-        if self.cfg.merge_footprint_m > 0.0 {
-            for k in 0..nclusters {
-                let s = self.cluster_start[k] as usize;
-                let e = self
-                    .cluster_start
-                    .get(k + 1)
-                    .map_or(clusters_end, |&v| v as usize);
-                let mut b = [
-                    f32::INFINITY,
-                    f32::INFINITY,
-                    f32::NEG_INFINITY,
-                    f32::NEG_INFINITY,
-                ];
-                for &cell in &self.queue[s..e] {
-                    let p = &self.cell_xyzr[cell as usize];
-                    b = [
-                        b[0].min(p[0]),
-                        b[1].min(p[1]),
-                        b[2].max(p[0]),
-                        b[3].max(p[1]),
-                    ];
-                }
-                self.cluster_xy[k + 1] = b;
-            }
-        }
-        if self.cfg.merge_distance_m > 0.0 || self.cfg.merge_footprint_m > 0.0 {
-            if self.cfg.merge_max_cells > 0 {
-                self.merge_fragments(true, clusters_end);
-            }
-            self.merge_fragments(false, clusters_end);
+        if merging {
+            self.merge_and_box(nclusters, clusters_end);
         }
         // (4) Filter clusters (merged) by cell count and extent; assign segment ids.
-        // `root_cells` holds each root's cell count (the merge keeps it); boxes are
-        // only gathered for roots within the count limits.
-        for l in 1..nclusters + 1 {
-            self.root_box[l] = EMPTY_BOX;
-        }
-        for k in 0..nclusters {
-            let root = find(&mut self.parent, k as u32 + 1) as usize;
-            let cells = self.root_cells[root] as usize;
-            if cells < self.cfg.min_points || cells > self.cfg.max_points {
-                continue;
-            }
-            let s = self.cluster_start[k] as usize;
-            let e = self
-                .cluster_start
-                .get(k + 1)
-                .map_or(clusters_end, |&v| v as usize);
-            let b = &mut self.root_box[root];
-            for &cell in &self.queue[s..e] {
-                let p = &self.cell_xyzr[cell as usize];
-                for a in 0..3 {
-                    b[a] = b[a].min(p[a]);
-                    b[a + 3] = b[a + 3].max(p[a]);
-                }
-            }
-        }
         // Roots get their segment id in `root_cells` (u32::MAX = dropped).
         for l in 1..nclusters + 1 {
             if self.parent[l] as usize != l {
                 continue;
             }
             let cells = self.root_cells[l] as usize;
-            let b = &self.root_box[l];
-            let ext = [b[3] - b[0], b[4] - b[1], b[5] - b[2]];
+            let ext = if merging {
+                let b = &self.root_box[l];
+                [b[3] - b[0], b[4] - b[1], b[5] - b[2]]
+            } else {
+                let [lo, hi] = &self.cluster_box[l];
+                [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]]
+            };
             let largest = ext[0].max(ext[1]).max(ext[2]);
             let horizontal = ext[0].max(ext[1]);
             let mut keep = cells >= self.cfg.min_points
@@ -988,6 +964,7 @@ impl Segmenter {
                 keep = false;
             }
             if keep {
+                self.seg_count[self.infos.len()] = self.root_points[l];
                 self.root_cells[l] = self.infos.len() as u32;
                 self.infos.push(SegmentInfo {
                     cells: cells as u32,
@@ -1004,69 +981,87 @@ impl Segmenter {
         }
 
         let t_filtered = std::time::Instant::now();
-        // (5) Points → segments (counting sort into the arena).
+        // (5) Points → segments. `seg_count` holds each segment's `root_points`, the
+        // most points it can get.
         let nseg = self.infos.len();
-        self.seg_count[..nseg].fill(0);
-        // Every point's entry is written here (no clearing beforehand).
-        let cell_join_m = self.cfg.cell_join_m;
-        let (cell_label, cell_xyzr) = (&self.cell_label[..], &self.cell_xyzr[..]);
-        let (cluster_keep, seg_count) = (&self.cluster_keep[..], &mut self.seg_count[..]);
-        for ((out, &cell), &range) in self.point_segment[..n]
-            .iter_mut()
-            .zip(&self.point_cell[..n])
-            .zip(&self.point_range[..n])
-        {
-            *out = POINT_NONE;
-            if cell == EMPTY {
-                continue;
-            }
-            let cell = cell as usize;
-            let lab = cell_label[cell];
-            if lab == LABEL_GROUND {
-                *out = POINT_GROUND;
-                continue;
-            }
-            if lab == LABEL_NONE || lab == LABEL_EMPTY {
-                continue;
-            }
-            // The cell's own return has the cell's range exactly, so it passes (no need
-            // to know which point it was).
-            if (range - cell_xyzr[cell][3]).abs() > cell_join_m {
-                continue;
-            }
-            let seg = cluster_keep[lab as usize - 1];
-            if seg != u32::MAX {
-                *out = seg;
-                seg_count[seg as usize] += 1;
-            }
-        }
-        let mut offset = 0usize;
         let cap = self.arena_points.len();
-        for s in 0..nseg {
-            let want = self.seg_count[s] as usize;
-            let got = want.min(cap - offset);
-            c.truncated_segment_points += want - got;
-            self.infos[s].offset = offset as u32;
-            self.infos[s].len = 0;
-            self.seg_count[s] = got as u32;
-            offset += got;
-        }
-        let (infos, seg_count) = (&mut self.infos[..], &self.seg_count[..]);
+        let bound: usize = self.seg_count[..nseg].iter().map(|&b| b as usize).sum();
+        let assign = PointAssign {
+            cell_join_m: self.cfg.cell_join_m,
+            cell_label: &self.cell_label,
+            cell_xyzr: &self.cell_xyzr,
+            cluster_keep: &self.cluster_keep,
+        };
+        let (infos, seg_count) = (&mut self.infos[..nseg], &mut self.seg_count[..nseg]);
         let (arena_points, arena_indices) =
             (&mut self.arena_points[..], &mut self.arena_indices[..]);
-        for (i, (seg, p)) in self.point_segment[..n].iter_mut().zip(points).enumerate() {
-            if *seg >= POINT_GROUND {
-                continue;
+        // Every point's entry is written here (no clearing beforehand).
+        let (point_segment, point_cell, point_range) = (
+            &mut self.point_segment[..n],
+            &self.point_cell[..n],
+            &self.point_range[..n],
+        );
+        let mut offset = 0usize;
+        if bound <= cap {
+            // One pass: each segment has room for its bound in the arena, so every point
+            // goes straight to its place (in input order; room a segment does not use
+            // stays a gap between it and the next).
+            for (info, &b) in infos.iter_mut().zip(seg_count.iter()) {
+                info.offset = offset as u32;
+                info.len = 0;
+                offset += b as usize;
             }
-            let s = *seg as usize;
-            let info = &mut infos[s];
-            if info.len < seg_count[s] {
-                let at = (info.offset + info.len) as usize;
-                arena_points[at] = *p;
-                arena_indices[at] = i as u32;
-                info.len += 1;
-            } else {
-                *seg = POINT_NONE;
+            for (i, (((out, &cell), &range), p)) in point_segment
+                .iter_mut()
+                .zip(point_cell)
+                .zip(point_range)
+                .zip(points)
+                .enumerate()
+            {
+                let seg = assign.segment(cell, range);
+                *out = seg;
+                if seg < POINT_GROUND {
+                    let info = &mut infos[seg as usize];
+                    let at = (info.offset + info.len) as usize;
+                    arena_points[at] = *p;
+                    arena_indices[at] = i as u32;
+                    info.len += 1;
+                }
+            }
+        } else {
+            // The bounds do not fit: count exactly, then truncate (counting sort).
+            seg_count.fill(0);
+            for ((out, &cell), &range) in point_segment.iter_mut().zip(point_cell).zip(point_range)
+            {
+                let seg = assign.segment(cell, range);
+                *out = seg;
+                if seg < POINT_GROUND {
+                    seg_count[seg as usize] += 1;
+                }
+            }
+            for (info, count) in infos.iter_mut().zip(seg_count.iter_mut()) {
+                let want = *count as usize;
+                let got = want.min(cap - offset);
+                c.truncated_segment_points += want - got;
+                info.offset = offset as u32;
+                info.len = 0;
+                *count = got as u32;
+                offset += got;
+            }
+            for (i, (seg, p)) in point_segment.iter_mut().zip(points).enumerate() {
+                if *seg >= POINT_GROUND {
+                    continue;
+                }
+                let s = *seg as usize;
+                let info = &mut infos[s];
+                if info.len < seg_count[s] {
+                    let at = (info.offset + info.len) as usize;
+                    arena_points[at] = *p;
+                    arena_indices[at] = i as u32;
+                    info.len += 1;
+                } else {
+                    *seg = POINT_NONE;
+                }
             }
         }
         // (6) Centroid, box and features.
@@ -1171,6 +1166,75 @@ fn find(parent: &mut [u32], mut l: u32) -> u32 {
 }
 
 impl Segmenter {
+    /// Fragment merging (see `merge_distance_m`) over the clusters in the queue, then
+    /// each root's box (min xyz, max xyz) and returns (`root_points`), for the roots
+    /// within the cell-count limits
+    /// (`root_cells` holds each root's cell count; the merge keeps it).
+    fn merge_and_box(&mut self, nclusters: usize, clusters_end: usize) {
+        for k in 0..nclusters {
+            let e = self
+                .cluster_start
+                .get(k + 1)
+                .map_or(clusters_end, |&v| v as usize);
+            self.root_cells[k + 1] = e as u32 - self.cluster_start[k];
+            self.cluster_cells[k + 1] = self.root_cells[k + 1];
+        }
+        if self.cfg.merge_footprint_m > 0.0 {
+            for k in 0..nclusters {
+                let s = self.cluster_start[k] as usize;
+                let e = self
+                    .cluster_start
+                    .get(k + 1)
+                    .map_or(clusters_end, |&v| v as usize);
+                let mut b = [
+                    f32::INFINITY,
+                    f32::INFINITY,
+                    f32::NEG_INFINITY,
+                    f32::NEG_INFINITY,
+                ];
+                for &cell in &self.queue[s..e] {
+                    let p = &self.cell_xyzr[cell as usize];
+                    b = [
+                        b[0].min(p[0]),
+                        b[1].min(p[1]),
+                        b[2].max(p[0]),
+                        b[3].max(p[1]),
+                    ];
+                }
+                self.cluster_xy[k + 1] = b;
+            }
+        }
+        if self.cfg.merge_max_cells > 0 {
+            self.merge_fragments(true, clusters_end);
+        }
+        self.merge_fragments(false, clusters_end);
+        for l in 1..nclusters + 1 {
+            self.root_box[l] = EMPTY_BOX;
+            self.root_points[l] = 0;
+        }
+        for k in 0..nclusters {
+            let root = find(&mut self.parent, k as u32 + 1) as usize;
+            let cells = self.root_cells[root] as usize;
+            if cells < self.cfg.min_points || cells > self.cfg.max_points {
+                continue;
+            }
+            let s = self.cluster_start[k] as usize;
+            let e = self
+                .cluster_start
+                .get(k + 1)
+                .map_or(clusters_end, |&v| v as usize);
+            let b = &mut self.root_box[root];
+            for &cell in &self.queue[s..e] {
+                let p = &self.cell_xyzr[cell as usize];
+                for a in 0..3 {
+                    b[a] = b[a].min(p[a]);
+                    b[a + 3] = b[a + 3].max(p[a]);
+                }
+                self.root_points[root] += self.cell_points[cell as usize];
+            }
+        }
+    }
+
     /// Fragment merging over the labelled image (see `merge_distance_m`). With a size
     /// limit, only the cells of fragments (clusters of the β test below
     /// `merge_max_cells`) look around them, at `merge_rows` rows up and down and
@@ -1345,6 +1409,40 @@ impl MergeCtx<'_> {
                 size[root as usize] += size[child as usize];
             }
         }
+    }
+}
+
+/// What decides an input point's segment, after the filter.
+struct PointAssign<'a> {
+    cell_join_m: f32,
+    cell_label: &'a [u32],
+    cell_xyzr: &'a [[f32; 4]],
+    /// Per cluster label − 1, its segment or `u32::MAX` (= [`POINT_NONE`]).
+    cluster_keep: &'a [u32],
+}
+
+impl PointAssign<'_> {
+    /// The segment of a point in `cell` ([`EMPTY`]: none) at `range`, or
+    /// [`POINT_GROUND`] or [`POINT_NONE`].
+    #[inline(always)]
+    fn segment(&self, cell: u32, range: f32) -> u32 {
+        if cell == EMPTY {
+            return POINT_NONE;
+        }
+        let cell = cell as usize;
+        let lab = self.cell_label[cell];
+        if lab == LABEL_GROUND {
+            return POINT_GROUND;
+        }
+        if lab == LABEL_NONE || lab == LABEL_EMPTY {
+            return POINT_NONE;
+        }
+        // The cell's own return has the cell's range exactly, so it passes (no need to
+        // know which point it was).
+        if (range - self.cell_xyzr[cell][3]).abs() > self.cell_join_m {
+            return POINT_NONE;
+        }
+        self.cluster_keep[lab as usize - 1]
     }
 }
 
@@ -1555,6 +1653,56 @@ fn gather_clusters(
         *pos += 1;
     }
     at as usize
+}
+
+/// [`gather_clusters`] without the queue (for the filter when no fragments merge): the
+/// same cluster numbers in `labels`, and per cluster its cell count in `counts`, the
+/// returns in its cells (`cell_points`) in `points` and its
+/// box (min xyz, max xyz of `cell_xyzr`) in `boxes`, grown over its cells in row-major
+/// order (the order the queue holds them in, so the same box). Returns the number of
+/// clusters.
+#[allow(clippy::too_many_arguments)]
+fn gather_cluster_boxes(
+    labels: &mut [u32],
+    parent: &mut [u32],
+    final_of: &mut [u32],
+    counts: &mut [u32],
+    boxes: &mut [[[f32; 4]; 2]],
+    points: &mut [u32],
+    cell_xyzr: &[[f32; 4]],
+    cell_points: &[u32],
+    labelled: &[u32],
+) -> usize {
+    final_of.fill(LABEL_NONE);
+    // As in `gather_clusters`: one pass in label order points every label at its root.
+    for l in 1..parent.len() {
+        let p = parent[l] as usize;
+        parent[l] = parent[p];
+    }
+    let mut nclusters = 0u32;
+    for &cell in labelled {
+        let l = &mut labels[cell as usize];
+        let root = parent[*l as usize] as usize;
+        if final_of[root] == LABEL_NONE {
+            nclusters += 1;
+            final_of[root] = nclusters;
+            counts[nclusters as usize] = 0;
+            boxes[nclusters as usize] = [[f32::INFINITY; 4], [f32::NEG_INFINITY; 4]];
+            points[nclusters as usize] = 0;
+        }
+        let f = final_of[root];
+        *l = f;
+        counts[f as usize] += 1;
+        points[f as usize] += cell_points[cell as usize];
+        let (p, [lo, hi]) = (&cell_xyzr[cell as usize], &mut boxes[f as usize]);
+        // Cells hold finite returns: plain comparisons (no NaN handling) suffice. Which
+        // of +0 and −0 a tie keeps does not matter: only extents (max − min) are used.
+        for a in 0..4 {
+            lo[a] = if p[a] < lo[a] { p[a] } else { lo[a] };
+            hi[a] = if p[a] > hi[a] { p[a] } else { hi[a] };
+        }
+    }
+    nclusters as usize
 }
 
 /// Lookup value: the elevation is outside the table.
