@@ -1620,25 +1620,12 @@ fn gather_clusters(
     queue: &mut [u32],
     labelled: &[u32],
 ) -> usize {
-    final_of.fill(LABEL_NONE);
-    // A root is the smallest label of its set (`union`), so every parent is smaller than
-    // its child and one pass in label order points every label at its root.
-    for l in 1..parent.len() {
-        let p = parent[l] as usize;
-        parent[l] = parent[p];
-    }
-    let mut nclusters = 0u32;
-    for &cell in labelled {
-        let l = &mut labels[cell as usize];
-        let root = parent[*l as usize] as usize;
-        if final_of[root] == LABEL_NONE {
-            nclusters += 1;
-            final_of[root] = nclusters;
-            counts[nclusters as usize] = 0;
+    let nclusters = number_clusters(labels, parent, final_of, labelled, |_, f, new| {
+        if new {
+            counts[f as usize] = 0;
         }
-        *l = final_of[root];
-        counts[*l as usize] += 1;
-    }
+        counts[f as usize] += 1;
+    });
     // Starts, then the cells (counts become each cluster's write position).
     let mut at = 0u32;
     for c in &mut counts[1..nclusters as usize + 1] {
@@ -1673,8 +1660,41 @@ fn gather_cluster_boxes(
     cell_points: &[u32],
     labelled: &[u32],
 ) -> usize {
+    let nclusters = number_clusters(labels, parent, final_of, labelled, |cell, f, new| {
+        let f = f as usize;
+        if new {
+            counts[f] = 0;
+            boxes[f] = [[f32::INFINITY; 4], [f32::NEG_INFINITY; 4]];
+            points[f] = 0;
+        }
+        counts[f] += 1;
+        points[f] += cell_points[cell as usize];
+        let (p, [lo, hi]) = (&cell_xyzr[cell as usize], &mut boxes[f]);
+        // Cells hold finite returns: plain comparisons (no NaN handling) suffice. Which
+        // of +0 and −0 a tie keeps does not matter: only extents (max − min) are used.
+        for a in 0..4 {
+            lo[a] = if p[a] < lo[a] { p[a] } else { lo[a] };
+            hi[a] = if p[a] > hi[a] { p[a] } else { hi[a] };
+        }
+    });
+    nclusters as usize
+}
+
+/// Numbers the provisional sets as clusters from 1, by their first cell in row-major
+/// order (`labelled`), writing each cell's cluster into `labels`, and calls
+/// `visit(cell, cluster, first cell of the cluster)` for every labelled cell in order.
+/// Returns the number of clusters.
+#[inline(always)]
+fn number_clusters(
+    labels: &mut [u32],
+    parent: &mut [u32],
+    final_of: &mut [u32],
+    labelled: &[u32],
+    mut visit: impl FnMut(u32, u32, bool),
+) -> u32 {
     final_of.fill(LABEL_NONE);
-    // As in `gather_clusters`: one pass in label order points every label at its root.
+    // A root is the smallest label of its set (`union`), so every parent is smaller than
+    // its child and one pass in label order points every label at its root.
     for l in 1..parent.len() {
         let p = parent[l] as usize;
         parent[l] = parent[p];
@@ -1683,26 +1703,15 @@ fn gather_cluster_boxes(
     for &cell in labelled {
         let l = &mut labels[cell as usize];
         let root = parent[*l as usize] as usize;
-        if final_of[root] == LABEL_NONE {
+        let new = final_of[root] == LABEL_NONE;
+        if new {
             nclusters += 1;
             final_of[root] = nclusters;
-            counts[nclusters as usize] = 0;
-            boxes[nclusters as usize] = [[f32::INFINITY; 4], [f32::NEG_INFINITY; 4]];
-            points[nclusters as usize] = 0;
         }
-        let f = final_of[root];
-        *l = f;
-        counts[f as usize] += 1;
-        points[f as usize] += cell_points[cell as usize];
-        let (p, [lo, hi]) = (&cell_xyzr[cell as usize], &mut boxes[f as usize]);
-        // Cells hold finite returns: plain comparisons (no NaN handling) suffice. Which
-        // of +0 and −0 a tie keeps does not matter: only extents (max − min) are used.
-        for a in 0..4 {
-            lo[a] = if p[a] < lo[a] { p[a] } else { lo[a] };
-            hi[a] = if p[a] > hi[a] { p[a] } else { hi[a] };
-        }
+        *l = final_of[root];
+        visit(cell, *l, new);
     }
-    nclusters as usize
+    nclusters
 }
 
 /// Lookup value: the elevation is outside the table.
