@@ -101,8 +101,8 @@ struct Set {
     frame: Vec<usize>,
     footprint: Vec<Option<Footprint>>,
     frames: usize,
-    /// Each segment's scan context (`describe::context`, `context::DIM` values), for
-    /// `--model ...+ctx`.
+    /// Each segment's scan context (`describe::context`, `context::DIM` values), only
+    /// for `--model ...+ctx`.
     ctx: Vec<f32>,
 }
 
@@ -117,6 +117,7 @@ fn collect(
     seg: &mut Segmenter,
     d: &mut Describer,
     dim: usize,
+    with_context: bool,
 ) -> anyhow::Result<Set> {
     let seq = Sequence::open(dir)?;
     let frames: Vec<usize> = super::map::select_frames(&seq, frames)?
@@ -186,9 +187,11 @@ fn collect(
                 }
                 _ => continue,
             };
-            let mut ctx = [0f32; context::DIM];
-            context::context_of(&view, i, &mut ctx);
-            set.ctx.extend_from_slice(&ctx);
+            if with_context {
+                let mut ctx = [0f32; context::DIM];
+                context::context_of(&view, i, &mut ctx);
+                set.ctx.extend_from_slice(&ctx);
+            }
             set.obj.push(inst);
             set.class.push(class);
             set.points.push(s.points.len() as u32);
@@ -260,6 +263,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &mut seg,
         &mut d,
         dim,
+        with_context,
     )?;
     let mut query = collect(
         &args.query,
@@ -271,6 +275,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &mut seg,
         &mut d,
         dim,
+        with_context,
     )?;
     // `+ctx`: the model id and SHA-256 the localizer's `ContextDescriber` gives, and its
     // rows (the inner descriptor, then the context).
