@@ -75,7 +75,8 @@ VENV_TRAIN := $(CURDIR)/.venv-train
 MODEL_DATA ?= out/model-data
 $(VENV_TRAIN)/.installed: models/requirements.txt
 	$(PYTHON) -m venv $(VENV_TRAIN)
-	$(VENV_TRAIN)/bin/pip install -r models/requirements.txt
+	$(VENV_TRAIN)/bin/pip install --no-cache-dir --disable-pip-version-check -r models/requirements.txt \
+	    || { rm -rf $(VENV_TRAIN); echo "error: pip could not install models/requirements.txt into $(VENV_TRAIN) (removed the partial environment)" >&2; exit 1; }
 	touch $@
 
 ## train-env: the pinned training environment (.venv-train, ~2.8 GB download)
