@@ -121,6 +121,11 @@ pub struct LocalizerConfig {
 /// `tests/localize_covariance.rs`.
 pub const COVARIANCE_SCALE: f64 = 7.4;
 
+/// Largest [`LocalizerConfig::max_candidates`]: the clique solver's buffers grow with
+/// its square (a colour table of c(c+1)/2 entries of 8 bytes, for c = 1.5 × this with a
+/// fused model: 151 MB at 4096; 100,000 candidates would need 40 GB).
+pub const MAX_CANDIDATES_LIMIT: usize = 4096;
+
 impl Default for LocalizerConfig {
     fn default() -> Self {
         LocalizerConfig {
@@ -384,6 +389,18 @@ pub enum LocalizerError {
         /// Its inputs.
         inputs: Inputs,
     },
+    /// A setting out of its range.
+    #[error("localizer setting {name} = {value} is outside 1..={max}{why}")]
+    Setting {
+        /// The setting (`LocalizerConfig` field).
+        name: &'static str,
+        /// Its value.
+        value: usize,
+        /// Its largest allowed value.
+        max: usize,
+        /// Why the limit exists.
+        why: &'static str,
+    },
     /// The describer does not fit the map.
     #[error(
         "descriptor model '{model}' (sha256 {sha}, dim {dim}) does not match the map's \
@@ -487,6 +504,14 @@ impl Localizer {
                 map_model: map.meta.model_id.clone(),
                 map_sha: crate::describe::hex(&map.meta.model_sha256),
                 map_dim: map.meta.dim,
+            });
+        }
+        if !(1..=MAX_CANDIDATES_LIMIT).contains(&config.max_candidates) {
+            return Err(LocalizerError::Setting {
+                name: "max_candidates",
+                value: config.max_candidates,
+                max: MAX_CANDIDATES_LIMIT,
+                why: " (the clique solver's memory grows with its square)",
             });
         }
         let mut segmenter = Segmenter::new(sensor, config.segmentation.clone())?;
@@ -1154,6 +1179,43 @@ mod tests {
         let (pts, _) = scan(&sensor(), Some(GROUND_Z), &local);
         let o = loc.localize(&pts).expect("localize");
         assert_ne!(o.status, OutcomeStatus::Localized, "{o:?}");
+    }
+
+    #[test]
+    fn max_candidates_outside_its_range_is_refused_by_name() {
+        let boxes = street(3);
+        let map = || build_map(&boxes, &[[0.0, 0.0, 0.0]]);
+        for value in [0, MAX_CANDIDATES_LIMIT + 1, 100_000] {
+            let config = LocalizerConfig {
+                max_candidates: value,
+                ..LocalizerConfig::default()
+            };
+            let err = Localizer::new(
+                map(),
+                Box::new(EigenDescriber::new()),
+                &sensor(),
+                None,
+                config,
+            )
+            .expect_err("out of range");
+            assert!(
+                matches!(err, LocalizerError::Setting { name: "max_candidates", value: v, max: MAX_CANDIDATES_LIMIT, .. } if v == value),
+                "{err}"
+            );
+            assert!(err.to_string().contains("max_candidates"), "{err}");
+        }
+        let config = LocalizerConfig {
+            max_candidates: MAX_CANDIDATES_LIMIT,
+            ..LocalizerConfig::default()
+        };
+        let loc = Localizer::new(
+            map(),
+            Box::new(EigenDescriber::new()),
+            &sensor(),
+            None,
+            config,
+        );
+        assert!(loc.is_ok(), "{:?}", loc.err());
     }
 
     #[test]

@@ -48,6 +48,10 @@ pub struct Args {
     /// Map neighbours per query segment (default: the localizer's).
     #[arg(long)]
     pub k: Option<usize>,
+    /// Most candidate correspondences verified, the nearest in descriptor space over all
+    /// query segments (default: the localizer's).
+    #[arg(long)]
+    pub max_candidates: Option<usize>,
     /// Fewest clique members for a pose.
     #[arg(long)]
     pub min_clique: Option<usize>,
@@ -182,6 +186,7 @@ fn localizer(args: &Args) -> anyhow::Result<Localizer> {
     let config = LocalizerConfig {
         segmentation: seg_cfg,
         k: args.k.unwrap_or(d.k),
+        max_candidates: args.max_candidates.unwrap_or(d.max_candidates),
         min_clique: args.min_clique.unwrap_or(d.min_clique),
         epsilon_m: args.epsilon_m.unwrap_or(d.epsilon_m),
         confidence_threshold: args.threshold.unwrap_or(d.confidence_threshold),
