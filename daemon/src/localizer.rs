@@ -1184,37 +1184,29 @@ mod tests {
     #[test]
     fn max_candidates_outside_its_range_is_refused_by_name() {
         let boxes = street(3);
-        let map = || build_map(&boxes, &[[0.0, 0.0, 0.0]]);
-        for value in [0, MAX_CANDIDATES_LIMIT + 1, 100_000] {
+        let with = |max_candidates: usize| {
             let config = LocalizerConfig {
-                max_candidates: value,
+                max_candidates,
                 ..LocalizerConfig::default()
             };
-            let err = Localizer::new(
-                map(),
+            let map = build_map(&boxes, &[[0.0, 0.0, 0.0]]);
+            Localizer::new(
+                map,
                 Box::new(EigenDescriber::new()),
                 &sensor(),
                 None,
                 config,
             )
-            .expect_err("out of range");
+        };
+        for value in [0, MAX_CANDIDATES_LIMIT + 1, 100_000] {
+            let err = with(value).expect_err("out of range");
             assert!(
                 matches!(err, LocalizerError::Setting { name: "max_candidates", value: v, max: MAX_CANDIDATES_LIMIT, .. } if v == value),
                 "{err}"
             );
             assert!(err.to_string().contains("max_candidates"), "{err}");
         }
-        let config = LocalizerConfig {
-            max_candidates: MAX_CANDIDATES_LIMIT,
-            ..LocalizerConfig::default()
-        };
-        let loc = Localizer::new(
-            map(),
-            Box::new(EigenDescriber::new()),
-            &sensor(),
-            None,
-            config,
-        );
+        let loc = with(MAX_CANDIDATES_LIMIT);
         assert!(loc.is_ok(), "{:?}", loc.err());
     }
 
