@@ -101,8 +101,8 @@ model: $(VENV_TRAIN)/.installed build
 	    --val ../$(MODEL_DATA)/s7.seg --out segmap.onnx --epochs 6 --steps-per-epoch 80 --warmup-epochs 5 --val-segments 1000 --time-limit-s 600
 
 ## fusion-model: the fused LiDAR-vision descriptor and its baselines from scratch
-## (models/fused.onnx, lidar.onnx, vision.onnx; needs models/edge.onnx, its LiDAR trunk: now edge-v4, 5 scales;
-## the shipped files were trained on edge-v2's trunk, models/fused.md)
+## (models/fused.onnx, lidar.onnx, vision.onnx; needs models/edge.onnx, its LiDAR trunk: edge-v4, 5 scales;
+## the shipped files were made by this target, models/fused.md)
 FUSION_DATA ?= out/fusion-data
 fusion-model: $(VENV_TRAIN)/.installed build
 	$(ONESHOT) sim --preset urban-loop --seed 5 --scale 0.1 --camera --out $(FUSION_DATA)/s5

@@ -587,7 +587,8 @@ mod tests {
     }
 
     /// A fused scan with the LiDAR-only model of width 5 (`edge.onnx`, edge-v4) loaded
-    /// here: the segments in the camera's view go through `fused.onnx` (width 3), the
+    /// here: the segments in the camera's view go through `fused.onnx` (width 5 too, on
+    /// edge-v4's trunk; edge-v3, width 3, is the LiDAR-only case of the test above), the
     /// others through the LiDAR model, whose descriptors are exactly those of
     /// `OnnxDescriber` with the same file; the width-5 probe model (it returns its `scales`
     /// input) gets each out-of-view segment's own z_min, z_max.
@@ -626,7 +627,7 @@ mod tests {
         let mut fused =
             FusedDescriber::load(&cfg(repo().join("models/fused.onnx"))).expect("fused");
         let mut lidar = FusedDescriber::load(&cfg(edge.clone())).expect("edge.onnx");
-        assert_eq!(fused.scale_inputs(), ScaleInputs::Extent);
+        assert_eq!(fused.scale_inputs(), ScaleInputs::ExtentHeight);
         assert_eq!(
             (lidar.model_id(), lidar.inputs(), lidar.scale_inputs()),
             ("edge-v4", Inputs::Lidar, ScaleInputs::ExtentHeight)
