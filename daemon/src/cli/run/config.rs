@@ -129,6 +129,9 @@ impl Default for ModeSection {
 pub struct LocalizerSection {
     /// Map neighbours per query segment.
     pub k: usize,
+    /// Most candidate correspondences verified (the nearest in descriptor space over all
+    /// query segments), 1..=4096.
+    pub max_candidates: usize,
     /// Fewest clique members for a pose.
     pub min_clique: usize,
     /// Consistency tolerance, metres.
@@ -144,6 +147,7 @@ impl Default for LocalizerSection {
         let d = oneshot::localizer::LocalizerConfig::default();
         Self {
             k: d.k,
+            max_candidates: d.max_candidates,
             min_clique: d.min_clique,
             epsilon_m: d.epsilon_m,
             confidence_threshold: d.confidence_threshold,
@@ -419,6 +423,14 @@ impl DaemonConfig {
             );
         }
         at_least("localizer.k", self.localizer.k, 1)?;
+        let max_candidates = oneshot::localizer::MAX_CANDIDATES_LIMIT;
+        if !(1..=max_candidates).contains(&self.localizer.max_candidates) {
+            bail!(
+                "config key localizer.max_candidates = {}: must be in 1..={max_candidates} \
+                 (the clique solver's memory grows with its square)",
+                self.localizer.max_candidates
+            );
+        }
         at_least("localizer.min_clique", self.localizer.min_clique, 3)?;
         if !(self.localizer.epsilon_m.is_finite() && self.localizer.epsilon_m > 0.0) {
             bail!(
@@ -588,6 +600,15 @@ mod tests {
         assert!(format!("{e:#}").contains("sensor.model"), "{e:#}");
         let e = load(None, env(&[("ONESHOT_BUFFERS__MAX_POINTS", "200000")])).expect_err("cap");
         assert!(format!("{e:#}").contains("buffers.max_points"), "{e:#}");
+        for bad in ["0", "4097"] {
+            let e = load(None, env(&[("ONESHOT_LOCALIZER__MAX_CANDIDATES", bad)])).expect_err(bad);
+            assert!(
+                format!("{e:#}").contains("localizer.max_candidates"),
+                "{e:#}"
+            );
+        }
+        let c = load(None, env(&[("ONESHOT_LOCALIZER__MAX_CANDIDATES", "4096")])).expect("4096");
+        assert_eq!(c.localizer.max_candidates, 4096);
         let e = load(None, env(&[("ONESHOT_MODE__KIND", "sometimes")])).expect_err("mode");
         assert!(format!("{e:#}").contains("mode.kind"), "{e:#}");
         for good in ["eigen+ctx", "/m/edge.onnx+ctx", "/m/edge.onnx"] {

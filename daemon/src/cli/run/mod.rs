@@ -73,6 +73,7 @@ pub fn build_localizer(cfg: &DaemonConfig) -> anyhow::Result<Localizer> {
     let config = LocalizerConfig {
         segmentation: seg_cfg,
         k: cfg.localizer.k,
+        max_candidates: cfg.localizer.max_candidates,
         min_clique: cfg.localizer.min_clique,
         epsilon_m: cfg.localizer.epsilon_m,
         confidence_threshold: cfg.localizer.confidence_threshold,
