@@ -131,13 +131,15 @@ pub(crate) fn mark_ground(
                 .zip(&cell_xyzr[base..base + width])
                 .enumerate()
             {
-                if l != empty_label {
-                    let at = j * stride + counts[j];
-                    block_cells[at] = (base + j) as u32;
-                    block_z[at] = p[2];
-                    block_h[at] = (p[0] * p[0] + p[1] * p[1]).sqrt();
-                    counts[j] += 1;
-                }
+                // Written whether or not the cell has a return (no branch on a pattern
+                // that is close to random); an empty cell's entry is overwritten by the
+                // next return of its column or lies beyond its count. `counts[j]` is
+                // below `rows` here, so the entry is inside the column's stride.
+                let at = j * stride + counts[j];
+                block_cells[at] = (base + j) as u32;
+                block_z[at] = p[2];
+                block_h[at] = (p[0] * p[0] + p[1] * p[1]).sqrt();
+                counts[j] += usize::from(l != empty_label);
             }
         }
         for (j, &m) in counts[..width].iter().enumerate() {
