@@ -1512,24 +1512,29 @@ impl Join<'_> {
         let labels = &mut labels[..rows * cols];
         for row in 0..rows {
             let base = row * cols;
+            // The last cell of this row with a return (ground or labelled) left of
+            // `col`, and its label: the left neighbour without reading the cells again.
+            let (mut last_col, mut last_label) = (usize::MAX, LABEL_EMPTY);
             for col in 0..cols {
                 let cell = base + col;
-                if labels[cell] != LABEL_NONE {
-                    continue;
+                match labels[cell] {
+                    LABEL_NONE => {}
+                    LABEL_EMPTY => continue,
+                    _ => {
+                        // Ground (before the labelling, a cell is empty, ground or
+                        // unlabelled).
+                        (last_col, last_label) = (col, LABEL_GROUND);
+                        continue;
+                    }
                 }
                 let mut l = LABEL_NONE;
-                // Left, not across the wrap.
-                for k in 1..self.gc.min(col) + 1 {
+                // Left, not across the wrap: the first return within `gc` columns (a
+                // ground one ends the look; `LABEL_EMPTY`: none yet in this row).
+                let k = col.wrapping_sub(last_col);
+                if k <= self.gc && last_label < LABEL_EMPTY {
                     let nb = cell - k;
-                    match labels[nb] {
-                        LABEL_EMPTY => continue,
-                        LABEL_GROUND => break,
-                        ln => {
-                            if self.joins(cell, nb, self.col_sin[k - 1], self.col_cos[k - 1]) {
-                                l = ln;
-                            }
-                            break;
-                        }
+                    if self.joins(cell, nb, self.col_sin[k - 1], self.col_cos[k - 1]) {
+                        l = last_label;
                     }
                 }
                 // Up.
@@ -1557,6 +1562,7 @@ impl Join<'_> {
                     l = next;
                 }
                 labels[cell] = l;
+                (last_col, last_label) = (col, l);
                 labelled[nl] = cell as u32;
                 nl += 1;
             }
