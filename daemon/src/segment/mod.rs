@@ -444,6 +444,8 @@ pub struct Segmenter {
     /// The cells the labelling gave a label, in row-major order (the gathering walks
     /// these instead of testing every cell of the image again).
     labelled: Vec<u32>,
+    /// Labelling: per column, the row and label of its last return so far.
+    up_scratch: Vec<[u32; 2]>,
     cluster_start: Vec<u32>,
     cluster_keep: Vec<u32>,
     /// Union-find parent per cluster label (fragment merging), and per root its cell
@@ -598,6 +600,7 @@ impl Segmenter {
             prov_final: vec![0; cells + 1],
             queue: vec![0; cells],
             labelled: vec![0; cells],
+            up_scratch: vec![[0; 2]; cols],
             cluster_start: Vec::with_capacity(cells + 1),
             cluster_keep: Vec::with_capacity(cells + 1),
             parent: vec![0; cells + 1],
@@ -898,6 +901,7 @@ impl Segmenter {
             &mut self.cell_label,
             &mut self.prov_parent,
             &mut self.labelled,
+            &mut self.up_scratch,
         );
         self.cluster_start.clear();
         // Fragment merging reads the clusters' cells from the queue; without it, the
@@ -1506,10 +1510,15 @@ impl Join<'_> {
         labels: &mut [u32],
         parent: &mut [u32],
         labelled: &mut [u32],
+        up: &mut [[u32; 2]],
     ) -> (usize, usize) {
         let mut next = 0u32;
         let mut nl = 0usize;
         let labels = &mut labels[..rows * cols];
+        // Per column, the row of its last return above the current row and its label
+        // (`LABEL_EMPTY`: none yet): the upper neighbour without reading the cells again.
+        let up = &mut up[..cols];
+        up.fill([u32::MAX, LABEL_EMPTY]);
         for row in 0..rows {
             let base = row * cols;
             // The last cell of this row with a return (ground or labelled) left of
@@ -1524,6 +1533,7 @@ impl Join<'_> {
                         // Ground (before the labelling, a cell is empty, ground or
                         // unlabelled).
                         (last_col, last_label) = (col, LABEL_GROUND);
+                        up[col] = [row as u32, LABEL_GROUND];
                         continue;
                     }
                 }
@@ -1537,23 +1547,18 @@ impl Join<'_> {
                         l = last_label;
                     }
                 }
-                // Up.
-                for k in 1..self.gr.min(row) + 1 {
+                // Up: the first return within `gr` rows (as for the left one).
+                let [up_row, ln] = up[col];
+                let k = row.wrapping_sub(up_row as usize);
+                if k <= self.gr && ln < LABEL_EMPTY {
                     let nb = cell - k * cols;
-                    match labels[nb] {
-                        LABEL_EMPTY => continue,
-                        LABEL_GROUND => break,
-                        ln => {
-                            let g = (row - k) * self.gr + k - 1;
-                            if ln != l && self.joins(cell, nb, self.row_sin[g], self.row_cos[g]) {
-                                l = if l == LABEL_NONE {
-                                    ln
-                                } else {
-                                    union(parent, l, ln)
-                                };
-                            }
-                            break;
-                        }
+                    let g = (row - k) * self.gr + k - 1;
+                    if ln != l && self.joins(cell, nb, self.row_sin[g], self.row_cos[g]) {
+                        l = if l == LABEL_NONE {
+                            ln
+                        } else {
+                            union(parent, l, ln)
+                        };
                     }
                 }
                 if l == LABEL_NONE {
@@ -1563,6 +1568,7 @@ impl Join<'_> {
                 }
                 labels[cell] = l;
                 (last_col, last_label) = (col, l);
+                up[col] = [row as u32, l];
                 labelled[nl] = cell as u32;
                 nl += 1;
             }
