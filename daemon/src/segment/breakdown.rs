@@ -164,7 +164,7 @@ pub(crate) fn add_scan(
                 None => Some(Fate::SmallCluster),
                 Some(l) => {
                     let r = find(&mut seg.parent, l);
-                    let kept = seg.cluster_keep[l as usize - 1] != u32::MAX;
+                    let kept = seg.cluster_keep[l as usize + 1] != u32::MAX;
                     if kept {
                         Some(Fate::CellCollision)
                     } else if root_cells[&r] < seg.cfg.min_points {

@@ -602,7 +602,7 @@ impl Segmenter {
             labelled: vec![0; cells],
             up_scratch: vec![[0; 2]; cols],
             cluster_start: Vec::with_capacity(cells + 1),
-            cluster_keep: Vec::with_capacity(cells + 1),
+            cluster_keep: Vec::with_capacity(cells + 2),
             parent: vec![0; cells + 1],
             root_cells: vec![0; cells + 1],
             cluster_cells: vec![0; cells + 1],
@@ -979,6 +979,8 @@ impl Segmenter {
             }
         }
         self.cluster_keep.clear();
+        // See `PointAssign::cluster_keep`.
+        self.cluster_keep.extend([POINT_GROUND, POINT_NONE]);
         for l in 1..nclusters + 1 {
             let root = find(&mut self.parent, l as u32) as usize;
             self.cluster_keep.push(self.root_cells[root]);
@@ -1421,7 +1423,9 @@ struct PointAssign<'a> {
     cell_join_m: f32,
     cell_label: &'a [u32],
     cell_xyzr: &'a [[f32; 4]],
-    /// Per cluster label − 1, its segment or `u32::MAX` (= [`POINT_NONE`]).
+    /// Per cell label + 1 (wrapping: [`LABEL_GROUND`] at 0, [`LABEL_NONE`] at 1, cluster
+    /// `l` at `l + 1`), the segment of its points: [`POINT_GROUND`], [`POINT_NONE`], or the
+    /// cluster's segment or `u32::MAX` (= [`POINT_NONE`]).
     cluster_keep: &'a [u32],
 }
 
@@ -1434,19 +1438,23 @@ impl PointAssign<'_> {
             return POINT_NONE;
         }
         let cell = cell as usize;
-        let lab = self.cell_label[cell];
-        if lab == LABEL_GROUND {
-            return POINT_GROUND;
-        }
-        if lab == LABEL_NONE || lab == LABEL_EMPTY {
+        // Ground, unlabelled and cluster cells by one lookup (no branch on the
+        // near-random pattern of ground and object points along a ring); an empty cell's
+        // label is past the table.
+        let Some(&seg) = self
+            .cluster_keep
+            .get(self.cell_label[cell].wrapping_add(1) as usize)
+        else {
             return POINT_NONE;
-        }
+        };
         // The cell's own return has the cell's range exactly, so it passes (no need to
-        // know which point it was).
-        if (range - self.cell_xyzr[cell][3]).abs() > self.cell_join_m {
-            return POINT_NONE;
+        // know which point it was). Ground points take no range test.
+        let far = (range - self.cell_xyzr[cell][3]).abs() > self.cell_join_m;
+        if far & (seg < POINT_GROUND) {
+            POINT_NONE
+        } else {
+            seg
         }
-        self.cluster_keep[lab as usize - 1]
     }
 }
 
