@@ -1680,16 +1680,27 @@ fn gather_cluster_boxes(
     cell_points: &[u32],
     labelled: &[u32],
 ) -> usize {
+    // The cluster of the current run of cells (consecutive labelled cells mostly belong
+    // to one) is grown in registers and written back when the run ends, so that its box
+    // and counts do not go through memory cell after cell.
+    let (mut cur, mut cur_count, mut cur_points) = (0usize, 0u32, 0u32);
+    let mut cur_box = [[f32::INFINITY; 4], [f32::NEG_INFINITY; 4]];
     let nclusters = number_clusters(labels, parent, final_of, labelled, |cell, f, new| {
         let f = f as usize;
-        if new {
-            counts[f] = 0;
-            boxes[f] = [[f32::INFINITY; 4], [f32::NEG_INFINITY; 4]];
-            points[f] = 0;
+        if f != cur {
+            if cur != 0 {
+                (counts[cur], points[cur], boxes[cur]) = (cur_count, cur_points, cur_box);
+            }
+            (cur_count, cur_points, cur_box) = if new {
+                (0, 0, [[f32::INFINITY; 4], [f32::NEG_INFINITY; 4]])
+            } else {
+                (counts[f], points[f], boxes[f])
+            };
+            cur = f;
         }
-        counts[f] += 1;
-        points[f] += cell_points[cell as usize];
-        let (p, [lo, hi]) = (&cell_xyzr[cell as usize], &mut boxes[f]);
+        cur_count += 1;
+        cur_points += cell_points[cell as usize];
+        let (p, [lo, hi]) = (&cell_xyzr[cell as usize], &mut cur_box);
         // Cells hold finite returns: plain comparisons (no NaN handling) suffice. Which
         // of +0 and −0 a tie keeps does not matter: only extents (max − min) are used.
         for a in 0..4 {
@@ -1697,6 +1708,9 @@ fn gather_cluster_boxes(
             hi[a] = if p[a] > hi[a] { p[a] } else { hi[a] };
         }
     });
+    if cur != 0 {
+        (counts[cur], points[cur], boxes[cur]) = (cur_count, cur_points, cur_box);
+    }
     nclusters as usize
 }
 
