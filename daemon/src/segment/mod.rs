@@ -449,15 +449,15 @@ pub struct Segmenter {
     cluster_start: Vec<u32>,
     cluster_keep: Vec<u32>,
     /// Union-find parent per cluster label (fragment merging), and per root its cell
-    /// count, box (min xyz, max xyz) and segment id.
+    /// count (then segment id) and box (`root_box`).
     parent: Vec<u32>,
     root_cells: Vec<u32>,
     /// Cells of each cluster of the β test.
     cluster_cells: Vec<u32>,
-    root_box: Vec<[f32; 6]>,
-    /// Without fragment merging, per cluster its box as min and max of the cells' x, y,
-    /// z and range (whole records, one SIMD operation each; the range is not used).
-    cluster_box: Vec<[[f32; 4]; 2]>,
+    /// Per root its box, min and max: with fragment merging of x, y and z (the fourth
+    /// entry unused); without, per cluster of the cells' whole x, y, z and range records
+    /// (one SIMD operation each; the range is not used). One buffer for both.
+    root_box: Vec<[[f32; 4]; 2]>,
     /// Per cluster of the β test, its horizontal box (min x, min y, max x, max y),
     /// for merging by footprint.
     cluster_xy: Vec<[f32; 4]>,
@@ -606,8 +606,7 @@ impl Segmenter {
             parent: vec![0; cells + 1],
             root_cells: vec![0; cells + 1],
             cluster_cells: vec![0; cells + 1],
-            root_box: vec![[0.0; 6]; cells + 1],
-            cluster_box: vec![[[0.0; 4]; 2]; cells + 1],
+            root_box: vec![[[0.0; 4]; 2]; cells + 1],
             cluster_xy: vec![[0.0; 4]; cells + 1],
             merge_row_sin,
             merge_col_sin,
@@ -925,7 +924,7 @@ impl Segmenter {
                 &mut self.prov_parent[..nprov + 1],
                 &mut self.prov_final[..nprov + 1],
                 &mut self.root_cells,
-                &mut self.cluster_box,
+                &mut self.root_box,
                 &mut self.root_points,
                 &self.cell_xyzr,
                 &self.cell_points,
@@ -950,13 +949,8 @@ impl Segmenter {
                 continue;
             }
             let cells = self.root_cells[l] as usize;
-            let ext = if merging {
-                let b = &self.root_box[l];
-                [b[3] - b[0], b[4] - b[1], b[5] - b[2]]
-            } else {
-                let [lo, hi] = &self.cluster_box[l];
-                [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]]
-            };
+            let [lo, hi] = &self.root_box[l];
+            let ext = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
             let largest = ext[0].max(ext[1]).max(ext[2]);
             let horizontal = ext[0].max(ext[1]);
             let mut keep = cells >= self.cfg.min_points
@@ -1121,6 +1115,7 @@ fn wrap_column(c: isize, cols: usize) -> usize {
 }
 
 /// An empty 3-D box (min x, y, z, max x, y, z) that any point grows.
+#[cfg(test)]
 pub(crate) const EMPTY_BOX: [f32; 6] = [
     f32::INFINITY,
     f32::INFINITY,
@@ -1215,7 +1210,7 @@ impl Segmenter {
         }
         self.merge_fragments(false, clusters_end);
         for l in 1..nclusters + 1 {
-            self.root_box[l] = EMPTY_BOX;
+            self.root_box[l] = [[f32::INFINITY; 4], [f32::NEG_INFINITY; 4]];
             self.root_points[l] = 0;
         }
         for k in 0..nclusters {
@@ -1229,12 +1224,12 @@ impl Segmenter {
                 .cluster_start
                 .get(k + 1)
                 .map_or(clusters_end, |&v| v as usize);
-            let b = &mut self.root_box[root];
+            let [lo, hi] = &mut self.root_box[root];
             for &cell in &self.queue[s..e] {
                 let p = &self.cell_xyzr[cell as usize];
                 for a in 0..3 {
-                    b[a] = b[a].min(p[a]);
-                    b[a + 3] = b[a + 3].max(p[a]);
+                    lo[a] = lo[a].min(p[a]);
+                    hi[a] = hi[a].max(p[a]);
                 }
                 self.root_points[root] += self.cell_points[cell as usize];
             }
@@ -1532,6 +1527,9 @@ impl Join<'_> {
             // The last cell of this row with a return (ground or labelled) left of
             // `col`, and its label: the left neighbour without reading the cells again.
             let (mut last_col, mut last_label) = (usize::MAX, LABEL_EMPTY);
+            // Indexed: the iterator form (zipping `up` with the row's labels) measured
+            // slower (HDL-64 labelling 1.04 -> 1.10 ms).
+            #[allow(clippy::needless_range_loop)]
             for col in 0..cols {
                 let cell = base + col;
                 match labels[cell] {
