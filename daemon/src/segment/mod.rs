@@ -444,18 +444,20 @@ pub struct Segmenter {
     /// The cells the labelling gave a label, in row-major order (the gathering walks
     /// these instead of testing every cell of the image again).
     labelled: Vec<u32>,
+    /// Labelling: per column, the row and label of its last return so far.
+    up_scratch: Vec<[u32; 2]>,
     cluster_start: Vec<u32>,
     cluster_keep: Vec<u32>,
     /// Union-find parent per cluster label (fragment merging), and per root its cell
-    /// count, box (min xyz, max xyz) and segment id.
+    /// count (then segment id) and box (`root_box`).
     parent: Vec<u32>,
     root_cells: Vec<u32>,
     /// Cells of each cluster of the β test.
     cluster_cells: Vec<u32>,
-    root_box: Vec<[f32; 6]>,
-    /// Without fragment merging, per cluster its box as min and max of the cells' x, y,
-    /// z and range (whole records, one SIMD operation each; the range is not used).
-    cluster_box: Vec<[[f32; 4]; 2]>,
+    /// Per root its box, min and max: with fragment merging of x, y and z (the fourth
+    /// entry unused); without, per cluster of the cells' whole x, y, z and range records
+    /// (one SIMD operation each; the range is not used). One buffer for both.
+    root_box: Vec<[[f32; 4]; 2]>,
     /// Per cluster of the β test, its horizontal box (min x, min y, max x, max y),
     /// for merging by footprint.
     cluster_xy: Vec<[f32; 4]>,
@@ -598,13 +600,13 @@ impl Segmenter {
             prov_final: vec![0; cells + 1],
             queue: vec![0; cells],
             labelled: vec![0; cells],
+            up_scratch: vec![[0; 2]; cols],
             cluster_start: Vec::with_capacity(cells + 1),
-            cluster_keep: Vec::with_capacity(cells + 1),
+            cluster_keep: Vec::with_capacity(cells + 2),
             parent: vec![0; cells + 1],
             root_cells: vec![0; cells + 1],
             cluster_cells: vec![0; cells + 1],
-            root_box: vec![[0.0; 6]; cells + 1],
-            cluster_box: vec![[[0.0; 4]; 2]; cells + 1],
+            root_box: vec![[[0.0; 4]; 2]; cells + 1],
             cluster_xy: vec![[0.0; 4]; cells + 1],
             merge_row_sin,
             merge_col_sin,
@@ -898,6 +900,7 @@ impl Segmenter {
             &mut self.cell_label,
             &mut self.prov_parent,
             &mut self.labelled,
+            &mut self.up_scratch,
         );
         self.cluster_start.clear();
         // Fragment merging reads the clusters' cells from the queue; without it, the
@@ -921,7 +924,7 @@ impl Segmenter {
                 &mut self.prov_parent[..nprov + 1],
                 &mut self.prov_final[..nprov + 1],
                 &mut self.root_cells,
-                &mut self.cluster_box,
+                &mut self.root_box,
                 &mut self.root_points,
                 &self.cell_xyzr,
                 &self.cell_points,
@@ -946,13 +949,8 @@ impl Segmenter {
                 continue;
             }
             let cells = self.root_cells[l] as usize;
-            let ext = if merging {
-                let b = &self.root_box[l];
-                [b[3] - b[0], b[4] - b[1], b[5] - b[2]]
-            } else {
-                let [lo, hi] = &self.cluster_box[l];
-                [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]]
-            };
+            let [lo, hi] = &self.root_box[l];
+            let ext = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
             let largest = ext[0].max(ext[1]).max(ext[2]);
             let horizontal = ext[0].max(ext[1]);
             let mut keep = cells >= self.cfg.min_points
@@ -975,6 +973,8 @@ impl Segmenter {
             }
         }
         self.cluster_keep.clear();
+        // See `PointAssign::cluster_keep`.
+        self.cluster_keep.extend([POINT_GROUND, POINT_NONE]);
         for l in 1..nclusters + 1 {
             let root = find(&mut self.parent, l as u32) as usize;
             self.cluster_keep.push(self.root_cells[root]);
@@ -1115,6 +1115,7 @@ fn wrap_column(c: isize, cols: usize) -> usize {
 }
 
 /// An empty 3-D box (min x, y, z, max x, y, z) that any point grows.
+#[cfg(test)]
 pub(crate) const EMPTY_BOX: [f32; 6] = [
     f32::INFINITY,
     f32::INFINITY,
@@ -1209,7 +1210,7 @@ impl Segmenter {
         }
         self.merge_fragments(false, clusters_end);
         for l in 1..nclusters + 1 {
-            self.root_box[l] = EMPTY_BOX;
+            self.root_box[l] = [[f32::INFINITY; 4], [f32::NEG_INFINITY; 4]];
             self.root_points[l] = 0;
         }
         for k in 0..nclusters {
@@ -1223,12 +1224,12 @@ impl Segmenter {
                 .cluster_start
                 .get(k + 1)
                 .map_or(clusters_end, |&v| v as usize);
-            let b = &mut self.root_box[root];
+            let [lo, hi] = &mut self.root_box[root];
             for &cell in &self.queue[s..e] {
                 let p = &self.cell_xyzr[cell as usize];
                 for a in 0..3 {
-                    b[a] = b[a].min(p[a]);
-                    b[a + 3] = b[a + 3].max(p[a]);
+                    lo[a] = lo[a].min(p[a]);
+                    hi[a] = hi[a].max(p[a]);
                 }
                 self.root_points[root] += self.cell_points[cell as usize];
             }
@@ -1417,7 +1418,9 @@ struct PointAssign<'a> {
     cell_join_m: f32,
     cell_label: &'a [u32],
     cell_xyzr: &'a [[f32; 4]],
-    /// Per cluster label − 1, its segment or `u32::MAX` (= [`POINT_NONE`]).
+    /// Per cell label + 1 (wrapping: [`LABEL_GROUND`] at 0, [`LABEL_NONE`] at 1, cluster
+    /// `l` at `l + 1`), the segment of its points: [`POINT_GROUND`], [`POINT_NONE`], or the
+    /// cluster's segment or `u32::MAX` (= [`POINT_NONE`]).
     cluster_keep: &'a [u32],
 }
 
@@ -1430,19 +1433,23 @@ impl PointAssign<'_> {
             return POINT_NONE;
         }
         let cell = cell as usize;
-        let lab = self.cell_label[cell];
-        if lab == LABEL_GROUND {
-            return POINT_GROUND;
-        }
-        if lab == LABEL_NONE || lab == LABEL_EMPTY {
+        // Ground, unlabelled and cluster cells by one lookup (no branch on the
+        // near-random pattern of ground and object points along a ring); an empty cell's
+        // label is past the table.
+        let Some(&seg) = self
+            .cluster_keep
+            .get(self.cell_label[cell].wrapping_add(1) as usize)
+        else {
             return POINT_NONE;
-        }
+        };
         // The cell's own return has the cell's range exactly, so it passes (no need to
-        // know which point it was).
-        if (range - self.cell_xyzr[cell][3]).abs() > self.cell_join_m {
-            return POINT_NONE;
+        // know which point it was). Ground points take no range test.
+        let far = (range - self.cell_xyzr[cell][3]).abs() > self.cell_join_m;
+        if far & (seg < POINT_GROUND) {
+            POINT_NONE
+        } else {
+            seg
         }
-        self.cluster_keep[lab as usize - 1]
     }
 }
 
@@ -1506,49 +1513,58 @@ impl Join<'_> {
         labels: &mut [u32],
         parent: &mut [u32],
         labelled: &mut [u32],
+        up: &mut [[u32; 2]],
     ) -> (usize, usize) {
         let mut next = 0u32;
         let mut nl = 0usize;
         let labels = &mut labels[..rows * cols];
+        // Per column, the row of its last return above the current row and its label
+        // (`LABEL_EMPTY`: none yet): the upper neighbour without reading the cells again.
+        let up = &mut up[..cols];
+        up.fill([u32::MAX, LABEL_EMPTY]);
         for row in 0..rows {
             let base = row * cols;
+            // The last cell of this row with a return (ground or labelled) left of
+            // `col`, and its label: the left neighbour without reading the cells again.
+            let (mut last_col, mut last_label) = (usize::MAX, LABEL_EMPTY);
+            // Indexed: the iterator form (zipping `up` with the row's labels) measured
+            // slower (HDL-64 labelling 1.04 -> 1.10 ms).
+            #[allow(clippy::needless_range_loop)]
             for col in 0..cols {
                 let cell = base + col;
-                if labels[cell] != LABEL_NONE {
-                    continue;
-                }
-                let mut l = LABEL_NONE;
-                // Left, not across the wrap.
-                for k in 1..self.gc.min(col) + 1 {
-                    let nb = cell - k;
-                    match labels[nb] {
-                        LABEL_EMPTY => continue,
-                        LABEL_GROUND => break,
-                        ln => {
-                            if self.joins(cell, nb, self.col_sin[k - 1], self.col_cos[k - 1]) {
-                                l = ln;
-                            }
-                            break;
-                        }
+                match labels[cell] {
+                    LABEL_NONE => {}
+                    LABEL_EMPTY => continue,
+                    _ => {
+                        // Ground (before the labelling, a cell is empty, ground or
+                        // unlabelled).
+                        (last_col, last_label) = (col, LABEL_GROUND);
+                        up[col] = [row as u32, LABEL_GROUND];
+                        continue;
                     }
                 }
-                // Up.
-                for k in 1..self.gr.min(row) + 1 {
+                let mut l = LABEL_NONE;
+                // Left, not across the wrap: the first return within `gc` columns (a
+                // ground one ends the look; `LABEL_EMPTY`: none yet in this row).
+                let k = col.wrapping_sub(last_col);
+                if k <= self.gc && last_label < LABEL_EMPTY {
+                    let nb = cell - k;
+                    if self.joins(cell, nb, self.col_sin[k - 1], self.col_cos[k - 1]) {
+                        l = last_label;
+                    }
+                }
+                // Up: the first return within `gr` rows (as for the left one).
+                let [up_row, ln] = up[col];
+                let k = row.wrapping_sub(up_row as usize);
+                if k <= self.gr && ln < LABEL_EMPTY {
                     let nb = cell - k * cols;
-                    match labels[nb] {
-                        LABEL_EMPTY => continue,
-                        LABEL_GROUND => break,
-                        ln => {
-                            let g = (row - k) * self.gr + k - 1;
-                            if ln != l && self.joins(cell, nb, self.row_sin[g], self.row_cos[g]) {
-                                l = if l == LABEL_NONE {
-                                    ln
-                                } else {
-                                    union(parent, l, ln)
-                                };
-                            }
-                            break;
-                        }
+                    let g = (row - k) * self.gr + k - 1;
+                    if ln != l && self.joins(cell, nb, self.row_sin[g], self.row_cos[g]) {
+                        l = if l == LABEL_NONE {
+                            ln
+                        } else {
+                            union(parent, l, ln)
+                        };
                     }
                 }
                 if l == LABEL_NONE {
@@ -1557,6 +1573,8 @@ impl Join<'_> {
                     l = next;
                 }
                 labels[cell] = l;
+                (last_col, last_label) = (col, l);
+                up[col] = [row as u32, l];
                 labelled[nl] = cell as u32;
                 nl += 1;
             }
@@ -1660,16 +1678,27 @@ fn gather_cluster_boxes(
     cell_points: &[u32],
     labelled: &[u32],
 ) -> usize {
+    // The cluster of the current run of cells (consecutive labelled cells mostly belong
+    // to one) is grown in registers and written back when the run ends, so that its box
+    // and counts do not go through memory cell after cell.
+    let (mut cur, mut cur_count, mut cur_points) = (0usize, 0u32, 0u32);
+    let mut cur_box = [[f32::INFINITY; 4], [f32::NEG_INFINITY; 4]];
     let nclusters = number_clusters(labels, parent, final_of, labelled, |cell, f, new| {
         let f = f as usize;
-        if new {
-            counts[f] = 0;
-            boxes[f] = [[f32::INFINITY; 4], [f32::NEG_INFINITY; 4]];
-            points[f] = 0;
+        if f != cur {
+            if cur != 0 {
+                (counts[cur], points[cur], boxes[cur]) = (cur_count, cur_points, cur_box);
+            }
+            (cur_count, cur_points, cur_box) = if new {
+                (0, 0, [[f32::INFINITY; 4], [f32::NEG_INFINITY; 4]])
+            } else {
+                (counts[f], points[f], boxes[f])
+            };
+            cur = f;
         }
-        counts[f] += 1;
-        points[f] += cell_points[cell as usize];
-        let (p, [lo, hi]) = (&cell_xyzr[cell as usize], &mut boxes[f]);
+        cur_count += 1;
+        cur_points += cell_points[cell as usize];
+        let (p, [lo, hi]) = (&cell_xyzr[cell as usize], &mut cur_box);
         // Cells hold finite returns: plain comparisons (no NaN handling) suffice. Which
         // of +0 and −0 a tie keeps does not matter: only extents (max − min) are used.
         for a in 0..4 {
@@ -1677,6 +1706,9 @@ fn gather_cluster_boxes(
             hi[a] = if p[a] > hi[a] { p[a] } else { hi[a] };
         }
     });
+    if cur != 0 {
+        (counts[cur], points[cur], boxes[cur]) = (cur_count, cur_points, cur_box);
+    }
     nclusters as usize
 }
 
