@@ -70,7 +70,7 @@ fn eigen_baseline_is_the_localizers_describer_with_a_breakdown() {
     // With the scan context (`+ctx`): the same segments, the context describer's id and
     // SHA-256, and still every query finds itself first.
     let c = eval_model("eigen+ctx", &s0, &s0, &tmp.path().join("ctx-self"), &[]);
-    assert_eq!(c["model_id"], "eigen-v1+ctx-v1");
+    assert_eq!(c["model_id"], "eigen-v1+ctx-v2");
     let sha = oneshot::describe::context::sha256_of(&oneshot::describe::eigen::MODEL_SHA256);
     assert_eq!(
         c["model_sha256"].as_str(),

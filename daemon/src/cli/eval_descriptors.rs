@@ -142,6 +142,8 @@ fn collect(
     };
     let mut scratch = Vec::new();
     let mut frame_desc = Vec::new();
+    let mut frame_ctx = Vec::new();
+    let mut ctx_scratch = context::ContextScratch::default();
     for frame in frames {
         // One label per point, checked by the reader.
         let fr = seq.read_frame(frame)?;
@@ -160,6 +162,10 @@ fn collect(
         if let Describer::Eigen(e) = d {
             frame_desc.resize(view.len() * dim, 0.0);
             e.describe(&view, &mut frame_desc)?;
+        }
+        if with_context {
+            frame_ctx.resize(view.len() * context::DIM, 0.0);
+            context::scan_contexts(&view, &mut ctx_scratch, &mut frame_ctx)?;
         }
         let mut pts: Vec<&[oneshot::cloud::Point]> = Vec::new();
         for (i, s) in view.iter().enumerate() {
@@ -188,9 +194,8 @@ fn collect(
                 _ => continue,
             };
             if with_context {
-                let mut ctx = [0f32; context::DIM];
-                context::context_of(&view, i, &mut ctx);
-                set.ctx.extend_from_slice(&ctx);
+                set.ctx
+                    .extend_from_slice(&frame_ctx[i * context::DIM..(i + 1) * context::DIM]);
             }
             set.obj.push(inst);
             set.class.push(class);
