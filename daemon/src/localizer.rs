@@ -126,6 +126,19 @@ pub const COVARIANCE_SCALE: f64 = 7.4;
 /// fused model: 151 MB at 4096; 100,000 candidates would need 40 GB).
 pub const MAX_CANDIDATES_LIMIT: usize = 4096;
 
+/// `max_candidates` must be in 1..=[`MAX_CANDIDATES_LIMIT`] ([`LocalizerError::Setting`]).
+pub fn check_max_candidates(max_candidates: usize) -> Result<(), LocalizerError> {
+    if (1..=MAX_CANDIDATES_LIMIT).contains(&max_candidates) {
+        return Ok(());
+    }
+    Err(LocalizerError::Setting {
+        name: "max_candidates",
+        value: max_candidates,
+        max: MAX_CANDIDATES_LIMIT,
+        why: " (the clique solver's memory grows with its square)",
+    })
+}
+
 impl Default for LocalizerConfig {
     fn default() -> Self {
         LocalizerConfig {
@@ -506,14 +519,7 @@ impl Localizer {
                 map_dim: map.meta.dim,
             });
         }
-        if !(1..=MAX_CANDIDATES_LIMIT).contains(&config.max_candidates) {
-            return Err(LocalizerError::Setting {
-                name: "max_candidates",
-                value: config.max_candidates,
-                max: MAX_CANDIDATES_LIMIT,
-                why: " (the clique solver's memory grows with its square)",
-            });
-        }
+        check_max_candidates(config.max_candidates)?;
         let mut segmenter = Segmenter::new(sensor, config.segmentation.clone())?;
         segmenter.set_source_sensor(source_sensor)?;
         let max_seg = config.segmentation.max_segments;

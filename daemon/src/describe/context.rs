@@ -117,9 +117,8 @@ pub fn scan_contexts(
     scratch.range_m.clear();
     let mut ctx = [0f32; DIM];
     for (i, s) in view.iter().enumerate() {
-        if !context_of(view, i, &mut ctx) {
-            ctx = [0.0; DIM];
-        }
+        // `i` is a segment of `view`: `context_of` writes its values.
+        context_of(view, i, &mut ctx);
         scratch.raw.extend_from_slice(&ctx);
         let c = s.info.centroid;
         scratch.range_m.push((c[0] * c[0] + c[1] * c[1]).sqrt());
@@ -331,6 +330,21 @@ mod tests {
             scan_contexts(&view, &mut scratch, &mut short),
             Err(DescribeError::BufferTooSmall { .. })
         ));
+    }
+
+    #[test]
+    fn the_hashed_definition_states_the_constants() {
+        // The map refuses a describer by this text's hash: a changed constant must change it.
+        let edges: Vec<String> = EDGES_M.iter().map(|e| format!("{e}")).collect();
+        for part in [
+            format!("{CONTEXT_ID}:"),
+            format!("{WEIGHT}*ln(1+count)"),
+            format!("bins {} m", edges.join(" ")),
+            format!("top <= {TALL_Z_M:.1} m"),
+            format!("within {RANGE_BAND_M:.1} m"),
+        ] {
+            assert!(DEFINITION.contains(&part), "{part:?} not in {DEFINITION:?}");
+        }
     }
 
     #[test]

@@ -111,25 +111,18 @@ pub(crate) fn add_scan(
         let l = labels[i];
         is_object(l).then_some(l >> 16)
     };
-    // Cluster (before merging) of each cell; its root's size and box.
+    // Cluster (before merging) of each cell; its root's size.
     let cell_cluster = |cell: usize| -> Option<u32> {
         let l = seg.cell_label[cell];
         (l != LABEL_EMPTY && l != LABEL_GROUND && l != LABEL_NONE).then_some(l)
     };
     let mut root_cells: HashMap<u32, usize> = HashMap::new();
-    let mut root_box: HashMap<u32, [f32; 6]> = HashMap::new();
     let mut cluster_cells: HashMap<u32, usize> = HashMap::new();
     for cell in 0..rows * cols {
         if let Some(l) = cell_cluster(cell) {
             *cluster_cells.entry(l).or_default() += 1;
             let r = find(&mut seg.parent, l);
             *root_cells.entry(r).or_default() += 1;
-            let p = seg.cell_xyzr[cell];
-            let b = root_box.entry(r).or_insert(super::EMPTY_BOX);
-            for a in 0..3 {
-                b[a] = b[a].min(p[a]);
-                b[a + 3] = b[a + 3].max(p[a]);
-            }
         }
     }
     // Per object: points, fates, clusters.

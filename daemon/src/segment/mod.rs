@@ -1114,16 +1114,8 @@ fn wrap_column(c: isize, cols: usize) -> usize {
     }) as usize
 }
 
-/// An empty 3-D box (min x, y, z, max x, y, z) that any point grows.
-#[cfg(test)]
-pub(crate) const EMPTY_BOX: [f32; 6] = [
-    f32::INFINITY,
-    f32::INFINITY,
-    f32::INFINITY,
-    f32::NEG_INFINITY,
-    f32::NEG_INFINITY,
-    f32::NEG_INFINITY,
-];
+/// An empty box of (x, y, z, range) records, min then max, that any record grows.
+const EMPTY_BOX: [[f32; 4]; 2] = [[f32::INFINITY; 4], [f32::NEG_INFINITY; 4]];
 
 /// Division of `u32`s by a fixed divisor as a multiplication: `⌊n / d⌋ = (M·n) >> 64`
 /// with `M = ⌈2⁶⁴ / d⌉`, exact for every 32-bit `n` and `d` (Lemire, Kaser & Kurz 2019);
@@ -1210,7 +1202,7 @@ impl Segmenter {
         }
         self.merge_fragments(false, clusters_end);
         for l in 1..nclusters + 1 {
-            self.root_box[l] = [[f32::INFINITY; 4], [f32::NEG_INFINITY; 4]];
+            self.root_box[l] = EMPTY_BOX;
             self.root_points[l] = 0;
         }
         for k in 0..nclusters {
@@ -1682,7 +1674,7 @@ fn gather_cluster_boxes(
     // to one) is grown in registers and written back when the run ends, so that its box
     // and counts do not go through memory cell after cell.
     let (mut cur, mut cur_count, mut cur_points) = (0usize, 0u32, 0u32);
-    let mut cur_box = [[f32::INFINITY; 4], [f32::NEG_INFINITY; 4]];
+    let mut cur_box = EMPTY_BOX;
     let nclusters = number_clusters(labels, parent, final_of, labelled, |cell, f, new| {
         let f = f as usize;
         if f != cur {
@@ -1690,7 +1682,7 @@ fn gather_cluster_boxes(
                 (counts[cur], points[cur], boxes[cur]) = (cur_count, cur_points, cur_box);
             }
             (cur_count, cur_points, cur_box) = if new {
-                (0, 0, [[f32::INFINITY; 4], [f32::NEG_INFINITY; 4]])
+                (0, 0, EMPTY_BOX)
             } else {
                 (counts[f], points[f], boxes[f])
             };

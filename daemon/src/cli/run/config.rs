@@ -423,14 +423,8 @@ impl DaemonConfig {
             );
         }
         at_least("localizer.k", self.localizer.k, 1)?;
-        let max_candidates = oneshot::localizer::MAX_CANDIDATES_LIMIT;
-        if !(1..=max_candidates).contains(&self.localizer.max_candidates) {
-            bail!(
-                "config key localizer.max_candidates = {}: must be in 1..={max_candidates} \
-                 (the clique solver's memory grows with its square)",
-                self.localizer.max_candidates
-            );
-        }
+        oneshot::localizer::check_max_candidates(self.localizer.max_candidates)
+            .with_context(|| "config key localizer.max_candidates")?;
         at_least("localizer.min_clique", self.localizer.min_clique, 3)?;
         if !(self.localizer.epsilon_m.is_finite() && self.localizer.epsilon_m > 0.0) {
             bail!(
