@@ -129,7 +129,53 @@ fn main() {
         );
     }
     bench_dim64(&mut rng);
+    bench_learned(&mut rng);
     bench_load(&mut rng);
+}
+
+/// A learned descriptor's map (`$ONESHOT_BENCH_LEARNED_MAP`, e.g. one built with
+/// `--model models/edge.onnx`; skipped without one): brute force as the localizer runs
+/// it, 40 queries (a scan's segments) taken from the map with noise, k = 60.
+fn bench_learned(rng: &mut ChaCha8Rng) {
+    let Ok(path) = std::env::var("ONESHOT_BENCH_LEARNED_MAP") else {
+        println!(
+            "# match_learned: skipped (set ONESHOT_BENCH_LEARNED_MAP to a map built with a learned model)"
+        );
+        return;
+    };
+    let map = match oneshot::map::load(std::path::Path::new(&path)) {
+        Ok(m) => m,
+        Err(e) => {
+            println!("# match_learned: skipped ({path}: {e})");
+            return;
+        }
+    };
+    let (dim, d) = (map.meta.dim, &map.segments.descriptors);
+    let nm = d.len() / dim;
+    const NQ: usize = 40;
+    let queries: Vec<f32> = (0..NQ)
+        .flat_map(|i| {
+            let r = (i * 7919) % nm;
+            d[r * dim..(r + 1) * dim].to_vec()
+        })
+        .map(|v| v + rng.random_range(-0.05..0.05))
+        .collect();
+    let mut m = Matcher::new(K, dim, NQ);
+    m.knn(d, &queries).expect("knn");
+    let reps = 10;
+    let mut times = Vec::with_capacity(reps);
+    for _ in 0..reps {
+        let t = Instant::now();
+        m.knn(d, &queries).expect("knn");
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    times.sort_by(f64::total_cmp);
+    println!(
+        "BENCH\tmatch_learned_brute\t{:.2}\tms\tmedian of {reps}; {NQ} queries, k={K}, {nm} map segments of dim {dim} ({}), best {:.2}",
+        times[reps / 2],
+        map.meta.model_id,
+        times[0]
+    );
 }
 
 /// The learned descriptors' case: 64 floats, synthetic clusters, 100k map segments.

@@ -2,24 +2,32 @@
 //! every query descriptor, by exact brute force over the map's row-major descriptor
 //! array.
 //!
-//! The map is walked in blocks of rows that stay in cache while every query's
-//! distances to the block go into a scratch buffer (straight-line `f32` arithmetic with
-//! four accumulators, which the compiler vectorises); each query keeps its `k` smallest
-//! by insertion into a sorted list. Results go
-//! to buffers sized at construction for `max_queries × k`; nothing is allocated per
-//! query.
+//! The map is walked in blocks of rows that stay in cache while the queries, four at a
+//! time, get their distances to the block (each map row read once per group of four)
+//! into a scratch buffer; each query keeps its `k` smallest by insertion into a sorted
+//! list. A distance is summed in eight lanes (element `i` in lane `i % 8`), the lanes
+//! added in a fixed order, the remainder last, with no fused multiply-add: the same bits
+//! on every machine, whether the lanes are two SSE or NEON registers (portable code the
+//! compiler vectorises) or one AVX2 register (explicit intrinsics, chosen at run time
+//! when the CPU has AVX2; `cargo` builds for the x86-64 baseline). Results go to buffers
+//! sized at construction for `max_queries × k`; nothing is allocated per query.
+//! `benches/matching.rs`, on the edge-v4 map of the demo's mapping drive (34,212
+//! segments of 64 floats, 40 queries, k = 60): 31.1–31.6 ms with the single-query loop
+//! of four accumulators this replaced, 7.3–7.5 ms now (AVX2 here; 20–23 ms with the
+//! portable lanes alone).
 //!
 //! [`MatchIndex`] picks the search per map: a k-d tree ([`KdTree`], exact, queried
 //! without heap allocation) for the eigen descriptor's dimension
 //! ([`crate::describe::eigen::DIM`] = 15), brute force for any other dimension (learned
 //! descriptors of 32–64 floats, where a k-d tree degrades). `benches/matching.rs`
 //! measured, on the 16k descriptors of the simulated urban-loop map tiled with ±0.03
-//! jitter to the map size, 100 queries, k = 60 (this 2-core machine, release): 10k map
+//! jitter to the map size, 100 queries, k = 60 (this 2-core machine, release; the
+//! brute force before the grouped lanes): 10k map
 //! segments brute force 7.5 ms / `kiddo` k-d tree 4.8 ms, 100k 65 ms / 11.8 ms, 1M
 //! 0.65 s / 22 ms, all exact; the bench prints [`KdTree`]'s figures beside `kiddo`'s
 //! (README). Tiled maps are clustered, which favours a tree (1M distinct real
 //! descriptors were not available); at 64 dimensions on synthetic clusters, 100k: brute
-//! force 220 ms, k-d tree 33 ms, so learned descriptors should be measured on real ones
+//! force 220 ms (50 ms grouped), k-d tree 33 ms, so learned descriptors should be measured on real ones
 //! before choosing. `kiddo` 6.3's `nearest_n` returns a `Vec` per query, which is why
 //! the localizer uses [`KdTree`] (same distances, bit for bit).
 
@@ -309,27 +317,163 @@ pub struct Matcher {
     results: Vec<Neighbour>,
     counts: Vec<usize>,
     worst: Vec<f32>,
-    scratch: Vec<f32>,
+    /// Distances of a query group to a map block.
+    scratch: Box<[[f32; BLOCK]; GROUP]>,
+    /// The CPU has AVX2 ([`group_distances_avx2`]).
+    avx2: bool,
 }
 
-/// Squared distance of two rows of equal length.
-#[inline]
+/// Lanes of the distance sums: element `i` of a row goes to lane `i % LANES` (for the
+/// whole multiples of `LANES`), the lanes are added in a fixed tree and the remainder in
+/// order, so a distance has the same bits on every machine (no fused multiply-add),
+/// whichever vector width the compiler gives the lanes.
+const LANES: usize = 8;
+
+/// Queries whose distances one pass over a map row computes.
+const GROUP: usize = 4;
+
+/// The lanes' sum in the fixed order (see [`LANES`]).
+#[inline(always)]
+fn reduce(acc: &[f32; LANES]) -> f32 {
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
+}
+
+/// Squared distance of two rows of equal length (the sum described at [`LANES`]; the
+/// reference the tests hold [`group_distances`] to).
+#[cfg(test)]
+#[inline(always)]
 fn dist_sq(a: &[f32], b: &[f32]) -> f32 {
-    // Four independent accumulators let the compiler vectorise and pipeline.
-    let mut acc = [0.0f32; 4];
-    let chunks = a.len() / 4;
-    for c in 0..chunks {
-        for l in 0..4 {
-            let d = a[c * 4 + l] - b[c * 4 + l];
+    let (ac, ar) = a.as_chunks::<LANES>();
+    let (bc, br) = b.as_chunks::<LANES>();
+    let mut acc = [0.0f32; LANES];
+    for (x, y) in ac.iter().zip(bc) {
+        for l in 0..LANES {
+            let d = x[l] - y[l];
             acc[l] += d * d;
         }
     }
-    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
-    for i in chunks * 4..a.len() {
-        let d = a[i] - b[i];
+    let mut s = reduce(&acc);
+    for (x, y) in ar.iter().zip(br) {
+        let d = x - y;
         s += d * d;
     }
     s
+}
+
+/// Squared distances of [`GROUP`] query rows to every row of `block` (rows of `dim`),
+/// into `out[g][j]`: each map row is read once for the group. The same sums, bit for
+/// bit, as [`dist_sq`].
+#[inline(always)]
+fn group_distances(
+    group: &[&[f32]; GROUP],
+    block: &[f32],
+    dim: usize,
+    out: &mut [[f32; BLOCK]; GROUP],
+) {
+    for (j, m) in block.chunks_exact(dim).enumerate().take(BLOCK) {
+        let (mc, mr) = m.as_chunks::<LANES>();
+        let n = mc.len();
+        let qc: [&[[f32; LANES]]; GROUP] = std::array::from_fn(|g| &group[g].as_chunks().0[..n]);
+        let mut acc = [[0.0f32; LANES]; GROUP];
+        for (i, y) in mc.iter().enumerate() {
+            for g in 0..GROUP {
+                let x = &qc[g][i];
+                for l in 0..LANES {
+                    let d = x[l] - y[l];
+                    acc[g][l] += d * d;
+                }
+            }
+        }
+        for g in 0..GROUP {
+            let mut s = reduce(&acc[g]);
+            for (x, y) in group[g][n * LANES..].iter().zip(mr) {
+                let d = x - y;
+                s += d * d;
+            }
+            out[g][j] = s;
+        }
+    }
+}
+
+/// Offers map rows `start..` at `distances` to one query's sorted list `out` (of `k` =
+/// `out.len()`), holding `count` neighbours, the last at `worst`; returns the new count
+/// and worst. Ties keep the earlier row; NaN distances are skipped.
+#[inline]
+fn offer(
+    out: &mut [Neighbour],
+    mut count: usize,
+    mut worst: f32,
+    start: usize,
+    distances: &[f32],
+) -> (usize, f32) {
+    let k = out.len();
+    for (off, &d) in distances.iter().enumerate() {
+        if d.is_nan() || (count == k && d >= worst) {
+            continue;
+        }
+        // Insert into the sorted list.
+        let mut i = if count < k { count } else { k - 1 };
+        while i > 0 && out[i - 1].distance_sq > d {
+            out[i] = out[i - 1];
+            i -= 1;
+        }
+        out[i] = Neighbour {
+            map: (start + off) as u32,
+            distance_sq: d,
+        };
+        if count < k {
+            count += 1;
+        }
+        if count == k {
+            worst = out[k - 1].distance_sq;
+        }
+    }
+    (count, worst)
+}
+
+/// [`group_distances`] with AVX2 registers of eight lanes (one lane a `LANES` lane:
+/// the same operations in the same order, no fused multiply-add, so the same bits).
+///
+/// # Safety
+/// The CPU must support AVX2 (checked by [`Matcher::new`]), and every row of `group`
+/// must have `dim` floats (as `block`'s rows have by their chunking).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn group_distances_avx2(
+    group: &[&[f32]; GROUP],
+    block: &[f32],
+    dim: usize,
+    out: &mut [[f32; BLOCK]; GROUP],
+) {
+    use std::arch::x86_64::{
+        __m256, _mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_setzero_ps, _mm256_storeu_ps,
+        _mm256_sub_ps,
+    };
+    debug_assert!(group.iter().all(|r| r.len() == dim));
+    let n = dim / LANES;
+    for (j, m) in block.chunks_exact(dim).enumerate().take(BLOCK) {
+        let mut acc: [__m256; GROUP] = [_mm256_setzero_ps(); GROUP];
+        for i in 0..n {
+            // SAFETY: every row (map and query) has `dim` ≥ (i + 1) · LANES floats.
+            let y = unsafe { _mm256_loadu_ps(m.as_ptr().add(i * LANES)) };
+            for g in 0..GROUP {
+                let x = unsafe { _mm256_loadu_ps(group[g].as_ptr().add(i * LANES)) };
+                let d = _mm256_sub_ps(x, y);
+                acc[g] = _mm256_add_ps(acc[g], _mm256_mul_ps(d, d));
+            }
+        }
+        for g in 0..GROUP {
+            let mut lanes = [0.0f32; LANES];
+            // SAFETY: `lanes` holds eight floats.
+            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), acc[g]) };
+            let mut s = reduce(&lanes);
+            for (x, y) in group[g][n * LANES..].iter().zip(&m[n * LANES..]) {
+                let d = x - y;
+                s += d * d;
+            }
+            out[g][j] = s;
+        }
+    }
 }
 
 impl Matcher {
@@ -343,7 +487,11 @@ impl Matcher {
             results: vec![Neighbour::default(); max_queries * k],
             counts: vec![0; max_queries],
             worst: vec![f32::INFINITY; max_queries],
-            scratch: vec![0.0; BLOCK],
+            scratch: Box::new([[0.0; BLOCK]; GROUP]),
+            #[cfg(target_arch = "x86_64")]
+            avx2: std::arch::is_x86_feature_detected!("avx2"),
+            #[cfg(not(target_arch = "x86_64"))]
+            avx2: false,
         }
     }
 
@@ -414,41 +562,40 @@ impl Matcher {
         let k = self.k;
         self.counts[..nq].fill(0);
         self.worst[..nq].fill(f32::INFINITY);
-        // Map blocks outside, queries inside: a block stays in cache for every query.
+        // Map blocks outside, query groups inside: a block stays in cache for every
+        // group, and each map row is read once per group.
         let mut start = 0;
         while start < nm {
             let end = (start + BLOCK).min(nm);
             let block = &map[start * dim..end * dim];
-            for (q, row) in queries.chunks_exact(dim).enumerate() {
-                for (d, m) in self.scratch.iter_mut().zip(block.chunks_exact(dim)) {
-                    *d = dist_sq(row, m);
+            for g0 in (0..nq).step_by(GROUP) {
+                // A short last group repeats its last query (computed, not used).
+                let group: [&[f32]; GROUP] = std::array::from_fn(|g| {
+                    let q = (g0 + g).min(nq - 1);
+                    &queries[q * dim..(q + 1) * dim]
+                });
+                #[cfg(target_arch = "x86_64")]
+                if self.avx2 {
+                    // SAFETY: `avx2` is set only when the CPU reports AVX2; the group's
+                    // rows are `dim` floats each (sliced so above).
+                    unsafe { group_distances_avx2(&group, block, dim, &mut self.scratch) };
+                } else {
+                    group_distances(&group, block, dim, &mut self.scratch);
                 }
-                let out = &mut self.results[q * k..(q + 1) * k];
-                let mut count = self.counts[q];
-                let mut worst = self.worst[q];
-                for (off, &d) in self.scratch[..end - start].iter().enumerate() {
-                    if d.is_nan() || (count == k && d >= worst) {
-                        continue;
-                    }
-                    // Insert into the sorted list.
-                    let mut i = if count < k { count } else { k - 1 };
-                    while i > 0 && out[i - 1].distance_sq > d {
-                        out[i] = out[i - 1];
-                        i -= 1;
-                    }
-                    out[i] = Neighbour {
-                        map: (start + off) as u32,
-                        distance_sq: d,
-                    };
-                    if count < k {
-                        count += 1;
-                    }
-                    if count == k {
-                        worst = out[k - 1].distance_sq;
-                    }
+                #[cfg(not(target_arch = "x86_64"))]
+                group_distances(&group, block, dim, &mut self.scratch);
+                for g in 0..GROUP.min(nq - g0) {
+                    let q = g0 + g;
+                    let (count, worst) = offer(
+                        &mut self.results[q * k..(q + 1) * k],
+                        self.counts[q],
+                        self.worst[q],
+                        start,
+                        &self.scratch[g][..end - start],
+                    );
+                    self.counts[q] = count;
+                    self.worst[q] = worst;
                 }
-                self.counts[q] = count;
-                self.worst[q] = worst;
             }
             start = end;
         }
@@ -575,6 +722,65 @@ mod tests {
         // A width neither tree takes is searched by brute force.
         let other = MatchIndex::build(&map[..(dim - 1) * 100], dim - 1);
         assert!(matches!(other, MatchIndex::BruteForce));
+    }
+
+    /// The grouped distances (portable and, where the CPU has it, AVX2) have the bits of
+    /// the reference sum, for widths below, at and between multiples of the lanes; and
+    /// the matcher's distances are those bits.
+    #[test]
+    fn grouped_distances_have_the_reference_bits_on_every_path() {
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        for dim in [3, 8, 15, 31, 64, 80, 83] {
+            let nm = BLOCK + 7;
+            let map: Vec<f32> = (0..nm * dim).map(|_| rng.random_range(-3.0..3.0)).collect();
+            let qs: Vec<f32> = (0..GROUP * dim)
+                .map(|_| rng.random_range(-3.0..3.0))
+                .collect();
+            let group: [&[f32]; GROUP] = std::array::from_fn(|g| &qs[g * dim..(g + 1) * dim]);
+            let block = &map[..BLOCK * dim];
+            let mut out = Box::new([[0.0f32; BLOCK]; GROUP]);
+            group_distances(&group, block, dim, &mut out);
+            #[cfg(target_arch = "x86_64")]
+            let mut out_avx2 = Box::new([[f32::NAN; BLOCK]; GROUP]);
+            #[cfg(target_arch = "x86_64")]
+            let avx2 = std::arch::is_x86_feature_detected!("avx2");
+            #[cfg(target_arch = "x86_64")]
+            if avx2 {
+                // SAFETY: the CPU reports AVX2; the rows are `dim` floats.
+                unsafe { group_distances_avx2(&group, block, dim, &mut out_avx2) };
+            }
+            for g in 0..GROUP {
+                for (j, m) in block.chunks_exact(dim).enumerate() {
+                    let want = dist_sq(group[g], m);
+                    assert_eq!(
+                        out[g][j].to_bits(),
+                        want.to_bits(),
+                        "dim {dim} q {g} row {j}"
+                    );
+                    #[cfg(target_arch = "x86_64")]
+                    if avx2 {
+                        assert_eq!(out_avx2[g][j].to_bits(), want.to_bits(), "avx2 dim {dim}");
+                    }
+                }
+            }
+            // Five queries: a full group and a short one.
+            let nq = GROUP + 1;
+            let queries: Vec<f32> = (0..nq * dim).map(|_| rng.random_range(-3.0..3.0)).collect();
+            let mut m = Matcher::new(4, dim, nq);
+            m.knn(&map, &queries).expect("knn");
+            for q in 0..nq {
+                let row = &queries[q * dim..(q + 1) * dim];
+                for n in m.neighbours(q) {
+                    let r = n.map as usize;
+                    let want = dist_sq(row, &map[r * dim..(r + 1) * dim]);
+                    assert_eq!(
+                        n.distance_sq.to_bits(),
+                        want.to_bits(),
+                        "dim {dim} query {q}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
