@@ -65,9 +65,11 @@ demo: ort build
 	    --out $(DEMO_DIR)/localization
 
 ## bench: every benchmark, one table
-bench: ort
+bench: ort build
 	@test -f $(DEMO_DIR)/urban-loop.map || $(MAKE) demo
-	scripts/bench.sh
+	@test -f $(DEMO_DIR)/urban-loop-edge.map || $(ONESHOT) map build --dataset $(DEMO_DIR)/urban-loop/sequences/00 \
+	    --sensor vlp16 --model models/edge.onnx --out $(DEMO_DIR)/urban-loop-edge.map
+	ONESHOT_BENCH_LEARNED_MAP=$(DEMO_DIR)/urban-loop-edge.map scripts/bench.sh
 
 ## model: train the descriptors from scratch (models/edge.onnx = edge-v4, the default; edge-v3.onnx, its
 ## width-3 comparison; segmap.onnx; model cards' data)

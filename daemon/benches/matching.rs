@@ -133,7 +133,7 @@ fn main() {
     bench_load(&mut rng);
 }
 
-/// A learned descriptor's map (`$ONESHOT_BENCH_LEARNED_MAP`, e.g. one built with
+/// A learned descriptor's map (`$ONESHOT_BENCH_LEARNED_MAP`; `make bench` builds one with
 /// `--model models/edge.onnx`; skipped without one): brute force as the localizer runs
 /// it, 40 queries (a scan's segments) taken from the map with noise, k = 60.
 fn bench_learned(rng: &mut ChaCha8Rng) {
