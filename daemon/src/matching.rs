@@ -320,6 +320,7 @@ pub struct Matcher {
     /// Distances of a query group to a map block.
     scratch: Box<[[f32; BLOCK]; GROUP]>,
     /// The CPU has AVX2 ([`group_distances_avx2`]).
+    #[cfg(target_arch = "x86_64")]
     avx2: bool,
 }
 
@@ -490,8 +491,6 @@ impl Matcher {
             scratch: Box::new([[0.0; BLOCK]; GROUP]),
             #[cfg(target_arch = "x86_64")]
             avx2: std::arch::is_x86_feature_detected!("avx2"),
-            #[cfg(not(target_arch = "x86_64"))]
-            avx2: false,
         }
     }
 
