@@ -16,11 +16,12 @@ use super::GroundConfig;
 /// feed a smoothing filter and a threshold of several degrees).
 #[inline]
 pub(crate) fn atan2_positive(y: f32, x: f32) -> f32 {
-    let (a, b, swap) = if y > x { (x, y, true) } else { (y, x, false) };
-    if b <= 0.0 {
-        return 0.0;
-    }
-    atan_reduced(a / b, swap)
+    let swap = y > x;
+    let (a, b) = if swap { (x, y) } else { (y, x) };
+    // Without a branch (so that a loop of these vectorises): for b ≤ 0 (x = y = 0, as
+    // both are ≥ 0, so no swap) t = 0 gives 0, as an early return would.
+    let t = if b > 0.0 { a / b } else { 0.0 };
+    atan_reduced(t, swap)
 }
 
 /// [`atan2_positive`] from `t = min / max` of its arguments (`swap`: y was the larger).
@@ -62,8 +63,9 @@ pub(crate) fn savgol_weights(window: usize) -> Option<(&'static [f32], f32)> {
 /// per cell).
 const BLOCK: usize = 16;
 
-/// Scratch buffers: the returns of [`BLOCK`] columns (cell, z, horizontal distance;
-/// `rows` each) and one column's angles, sized to the number of rings.
+/// Scratch buffers: the returns of [`BLOCK`] columns (cell, z, horizontal distance
+/// squared, then its root; `rows` each) and one column's angles, sized to the number of
+/// rings.
 pub(crate) struct GroundScratch {
     rows: usize,
     cell: Vec<u32>,
@@ -138,7 +140,8 @@ pub(crate) fn mark_ground(
                 let at = j * stride + counts[j];
                 block_cells[at] = (base + j) as u32;
                 block_z[at] = p[2];
-                block_h[at] = (p[0] * p[0] + p[1] * p[1]).sqrt();
+                // Squared: the root is taken per column, for its returns only.
+                block_h[at] = p[0] * p[0] + p[1] * p[1];
                 counts[j] += usize::from(l != empty_label);
             }
         }
@@ -148,15 +151,21 @@ pub(crate) fn mark_ground(
             }
             let cells = &block_cells[j * stride..j * stride + m];
             let z = &block_z[j * stride..j * stride + m];
-            let h = &block_h[j * stride..j * stride + m];
+            let h = &mut block_h[j * stride..j * stride + m];
+            // Horizontal distances (a loop of square roots alone vectorises).
+            for v in h.iter_mut() {
+                *v = v.sqrt();
+            }
             // Inclination of each return to the one below it; the lowest takes its
-            // neighbour's.
-            for ((a, zw), hw) in alpha[1..m]
+            // neighbour's. (Slices of one length, so that the loop vectorises.)
+            for ((((a, &z1), &z0), &h1), &h0) in alpha[1..m]
                 .iter_mut()
-                .zip(z[..m].windows(2))
-                .zip(h[..m].windows(2))
+                .zip(&z[1..m])
+                .zip(&z[..m - 1])
+                .zip(&h[1..m])
+                .zip(&h[..m - 1])
             {
-                *a = atan2_positive((zw[1] - zw[0]).abs(), (hw[1] - hw[0]).abs());
+                *a = atan2_positive((z1 - z0).abs(), (h1 - h0).abs());
             }
             alpha[0] = if m > 1 { alpha[1] } else { 0.0 };
             // Savitzky–Golay smoothing with mirrored borders (interior without index fixes).
