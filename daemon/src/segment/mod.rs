@@ -2083,11 +2083,18 @@ fn summarise(pts: &[Point], info: &mut SegmentInfo) {
     let (mut sx, mut sy, mut sz) = (0f64, 0f64, 0f64);
     let (mut sxx, mut sxy, mut sxz, mut syy, mut syz, mut szz) =
         (0f64, 0f64, 0f64, 0f64, 0f64, 0f64);
-    let mut lo = [p0.x, p0.y, p0.z];
+    // The box over whole records (one SIMD min and max per point; the intensity lane is
+    // not used). Segment points are finite, so plain comparisons give the box that
+    // `f32::min` and `max` gave (as compiled, minps/maxps with the running value kept on
+    // a tie, as here) without their NaN handling.
+    let mut lo = [p0.x, p0.y, p0.z, p0.intensity];
     let mut hi = lo;
     for p in pts {
-        lo = [lo[0].min(p.x), lo[1].min(p.y), lo[2].min(p.z)];
-        hi = [hi[0].max(p.x), hi[1].max(p.y), hi[2].max(p.z)];
+        let q = [p.x, p.y, p.z, p.intensity];
+        for a in 0..4 {
+            lo[a] = if q[a] < lo[a] { q[a] } else { lo[a] };
+            hi[a] = if q[a] > hi[a] { q[a] } else { hi[a] };
+        }
         let (x, y, z) = (p.x as f64 - o[0], p.y as f64 - o[1], p.z as f64 - o[2]);
         sx += x;
         sy += y;
@@ -2109,8 +2116,8 @@ fn summarise(pts: &[Point], info: &mut SegmentInfo) {
     let czz = szz / nf - mz * mz;
     let cov = Matrix3::new(cxx, cxy, cxz, cxy, cyy, cyz, cxz, cyz, czz);
     info.centroid = [(mx + o[0]) as f32, (my + o[1]) as f32, (mz + o[2]) as f32];
-    info.min = lo;
-    info.max = hi;
+    info.min = [lo[0], lo[1], lo[2]];
+    info.max = [hi[0], hi[1], hi[2]];
     info.features = EigenFeatures::from_covariance(&cov);
 }
 
