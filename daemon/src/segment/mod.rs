@@ -1011,6 +1011,10 @@ impl Segmenter {
                 info.len = 0;
                 offset += b as usize;
             }
+            // The write position of the current run's segment (consecutive points mostly
+            // share one) is kept in a register and written back when the run ends, so
+            // that it does not go through memory point after point.
+            let (mut cur, mut at) = (POINT_NONE, 0u32);
             for (i, (((out, &cell), &range), p)) in point_segment
                 .iter_mut()
                 .zip(point_cell)
@@ -1021,12 +1025,20 @@ impl Segmenter {
                 let seg = assign.segment(cell, range);
                 *out = seg;
                 if seg < POINT_GROUND {
-                    let info = &mut infos[seg as usize];
-                    let at = (info.offset + info.len) as usize;
-                    arena_points[at] = *p;
-                    arena_indices[at] = i as u32;
-                    info.len += 1;
+                    if seg != cur {
+                        if let Some(info) = infos.get_mut(cur as usize) {
+                            info.len = at - info.offset;
+                        }
+                        let info = &infos[seg as usize];
+                        (cur, at) = (seg, info.offset + info.len);
+                    }
+                    arena_points[at as usize] = *p;
+                    arena_indices[at as usize] = i as u32;
+                    at += 1;
                 }
+            }
+            if let Some(info) = infos.get_mut(cur as usize) {
+                info.len = at - info.offset;
             }
         } else {
             // The bounds do not fit: count exactly, then truncate (counting sort).
