@@ -2128,6 +2128,10 @@ fn summarise(pts: &[Point], info: &mut SegmentInfo) {
     let czz = szz / nf - mz * mz;
     let cov = Matrix3::new(cxx, cxy, cxz, cxy, cyy, cyz, cxz, cyz, czz);
     info.centroid = [(mx + o[0]) as f32, (my + o[1]) as f32, (mz + o[2]) as f32];
+    // Whole records through `black_box`: otherwise the vectoriser groups the three lanes
+    // of the minimum with the first of the maximum (their places in `SegmentInfo`) and
+    // the loop above becomes compares and shuffles instead of one `minps` and `maxps`.
+    let (lo, hi) = (std::hint::black_box(lo), std::hint::black_box(hi));
     info.min = [lo[0], lo[1], lo[2]];
     info.max = [hi[0], hi[1], hi[2]];
     info.features = EigenFeatures::from_covariance(&cov);
