@@ -441,9 +441,10 @@ pub struct Segmenter {
     prov_parent: Vec<u32>,
     prov_final: Vec<u32>,
     queue: Vec<u32>,
-    /// The cells the labelling gave a label, in row-major order (the gathering walks
-    /// these instead of testing every cell of the image again).
-    labelled: Vec<u32>,
+    /// The cells the labelling gave a label and their provisional labels, in row-major
+    /// order (the gathering walks these instead of testing every cell of the image
+    /// again, and reads the labels in order rather than from the image).
+    labelled: Vec<[u32; 2]>,
     /// Labelling: per column, the row and label of its last return so far.
     up_scratch: Vec<[u32; 2]>,
     cluster_start: Vec<u32>,
@@ -599,7 +600,7 @@ impl Segmenter {
             prov_parent: vec![0; cells + 1],
             prov_final: vec![0; cells + 1],
             queue: vec![0; cells],
-            labelled: vec![0; cells],
+            labelled: vec![[0; 2]; cells],
             up_scratch: vec![[0; 2]; cols],
             cluster_start: Vec::with_capacity(cells + 1),
             cluster_keep: Vec::with_capacity(cells + 2),
@@ -1509,14 +1510,14 @@ impl Join<'_> {
     /// cell ends the look), wrapping in azimuth; it joins by [`Self::joins`]. Each pair
     /// is tested once, from its lower or right cell (from its left cell across the
     /// wrap). Returns the number of provisional labels and of labelled cells, whose
-    /// indices go to `labelled` in row-major order.
+    /// indices go to `labelled` in row-major order, each with its provisional label.
     fn provisional_labels(
         &self,
         rows: usize,
         cols: usize,
         labels: &mut [u32],
         parent: &mut [u32],
-        labelled: &mut [u32],
+        labelled: &mut [[u32; 2]],
         up: &mut [[u32; 2]],
     ) -> (usize, usize) {
         let mut next = 0u32;
@@ -1579,7 +1580,7 @@ impl Join<'_> {
                 labels[cell] = l;
                 (last_col, last_label) = (col, l);
                 up[col] = [row as u32, l];
-                labelled[nl] = cell as u32;
+                labelled[nl] = [cell as u32, l];
                 nl += 1;
             }
             // Across the wrap: the last columns look right into the first ones.
@@ -1631,7 +1632,8 @@ fn union(parent: &mut [u32], a: u32, b: u32) -> u32 {
 /// The second pass of the labelling: each provisional set becomes a cluster, numbered
 /// from 1 by its first cell in row-major order (written to `labels`); `cluster_start`
 /// gets each cluster's start in `queue`, which gets their cells (row-major within each).
-/// `counts` is scratch (cells + 1); `labelled` the labelled cells in row-major order.
+/// `counts` is scratch (cells + 1); `labelled` the labelled cells (and their provisional
+/// labels) in row-major order.
 /// Returns the number of cells in clusters.
 fn gather_clusters(
     labels: &mut [u32],
@@ -1640,7 +1642,7 @@ fn gather_clusters(
     counts: &mut [u32],
     cluster_start: &mut Vec<u32>,
     queue: &mut [u32],
-    labelled: &[u32],
+    labelled: &[[u32; 2]],
 ) -> usize {
     let nclusters = number_clusters(labels, parent, final_of, labelled, |_, f, new| {
         if new {
@@ -1656,7 +1658,7 @@ fn gather_clusters(
         *c = at;
         at += n;
     }
-    for &cell in labelled {
+    for &[cell, _] in labelled {
         let pos = &mut counts[labels[cell as usize] as usize];
         queue[*pos as usize] = cell;
         *pos += 1;
@@ -1680,7 +1682,7 @@ fn gather_cluster_boxes(
     points: &mut [u32],
     cell_xyzr: &[[f32; 4]],
     cell_points: &[u32],
-    labelled: &[u32],
+    labelled: &[[u32; 2]],
 ) -> usize {
     // The cluster of the current run of cells (consecutive labelled cells mostly belong
     // to one) is grown in registers and written back when the run ends, so that its box
@@ -1725,7 +1727,7 @@ fn number_clusters(
     labels: &mut [u32],
     parent: &mut [u32],
     final_of: &mut [u32],
-    labelled: &[u32],
+    labelled: &[[u32; 2]],
     mut visit: impl FnMut(u32, u32, bool),
 ) -> u32 {
     final_of.fill(LABEL_NONE);
@@ -1736,16 +1738,16 @@ fn number_clusters(
         parent[l] = parent[p];
     }
     let mut nclusters = 0u32;
-    for &cell in labelled {
-        let l = &mut labels[cell as usize];
-        let root = parent[*l as usize] as usize;
+    for &[cell, l] in labelled {
+        let root = parent[l as usize] as usize;
         let new = final_of[root] == LABEL_NONE;
         if new {
             nclusters += 1;
             final_of[root] = nclusters;
         }
-        *l = final_of[root];
-        visit(cell, *l, new);
+        let f = final_of[root];
+        labels[cell as usize] = f;
+        visit(cell, f, new);
     }
     nclusters
 }
