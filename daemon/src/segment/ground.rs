@@ -179,14 +179,27 @@ pub(crate) fn mark_ground(
                             *o = win.iter().zip(w5).map(|(a, w)| a * w).sum::<f32>() * inv_norm;
                         }
                     }
+                    // The two border centres at each end, their mirrored indices written
+                    // out (m ≥ 5; the products summed as in the general loop below).
+                    let border = |r: [usize; 5]| {
+                        let mut acc = 0.0;
+                        for (w, &i) in w5.iter().zip(&r) {
+                            acc += w * alpha[i];
+                        }
+                        acc * inv_norm
+                    };
+                    smooth[0] = border([2, 1, 0, 1, 2]);
+                    smooth[1] = border([1, 0, 1, 2, 3]);
+                    smooth[m - 2] = border([m - 4, m - 3, m - 2, m - 1, m - 2]);
+                    smooth[m - 1] = border([m - 3, m - 2, m - 1, m - 2, m - 3]);
                     true
                 }
                 _ => false,
             };
-            // What is left: the borders (or everything). The interior is skipped by its
-            // index range, not tested centre by centre.
+            // What is left (another window, or a short column): everything, centre by
+            // centre with mirrored borders.
             let (head, tail) = if interior_done {
-                (0..half, m - half..m)
+                (0..0, m..m)
             } else {
                 (0..m, m..m)
             };
