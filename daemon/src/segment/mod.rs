@@ -1012,35 +1012,16 @@ impl Segmenter {
                 info.len = 0;
                 offset += b as usize;
             }
-            // The write position of the current run's segment (consecutive points mostly
-            // share one) is kept in a register and written back when the run ends, so
-            // that it does not go through memory point after point.
-            let (mut cur, mut at) = (POINT_NONE, 0u32);
-            for (i, (((out, &cell), &range), p)) in point_segment
-                .iter_mut()
-                .zip(point_cell)
-                .zip(point_range)
-                .zip(points)
-                .enumerate()
-            {
-                let seg = assign.segment(cell, range);
-                *out = seg;
-                if seg < POINT_GROUND {
-                    if seg != cur {
-                        if let Some(info) = infos.get_mut(cur as usize) {
-                            info.len = at - info.offset;
-                        }
-                        let info = &infos[seg as usize];
-                        (cur, at) = (seg, info.offset + info.len);
-                    }
-                    arena_points[at as usize] = *p;
-                    arena_indices[at as usize] = i as u32;
-                    at += 1;
-                }
-            }
-            if let Some(info) = infos.get_mut(cur as usize) {
-                info.len = at - info.offset;
-            }
+            scatter_points(
+                &assign,
+                infos,
+                arena_points,
+                arena_indices,
+                point_segment,
+                point_cell,
+                point_range,
+                points,
+            );
         } else {
             // The bounds do not fit: count exactly, then truncate (counting sort).
             seg_count.fill(0);
@@ -1415,6 +1396,54 @@ impl MergeCtx<'_> {
                 size[root as usize] += size[child as usize];
             }
         }
+    }
+}
+
+/// The one-pass arena fill (each segment has room for its bound): every point's segment
+/// to `point_segment`, and each segment point to its segment's next place in the arena
+/// (`infos` hold the offsets; their lengths count up from 0). On its own (not inlined
+/// into the segmenter's one large function), so that its loop keeps its pointers in
+/// registers.
+#[allow(clippy::too_many_arguments)]
+#[inline(never)]
+fn scatter_points(
+    assign: &PointAssign<'_>,
+    infos: &mut [SegmentInfo],
+    arena_points: &mut [Point],
+    arena_indices: &mut [u32],
+    point_segment: &mut [u32],
+    point_cell: &[u32],
+    point_range: &[f32],
+    points: &[Point],
+) {
+    // The write position of the current run's segment (consecutive points mostly
+    // share one) is kept in a register and written back when the run ends, so
+    // that it does not go through memory point after point.
+    let (mut cur, mut at) = (POINT_NONE, 0u32);
+    for (i, (((out, &cell), &range), p)) in point_segment
+        .iter_mut()
+        .zip(point_cell)
+        .zip(point_range)
+        .zip(points)
+        .enumerate()
+    {
+        let seg = assign.segment(cell, range);
+        *out = seg;
+        if seg < POINT_GROUND {
+            if seg != cur {
+                if let Some(info) = infos.get_mut(cur as usize) {
+                    info.len = at - info.offset;
+                }
+                let info = &infos[seg as usize];
+                (cur, at) = (seg, info.offset + info.len);
+            }
+            arena_points[at as usize] = *p;
+            arena_indices[at as usize] = i as u32;
+            at += 1;
+        }
+    }
+    if let Some(info) = infos.get_mut(cur as usize) {
+        info.len = at - info.offset;
     }
 }
 
