@@ -2128,8 +2128,9 @@ fn summarise(pts: &[Point], info: &mut SegmentInfo) {
         (0f64, 0f64, 0f64, 0f64, 0f64, 0f64);
     // The box over whole records (one SIMD min and max per point; the intensity lane is
     // not used). Segment points are finite, so plain comparisons give the box that
-    // `f32::min` and `max` gave (as compiled, minps/maxps with the running value kept on
-    // a tie, as here) without their NaN handling.
+    // `f32::min` and `max` gave on x86-64 (as compiled there, minps/maxps with the
+    // running value kept on a tie, as here) without their NaN handling. (Elsewhere a tie
+    // of +0 and −0 may keep the other zero than `f32::min` would: equal values.)
     let mut lo = [p0.x, p0.y, p0.z, p0.intensity];
     let mut hi = lo;
     for p in pts {
