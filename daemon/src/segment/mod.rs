@@ -441,9 +441,10 @@ pub struct Segmenter {
     prov_parent: Vec<u32>,
     prov_final: Vec<u32>,
     queue: Vec<u32>,
-    /// The cells the labelling gave a label, in row-major order (the gathering walks
-    /// these instead of testing every cell of the image again).
-    labelled: Vec<u32>,
+    /// The cells the labelling gave a label and their provisional labels, in row-major
+    /// order (the gathering walks these instead of testing every cell of the image
+    /// again, and reads the labels in order rather than from the image).
+    labelled: Vec<[u32; 2]>,
     /// Labelling: per column, the row and label of its last return so far.
     up_scratch: Vec<[u32; 2]>,
     cluster_start: Vec<u32>,
@@ -599,7 +600,7 @@ impl Segmenter {
             prov_parent: vec![0; cells + 1],
             prov_final: vec![0; cells + 1],
             queue: vec![0; cells],
-            labelled: vec![0; cells],
+            labelled: vec![[0; 2]; cells],
             up_scratch: vec![[0; 2]; cols],
             cluster_start: Vec::with_capacity(cells + 1),
             cluster_keep: Vec::with_capacity(cells + 2),
@@ -1011,23 +1012,16 @@ impl Segmenter {
                 info.len = 0;
                 offset += b as usize;
             }
-            for (i, (((out, &cell), &range), p)) in point_segment
-                .iter_mut()
-                .zip(point_cell)
-                .zip(point_range)
-                .zip(points)
-                .enumerate()
-            {
-                let seg = assign.segment(cell, range);
-                *out = seg;
-                if seg < POINT_GROUND {
-                    let info = &mut infos[seg as usize];
-                    let at = (info.offset + info.len) as usize;
-                    arena_points[at] = *p;
-                    arena_indices[at] = i as u32;
-                    info.len += 1;
-                }
-            }
+            scatter_points(
+                &assign,
+                infos,
+                arena_points,
+                arena_indices,
+                point_segment,
+                point_cell,
+                point_range,
+                points,
+            );
         } else {
             // The bounds do not fit: count exactly, then truncate (counting sort).
             seg_count.fill(0);
@@ -1405,6 +1399,54 @@ impl MergeCtx<'_> {
     }
 }
 
+/// The one-pass arena fill (each segment has room for its bound): every point's segment
+/// to `point_segment`, and each segment point to its segment's next place in the arena
+/// (`infos` hold the offsets; their lengths count up from 0). On its own (not inlined
+/// into the segmenter's one large function), so that its loop keeps its pointers in
+/// registers.
+#[allow(clippy::too_many_arguments)]
+#[inline(never)]
+fn scatter_points(
+    assign: &PointAssign<'_>,
+    infos: &mut [SegmentInfo],
+    arena_points: &mut [Point],
+    arena_indices: &mut [u32],
+    point_segment: &mut [u32],
+    point_cell: &[u32],
+    point_range: &[f32],
+    points: &[Point],
+) {
+    // The write position of the current run's segment (consecutive points mostly
+    // share one) is kept in a register and written back when the run ends, so
+    // that it does not go through memory point after point.
+    let (mut cur, mut at) = (POINT_NONE, 0u32);
+    for (i, (((out, &cell), &range), p)) in point_segment
+        .iter_mut()
+        .zip(point_cell)
+        .zip(point_range)
+        .zip(points)
+        .enumerate()
+    {
+        let seg = assign.segment(cell, range);
+        *out = seg;
+        if seg < POINT_GROUND {
+            if seg != cur {
+                if let Some(info) = infos.get_mut(cur as usize) {
+                    info.len = at - info.offset;
+                }
+                let info = &infos[seg as usize];
+                (cur, at) = (seg, info.offset + info.len);
+            }
+            arena_points[at as usize] = *p;
+            arena_indices[at as usize] = i as u32;
+            at += 1;
+        }
+    }
+    if let Some(info) = infos.get_mut(cur as usize) {
+        info.len = at - info.offset;
+    }
+}
+
 /// What decides an input point's segment, after the filter.
 struct PointAssign<'a> {
     cell_join_m: f32,
@@ -1497,14 +1539,14 @@ impl Join<'_> {
     /// cell ends the look), wrapping in azimuth; it joins by [`Self::joins`]. Each pair
     /// is tested once, from its lower or right cell (from its left cell across the
     /// wrap). Returns the number of provisional labels and of labelled cells, whose
-    /// indices go to `labelled` in row-major order.
+    /// indices go to `labelled` in row-major order, each with its provisional label.
     fn provisional_labels(
         &self,
         rows: usize,
         cols: usize,
         labels: &mut [u32],
         parent: &mut [u32],
-        labelled: &mut [u32],
+        labelled: &mut [[u32; 2]],
         up: &mut [[u32; 2]],
     ) -> (usize, usize) {
         let mut next = 0u32;
@@ -1567,7 +1609,7 @@ impl Join<'_> {
                 labels[cell] = l;
                 (last_col, last_label) = (col, l);
                 up[col] = [row as u32, l];
-                labelled[nl] = cell as u32;
+                labelled[nl] = [cell as u32, l];
                 nl += 1;
             }
             // Across the wrap: the last columns look right into the first ones.
@@ -1619,7 +1661,8 @@ fn union(parent: &mut [u32], a: u32, b: u32) -> u32 {
 /// The second pass of the labelling: each provisional set becomes a cluster, numbered
 /// from 1 by its first cell in row-major order (written to `labels`); `cluster_start`
 /// gets each cluster's start in `queue`, which gets their cells (row-major within each).
-/// `counts` is scratch (cells + 1); `labelled` the labelled cells in row-major order.
+/// `counts` is scratch (cells + 1); `labelled` the labelled cells (and their provisional
+/// labels) in row-major order.
 /// Returns the number of cells in clusters.
 fn gather_clusters(
     labels: &mut [u32],
@@ -1628,7 +1671,7 @@ fn gather_clusters(
     counts: &mut [u32],
     cluster_start: &mut Vec<u32>,
     queue: &mut [u32],
-    labelled: &[u32],
+    labelled: &[[u32; 2]],
 ) -> usize {
     let nclusters = number_clusters(labels, parent, final_of, labelled, |_, f, new| {
         if new {
@@ -1644,7 +1687,7 @@ fn gather_clusters(
         *c = at;
         at += n;
     }
-    for &cell in labelled {
+    for &[cell, _] in labelled {
         let pos = &mut counts[labels[cell as usize] as usize];
         queue[*pos as usize] = cell;
         *pos += 1;
@@ -1668,7 +1711,7 @@ fn gather_cluster_boxes(
     points: &mut [u32],
     cell_xyzr: &[[f32; 4]],
     cell_points: &[u32],
-    labelled: &[u32],
+    labelled: &[[u32; 2]],
 ) -> usize {
     // The cluster of the current run of cells (consecutive labelled cells mostly belong
     // to one) is grown in registers and written back when the run ends, so that its box
@@ -1713,7 +1756,7 @@ fn number_clusters(
     labels: &mut [u32],
     parent: &mut [u32],
     final_of: &mut [u32],
-    labelled: &[u32],
+    labelled: &[[u32; 2]],
     mut visit: impl FnMut(u32, u32, bool),
 ) -> u32 {
     final_of.fill(LABEL_NONE);
@@ -1724,16 +1767,16 @@ fn number_clusters(
         parent[l] = parent[p];
     }
     let mut nclusters = 0u32;
-    for &cell in labelled {
-        let l = &mut labels[cell as usize];
-        let root = parent[*l as usize] as usize;
+    for &[cell, l] in labelled {
+        let root = parent[l as usize] as usize;
         let new = final_of[root] == LABEL_NONE;
         if new {
             nclusters += 1;
             final_of[root] = nclusters;
         }
-        *l = final_of[root];
-        visit(cell, *l, new);
+        let f = final_of[root];
+        labels[cell as usize] = f;
+        visit(cell, f, new);
     }
     nclusters
 }
@@ -2083,11 +2126,19 @@ fn summarise(pts: &[Point], info: &mut SegmentInfo) {
     let (mut sx, mut sy, mut sz) = (0f64, 0f64, 0f64);
     let (mut sxx, mut sxy, mut sxz, mut syy, mut syz, mut szz) =
         (0f64, 0f64, 0f64, 0f64, 0f64, 0f64);
-    let mut lo = [p0.x, p0.y, p0.z];
+    // The box over whole records (one SIMD min and max per point; the intensity lane is
+    // not used). Segment points are finite, so plain comparisons give the box that
+    // `f32::min` and `max` gave on x86-64 (as compiled there, minps/maxps with the
+    // running value kept on a tie, as here) without their NaN handling. (Elsewhere a tie
+    // of +0 and −0 may keep the other zero than `f32::min` would: equal values.)
+    let mut lo = [p0.x, p0.y, p0.z, p0.intensity];
     let mut hi = lo;
     for p in pts {
-        lo = [lo[0].min(p.x), lo[1].min(p.y), lo[2].min(p.z)];
-        hi = [hi[0].max(p.x), hi[1].max(p.y), hi[2].max(p.z)];
+        let q = [p.x, p.y, p.z, p.intensity];
+        for a in 0..4 {
+            lo[a] = if q[a] < lo[a] { q[a] } else { lo[a] };
+            hi[a] = if q[a] > hi[a] { q[a] } else { hi[a] };
+        }
         let (x, y, z) = (p.x as f64 - o[0], p.y as f64 - o[1], p.z as f64 - o[2]);
         sx += x;
         sy += y;
@@ -2109,8 +2160,12 @@ fn summarise(pts: &[Point], info: &mut SegmentInfo) {
     let czz = szz / nf - mz * mz;
     let cov = Matrix3::new(cxx, cxy, cxz, cxy, cyy, cyz, cxz, cyz, czz);
     info.centroid = [(mx + o[0]) as f32, (my + o[1]) as f32, (mz + o[2]) as f32];
-    info.min = lo;
-    info.max = hi;
+    // Whole records through `black_box`: otherwise the vectoriser groups the three lanes
+    // of the minimum with the first of the maximum (their places in `SegmentInfo`) and
+    // the loop above becomes compares and shuffles instead of one `minps` and `maxps`.
+    let (lo, hi) = (std::hint::black_box(lo), std::hint::black_box(hi));
+    info.min = [lo[0], lo[1], lo[2]];
+    info.max = [hi[0], hi[1], hi[2]];
     info.features = EigenFeatures::from_covariance(&cov);
 }
 
