@@ -333,10 +333,16 @@ const LANES: usize = 8;
 /// Queries whose distances one pass over a map row computes.
 const GROUP: usize = 4;
 
-/// The lanes' sum in the fixed order (see [`LANES`]).
+/// The lanes' sum in the fixed order, then the remainder `a`, `b` (the elements after
+/// the last whole multiple of [`LANES`]) in order.
 #[inline(always)]
-fn reduce(acc: &[f32; LANES]) -> f32 {
-    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
+fn finish(acc: &[f32; LANES], a: &[f32], b: &[f32]) -> f32 {
+    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for (x, y) in a.iter().zip(b) {
+        let d = x - y;
+        s += d * d;
+    }
+    s
 }
 
 /// Squared distance of two rows of equal length (the sum described at [`LANES`]; the
@@ -353,12 +359,7 @@ fn dist_sq(a: &[f32], b: &[f32]) -> f32 {
             acc[l] += d * d;
         }
     }
-    let mut s = reduce(&acc);
-    for (x, y) in ar.iter().zip(br) {
-        let d = x - y;
-        s += d * d;
-    }
-    s
+    finish(&acc, ar, br)
 }
 
 /// Squared distances of [`GROUP`] query rows to every row of `block` (rows of `dim`),
@@ -386,12 +387,7 @@ fn group_distances(
             }
         }
         for g in 0..GROUP {
-            let mut s = reduce(&acc[g]);
-            for (x, y) in group[g][n * LANES..].iter().zip(mr) {
-                let d = x - y;
-                s += d * d;
-            }
-            out[g][j] = s;
+            out[g][j] = finish(&acc[g], &group[g][n * LANES..], mr);
         }
     }
 }
@@ -467,12 +463,7 @@ unsafe fn group_distances_avx2(
             let mut lanes = [0.0f32; LANES];
             // SAFETY: `lanes` holds eight floats.
             unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), acc[g]) };
-            let mut s = reduce(&lanes);
-            for (x, y) in group[g][n * LANES..].iter().zip(&m[n * LANES..]) {
-                let d = x - y;
-                s += d * d;
-            }
-            out[g][j] = s;
+            out[g][j] = finish(&lanes, &group[g][n * LANES..], &m[n * LANES..]);
         }
     }
 }
