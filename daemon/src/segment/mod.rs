@@ -1733,18 +1733,25 @@ fn gather_cluster_boxes(
         }
         cur_count += 1;
         cur_points += cell_points[cell as usize];
-        let (p, [lo, hi]) = (&cell_xyzr[cell as usize], &mut cur_box);
-        // Cells hold finite returns: plain comparisons (no NaN handling) suffice. Which
-        // of +0 and −0 a tie keeps does not matter: only extents (max − min) are used.
-        for a in 0..4 {
-            lo[a] = if p[a] < lo[a] { p[a] } else { lo[a] };
-            hi[a] = if p[a] > hi[a] { p[a] } else { hi[a] };
-        }
+        // Cells hold finite returns; only extents (max − min) are used from these boxes.
+        let [lo, hi] = &mut cur_box;
+        grow_box(lo, hi, &cell_xyzr[cell as usize]);
     });
     if cur != 0 {
         (counts[cur], points[cur], boxes[cur]) = (cur_count, cur_points, cur_box);
     }
     nclusters as usize
+}
+
+/// Grows the box `lo`, `hi` of whole 4-lane records by `p` (one SIMD min and max). For
+/// finite values only: plain comparisons, without `f32::min`/`max`'s NaN handling; a tie
+/// keeps the running value (so of +0 and −0 the earlier one).
+#[inline(always)]
+fn grow_box(lo: &mut [f32; 4], hi: &mut [f32; 4], p: &[f32; 4]) {
+    for a in 0..4 {
+        lo[a] = if p[a] < lo[a] { p[a] } else { lo[a] };
+        hi[a] = if p[a] > hi[a] { p[a] } else { hi[a] };
+    }
 }
 
 /// Numbers the provisional sets as clusters from 1, by their first cell in row-major
@@ -2134,11 +2141,7 @@ fn summarise(pts: &[Point], info: &mut SegmentInfo) {
     let mut lo = [p0.x, p0.y, p0.z, p0.intensity];
     let mut hi = lo;
     for p in pts {
-        let q = [p.x, p.y, p.z, p.intensity];
-        for a in 0..4 {
-            lo[a] = if q[a] < lo[a] { q[a] } else { lo[a] };
-            hi[a] = if q[a] > hi[a] { q[a] } else { hi[a] };
-        }
+        grow_box(&mut lo, &mut hi, &[p.x, p.y, p.z, p.intensity]);
         let (x, y, z) = (p.x as f64 - o[0], p.y as f64 - o[1], p.z as f64 - o[2]);
         sx += x;
         sy += y;
