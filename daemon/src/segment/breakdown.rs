@@ -423,3 +423,176 @@ fn completeness_breakdown() {
     }
     print(&out);
 }
+
+/// Per class, instance-free (so it reads KITTI's stuff classes too): neighbouring cell
+/// pairs (right and down, with the gap rules) whose owners share the class, how many of
+/// them the clustering joined, how many the β test alone would join, and the share of the
+/// class's non-ground points that end in a kept segment.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct ClassJoins {
+    pub pairs: usize,
+    pub same_cluster: usize,
+    pub beta_ok: usize,
+    /// |d1 - d2| / (d2 * sin α) summed over pairs, in bins: < 1, 1-3, 3-10, >= 10.
+    pub step_bins: [usize; 4],
+    pub points: usize,
+    pub kept: usize,
+}
+
+pub(crate) fn add_class_joins(
+    seg: &mut Segmenter,
+    points: &[Point],
+    labels: &[u32],
+    out: &mut BTreeMap<u16, ClassJoins>,
+) {
+    let n = points.len().min(labels.len());
+    let (rows, cols) = (seg.rows, seg.cols);
+    let mut owner = vec![u32::MAX; rows * cols];
+    for i in 0..n {
+        let c = seg.point_cell[i];
+        if c != EMPTY
+            && owner[c as usize] == u32::MAX
+            && seg.point_range[i] == seg.cell_xyzr[c as usize][3]
+        {
+            owner[c as usize] = i as u32;
+        }
+    }
+    for i in 0..n {
+        if seg.point_cell[i] == EMPTY || seg.point_segment[i] == POINT_GROUND {
+            continue;
+        }
+        let e = out.entry((labels[i] & 0xFFFF) as u16).or_default();
+        e.points += 1;
+        if seg.point_segment[i] != POINT_NONE {
+            e.kept += 1;
+        }
+    }
+    let solid = |l: u32| l != LABEL_EMPTY && l != LABEL_GROUND;
+    let gr = seg.cfg.max_gap_rows + 1;
+    let gc = (seg.cfg.max_gap_cells + 1).min(cols.saturating_sub(1));
+    let tan_theta = seg.tan_theta;
+    for cell in 0..rows * cols {
+        if !solid(seg.cell_label[cell]) || owner[cell] == u32::MAX {
+            continue;
+        }
+        let class = labels[owner[cell] as usize] & 0xFFFF;
+        let (row, col) = (cell / cols, cell % cols);
+        let mut nbs: Vec<(usize, f32, f32)> = Vec::new();
+        for k in 1..gc + 1 {
+            let nb = row * cols + (col + k) % cols;
+            if seg.cell_label[nb] == LABEL_EMPTY {
+                continue;
+            }
+            nbs.push((nb, seg.col_sin[k - 1], seg.col_cos[k - 1]));
+            break;
+        }
+        for k in 1..gr.min(rows - 1 - row) + 1 {
+            let nb = cell + k * cols;
+            if seg.cell_label[nb] == LABEL_EMPTY {
+                continue;
+            }
+            let g = row * gr + k - 1;
+            nbs.push((nb, seg.row_sin[g], seg.row_cos[g]));
+            break;
+        }
+        for (nb, sin_a, cos_a) in nbs {
+            if !solid(seg.cell_label[nb]) || owner[nb] == u32::MAX {
+                continue;
+            }
+            if labels[owner[nb] as usize] & 0xFFFF != class {
+                continue;
+            }
+            let e = out.entry(class as u16).or_default();
+            e.pairs += 1;
+            let (la, lb) = (seg.cell_label[cell], seg.cell_label[nb]);
+            if la != LABEL_NONE
+                && lb != LABEL_NONE
+                && find(&mut seg.parent, la) == find(&mut seg.parent, lb)
+            {
+                e.same_cluster += 1;
+            }
+            let (a, b) = (seg.cell_xyzr[cell], seg.cell_xyzr[nb]);
+            let (d1, d2) = if a[3] > b[3] {
+                (a[3], b[3])
+            } else {
+                (b[3], a[3])
+            };
+            let lhs = d2 * sin_a;
+            let rhs = d1 - d2 * cos_a;
+            if lhs > tan_theta * rhs || (rhs <= 0.0 && lhs > 0.0) {
+                e.beta_ok += 1;
+            }
+            let step = (d1 - d2) / lhs.max(1e-6);
+            let bin = if step < 1.0 {
+                0
+            } else if step < 3.0 {
+                1
+            } else if step < 10.0 {
+                2
+            } else {
+                3
+            };
+            e.step_bins[bin] += 1;
+        }
+    }
+}
+
+#[test]
+#[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ (a labelled sequence)"]
+fn class_joins() {
+    let Ok(dir) = std::env::var("SEG_BREAKDOWN_SEQ") else {
+        eprintln!("SEG_BREAKDOWN_SEQ not set");
+        return;
+    };
+    let step: usize = std::env::var("SEG_BREAKDOWN_STEP")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(10);
+    let max_frames: usize = std::env::var("SEG_BREAKDOWN_FRAMES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(usize::MAX);
+    let sensor_name = std::env::var("SEG_BREAKDOWN_SENSOR").unwrap_or_else(|_| "vlp16".into());
+    let mut cfg: SegmentationConfig = match std::env::var("SEG_BREAKDOWN_CONFIG") {
+        Ok(f) => serde_json::from_str(&std::fs::read_to_string(f).expect("config")).expect("json"),
+        Err(_) => SegmentationConfig::default(),
+    };
+    let sensor = SensorModel::by_name(&sensor_name).expect("sensor");
+    let h64 = SensorModel::by_name("hdl64").expect("hdl64");
+    if sensor_name.starts_with("hdl64") {
+        cfg = Segmenter::with_kitti_hdl64_rings(cfg);
+    }
+    let mut seg = Segmenter::new(&sensor, cfg).expect("segmenter");
+    if sensor_name == "hdl64-16" {
+        seg.set_source_sensor(Some(&h64)).expect("source");
+    }
+    let s = crate::dataset::Sequence::open(std::path::Path::new(&dir)).expect("sequence");
+    let mut out = BTreeMap::new();
+    for &f in s.frames().iter().step_by(step).take(max_frames) {
+        let pts = s.read_scan(f).expect("scan");
+        let Some(labels) = s.read_labels(f).expect("labels") else {
+            continue;
+        };
+        seg.segment(&pts, None).expect("segment");
+        add_class_joins(&mut seg, &pts, &labels, &mut out);
+    }
+    println!("class points kept | pairs same_cluster beta_ok | step/spacing <1 1-3 3-10 >=10");
+    for (class, e) in &out {
+        if e.pairs < 100 {
+            continue;
+        }
+        let p = e.pairs as f64;
+        println!(
+            "{class:>3} {:>8} {:.3} | {:>8} {:.3} {:.3} | {:.3} {:.3} {:.3} {:.3}",
+            e.points,
+            e.kept as f64 / e.points.max(1) as f64,
+            e.pairs,
+            e.same_cluster as f64 / p,
+            e.beta_ok as f64 / p,
+            e.step_bins[0] as f64 / p,
+            e.step_bins[1] as f64 / p,
+            e.step_bins[2] as f64 / p,
+            e.step_bins[3] as f64 / p,
+        );
+    }
+}
