@@ -286,6 +286,7 @@ impl Gen<'_> {
             (f[0] + jitter).clamp(0.05, 0.99),
             (f[1] + jitter).clamp(0.05, 0.99),
         ];
+        crown.foliage = true;
         self.prims.push(crown);
     }
 
@@ -306,6 +307,7 @@ impl Gen<'_> {
         );
         let f = self.preset.foliage;
         b.hit_prob = [(f[0] + 0.15).min(0.95), (f[1] + 0.15).min(0.95)];
+        b.foliage = true;
         self.prims.push(b);
     }
 
@@ -521,6 +523,7 @@ impl Gen<'_> {
                     [40, 110, 40],
                 );
                 hedge.hit_prob = [(f[0] + 0.2).min(0.95), (f[1] + 0.3).min(0.95)];
+                hedge.foliage = true;
                 self.prims.push(hedge);
             }
         }

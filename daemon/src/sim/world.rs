@@ -56,8 +56,17 @@ pub struct Prim {
     /// Material reflectance, 0..1.
     pub reflectance: f32,
     /// Probability that a ray entering the volume returns from it, per drive
-    /// (1 = solid; below 1 = porous foliage whose returns scatter inside the volume).
+    /// (1 = solid; below 1 = porous: a fence mesh or glass, whose returns scatter
+    /// inside its front half; for `foliage`, the probability per metre, see there).
     pub hit_prob: [f32; 2],
+    /// Foliage (crowns, bushes, hedges): leaves grow in clumps, modelled as a lattice
+    /// of cubes of edge [`FOLIAGE_CLUMP_M`] of which each holds leaves with the
+    /// probability that a path of that length returns at `hit_prob` per metre (drawn
+    /// once per cube and primitive, so the same clumps in both drives and for the
+    /// camera); a ray returns where it enters the first leafy cube and passes through
+    /// when it meets none. Neighbouring rays thus hit one clump at nearby depths, and
+    /// grazing rays mostly pass, as in real scans of trees.
+    pub foliage: bool,
     /// Bit `d` set: the primitive exists during drive `d`.
     pub drives: u8,
     /// Base colour for the camera.
@@ -79,6 +88,7 @@ impl Prim {
             instance,
             reflectance,
             hit_prob: [1.0, 1.0],
+            foliage: false,
             drives: 0b11,
             colour,
         }
@@ -299,6 +309,9 @@ fn test_prim(p: &Prim, idx: u64, ray: &Ray, key: u64, drive: usize, t_best: f32)
     if hp >= 1.0 {
         return (t0 < t_best).then_some(t0);
     }
+    if p.foliage {
+        return foliage_hit(idx, ray, t0, t1.min(t_best), hp);
+    }
     let u = hash01(key, idx);
     if u >= hp {
         return None;
@@ -306,6 +319,62 @@ fn test_prim(p: &Prim, idx: u64, ray: &Ray, key: u64, drive: usize, t_best: f32)
     // Porous volume: the return comes from inside its front half.
     let t = t0 + (t1 - t0) * 0.5 * (u / hp);
     (t < t_best).then_some(t)
+}
+
+/// Edge of foliage's leaf clumps, metres (see [`Prim::foliage`]).
+pub const FOLIAGE_CLUMP_M: f32 = 0.25;
+
+/// Where `ray` (inside a foliage volume from `t0` to `t1`) enters its first leafy
+/// clump: a 3-D DDA over the clump lattice (see [`Prim::foliage`]).
+fn foliage_hit(idx: u64, ray: &Ray, t0: f32, t1: f32, hp: f32) -> Option<f32> {
+    if hp <= 0.0 || t0 >= t1 {
+        return None;
+    }
+    let q = 1.0 - (1.0 - hp.min(1.0)).powf(FOLIAGE_CLUMP_M);
+    let inv = 1.0 / FOLIAGE_CLUMP_M;
+    let o = [ray.o.x, ray.o.y, ray.o.z];
+    let d = [ray.d.x, ray.d.y, ray.d.z];
+    let mut cell = [0i64; 3];
+    let mut step = [0i64; 3];
+    let mut t_next = [f32::INFINITY; 3];
+    let mut t_delta = [f32::INFINITY; 3];
+    for a in 0..3 {
+        let x = (o[a] + d[a] * t0) * inv;
+        cell[a] = x.floor() as i64;
+        if d[a] > 0.0 {
+            step[a] = 1;
+            t_next[a] = ((cell[a] + 1) as f32 * FOLIAGE_CLUMP_M - o[a]) / d[a];
+            t_delta[a] = FOLIAGE_CLUMP_M / d[a];
+        } else if d[a] < 0.0 {
+            step[a] = -1;
+            t_next[a] = (cell[a] as f32 * FOLIAGE_CLUMP_M - o[a]) / d[a];
+            t_delta[a] = -FOLIAGE_CLUMP_M / d[a];
+        }
+    }
+    let mut t = t0;
+    // A chord of at most a few tens of clumps; the bound only guards float trouble.
+    for _ in 0..4096 {
+        let key = ((cell[0] as u64 & 0x1F_FFFF) << 42)
+            | ((cell[1] as u64 & 0x1F_FFFF) << 21)
+            | (cell[2] as u64 & 0x1F_FFFF);
+        if hash01(key, idx) < q {
+            return Some(t);
+        }
+        let a = if t_next[0] <= t_next[1] && t_next[0] <= t_next[2] {
+            0
+        } else if t_next[1] <= t_next[2] {
+            1
+        } else {
+            2
+        };
+        t = t_next[a].max(t);
+        if t >= t1 {
+            return None;
+        }
+        cell[a] += step[a];
+        t_next[a] += t_delta[a];
+    }
+    None
 }
 
 /// The static world.
@@ -653,18 +722,17 @@ mod tests {
 
     #[test]
     fn porous_volume_passes_some_rays_deterministically() {
-        let mut crown = Prim::solid(
-            Shape::Ellipsoid {
-                c: V3::new(10.0, 0.0, 1.73),
-                r: V3::new(2.0, 2.0, 2.0),
-            },
-            class::VEGETATION,
+        // A glass pane (porous, not foliage): about `hit_prob` of the rays return, from
+        // its front half, the same for the same ray key.
+        let mut glass = Prim::solid(
+            Shape::obox(V3::new(10.0, 0.0, 1.73), V3::new(0.2, 4.0, 4.0), 0.0),
+            class::OTHER_STRUCTURE,
             3,
             0.3,
             [0, 0, 0],
         );
-        crown.hit_prob = [0.6, 0.2];
-        let w = World::new(vec![crown], Ground::flat(), Vec::new());
+        glass.hit_prob = [0.6, 0.2];
+        let w = World::new(vec![glass], Ground::flat(), Vec::new());
         let mut s = Scratch::default();
         let ray = Ray {
             o: V3::new(0.0, 0.0, 1.73),
@@ -684,9 +752,84 @@ mod tests {
                 let b = w.cast(&ray, 100.0, drive, k, &[], &mut s);
                 assert_eq!(a, b);
                 if let Some(h) = a {
-                    assert!((8.0..=10.0).contains(&h.t), "{}", h.t);
+                    assert!((9.9..=10.0).contains(&h.t), "{}", h.t);
                 }
             }
         }
+    }
+
+    #[test]
+    fn foliage_returns_from_leaf_clumps_near_the_surface() {
+        // A crown of radius 2 m at 10 m; leaf-on 0.6 per metre, leaf-off 0.2.
+        let mut crown = Prim::solid(
+            Shape::Ellipsoid {
+                c: V3::new(10.0, 0.0, 2.23),
+                r: V3::new(2.0, 2.0, 2.0),
+            },
+            class::VEGETATION,
+            3,
+            0.3,
+            [0, 0, 0],
+        );
+        crown.hit_prob = [0.6, 0.2];
+        crown.foliage = true;
+        let w = World::new(vec![crown], Ground::flat(), Vec::new());
+        let mut s = Scratch::default();
+        // A fan of rays over the crown's central part (within 1 m of its axis at 10 m),
+        // 1 cm apart at the crown: neighbours. Upwards, so a ray through it meets nothing.
+        let rays: Vec<Vec<Ray>> = (0..100)
+            .map(|j| {
+                (0..200)
+                    .map(|i| {
+                        let (az, el) = (-0.1 + i as f32 * 0.001, j as f32 * 0.001);
+                        Ray {
+                            o: V3::new(0.0, 0.0, 1.73),
+                            d: V3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()),
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut hits = [0usize; 2];
+        let (mut pairs, mut same_depth, mut deeper) = (0usize, 0usize, 0.0f64);
+        let n = 100 * 200;
+        for row in &rays {
+            let mut prev: Option<f32> = None;
+            for ray in row {
+                // The ray key does not matter for foliage: the clumps are fixed.
+                let a = w.cast(ray, 100.0, 0, 1, &[], &mut s);
+                assert_eq!(a, w.cast(ray, 100.0, 0, 99, &[], &mut s));
+                let b = w.cast(ray, 100.0, 1, 1, &[], &mut s);
+                let (t0, t1) = w.prims[0].shape.intersect(ray, 100.0).expect("inside");
+                if let Some(h) = a {
+                    hits[0] += 1;
+                    assert!(h.t >= t0 - 1e-4 && h.t <= t1 + 1e-4);
+                    deeper += (h.t - t0) as f64;
+                    if let Some(p) = prev {
+                        pairs += 1;
+                        same_depth += usize::from((h.t - p).abs() < 0.05);
+                    }
+                }
+                prev = a.map(|h| h.t);
+                // The leaf-off clumps are some of the leaf-on ones: a ray that returns
+                // leaf-off returns leaf-on too, no deeper.
+                if let Some(hb) = b {
+                    hits[1] += 1;
+                    let ha = a.expect("a leaf-off return without a leaf-on one");
+                    assert!(ha.t <= hb.t + 1e-5);
+                }
+            }
+        }
+        // Chords of 3.5-4 m: leaf-on rays nearly all return, leaf-off ones often pass.
+        let (on, off) = (hits[0] as f64 / n as f64, hits[1] as f64 / n as f64);
+        assert!(on > 0.9, "{on}");
+        assert!(off > 0.3 && off < 0.9, "{off}");
+        // Returns gather near the entry surface, and neighbours mostly share a clump.
+        let mean_depth = deeper / hits[0] as f64;
+        assert!(mean_depth < 1.0, "{mean_depth}");
+        assert!(
+            same_depth as f64 / pairs as f64 > 0.5,
+            "{same_depth} of {pairs}"
+        );
     }
 }
