@@ -72,7 +72,8 @@ bench: ort build
 	ONESHOT_BENCH_LEARNED_MAP=$(DEMO_DIR)/urban-loop-edge.map scripts/bench.sh
 
 ## model: train the descriptors from scratch (models/edge.onnx = edge-v4, the default; edge-v3.onnx, its
-## width-3 comparison; segmap.onnx; model cards' data)
+## width-3 comparison; segmap.onnx; model cards' data). `--foliage per-ray`: the simulator's version-1
+## foliage, which the shipped models were trained on (README, "Foliage")
 VENV_TRAIN := $(CURDIR)/.venv-train
 MODEL_DATA ?= out/model-data
 $(VENV_TRAIN)/.installed: models/requirements.txt
@@ -85,12 +86,12 @@ $(VENV_TRAIN)/.installed: models/requirements.txt
 train-env: $(VENV_TRAIN)/.installed
 
 model: $(VENV_TRAIN)/.installed build
-	$(ONESHOT) sim --preset urban-loop --seed 5 --scale 0.3 --out $(MODEL_DATA)/s5
-	$(ONESHOT) sim --preset urban-loop --seed 2 --out $(MODEL_DATA)/s2
-	$(ONESHOT) sim --preset urban-loop --seed 3 --scale 0.5 --out $(MODEL_DATA)/s3
-	$(ONESHOT) sim --preset suburb --seed 6 --scale 0.5 --out $(MODEL_DATA)/s6
-	$(ONESHOT) sim --preset suburb --seed 7 --scale 0.3 --out $(MODEL_DATA)/s7
-	$(ONESHOT) sim --preset urban-loop --seed 11 --scale 0.3 --out $(MODEL_DATA)/v11
+	$(ONESHOT) sim --foliage per-ray --preset urban-loop --seed 5 --scale 0.3 --out $(MODEL_DATA)/s5
+	$(ONESHOT) sim --foliage per-ray --preset urban-loop --seed 2 --out $(MODEL_DATA)/s2
+	$(ONESHOT) sim --foliage per-ray --preset urban-loop --seed 3 --scale 0.5 --out $(MODEL_DATA)/s3
+	$(ONESHOT) sim --foliage per-ray --preset suburb --seed 6 --scale 0.5 --out $(MODEL_DATA)/s6
+	$(ONESHOT) sim --foliage per-ray --preset suburb --seed 7 --scale 0.3 --out $(MODEL_DATA)/s7
+	$(ONESHOT) sim --foliage per-ray --preset urban-loop --seed 11 --scale 0.3 --out $(MODEL_DATA)/v11
 	for w in s5 s2 s3 s6 s7 v11; do $(ONESHOT) dataset segments --dataset $(MODEL_DATA)/$$w/sequences/00 $(MODEL_DATA)/$$w/sequences/01 \
 	    --out $(MODEL_DATA)/$$w.seg || exit 1; done
 	cd models && $(VENV_TRAIN)/bin/python -m oneshot_models.train --arch edge --train ../$(MODEL_DATA)/s5.seg ../$(MODEL_DATA)/s2.seg \
@@ -104,13 +105,13 @@ model: $(VENV_TRAIN)/.installed build
 
 ## fusion-model: the fused LiDAR-vision descriptor and its baselines from scratch
 ## (models/fused.onnx, lidar.onnx, vision.onnx; needs models/edge.onnx, its LiDAR trunk: edge-v4, 5 scales;
-## the shipped files were made by this target, models/fused.md)
+## the shipped files were made by this target, models/fused.md; `--foliage per-ray` as for `model`)
 FUSION_DATA ?= out/fusion-data
 fusion-model: $(VENV_TRAIN)/.installed build
-	$(ONESHOT) sim --preset urban-loop --seed 5 --scale 0.1 --camera --out $(FUSION_DATA)/s5
-	$(ONESHOT) sim --preset urban-loop --seed 2 --scale 0.2 --camera --out $(FUSION_DATA)/s2
-	$(ONESHOT) sim --preset urban-loop --seed 3 --scale 0.05 --camera --out $(FUSION_DATA)/s3
-	$(ONESHOT) sim --preset urban-loop --seed 4 --scale 0.2 --camera --out $(FUSION_DATA)/s4
+	$(ONESHOT) sim --foliage per-ray --preset urban-loop --seed 5 --scale 0.1 --camera --out $(FUSION_DATA)/s5
+	$(ONESHOT) sim --foliage per-ray --preset urban-loop --seed 2 --scale 0.2 --camera --out $(FUSION_DATA)/s2
+	$(ONESHOT) sim --foliage per-ray --preset urban-loop --seed 3 --scale 0.05 --camera --out $(FUSION_DATA)/s3
+	$(ONESHOT) sim --foliage per-ray --preset urban-loop --seed 4 --scale 0.2 --camera --out $(FUSION_DATA)/s4
 	for w in s5 s2 s3 s4; do $(ONESHOT) dataset segments --dataset $(FUSION_DATA)/$$w/sequences/00 $(FUSION_DATA)/$$w/sequences/01 \
 	    --out $(FUSION_DATA)/$$w.seg --patches $(FUSION_DATA)/$$w.patch || exit 1; done
 	cd models && $(VENV_TRAIN)/bin/python -m oneshot_models.fusion --train ../$(FUSION_DATA)/s5.seg ../$(FUSION_DATA)/s2.seg ../$(FUSION_DATA)/s3.seg \

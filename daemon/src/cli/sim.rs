@@ -27,6 +27,10 @@ pub struct SimArgs {
     /// Size of the drives and the world relative to the preset.
     #[arg(long, default_value_t = 1.0)]
     pub scale: f32,
+    /// Foliage model: clumps (default; leaf clumps, as real scans of trees look) or
+    /// per-ray (before sim version 2; reproduces the shipped models' training worlds).
+    #[arg(long, default_value = "clumps")]
+    pub foliage: String,
     /// Drive along the LiDAR trajectory of a KITTI poses.txt.
     #[arg(long)]
     pub trajectory: Option<PathBuf>,
@@ -75,6 +79,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         scale: args.scale,
         camera: args.camera,
         trajectory,
+        foliage: sim::Foliage::by_name(&args.foliage)?,
     };
     let s = sim::Sim::new(config)?;
     let summary = s

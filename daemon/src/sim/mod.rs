@@ -25,8 +25,43 @@ use crate::sensor::SensorModel;
 use nalgebra::Matrix4;
 use std::path::{Path, PathBuf};
 
-/// Version written to `sim.json`.
-pub const SIM_VERSION: &str = "1";
+/// Version written to `sim.json` (2: foliage as leaf clumps by default).
+pub const SIM_VERSION: &str = "2";
+
+/// How foliage (crowns, bushes, hedges) returns rays.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Foliage {
+    /// Leaf clumps on a fixed lattice (see [`world::Prim::foliage`]): the default,
+    /// set beside real KITTI vegetation in the README.
+    #[default]
+    Clumps,
+    /// The model before version 2: each ray returns with the volume's probability from a
+    /// depth spread uniformly over its front half, independently per ray. It shatters
+    /// crowns far more than real scans do; kept to reproduce data made with it (the
+    /// shipped descriptor models' training worlds).
+    PerRay,
+}
+
+impl Foliage {
+    /// The model by its name (`clumps`, `per-ray`).
+    pub fn by_name(name: &str) -> Result<Foliage, SimError> {
+        match name {
+            "clumps" => Ok(Foliage::Clumps),
+            "per-ray" => Ok(Foliage::PerRay),
+            _ => Err(SimError::Param(format!(
+                "unknown foliage model {name:?} (clumps, per-ray)"
+            ))),
+        }
+    }
+
+    /// Its name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Foliage::Clumps => "clumps",
+            Foliage::PerRay => "per-ray",
+        }
+    }
+}
 
 /// Errors of the simulator and of its statistics.
 #[derive(Debug, thiserror::Error)]
@@ -90,6 +125,8 @@ pub struct SimConfig {
     pub camera: bool,
     /// Drive along this xy trajectory instead of the preset's loop.
     pub trajectory: Option<Vec<[f32; 2]>>,
+    /// How foliage returns rays.
+    pub foliage: Foliage,
 }
 
 impl SimConfig {
@@ -102,6 +139,7 @@ impl SimConfig {
             scale,
             camera: false,
             trajectory: None,
+            foliage: Foliage::default(),
         }
     }
 }
@@ -198,7 +236,13 @@ impl Sim {
             .filter(|r| samples.iter().any(|q| r.distance(q[0], q[1]).0 < reach))
             .collect();
         let corridors: Vec<&[[f32; 2]]> = paths.iter().map(|p| p.pts.as_slice()).collect();
-        let (world, static_objects) = objects::generate(&preset, config.seed, roads, &corridors)?;
+        let (mut world, static_objects) =
+            objects::generate(&preset, config.seed, roads, &corridors)?;
+        if config.foliage == Foliage::PerRay {
+            for p in &mut world.prims {
+                p.foliage = false;
+            }
+        }
         let dt = 1.0 / sensor.rate_hz;
         let mut drives = Vec::with_capacity(2);
         let mut next_id = static_objects + 1;
@@ -382,6 +426,7 @@ impl Sim {
             "scale": format!("{}", self.config.scale).parse::<f64>().unwrap_or(self.config.scale as f64),
             "camera": self.config.camera,
             "trajectory": self.config.trajectory.is_some(),
+            "foliage": self.config.foliage.name(),
             "version": SIM_VERSION,
             "scans": counts,
             "points": points,
@@ -600,6 +645,32 @@ mod tests {
             .collect();
         assert!(!crowns.is_empty());
         assert!(crowns.iter().all(|p| p.hit_prob[1] < p.hit_prob[0]));
+    }
+
+    #[test]
+    fn foliage_model_is_chosen_per_config() {
+        let clumps = Sim::new(SimConfig::new("urban-loop", 1, 0.05)).expect("sim");
+        let mut c = SimConfig::new("urban-loop", 1, 0.05);
+        c.foliage = Foliage::PerRay;
+        let per_ray = Sim::new(c).expect("sim");
+        let foliage = |s: &Sim| s.world.prims.iter().filter(|p| p.foliage).count();
+        let vegetation = clumps
+            .world
+            .prims
+            .iter()
+            .filter(|p| p.class == world::class::VEGETATION)
+            .count();
+        assert!(vegetation > 0);
+        assert_eq!(foliage(&clumps), vegetation);
+        assert_eq!(foliage(&per_ray), 0);
+        // The same world otherwise.
+        assert_eq!(clumps.world.prims.len(), per_ray.world.prims.len());
+        assert_eq!(Foliage::by_name("per-ray").expect("name"), Foliage::PerRay);
+        assert_eq!(
+            Foliage::by_name(Foliage::Clumps.name()).expect("name"),
+            Foliage::Clumps
+        );
+        assert!(Foliage::by_name("leafy").is_err());
     }
 
     #[test]

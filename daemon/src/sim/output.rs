@@ -220,7 +220,7 @@ The world frame is the LiDAR frame at frame 0 of the MAPPING drive (sequence 00)
 P(0) of sequence 00 is the identity, and BOTH sequences' poses are given in that one \
 frame: the ground-truth pose of a query scan in the map is read directly from \
 `sequences/01/poses.txt`.\n\n\
-`sim.json` records the preset, seed, sensor, scale, version and counts.\n",
+`sim.json` records the preset, seed, sensor, scale, foliage model, version and counts.\n",
         m = counts.first().copied().unwrap_or(0),
         q = counts.get(1).copied().unwrap_or(0),
     )
