@@ -71,17 +71,9 @@ fn size_bin(cells: usize) -> &'static str {
     }
 }
 
-/// Adds one segmented scan (`seg` just ran on `points`) to `out`, per class.
-pub(crate) fn add_scan(
-    seg: &mut Segmenter,
-    points: &[Point],
-    labels: &[u32],
-    out: &mut BTreeMap<u16, ClassLoss>,
-) {
-    let n = points.len().min(labels.len());
-    let (rows, cols) = (seg.rows, seg.cols);
-    // Owner point of each cell: the first point whose range is the cell's.
-    let mut owner = vec![u32::MAX; rows * cols];
+/// Owner point of each cell: the first point whose range is the cell's.
+fn cell_owners(seg: &Segmenter, n: usize) -> Vec<u32> {
+    let mut owner = vec![u32::MAX; seg.rows * seg.cols];
     for i in 0..n {
         let c = seg.point_cell[i];
         if c != EMPTY
@@ -91,6 +83,63 @@ pub(crate) fn add_scan(
             owner[c as usize] = i as u32;
         }
     }
+    owner
+}
+
+/// A cell's right (wrapping) and lower neighbours as the labelling finds them (across at
+/// most the gaps it bridges), with the sine and cosine of the angle between the beams:
+/// each pair of cells once.
+fn right_and_down(seg: &Segmenter, cell: usize) -> Vec<(usize, f32, f32)> {
+    let (rows, cols) = (seg.rows, seg.cols);
+    let gr = seg.cfg.max_gap_rows + 1;
+    let gc = (seg.cfg.max_gap_cells + 1).min(cols.saturating_sub(1));
+    let (row, col) = (cell / cols, cell % cols);
+    let mut nbs = Vec::new();
+    for k in 1..gc + 1 {
+        let nb = row * cols + (col + k) % cols;
+        if seg.cell_label[nb] == LABEL_EMPTY {
+            continue;
+        }
+        nbs.push((nb, seg.col_sin[k - 1], seg.col_cos[k - 1]));
+        break;
+    }
+    for k in 1..gr.min(rows - 1 - row) + 1 {
+        let nb = cell + k * cols;
+        if seg.cell_label[nb] == LABEL_EMPTY {
+            continue;
+        }
+        let g = row * gr + k - 1;
+        nbs.push((nb, seg.row_sin[g], seg.row_cos[g]));
+        break;
+    }
+    nbs
+}
+
+/// The labelling's β test between cells `a` and `b`, and the depth step between their
+/// returns in return spacings (|d₁ − d₂| / (d₂ sin α)).
+fn beta(seg: &Segmenter, a: usize, b: usize, sin_a: f32, cos_a: f32) -> (bool, f32) {
+    let (a, b) = (seg.cell_xyzr[a], seg.cell_xyzr[b]);
+    let (d1, d2) = if a[3] > b[3] {
+        (a[3], b[3])
+    } else {
+        (b[3], a[3])
+    };
+    let lhs = d2 * sin_a;
+    let rhs = d1 - d2 * cos_a;
+    let ok = lhs > seg.tan_theta * rhs || (rhs <= 0.0 && lhs > 0.0);
+    (ok, (d1 - d2) / lhs.max(1e-6))
+}
+
+/// Adds one segmented scan (`seg` just ran on `points`) to `out`, per class.
+pub(crate) fn add_scan(
+    seg: &mut Segmenter,
+    points: &[Point],
+    labels: &[u32],
+    out: &mut BTreeMap<u16, ClassLoss>,
+) {
+    let n = points.len().min(labels.len());
+    let (rows, cols) = (seg.rows, seg.cols);
+    let owner = cell_owners(seg, n);
     // Canonical object label (instance, majority class) as the evaluation has it.
     let mut counts: HashMap<(u32, u32), usize> = HashMap::new();
     for i in 0..n {
@@ -177,11 +226,8 @@ pub(crate) fn add_scan(
     }
     // Neighbour pairs (4-neighbourhood with the gap rules, wrapping in azimuth) between
     // cells of one object in different clusters.
-    let gr = seg.cfg.max_gap_rows + 1;
-    let gc = (seg.cfg.max_gap_cells + 1).min(cols.saturating_sub(1));
     let mut splits: HashMap<u32, BTreeMap<Split, usize>> = HashMap::new();
     let mut linked: HashMap<u32, Vec<(u32, u32)>> = HashMap::new();
-    let tan_theta = seg.tan_theta;
     for cell in 0..rows * cols {
         let Some(la) = cell_cluster(cell) else {
             continue;
@@ -193,27 +239,7 @@ pub(crate) fn add_scan(
         let Some(obj) = object_of(oa as usize) else {
             continue;
         };
-        let (row, col) = (cell / cols, cell % cols);
-        // Right (wrapping) and down: each pair once.
-        let mut nbs: Vec<(usize, f32, f32)> = Vec::new();
-        for k in 1..gc + 1 {
-            let nb = row * cols + (col + k) % cols;
-            if seg.cell_label[nb] == LABEL_EMPTY {
-                continue;
-            }
-            nbs.push((nb, seg.col_sin[k - 1], seg.col_cos[k - 1]));
-            break;
-        }
-        for k in 1..gr.min(rows - 1 - row) + 1 {
-            let nb = cell + k * cols;
-            if seg.cell_label[nb] == LABEL_EMPTY {
-                continue;
-            }
-            let g = row * gr + k - 1;
-            nbs.push((nb, seg.row_sin[g], seg.row_cos[g]));
-            break;
-        }
-        for (nb, sin_a, cos_a) in nbs {
+        for (nb, sin_a, cos_a) in right_and_down(seg, cell) {
             let Some(lb) = cell_cluster(nb) else {
                 continue;
             };
@@ -225,18 +251,9 @@ pub(crate) fn add_scan(
                 continue;
             }
             linked.entry(obj).or_default().push((la, lb));
-            let (a, b) = (seg.cell_xyzr[cell], seg.cell_xyzr[nb]);
-            let (d1, d2) = if a[3] > b[3] {
-                (a[3], b[3])
-            } else {
-                (b[3], a[3])
-            };
-            let lhs = d2 * sin_a;
-            let rhs = d1 - d2 * cos_a;
-            let beta_ok = lhs > tan_theta * rhs || (rhs <= 0.0 && lhs > 0.0);
             // Neighbours in different clusters: the β test or, when it passes, the
             // distance cap kept them apart.
-            let reason = if beta_ok {
+            let reason = if beta(seg, cell, nb, sin_a, cos_a).0 {
                 Split::DistanceCap
             } else {
                 Split::Beta
@@ -386,17 +403,25 @@ fn print(out: &BTreeMap<u16, ClassLoss>) {
     );
 }
 
-#[test]
-#[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ (a labelled sequence)"]
-fn completeness_breakdown() {
+/// The diagnostics' set-up from the environment: `SEG_BREAKDOWN_SEQ` (a labelled
+/// sequence; `None` without it), `SEG_BREAKDOWN_STEP` (every n-th scan, 10),
+/// `SEG_BREAKDOWN_FRAMES` (at most this many), `SEG_BREAKDOWN_SENSOR` (`vlp16`),
+/// `SEG_BREAKDOWN_CONFIG` (a segmentation config file).
+fn diagnostic_setup() -> Option<(Segmenter, crate::dataset::Sequence, usize, usize)> {
     let Ok(dir) = std::env::var("SEG_BREAKDOWN_SEQ") else {
         eprintln!("SEG_BREAKDOWN_SEQ not set");
-        return;
+        return None;
     };
-    let step: usize = std::env::var("SEG_BREAKDOWN_STEP")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(10);
+    let var = |k: &str, default: usize| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(default)
+    };
+    let (step, max_frames) = (
+        var("SEG_BREAKDOWN_STEP", 10),
+        var("SEG_BREAKDOWN_FRAMES", usize::MAX),
+    );
     let sensor_name = std::env::var("SEG_BREAKDOWN_SENSOR").unwrap_or_else(|_| "vlp16".into());
     let mut cfg: SegmentationConfig = match std::env::var("SEG_BREAKDOWN_CONFIG") {
         Ok(f) => serde_json::from_str(&std::fs::read_to_string(f).expect("config")).expect("json"),
@@ -412,8 +437,17 @@ fn completeness_breakdown() {
         seg.set_source_sensor(Some(&h64)).expect("source");
     }
     let s = crate::dataset::Sequence::open(std::path::Path::new(&dir)).expect("sequence");
+    Some((seg, s, step, max_frames))
+}
+
+#[test]
+#[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ (a labelled sequence)"]
+fn completeness_breakdown() {
+    let Some((mut seg, s, step, max_frames)) = diagnostic_setup() else {
+        return;
+    };
     let mut out = BTreeMap::new();
-    for &f in s.frames().iter().step_by(step) {
+    for &f in s.frames().iter().step_by(step).take(max_frames) {
         let pts = s.read_scan(f).expect("scan");
         let Some(labels) = s.read_labels(f).expect("labels") else {
             continue;
@@ -447,16 +481,7 @@ pub(crate) fn add_class_joins(
 ) {
     let n = points.len().min(labels.len());
     let (rows, cols) = (seg.rows, seg.cols);
-    let mut owner = vec![u32::MAX; rows * cols];
-    for i in 0..n {
-        let c = seg.point_cell[i];
-        if c != EMPTY
-            && owner[c as usize] == u32::MAX
-            && seg.point_range[i] == seg.cell_xyzr[c as usize][3]
-        {
-            owner[c as usize] = i as u32;
-        }
-    }
+    let owner = cell_owners(seg, n);
     for i in 0..n {
         if seg.point_cell[i] == EMPTY || seg.point_segment[i] == POINT_GROUND {
             continue;
@@ -468,34 +493,12 @@ pub(crate) fn add_class_joins(
         }
     }
     let solid = |l: u32| l != LABEL_EMPTY && l != LABEL_GROUND;
-    let gr = seg.cfg.max_gap_rows + 1;
-    let gc = (seg.cfg.max_gap_cells + 1).min(cols.saturating_sub(1));
-    let tan_theta = seg.tan_theta;
     for cell in 0..rows * cols {
         if !solid(seg.cell_label[cell]) || owner[cell] == u32::MAX {
             continue;
         }
         let class = labels[owner[cell] as usize] & 0xFFFF;
-        let (row, col) = (cell / cols, cell % cols);
-        let mut nbs: Vec<(usize, f32, f32)> = Vec::new();
-        for k in 1..gc + 1 {
-            let nb = row * cols + (col + k) % cols;
-            if seg.cell_label[nb] == LABEL_EMPTY {
-                continue;
-            }
-            nbs.push((nb, seg.col_sin[k - 1], seg.col_cos[k - 1]));
-            break;
-        }
-        for k in 1..gr.min(rows - 1 - row) + 1 {
-            let nb = cell + k * cols;
-            if seg.cell_label[nb] == LABEL_EMPTY {
-                continue;
-            }
-            let g = row * gr + k - 1;
-            nbs.push((nb, seg.row_sin[g], seg.row_cos[g]));
-            break;
-        }
-        for (nb, sin_a, cos_a) in nbs {
+        for (nb, sin_a, cos_a) in right_and_down(seg, cell) {
             if !solid(seg.cell_label[nb]) || owner[nb] == u32::MAX {
                 continue;
             }
@@ -511,18 +514,10 @@ pub(crate) fn add_class_joins(
             {
                 e.same_cluster += 1;
             }
-            let (a, b) = (seg.cell_xyzr[cell], seg.cell_xyzr[nb]);
-            let (d1, d2) = if a[3] > b[3] {
-                (a[3], b[3])
-            } else {
-                (b[3], a[3])
-            };
-            let lhs = d2 * sin_a;
-            let rhs = d1 - d2 * cos_a;
-            if lhs > tan_theta * rhs || (rhs <= 0.0 && lhs > 0.0) {
+            let (ok, step) = beta(seg, cell, nb, sin_a, cos_a);
+            if ok {
                 e.beta_ok += 1;
             }
-            let step = (d1 - d2) / lhs.max(1e-6);
             let bin = if step < 1.0 {
                 0
             } else if step < 3.0 {
@@ -540,33 +535,9 @@ pub(crate) fn add_class_joins(
 #[test]
 #[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ (a labelled sequence)"]
 fn class_joins() {
-    let Ok(dir) = std::env::var("SEG_BREAKDOWN_SEQ") else {
-        eprintln!("SEG_BREAKDOWN_SEQ not set");
+    let Some((mut seg, s, step, max_frames)) = diagnostic_setup() else {
         return;
     };
-    let step: usize = std::env::var("SEG_BREAKDOWN_STEP")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(10);
-    let max_frames: usize = std::env::var("SEG_BREAKDOWN_FRAMES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(usize::MAX);
-    let sensor_name = std::env::var("SEG_BREAKDOWN_SENSOR").unwrap_or_else(|_| "vlp16".into());
-    let mut cfg: SegmentationConfig = match std::env::var("SEG_BREAKDOWN_CONFIG") {
-        Ok(f) => serde_json::from_str(&std::fs::read_to_string(f).expect("config")).expect("json"),
-        Err(_) => SegmentationConfig::default(),
-    };
-    let sensor = SensorModel::by_name(&sensor_name).expect("sensor");
-    let h64 = SensorModel::by_name("hdl64").expect("hdl64");
-    if sensor_name.starts_with("hdl64") {
-        cfg = Segmenter::with_kitti_hdl64_rings(cfg);
-    }
-    let mut seg = Segmenter::new(&sensor, cfg).expect("segmenter");
-    if sensor_name == "hdl64-16" {
-        seg.set_source_sensor(Some(&h64)).expect("source");
-    }
-    let s = crate::dataset::Sequence::open(std::path::Path::new(&dir)).expect("sequence");
     let mut out = BTreeMap::new();
     for &f in s.frames().iter().step_by(step).take(max_frames) {
         let pts = s.read_scan(f).expect("scan");
