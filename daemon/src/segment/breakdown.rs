@@ -440,20 +440,29 @@ fn diagnostic_setup() -> Option<(Segmenter, crate::dataset::Sequence, usize, usi
     Some((seg, s, step, max_frames))
 }
 
-#[test]
-#[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ (a labelled sequence)"]
-fn completeness_breakdown() {
+/// Segments the scans [`diagnostic_setup`] picks that have labels and hands each to `f`;
+/// false without `SEG_BREAKDOWN_SEQ`.
+fn over_labelled_scans(mut f: impl FnMut(&mut Segmenter, &[Point], &[u32])) -> bool {
     let Some((mut seg, s, step, max_frames)) = diagnostic_setup() else {
-        return;
+        return false;
     };
-    let mut out = BTreeMap::new();
-    for &f in s.frames().iter().step_by(step).take(max_frames) {
-        let pts = s.read_scan(f).expect("scan");
-        let Some(labels) = s.read_labels(f).expect("labels") else {
+    for &frame in s.frames().iter().step_by(step).take(max_frames) {
+        let pts = s.read_scan(frame).expect("scan");
+        let Some(labels) = s.read_labels(frame).expect("labels") else {
             continue;
         };
         seg.segment(&pts, None).expect("segment");
-        add_scan(&mut seg, &pts, &labels, &mut out);
+        f(&mut seg, &pts, &labels);
+    }
+    true
+}
+
+#[test]
+#[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ (a labelled sequence)"]
+fn completeness_breakdown() {
+    let mut out = BTreeMap::new();
+    if !over_labelled_scans(|seg, pts, labels| add_scan(seg, pts, labels, &mut out)) {
+        return;
     }
     print(&out);
 }
@@ -535,17 +544,9 @@ pub(crate) fn add_class_joins(
 #[test]
 #[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ (a labelled sequence)"]
 fn class_joins() {
-    let Some((mut seg, s, step, max_frames)) = diagnostic_setup() else {
-        return;
-    };
     let mut out = BTreeMap::new();
-    for &f in s.frames().iter().step_by(step).take(max_frames) {
-        let pts = s.read_scan(f).expect("scan");
-        let Some(labels) = s.read_labels(f).expect("labels") else {
-            continue;
-        };
-        seg.segment(&pts, None).expect("segment");
-        add_class_joins(&mut seg, &pts, &labels, &mut out);
+    if !over_labelled_scans(|seg, pts, labels| add_class_joins(seg, pts, labels, &mut out)) {
+        return;
     }
     println!("class points kept | pairs same_cluster beta_ok | step/spacing <1 1-3 3-10 >=10");
     for (class, e) in &out {
