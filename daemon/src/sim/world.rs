@@ -61,11 +61,13 @@ pub struct Prim {
     pub hit_prob: [f32; 2],
     /// Foliage (crowns, bushes, hedges): leaves grow in clumps, modelled as a lattice
     /// of cubes of edge [`FOLIAGE_CLUMP_M`] of which each holds leaves with the
-    /// probability that a path of that length returns at `hit_prob` per metre (drawn
-    /// once per cube and primitive, so the same clumps in both drives and for the
-    /// camera); a ray returns where it enters the first leafy cube and passes through
-    /// when it meets none. Neighbouring rays thus hit one clump at nearby depths, and
-    /// grazing rays mostly pass, as in real scans of trees.
+    /// probability that a path of that length returns at `hit_prob` per metre (exact
+    /// for a ray along a lattice axis; an oblique ray crosses more cubes per metre and
+    /// returns a little sooner). Drawn once per cube and primitive, so the clumps are
+    /// the same in both drives and for the camera. A ray returns where it enters the
+    /// first leafy cube and passes through when it meets none. Neighbouring rays thus
+    /// hit one clump at nearby depths, and grazing rays mostly pass, as in real scans
+    /// of trees.
     pub foliage: bool,
     /// Bit `d` set: the primitive exists during drive `d`.
     pub drives: u8,
