@@ -124,6 +124,8 @@ fn beta(seg: &Segmenter, a: usize, b: usize, sin_a: f32, cos_a: f32) -> (bool, f
     } else {
         (b[3], a[3])
     };
+    // The arithmetic of `Join::joins` (kept apart: sharing a helper with the labelling's
+    // hot loop measured 0.05-0.14 ms slower on an HDL-64 scan).
     let lhs = d2 * sin_a;
     let rhs = d1 - d2 * cos_a;
     let ok = lhs > seg.tan_theta * rhs || (rhs <= 0.0 && lhs > 0.0);
@@ -473,12 +475,17 @@ fn completeness_breakdown() {
 /// class's non-ground points that end in a kept segment.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct ClassJoins {
+    /// Neighbouring cell pairs of the class.
     pub pairs: usize,
+    /// Of them, in one cluster.
     pub same_cluster: usize,
+    /// Of them, passing the β test.
     pub beta_ok: usize,
-    /// |d1 - d2| / (d2 * sin α) summed over pairs, in bins: < 1, 1-3, 3-10, >= 10.
+    /// Of them, by depth step |d₁ − d₂| / (d₂ sin α): < 1, 1–3, 3–10, ≥ 10.
     pub step_bins: [usize; 4],
+    /// Non-ground points of the class.
     pub points: usize,
+    /// Of them, in a kept segment.
     pub kept: usize,
 }
 
