@@ -69,6 +69,10 @@ pub const KD_DIM: usize = crate::describe::eigen::DIM;
 /// also gets a k-d tree: the context's counts take few distinct values, so the tree
 /// prunes well (`benches/matching.rs` measures it).
 pub const KD_CONTEXT_DIM: usize = crate::describe::eigen::DIM + crate::describe::context::DIM;
+/// The dimension of `eigen+int` (the eigen descriptor, then the returns' intensity), which
+/// gets a k-d tree too: most of the intensity histogram's bins are empty for a segment, so
+/// the tree prunes on them.
+pub const KD_INTENSITY_DIM: usize = crate::describe::eigen::DIM + crate::describe::intensity::DIM;
 
 /// A search structure over a map's descriptors.
 pub enum MatchIndex {
@@ -78,6 +82,8 @@ pub enum MatchIndex {
     KdTree(Box<KdTree>),
     /// A k-d tree for [`KD_CONTEXT_DIM`] (the eigen descriptor with its scan context).
     KdTreeContext(Box<KdTree<KD_CONTEXT_DIM>>),
+    /// A k-d tree for [`KD_INTENSITY_DIM`] (the eigen descriptor with the intensity).
+    KdTreeIntensity(Box<KdTree<KD_INTENSITY_DIM>>),
 }
 
 impl std::fmt::Debug for MatchIndex {
@@ -86,19 +92,23 @@ impl std::fmt::Debug for MatchIndex {
             MatchIndex::BruteForce => "BruteForce",
             MatchIndex::KdTree(_) => "KdTree",
             MatchIndex::KdTreeContext(_) => "KdTreeContext",
+            MatchIndex::KdTreeIntensity(_) => "KdTreeIntensity",
         })
     }
 }
 
 impl MatchIndex {
-    /// The index that wins for `dim`: a k-d tree for [`KD_DIM`] (when it can be built),
-    /// else brute force.
+    /// The index that wins for `dim`: a k-d tree for [`KD_DIM`], [`KD_CONTEXT_DIM`] or
+    /// [`KD_INTENSITY_DIM`] (when it can be built), else brute force.
     pub fn build(map: &[f32], dim: usize) -> Self {
         if let Some(t) = KdTree::<KD_DIM>::build(map, dim) {
             return MatchIndex::KdTree(Box::new(t));
         }
-        match KdTree::<KD_CONTEXT_DIM>::build(map, dim) {
-            Some(t) => MatchIndex::KdTreeContext(Box::new(t)),
+        if let Some(t) = KdTree::<KD_CONTEXT_DIM>::build(map, dim) {
+            return MatchIndex::KdTreeContext(Box::new(t));
+        }
+        match KdTree::<KD_INTENSITY_DIM>::build(map, dim) {
+            Some(t) => MatchIndex::KdTreeIntensity(Box::new(t)),
             None => MatchIndex::BruteForce,
         }
     }
@@ -500,6 +510,7 @@ impl Matcher {
         match index {
             MatchIndex::KdTree(tree) => self.knn_tree(tree, queries),
             MatchIndex::KdTreeContext(tree) => self.knn_tree(tree, queries),
+            MatchIndex::KdTreeIntensity(tree) => self.knn_tree(tree, queries),
             MatchIndex::BruteForce => self.knn(map, queries),
         }
     }
@@ -712,6 +723,44 @@ mod tests {
         // A width neither tree takes is searched by brute force.
         let other = MatchIndex::build(&map[..(dim - 1) * 100], dim - 1);
         assert!(matches!(other, MatchIndex::BruteForce));
+    }
+
+    /// `eigen+int` rows (15 continuous values, then the intensity's mean, spread and a
+    /// histogram with a few occupied bins) get the intensity tree, and it finds the brute
+    /// force's neighbours exactly.
+    #[test]
+    fn the_intensity_tree_agrees_with_brute_force() {
+        use crate::describe::intensity;
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let dim = KD_INTENSITY_DIM;
+        let row = |rng: &mut ChaCha8Rng| -> Vec<f32> {
+            let mut r: Vec<f32> = (0..KD_DIM).map(|_| rng.random_range(0.0..1.0)).collect();
+            let pts: Vec<crate::cloud::Point> = (0..rng.random_range(1..40))
+                .map(|_| crate::cloud::Point {
+                    x: 1.0,
+                    y: 0.0,
+                    z: 0.0,
+                    intensity: rng.random_range(0.2..0.5),
+                })
+                .collect();
+            let mut int = [0f32; intensity::DIM];
+            intensity::intensity_of(&pts, 1.0, &mut int);
+            r.extend_from_slice(&int);
+            r
+        };
+        let (nm, nq, k) = (4000, 30, 10);
+        let map: Vec<f32> = (0..nm).flat_map(|_| row(&mut rng)).collect();
+        let mut queries: Vec<f32> = (0..nq).flat_map(|_| row(&mut rng)).collect();
+        queries[..dim].copy_from_slice(&map[9 * dim..10 * dim]);
+        let index = MatchIndex::build(&map, dim);
+        assert!(matches!(index, MatchIndex::KdTreeIntensity(_)), "{index:?}");
+        let mut a = Matcher::new(k, dim, nq);
+        let mut b = Matcher::new(k, dim, nq);
+        a.knn(&map, &queries).expect("brute");
+        b.knn_indexed(&index, &map, &queries).expect("tree");
+        same_distances(&a, &b, nq, k);
+        assert_eq!(b.neighbours(0)[0].map, 9);
+        assert_eq!(b.neighbours(0)[0].distance_sq, 0.0);
     }
 
     /// The grouped distances (portable and, where the CPU has it, AVX2) have the bits of

@@ -170,6 +170,16 @@ fn localize_with_eigen_and_context_allocates_nothing_per_frame_after_warm_up() {
     );
 }
 
+/// `eigen+int`: the returns' intensity after each row, matched with the intensity k-d
+/// tree.
+#[test]
+fn localize_with_eigen_and_intensity_allocates_nothing_per_frame_after_warm_up() {
+    check(
+        "eigen+int",
+        oneshot::describe::by_name("eigen+int").expect("eigen+int"),
+    );
+}
+
 /// `check` with the shipped ONNX model `models/{file}` (skipped without ONNX Runtime).
 fn check_onnx(file: &str) {
     let Some(lib) = lib() else {

@@ -16,7 +16,7 @@ use oneshot::describe::onnx::{OnnxConfig, OnnxDescriber};
 use oneshot::describe::overlap::{Footprint, hull_objects};
 use oneshot::describe::patch::PatchConfig;
 use oneshot::describe::retrieval::{evaluate, nearest};
-use oneshot::describe::{SegmentDescriber, context};
+use oneshot::describe::{SegmentDescriber, context, intensity};
 use oneshot::segment::Segmenter;
 use std::path::{Path, PathBuf};
 
@@ -30,8 +30,9 @@ pub struct Args {
     #[arg(long)]
     pub query: PathBuf,
     /// An `.onnx` model, or `eigen` (the localizer's `eigen-v1` describer, as it is);
-    /// either with `+ctx` appended: the segment's scan context after its descriptor
-    /// (`describe::context`, as the localizer's `ContextDescriber`).
+    /// either with `+int` (or `+int:FULL_SCALE`) appended: the returns' intensity after
+    /// its descriptor (`describe::intensity`), and then with `+ctx` the segment's scan
+    /// context (`describe::context`), as the localizer's describers of that name.
     #[arg(long, required_unless_present = "fused")]
     pub model: Option<String>,
     /// A fused LiDAR-vision model (`models/fused.onnx`): evaluates it and its LiDAR-only
@@ -104,6 +105,9 @@ struct Set {
     /// Each segment's scan context (`describe::context`, `context::DIM` values), only
     /// for `--model ...+ctx`.
     ctx: Vec<f32>,
+    /// Each segment's intensity (`describe::intensity`, `intensity::DIM` values), only
+    /// for `--model ...+int`.
+    int: Vec<f32>,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -118,6 +122,7 @@ fn collect(
     d: &mut Describer,
     dim: usize,
     with_context: bool,
+    intensity_full_scale: Option<f32>,
 ) -> anyhow::Result<Set> {
     let seq = Sequence::open(dir)?;
     let frames: Vec<usize> = super::map::select_frames(&seq, frames)?
@@ -139,6 +144,7 @@ fn collect(
         footprint: Vec::new(),
         frames: 0,
         ctx: Vec::new(),
+        int: Vec::new(),
     };
     let mut scratch = Vec::new();
     let mut frame_desc = Vec::new();
@@ -197,6 +203,11 @@ fn collect(
                 set.ctx
                     .extend_from_slice(&frame_ctx[i * context::DIM..(i + 1) * context::DIM]);
             }
+            if let Some(full_scale) = intensity_full_scale {
+                let mut row = [0f32; intensity::DIM];
+                intensity::intensity_of(s.points, full_scale, &mut row);
+                set.int.extend_from_slice(&row);
+            }
             set.obj.push(inst);
             set.class.push(class);
             set.points.push(s.points.len() as u32);
@@ -234,10 +245,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return run_fused(&args, &fused, &mut seg);
     }
     let model = args.model.clone().unwrap_or_default();
-    let (inner, with_context) = match model.strip_suffix(oneshot::describe::CONTEXT_SUFFIX) {
-        Some(inner) => (inner.to_string(), true),
-        None => (model.clone(), false),
-    };
+    let parsed = oneshot::describe::parse_model_name(&model)?;
+    let (inner, with_context, intensity_full_scale) = (
+        parsed.inner.to_string(),
+        parsed.context,
+        parsed.intensity_full_scale,
+    );
     let (mut d, dim, model_id, sha) =
         if inner == "eigen" || inner == oneshot::describe::eigen::MODEL_ID {
             let e = oneshot::describe::EigenDescriber::new();
@@ -269,6 +282,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &mut d,
         dim,
         with_context,
+        intensity_full_scale,
     )?;
     let mut query = collect(
         &args.query,
@@ -281,7 +295,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &mut d,
         dim,
         with_context,
+        intensity_full_scale,
     )?;
+    // `+int`: the model id and SHA-256 the localizer's `IntensityDescriber` gives, and its
+    // rows (the inner descriptor, then the intensity).
+    let (dim, model_id, sha) = if intensity_full_scale.is_some() {
+        for set in [&mut map, &mut query] {
+            set.desc = set
+                .desc
+                .chunks_exact(dim)
+                .zip(set.int.chunks_exact(intensity::DIM))
+                .flat_map(|(row, int)| row.iter().chain(int).copied())
+                .collect();
+        }
+        let id = format!("{model_id}+{}", intensity::INTENSITY_ID);
+        (dim + intensity::DIM, id, intensity::sha256_of(&sha))
+    } else {
+        (dim, model_id, sha)
+    };
     // `+ctx`: the model id and SHA-256 the localizer's `ContextDescriber` gives, and its
     // rows (the inner descriptor, then the context).
     let (dim, model_id, sha) = if with_context {

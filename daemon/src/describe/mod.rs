@@ -17,6 +17,7 @@ pub mod context;
 pub mod dataset;
 pub mod eigen;
 pub mod fused;
+pub mod intensity;
 pub mod onnx;
 pub mod overlap;
 pub mod patch;
@@ -44,7 +45,8 @@ pub enum DescribeError {
     },
     /// No describer of that name is known.
     #[error(
-        "unknown descriptor model '{0}' (known: eigen, or an .onnx file; either with '+ctx' appended)"
+        "unknown descriptor model '{0}' (known: eigen, or an .onnx file; either with '+int' or \
+         '+int:FULL_SCALE' (the returns' intensity), then '+ctx' (the scan context) appended)"
     )]
     UnknownModel(String),
     /// The model failed on a batch (learned describers).
@@ -106,19 +108,66 @@ pub fn check_buffer(segments: usize, dim: usize, out: &[f32]) -> Result<(), Desc
     Ok(())
 }
 
-/// The describer for a `--model` name: `eigen` (the default), or the path of an `.onnx`
-/// model (ONNX Runtime from `ORT_DYLIB_PATH`, one thread, batches of 64); either with
-/// `+ctx` appended gets the scan context of [`context`] after its rows.
-pub fn by_name(name: &str) -> Result<Box<dyn SegmentDescriber>, DescribeError> {
-    match name.strip_suffix(CONTEXT_SUFFIX) {
-        Some(inner) => Ok(Box::new(context::ContextDescriber::new(plain_by_name(
-            inner,
-        )?))),
-        None => plain_by_name(name),
-    }
+/// A `--model` name taken apart: `INNER[+int[:FULL_SCALE]][+ctx]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelName<'a> {
+    /// `eigen` or the path of an `.onnx` model (not checked here).
+    pub inner: &'a str,
+    /// `+int`: the intensity's full scale ([`intensity::DEFAULT_FULL_SCALE`] when the
+    /// name states none).
+    pub intensity_full_scale: Option<f32>,
+    /// `+ctx`: the scan context.
+    pub context: bool,
 }
 
-/// [`by_name`] without the context suffix.
+/// Takes a `--model` name apart ([`ModelName`]). A full scale that is not a finite
+/// number above 0 is an error naming the whole name.
+pub fn parse_model_name(name: &str) -> Result<ModelName<'_>, DescribeError> {
+    let (rest, context) = match name.strip_suffix(CONTEXT_SUFFIX) {
+        Some(rest) => (rest, true),
+        None => (name, false),
+    };
+    let (inner, intensity_full_scale) = match rest.rfind(INTENSITY_SUFFIX) {
+        Some(at) => {
+            let tail = &rest[at + INTENSITY_SUFFIX.len()..];
+            if tail.is_empty() {
+                (&rest[..at], Some(intensity::DEFAULT_FULL_SCALE))
+            } else if let Some(scale) = tail.strip_prefix(':') {
+                match scale.parse::<f32>() {
+                    Ok(v) if v.is_finite() && v > 0.0 => (&rest[..at], Some(v)),
+                    _ => return Err(DescribeError::UnknownModel(name.to_string())),
+                }
+            } else {
+                // "+int" inside a path, not a suffix.
+                (rest, None)
+            }
+        }
+        None => (rest, None),
+    };
+    Ok(ModelName {
+        inner,
+        intensity_full_scale,
+        context,
+    })
+}
+
+/// The describer for a `--model` name: `eigen` (the default), or the path of an `.onnx`
+/// model (ONNX Runtime from `ORT_DYLIB_PATH`, one thread, batches of 64); either with
+/// `+int` (or `+int:FULL_SCALE`) appended gets the returns' intensity of [`intensity`]
+/// after its rows, and then with `+ctx` the scan context of [`context`].
+pub fn by_name(name: &str) -> Result<Box<dyn SegmentDescriber>, DescribeError> {
+    let parsed = parse_model_name(name)?;
+    let mut d = plain_by_name(parsed.inner)?;
+    if let Some(full_scale) = parsed.intensity_full_scale {
+        d = Box::new(intensity::IntensityDescriber::new(d, full_scale)?);
+    }
+    if parsed.context {
+        d = Box::new(context::ContextDescriber::new(d));
+    }
+    Ok(d)
+}
+
+/// [`by_name`] without the suffixes.
 fn plain_by_name(name: &str) -> Result<Box<dyn SegmentDescriber>, DescribeError> {
     match name {
         "eigen" | eigen::MODEL_ID => Ok(Box::new(EigenDescriber::new())),
@@ -139,6 +188,9 @@ fn plain_by_name(name: &str) -> Result<Box<dyn SegmentDescriber>, DescribeError>
 
 /// What a `--model` name ends with to add the scan context (`eigen+ctx`).
 pub const CONTEXT_SUFFIX: &str = "+ctx";
+/// What a `--model` name has after the model (before any `+ctx`) to add the returns'
+/// intensity (`eigen+int`, `eigen+int:255+ctx`).
+pub const INTENSITY_SUFFIX: &str = "+int";
 
 /// Lower-case hex of a digest.
 pub fn hex(bytes: &[u8]) -> String {

@@ -404,15 +404,14 @@ impl DaemonConfig {
         if self.map.path.as_os_str().is_empty() {
             bail!("config key map.path is empty");
         }
-        let inner = self
-            .map
-            .model
-            .strip_suffix(oneshot::describe::CONTEXT_SUFFIX)
-            .unwrap_or(&self.map.model);
+        let inner = oneshot::describe::parse_model_name(&self.map.model)
+            .map(|n| n.inner)
+            .unwrap_or("");
         if inner != "eigen" && !inner.ends_with(".onnx") {
             bail!(
                 "config key map.model = {:?}: must be \"eigen\" or a .onnx file, either \
-                 with \"+ctx\" appended",
+                 with \"+int\" or \"+int:FULL_SCALE\" (the returns' intensity), then \
+                 \"+ctx\" appended",
                 self.map.model
             );
         }
@@ -605,11 +604,23 @@ mod tests {
         assert_eq!(c.localizer.max_candidates, 4096);
         let e = load(None, env(&[("ONESHOT_MODE__KIND", "sometimes")])).expect_err("mode");
         assert!(format!("{e:#}").contains("mode.kind"), "{e:#}");
-        for good in ["eigen+ctx", "/m/edge.onnx+ctx", "/m/edge.onnx"] {
+        for good in [
+            "eigen+ctx",
+            "/m/edge.onnx+ctx",
+            "/m/edge.onnx",
+            "eigen+int",
+            "/m/edge.onnx+int:255+ctx",
+        ] {
             let c = load(None, env(&[("ONESHOT_MAP__MODEL", good)])).expect(good);
             assert_eq!(c.map.model, good);
         }
-        for bad in ["eigen2", "edge+ctx", "eigen+ctx+ctx"] {
+        for bad in [
+            "eigen2",
+            "edge+ctx",
+            "eigen+ctx+ctx",
+            "eigen+int:0",
+            "eigen+ctx+int",
+        ] {
             let e = load(None, env(&[("ONESHOT_MAP__MODEL", bad)])).expect_err(bad);
             assert!(format!("{e:#}").contains("map.model"), "{e:#}");
         }
