@@ -33,7 +33,6 @@ mod frame_loop;
 
 use frame_loop::{CameraSetup, FrameLoop, FrameResult, Schedule};
 use oneshot::dataset::Sequence;
-use oneshot::describe::EigenDescriber;
 use oneshot::localizer::{Localizer, LocalizerConfig};
 use oneshot::sensor::SensorModel;
 use oneshot_frames::transport::{FramePublisher, FrameSubscriber, ServiceOptions};
@@ -250,7 +249,8 @@ fn the_per_frame_loop_allocates_nothing_in_the_daemon_code() {
     let sensor = SensorModel::by_name("vlp16").expect("vlp16");
     let localizer = Localizer::new(
         oneshot::map::load(&map_path).expect("map"),
-        Box::new(EigenDescriber::new()),
+        // The daemon's default describer, the one `map build` used.
+        oneshot::describe::by_name(oneshot::describe::DEFAULT_MODEL).expect("default describer"),
         &sensor,
         None,
         LocalizerConfig::default(),

@@ -180,6 +180,16 @@ fn localize_with_eigen_and_intensity_allocates_nothing_per_frame_after_warm_up()
     );
 }
 
+/// `eigen+int+ctx+pool`: every wrapper of the describer chain (intensity, scan context,
+/// the neighbours' pooled rows), matched by brute force.
+#[test]
+fn localize_with_every_wrapper_allocates_nothing_per_frame_after_warm_up() {
+    check(
+        "eigen+int+ctx+pool",
+        oneshot::describe::by_name("eigen+int+ctx+pool").expect("eigen+int+ctx+pool"),
+    );
+}
+
 /// `check` with the shipped ONNX model `models/{file}` (skipped without ONNX Runtime).
 fn check_onnx(file: &str) {
     let Some(lib) = lib() else {

@@ -3,11 +3,13 @@
 //! table (KITTI ring recovery); the sequence-00 checks also at `hdl64-16` (16 of the 64
 //! rings, the product's sensor class). The 05 revisit at `hdl64-16` localizes too
 //! (confidence 0.36 and 0.47 against the threshold 0.35 when measured), but with too
-//! little margin to assert while the segmenter is being tuned.
+//! little margin to assert while the segmenter is being tuned. Every check runs with the
+//! plain eigenvalue describer and with the default one ([`describe::DEFAULT_MODEL`], the
+//! returns' intensity appended: KITTI's remission 0..1).
 
 use nalgebra::Isometry3;
 use oneshot::dataset::{Sequence, shared_data_dir};
-use oneshot::describe::{EigenDescriber, SegmentDescriber};
+use oneshot::describe::{self, SegmentDescriber};
 use oneshot::localizer::{LocalizationOutcome, Localizer, LocalizerConfig, OutcomeStatus};
 use oneshot::map::{Map, MapBuildConfig, MapBuilder};
 use oneshot::segment::{SegmentationConfig, Segmenter};
@@ -31,11 +33,18 @@ fn tables(sensor: &str) -> (SensorModel, Option<SensorModel>, SegmentationConfig
     )
 }
 
-fn build(seq: &Sequence, frames: &[usize], sensor: &str) -> Map {
+/// The describers every check runs with.
+const MODELS: [&str; 2] = ["eigen", describe::DEFAULT_MODEL];
+
+fn describer(model: &str) -> Box<dyn SegmentDescriber> {
+    describe::by_name(model).expect("describer")
+}
+
+fn build(seq: &Sequence, frames: &[usize], sensor: &str, model: &str) -> Map {
     let (table, source, cfg) = tables(sensor);
     let mut seg = Segmenter::new(&table, cfg).expect("segmenter");
     seg.set_source_sensor(source.as_ref()).expect("source");
-    let mut d = EigenDescriber::new();
+    let mut d = describer(model);
     let mut b = MapBuilder::new(
         d.model_id(),
         d.model_sha256(),
@@ -47,17 +56,17 @@ fn build(seq: &Sequence, frames: &[usize], sensor: &str) -> Map {
     for &f in frames {
         let pose = seq.t_world_lidar(f).expect("pose");
         let pts = seq.read_scan(f).expect("scan");
-        b.add_points(&mut seg, &mut d, &mut scratch, f as u32, &pose, &pts)
+        b.add_points(&mut seg, d.as_mut(), &mut scratch, f as u32, &pose, &pts)
             .expect("add");
     }
     b.finish().expect("map")
 }
 
-fn localizer(map: Map, sensor: &str) -> Localizer {
+fn localizer(map: Map, sensor: &str, model: &str) -> Localizer {
     let (table, source, cfg) = tables(sensor);
     Localizer::new(
         map,
-        Box::new(EigenDescriber::new()),
+        describer(model),
         &table,
         source.as_ref(),
         LocalizerConfig {
@@ -82,14 +91,15 @@ fn run(
     seq: &Sequence,
     map_frames: &[usize],
     query: usize,
+    model: &str,
 ) -> (LocalizationOutcome, Option<(f64, f64)>) {
-    let mut loc = localizer(build(seq, map_frames, "hdl64"), "hdl64");
+    let mut loc = localizer(build(seq, map_frames, "hdl64", model), "hdl64", model);
     let o = loc
         .localize(&seq.read_scan(query).expect("scan"))
         .expect("localize");
     let e = error(&o, &seq.t_world_lidar(query).expect("pose"));
     println!(
-        "map {map_frames:?} → frame {query}: {} (segments {}, candidates {}, clique {}, fitness {:.3}, confidence {:.3}), error {e:?}, {:?}",
+        "{model}: map {map_frames:?} → frame {query}: {} (segments {}, candidates {}, clique {}, fitness {:.3}, confidence {:.3}), error {e:?}, {:?}",
         o.status_str(),
         o.segments,
         o.candidates,
@@ -104,23 +114,26 @@ fn run(
 #[test]
 fn kitti_00_odd_frames_in_a_map_of_the_even_ones() {
     let Some(seq) = sequence("00") else { return };
-    for sensor in ["hdl64", "hdl64-16"] {
-        let mut loc = localizer(build(&seq, &[0, 2, 4, 6, 8], sensor), sensor);
+    for (model, sensor) in MODELS
+        .into_iter()
+        .flat_map(|m| ["hdl64", "hdl64-16"].map(|s| (m, s)))
+    {
+        let mut loc = localizer(build(&seq, &[0, 2, 4, 6, 8], sensor, model), sensor, model);
         for f in [1, 3, 5, 7, 9] {
             let o = loc
                 .localize(&seq.read_scan(f).expect("scan"))
                 .expect("localize");
             let e = error(&o, &seq.t_world_lidar(f).expect("pose"));
             println!(
-                "{sensor} 00 frame {f}: {} clique {} confidence {:.3} error {e:?} {:?}",
+                "{model} {sensor} 00 frame {f}: {} clique {} confidence {:.3} error {e:?} {:?}",
                 o.status_str(),
                 o.clique,
                 o.confidence,
                 o.reason
             );
-            assert_eq!(o.status, OutcomeStatus::Localized, "frame {f}");
+            assert_eq!(o.status, OutcomeStatus::Localized, "{model} frame {f}");
             let (dt, dr) = e.expect("pose");
-            assert!(dt < 0.3, "{sensor} frame {f}: {dt} m {dr}°");
+            assert!(dt < 0.3, "{model} {sensor} frame {f}: {dt} m {dr}°");
         }
     }
 }
@@ -128,11 +141,20 @@ fn kitti_00_odd_frames_in_a_map_of_the_even_ones() {
 #[test]
 fn kitti_05_revisit_both_ways() {
     let Some(seq) = sequence("05") else { return };
-    for (map, query) in [(1319, 540), (540, 1319)] {
-        let (o, e) = run(&seq, &[map], query);
-        assert_eq!(o.status, OutcomeStatus::Localized, "{map} → {query}");
-        let (dt, dr) = e.expect("pose");
-        assert!(dt < 0.5 && dr < 2.0, "{map} → {query}: {dt} m {dr}°");
+    for model in MODELS {
+        for (map, query) in [(1319, 540), (540, 1319)] {
+            let (o, e) = run(&seq, &[map], query, model);
+            assert_eq!(
+                o.status,
+                OutcomeStatus::Localized,
+                "{model} {map} → {query}"
+            );
+            let (dt, dr) = e.expect("pose");
+            assert!(
+                dt < 0.5 && dr < 2.0,
+                "{model} {map} → {query}: {dt} m {dr}°"
+            );
+        }
     }
 }
 
@@ -141,14 +163,17 @@ fn kitti_map_of_00_accepts_no_scan_of_05() {
     let Some(s00) = sequence("00") else { return };
     let Some(s05) = sequence("05") else { return };
     let frames: Vec<usize> = (0..10).collect();
-    for sensor in ["hdl64", "hdl64-16"] {
-        let mut loc = localizer(build(&s00, &frames, sensor), sensor);
+    for (model, sensor) in MODELS
+        .into_iter()
+        .flat_map(|m| ["hdl64", "hdl64-16"].map(|s| (m, s)))
+    {
+        let mut loc = localizer(build(&s00, &frames, sensor, model), sensor, model);
         for f in [540, 1319] {
             let o = loc
                 .localize(&s05.read_scan(f).expect("scan"))
                 .expect("localize");
             println!(
-                "{sensor} 00 map, 05 frame {f}: {} clique {} confidence {:.3} {:?}",
+                "{model} {sensor} 00 map, 05 frame {f}: {} clique {} confidence {:.3} {:?}",
                 o.status_str(),
                 o.clique,
                 o.confidence,
@@ -157,7 +182,7 @@ fn kitti_map_of_00_accepts_no_scan_of_05() {
             assert_ne!(
                 o.status,
                 OutcomeStatus::Localized,
-                "{sensor} 05 frame {f}: {o:?}"
+                "{model} {sensor} 05 frame {f}: {o:?}"
             );
             assert!(o.confidence < loc.config().confidence_threshold);
         }

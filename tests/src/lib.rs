@@ -157,8 +157,9 @@ impl Daemon {
         std::fs::write(
             &config,
             format!(
-                "[service]\nprefix = \"{prefix}\"\nnode_name = \"oneshotd-{prefix}\"\n[map]\npath = \"{}\"\nmodel = \"eigen\"\n{extra}\n",
-                map.display()
+                "[service]\nprefix = \"{prefix}\"\nnode_name = \"oneshotd-{prefix}\"\n[map]\npath = \"{}\"\nmodel = \"{}\"\n{extra}\n",
+                map.display(),
+                oneshot::describe::DEFAULT_MODEL
             ),
         )
         .expect("config");

@@ -32,7 +32,8 @@ pub struct Args {
     /// An `.onnx` model, or `eigen` (the localizer's `eigen-v1` describer, as it is);
     /// either with `+int` (or `+int:FULL_SCALE`) appended: the returns' intensity after
     /// its descriptor (`describe::intensity`), and then with `+ctx` the segment's scan
-    /// context (`describe::context`), as the localizer's describers of that name.
+    /// context (`describe::context`), and then with `+pool` the neighbours' pooled rows
+    /// (`describe::pool`), as the localizer's describers of that name.
     #[arg(long, required_unless_present = "fused")]
     pub model: Option<String>,
     /// A fused LiDAR-vision model (`models/fused.onnx`): evaluates it and its LiDAR-only
@@ -87,6 +88,9 @@ enum Describer {
     /// The localizer's eigenvalue describer (`eigen-v1`), run on whole frames.
     Eigen(oneshot::describe::EigenDescriber),
     Onnx(Box<OnnxDescriber>),
+    /// The localizer's whole describer of the name (any `+pool` model: the pooling needs
+    /// every segment's row), run on whole frames.
+    Whole(Box<dyn SegmentDescriber>),
 }
 
 /// The labelled segments of the selected frames: descriptors, object ids, and what the
@@ -122,7 +126,7 @@ fn collect(
     d: &mut Describer,
     dim: usize,
     with_context: bool,
-    intensity_full_scale: Option<f32>,
+    intensity_full_scale: Option<intensity::FullScale>,
 ) -> anyhow::Result<Set> {
     let seq = Sequence::open(dir)?;
     let frames: Vec<usize> = super::map::select_frames(&seq, frames)?
@@ -165,14 +169,22 @@ fn collect(
         let view = seg
             .segment(&points, None)
             .with_context(|| format!("segmenting '{}'", seq.scan_path(frame).display()))?;
-        if let Describer::Eigen(e) = d {
-            frame_desc.resize(view.len() * dim, 0.0);
-            e.describe(&view, &mut frame_desc)?;
+        match d {
+            Describer::Eigen(e) => {
+                frame_desc.resize(view.len() * dim, 0.0);
+                e.describe(&view, &mut frame_desc)?;
+            }
+            Describer::Whole(w) => {
+                frame_desc.resize(view.len() * dim, 0.0);
+                w.describe(&view, &mut frame_desc)?;
+            }
+            Describer::Onnx(_) => {}
         }
         if with_context {
             frame_ctx.resize(view.len() * context::DIM, 0.0);
             context::scan_contexts(&view, &mut ctx_scratch, &mut frame_ctx)?;
         }
+        let scan_full_scale = intensity_full_scale.map(|f| f.of_scan(&view));
         let mut pts: Vec<&[oneshot::cloud::Point]> = Vec::new();
         for (i, s) in view.iter().enumerate() {
             if !s.points.iter().any(|p| p.is_finite()) {
@@ -203,7 +215,7 @@ fn collect(
                 set.ctx
                     .extend_from_slice(&frame_ctx[i * context::DIM..(i + 1) * context::DIM]);
             }
-            if let Some(full_scale) = intensity_full_scale {
+            if let Some(full_scale) = scan_full_scale {
                 let mut row = [0f32; intensity::DIM];
                 intensity::intensity_of(s.points, full_scale, &mut row);
                 set.int.extend_from_slice(&row);
@@ -220,7 +232,7 @@ fn collect(
                 None => [f32::NAN; 3],
             });
             match d {
-                Describer::Eigen(_) => set
+                Describer::Eigen(_) | Describer::Whole(_) => set
                     .desc
                     .extend_from_slice(&frame_desc[i * dim..(i + 1) * dim]),
                 Describer::Onnx(_) => pts.push(s.points),
@@ -246,29 +258,34 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let model = args.model.clone().unwrap_or_default();
     let parsed = oneshot::describe::parse_model_name(&model)?;
-    let (inner, with_context, intensity_full_scale) = (
-        parsed.inner.to_string(),
-        parsed.context,
-        parsed.intensity_full_scale,
-    );
-    let (mut d, dim, model_id, sha) =
-        if inner == "eigen" || inner == oneshot::describe::eigen::MODEL_ID {
-            let e = oneshot::describe::EigenDescriber::new();
-            let (dim, id, sha) = (e.dim(), e.model_id().to_string(), e.model_sha256());
-            (Describer::Eigen(e), dim, id, sha)
-        } else {
-            let m = OnnxDescriber::load(&OnnxConfig {
-                model_path: PathBuf::from(&inner),
-                library_path: args.ort_library.clone(),
-                ..OnnxConfig::default()
-            })?;
-            let (dim, id, sha) = (
-                m.dim(),
-                m.model_id().to_string(),
-                SegmentDescriber::model_sha256(&m),
-            );
-            (Describer::Onnx(Box::new(m)), dim, id, sha)
-        };
+    // `+pool`: the whole describer chain describes every segment of a frame; otherwise
+    // the intensity and the context are added to the kept segments' rows below.
+    let (inner, with_context, intensity_full_scale) = if parsed.pool {
+        (parsed.inner.to_string(), false, None)
+    } else {
+        (parsed.inner.to_string(), parsed.context, parsed.intensity)
+    };
+    let (mut d, dim, model_id, sha) = if parsed.pool {
+        let w = oneshot::describe::by_parsed_name(&parsed, args.ort_library.clone())?;
+        let (dim, id, sha) = (w.dim(), w.model_id().to_string(), w.model_sha256());
+        (Describer::Whole(w), dim, id, sha)
+    } else if inner == "eigen" || inner == oneshot::describe::eigen::MODEL_ID {
+        let e = oneshot::describe::EigenDescriber::new();
+        let (dim, id, sha) = (e.dim(), e.model_id().to_string(), e.model_sha256());
+        (Describer::Eigen(e), dim, id, sha)
+    } else {
+        let m = OnnxDescriber::load(&OnnxConfig {
+            model_path: PathBuf::from(&inner),
+            library_path: args.ort_library.clone(),
+            ..OnnxConfig::default()
+        })?;
+        let (dim, id, sha) = (
+            m.dim(),
+            m.model_id().to_string(),
+            SegmentDescriber::model_sha256(&m),
+        );
+        (Describer::Onnx(Box::new(m)), dim, id, sha)
+    };
     let t0 = std::time::Instant::now();
     let hull_margin_m = args.truth.hull_margin_m();
     let mut map = collect(

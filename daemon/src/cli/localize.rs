@@ -26,8 +26,9 @@ pub struct Args {
     /// Sensor table, as for `map build`.
     #[arg(long, default_value = "vlp16")]
     pub sensor: String,
-    /// Descriptor model (must be the map's): `eigen`, an `.onnx` file, either with `+ctx`.
-    #[arg(long, default_value = "eigen")]
+    /// Descriptor model (must be the map's), as for `map build`: `eigen`, an `.onnx` file,
+    /// either with `+int` (or `+int:FULL_SCALE`), then `+ctx`, then `+pool`.
+    #[arg(long, default_value = oneshot::describe::DEFAULT_MODEL)]
     pub model: String,
     /// Use the camera (the sequence's image_2/ and calib.txt, --dataset only): segments in
     /// view are described with the map's fused model (the map must be built with

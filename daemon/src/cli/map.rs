@@ -29,9 +29,12 @@ pub struct BuildArgs {
     /// 64-beam KITTI clouds.
     #[arg(long, default_value = "vlp16")]
     pub sensor: String,
-    /// Descriptor model: `eigen`, an `.onnx` file, either with `+ctx` appended (the
-    /// segment's scan context after its descriptor, `describe::context`).
-    #[arg(long, default_value = "eigen")]
+    /// Descriptor model: `eigen`, an `.onnx` file, either with `+int` appended (the returns'
+    /// intensity after its descriptor, `describe::intensity`; `+int:FULL_SCALE` states
+    /// the sensor's full scale, else it is found per scan), then `+ctx` (the segment's
+    /// scan context, `describe::context`), then `+pool` (the neighbours' pooled rows,
+    /// `describe::pool`).
+    #[arg(long, default_value = oneshot::describe::DEFAULT_MODEL)]
     pub model: String,
     /// Also store fused LiDAR–vision descriptors of the segments seen in the camera
     /// (the sequence's image_2/ and the P2 and Tr of calib.txt).

@@ -10,10 +10,14 @@
 //! bins as shares of the returns (1 falls in the last bin), each times [`WEIGHT`]. Returns whose
 //! intensity is not finite do not count; a segment without any gets zeros.
 //!
-//! `full_scale` is what the sensor's intensity reads at full reflectance: 1 for KITTI's
+//! The full scale is what the sensor's intensity reads at full reflectance: 1 for KITTI's
 //! `.bin` files and the simulator (remission 0..1), 255 for a driver that passes 8-bit
-//! Velodyne or Ouster reflectivity as it comes. It is not part of the hashed [`DEFINITION`]:
-//! a map built from one sensor stays usable from another whose full scale is stated.
+//! Velodyne or Ouster reflectivity as it comes (the frame contract carries intensity "as the
+//! sensor reports it"). [`FullScale::Auto`] (`+int`, the default) takes it per scan from the
+//! largest finite intensity of the scan's segments: 1 when that is at most 1, else 255 when
+//! at most 255, else 65535 (a real 8- or 16-bit scan always has returns above 1: a scan that
+//! does not is read as 0..1). `+int:S` states it. It is not part of the hashed
+//! [`DEFINITION`]: a map built from one sensor stays usable from another.
 //!
 //! Weight and bins were chosen on the validation worlds of `make model` (urban-loop seed 11,
 //! suburb seed 7, 0.3 scale; never the test world), the measured figures are in the README
@@ -87,20 +91,61 @@ pub struct IntensityDescriber {
     inner: Box<dyn SegmentDescriber>,
     id: String,
     sha256: [u8; 32],
-    full_scale: f32,
+    full_scale: FullScale,
 }
 
-/// The full scale a `+int` name gives when it states none (KITTI, the simulator).
-pub const DEFAULT_FULL_SCALE: f32 = 1.0;
+/// The intensity's full scale: stated, or found per scan ([`auto_full_scale`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FullScale {
+    /// From the scan's largest finite intensity ([`auto_full_scale`]).
+    Auto,
+    /// Stated (finite, > 0).
+    Fixed(f32),
+}
+
+impl FullScale {
+    /// The full scale for a scan whose segments are `segments`.
+    pub fn of_scan(self, segments: &SegmentsView<'_>) -> f32 {
+        match self {
+            FullScale::Fixed(v) => v,
+            FullScale::Auto => {
+                let max = segments
+                    .iter()
+                    .flat_map(|s| s.points.iter())
+                    .map(|p| p.intensity)
+                    .filter(|v| v.is_finite())
+                    .fold(0f32, f32::max);
+                auto_full_scale(max)
+            }
+        }
+    }
+}
+
+/// The full scale of a scan whose largest finite intensity is `max`: 1 (0..1 remission)
+/// when `max` ≤ 1, 255 (8-bit reflectivity) when ≤ 255, else 65535.
+pub fn auto_full_scale(max: f32) -> f32 {
+    if max <= 1.0 {
+        1.0
+    } else if max <= 255.0 {
+        255.0
+    } else {
+        65535.0
+    }
+}
 
 impl IntensityDescriber {
-    /// Wraps `inner`; intensities are divided by `full_scale` (finite and > 0, else an
-    /// error naming it).
-    pub fn new(inner: Box<dyn SegmentDescriber>, full_scale: f32) -> Result<Self, DescribeError> {
-        if !(full_scale.is_finite() && full_scale > 0.0) {
+    /// Wraps `inner`; intensities are divided by `full_scale` (a stated one finite and
+    /// > 0, else an error naming it).
+    pub fn new(
+        inner: Box<dyn SegmentDescriber>,
+        full_scale: FullScale,
+    ) -> Result<Self, DescribeError> {
+        if let FullScale::Fixed(v) = full_scale
+            && !(v.is_finite() && v > 0.0)
+        {
             return Err(DescribeError::Model {
                 model: format!("{}+{INTENSITY_ID}", inner.model_id()),
-                why: format!("intensity full scale {full_scale} must be finite and > 0"),
+                why: format!("intensity full scale {v} must be finite and > 0"),
             });
         }
         Ok(Self {
@@ -117,12 +162,13 @@ impl IntensityDescriber {
         let (d_in, d) = (self.inner.dim(), self.dim());
         let n = segments.len();
         let mut row = [0f32; DIM];
+        let full_scale = self.full_scale.of_scan(segments);
         // Last row first: row i moves from i·d_in to i·d ≥ i·d_in, never over a row not
         // yet moved.
         for i in (0..n).rev() {
             out.copy_within(i * d_in..(i + 1) * d_in, i * d);
             if let Some(s) = segments.get(i) {
-                intensity_of(s.points, self.full_scale, &mut row);
+                intensity_of(s.points, full_scale, &mut row);
             }
             out[i * d + d_in..(i + 1) * d].copy_from_slice(&row);
         }
@@ -246,24 +292,45 @@ mod tests {
             parsed("eigen+int"),
             ModelName {
                 inner: "eigen",
-                intensity_full_scale: Some(1.0),
-                context: false
+                intensity: Some(FullScale::Auto),
+                context: false,
+                pool: false
             }
         );
         assert_eq!(
             parsed("m/edge.onnx+int:255+ctx"),
             ModelName {
                 inner: "m/edge.onnx",
-                intensity_full_scale: Some(255.0),
-                context: true
+                intensity: Some(FullScale::Fixed(255.0)),
+                context: true,
+                pool: false
             }
         );
         assert_eq!(
             parsed("a+int/edge.onnx+ctx"),
             ModelName {
                 inner: "a+int/edge.onnx",
-                intensity_full_scale: None,
-                context: true
+                intensity: None,
+                context: true,
+                pool: false
+            }
+        );
+        assert_eq!(
+            parsed("m/edge.onnx+int+ctx+pool"),
+            ModelName {
+                inner: "m/edge.onnx",
+                intensity: Some(FullScale::Auto),
+                context: true,
+                pool: true
+            }
+        );
+        assert_eq!(
+            parsed("eigen+pool"),
+            ModelName {
+                inner: "eigen",
+                intensity: None,
+                context: false,
+                pool: true
             }
         );
         for bad in [
@@ -294,6 +361,16 @@ mod tests {
             raw.model_sha256(),
             by_name("eigen+int").expect("eigen+int").model_sha256()
         );
+    }
+
+    #[test]
+    fn the_automatic_full_scale_reads_the_scans_largest_intensity() {
+        assert_eq!(auto_full_scale(0.0), 1.0);
+        assert_eq!(auto_full_scale(0.99), 1.0);
+        assert_eq!(auto_full_scale(1.0), 1.0);
+        assert_eq!(auto_full_scale(1.5), 255.0);
+        assert_eq!(auto_full_scale(255.0), 255.0);
+        assert_eq!(auto_full_scale(256.0), 65535.0);
     }
 
     #[test]
@@ -340,8 +417,8 @@ mod tests {
         let d_in = plain.dim();
         let mut inner_rows = vec![0f32; n * d_in];
         plain.describe(&view, &mut inner_rows).expect("eigen");
-        let mut with =
-            IntensityDescriber::new(Box::new(EigenDescriber::new()), 1.0).expect("describer");
+        let mut with = IntensityDescriber::new(Box::new(EigenDescriber::new()), FullScale::Auto)
+            .expect("describer");
         assert_eq!(with.dim(), d_in + DIM);
         assert_eq!(with.shape_dim(), d_in + DIM);
         assert_eq!(with.model_id(), "eigen-v1+int-v1");
@@ -376,9 +453,29 @@ mod tests {
             with.describe(&view, &mut small),
             Err(DescribeError::BufferTooSmall { .. })
         ));
+        // The same scan as 8-bit reflectivity: the automatic full scale finds 255 and gives
+        // the same rows; so does a stated 255.
+        let mut raw_pts = pts.clone();
+        for p in &mut raw_pts {
+            p.intensity *= 255.0;
+        }
+        let mut seg2 = Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter");
+        let raw_view = seg2.segment(&raw_pts, None).expect("segments");
+        assert_eq!(FullScale::Auto.of_scan(&raw_view), 255.0);
+        assert_eq!(FullScale::Auto.of_scan(&view), 1.0);
+        for fs in [FullScale::Auto, FullScale::Fixed(255.0)] {
+            let mut raw =
+                IntensityDescriber::new(Box::new(EigenDescriber::new()), fs).expect("describer");
+            let mut raw_out = vec![f32::NAN; n * d];
+            raw.describe(&raw_view, &mut raw_out).expect("intensity");
+            for (a, b) in out.iter().zip(&raw_out) {
+                assert!((a - b).abs() < 1e-4, "{fs:?}: {a} against {b}");
+            }
+        }
         for bad in [0.0, -1.0, f32::NAN, f32::INFINITY] {
             assert!(
-                IntensityDescriber::new(Box::new(EigenDescriber::new()), bad).is_err(),
+                IntensityDescriber::new(Box::new(EigenDescriber::new()), FullScale::Fixed(bad))
+                    .is_err(),
                 "full scale {bad}"
             );
         }

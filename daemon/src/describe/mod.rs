@@ -21,6 +21,7 @@ pub mod intensity;
 pub mod onnx;
 pub mod overlap;
 pub mod patch;
+pub mod pool;
 pub mod retrieval;
 pub mod voxel;
 
@@ -46,7 +47,8 @@ pub enum DescribeError {
     /// No describer of that name is known.
     #[error(
         "unknown descriptor model '{0}' (known: eigen, or an .onnx file; either with '+int' or \
-         '+int:FULL_SCALE' (the returns' intensity), then '+ctx' (the scan context) appended)"
+         '+int:FULL_SCALE' (the returns' intensity), then '+ctx' (the scan context), then '+pool' \
+         (the neighbours' pooled rows) appended)"
     )]
     UnknownModel(String),
     /// The model failed on a batch (learned describers).
@@ -64,8 +66,8 @@ pub trait SegmentDescriber: Send {
     /// Length of one descriptor.
     fn dim(&self) -> usize;
     /// The leading values of a row that describe the segment itself (its shape), not
-    /// its surroundings: all of them, except for [`context::ContextDescriber`] (its inner
-    /// describer's). The map merges repeated observations of a segment on these.
+    /// its surroundings: all of them, except for [`context::ContextDescriber`] and
+    /// [`pool::PoolDescriber`] (their inner describer's). The map merges repeated observations of a segment on these.
     fn shape_dim(&self) -> usize {
         self.dim()
     }
@@ -108,33 +110,40 @@ pub fn check_buffer(segments: usize, dim: usize, out: &[f32]) -> Result<(), Desc
     Ok(())
 }
 
-/// A `--model` name taken apart: `INNER[+int[:FULL_SCALE]][+ctx]`.
+/// A `--model` name taken apart: `INNER[+int[:FULL_SCALE]][+ctx][+pool]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ModelName<'a> {
     /// `eigen` or the path of an `.onnx` model (not checked here).
     pub inner: &'a str,
-    /// `+int`: the intensity's full scale ([`intensity::DEFAULT_FULL_SCALE`] when the
-    /// name states none).
-    pub intensity_full_scale: Option<f32>,
+    /// `+int` (the full scale found per scan) or `+int:FULL_SCALE`.
+    pub intensity: Option<intensity::FullScale>,
     /// `+ctx`: the scan context.
     pub context: bool,
+    /// `+pool`: the neighbours' pooled shape rows.
+    pub pool: bool,
 }
 
 /// Takes a `--model` name apart ([`ModelName`]). A full scale that is not a finite
 /// number above 0 is an error naming the whole name.
 pub fn parse_model_name(name: &str) -> Result<ModelName<'_>, DescribeError> {
-    let (rest, context) = match name.strip_suffix(CONTEXT_SUFFIX) {
+    let (rest, pool) = match name.strip_suffix(POOL_SUFFIX) {
         Some(rest) => (rest, true),
         None => (name, false),
     };
-    let (inner, intensity_full_scale) = match rest.rfind(INTENSITY_SUFFIX) {
+    let (rest, context) = match rest.strip_suffix(CONTEXT_SUFFIX) {
+        Some(rest) => (rest, true),
+        None => (rest, false),
+    };
+    let (inner, intensity) = match rest.rfind(INTENSITY_SUFFIX) {
         Some(at) => {
             let tail = &rest[at + INTENSITY_SUFFIX.len()..];
             if tail.is_empty() {
-                (&rest[..at], Some(intensity::DEFAULT_FULL_SCALE))
+                (&rest[..at], Some(intensity::FullScale::Auto))
             } else if let Some(scale) = tail.strip_prefix(':') {
                 match scale.parse::<f32>() {
-                    Ok(v) if v.is_finite() && v > 0.0 => (&rest[..at], Some(v)),
+                    Ok(v) if v.is_finite() && v > 0.0 => {
+                        (&rest[..at], Some(intensity::FullScale::Fixed(v)))
+                    }
                     _ => return Err(DescribeError::UnknownModel(name.to_string())),
                 }
             } else {
@@ -146,34 +155,56 @@ pub fn parse_model_name(name: &str) -> Result<ModelName<'_>, DescribeError> {
     };
     Ok(ModelName {
         inner,
-        intensity_full_scale,
+        intensity,
         context,
+        pool,
     })
 }
 
-/// The describer for a `--model` name: `eigen` (the default), or the path of an `.onnx`
+/// The `--model` of `map build` and `localize` and the daemon's `map.model` when none is
+/// given: the eigenvalue descriptor and the returns' intensity (README, "Descriptors":
+/// it localized every scan of the simulated demo drive, with no ONNX Runtime).
+pub const DEFAULT_MODEL: &str = "eigen+int";
+
+/// The describer for a `--model` name: `eigen`, or the path of an `.onnx`
 /// model (ONNX Runtime from `ORT_DYLIB_PATH`, one thread, batches of 64); either with
-/// `+int` (or `+int:FULL_SCALE`) appended gets the returns' intensity of [`intensity`]
-/// after its rows, and then with `+ctx` the scan context of [`context`].
+/// `+int` (the intensity's full scale found per scan) or `+int:FULL_SCALE` appended gets
+/// the returns' intensity of [`intensity`] after its rows, and then with `+ctx` the scan
+/// context of [`context`], and then with `+pool` the neighbours' pooled rows of [`pool`].
 pub fn by_name(name: &str) -> Result<Box<dyn SegmentDescriber>, DescribeError> {
-    let parsed = parse_model_name(name)?;
-    let mut d = plain_by_name(parsed.inner)?;
-    if let Some(full_scale) = parsed.intensity_full_scale {
+    by_parsed_name(&parse_model_name(name)?, None)
+}
+
+/// [`by_name`] of a name taken apart, its ONNX model loaded with ONNX Runtime from
+/// `ort_library` (default: `ORT_DYLIB_PATH`).
+pub fn by_parsed_name(
+    parsed: &ModelName<'_>,
+    ort_library: Option<std::path::PathBuf>,
+) -> Result<Box<dyn SegmentDescriber>, DescribeError> {
+    let mut d = plain_by_name(parsed.inner, ort_library)?;
+    if let Some(full_scale) = parsed.intensity {
         d = Box::new(intensity::IntensityDescriber::new(d, full_scale)?);
     }
     if parsed.context {
         d = Box::new(context::ContextDescriber::new(d));
     }
+    if parsed.pool {
+        d = Box::new(pool::PoolDescriber::new(d));
+    }
     Ok(d)
 }
 
 /// [`by_name`] without the suffixes.
-fn plain_by_name(name: &str) -> Result<Box<dyn SegmentDescriber>, DescribeError> {
+fn plain_by_name(
+    name: &str,
+    ort_library: Option<std::path::PathBuf>,
+) -> Result<Box<dyn SegmentDescriber>, DescribeError> {
     match name {
         "eigen" | eigen::MODEL_ID => Ok(Box::new(EigenDescriber::new())),
         path if path.ends_with(".onnx") => {
             let cfg = onnx::OnnxConfig {
                 model_path: path.into(),
+                library_path: ort_library,
                 ..onnx::OnnxConfig::default()
             };
             let d = onnx::OnnxDescriber::load(&cfg).map_err(|e| DescribeError::Model {
@@ -186,7 +217,10 @@ fn plain_by_name(name: &str) -> Result<Box<dyn SegmentDescriber>, DescribeError>
     }
 }
 
-/// What a `--model` name ends with to add the scan context (`eigen+ctx`).
+/// What a `--model` name ends with to add the neighbours' pooled rows (`eigen+pool`,
+/// `edge.onnx+int+ctx+pool`).
+pub const POOL_SUFFIX: &str = "+pool";
+/// What a `--model` name ends with (before any `+pool`) to add the scan context (`eigen+ctx`).
 pub const CONTEXT_SUFFIX: &str = "+ctx";
 /// What a `--model` name has after the model (before any `+ctx`) to add the returns'
 /// intensity (`eigen+int`, `eigen+int:255+ctx`).

@@ -79,7 +79,8 @@ impl Default for SensorSection {
 pub struct MapSection {
     /// Map file from `oneshot map build`.
     pub path: PathBuf,
-    /// Descriptor model the map was built with: `eigen` or a `.onnx` path.
+    /// Descriptor model the map was built with: `eigen` or a `.onnx` path, either with
+    /// `+int` or `+int:FULL_SCALE`, then `+ctx`, then `+pool` (default `eigen+int`).
     pub model: String,
 }
 
@@ -87,7 +88,7 @@ impl Default for MapSection {
     fn default() -> Self {
         Self {
             path: PathBuf::from("/var/lib/oneshot/oneshot.map"),
-            model: "eigen".to_string(),
+            model: oneshot::describe::DEFAULT_MODEL.to_string(),
         }
     }
 }
@@ -411,7 +412,8 @@ impl DaemonConfig {
             bail!(
                 "config key map.model = {:?}: must be \"eigen\" or a .onnx file, either \
                  with \"+int\" or \"+int:FULL_SCALE\" (the returns' intensity), then \
-                 \"+ctx\" appended",
+                 \"+ctx\" (the scan context), then \"+pool\" (the neighbours' pooled rows) \
+                 appended",
                 self.map.model
             );
         }
@@ -610,6 +612,8 @@ mod tests {
             "/m/edge.onnx",
             "eigen+int",
             "/m/edge.onnx+int:255+ctx",
+            "/m/edge.onnx+int+ctx+pool",
+            "eigen+pool",
         ] {
             let c = load(None, env(&[("ONESHOT_MAP__MODEL", good)])).expect(good);
             assert_eq!(c.map.model, good);
@@ -620,6 +624,7 @@ mod tests {
             "eigen+ctx+ctx",
             "eigen+int:0",
             "eigen+ctx+int",
+            "eigen+pool+ctx",
         ] {
             let e = load(None, env(&[("ONESHOT_MAP__MODEL", bad)])).expect_err(bad);
             assert!(format!("{e:#}").contains("map.model"), "{e:#}");
