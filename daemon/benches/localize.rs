@@ -3,7 +3,8 @@
 //! Uses the simulated urban-loop map and query drive when present
 //! (`$ONESHOT_BENCH_MAP`, default `out/demo/urban-loop.map`; queries from
 //! `$ONESHOT_BENCH_QUERIES`, default `out/demo/urban-loop/sequences/01`: what `make demo`
-//! makes, and `make bench` runs the demo first when they are missing). The map's segments are padded to 100k with copies of
+//! makes, and `make bench` runs the demo first when they are missing), described with
+//! `$ONESHOT_BENCH_MODEL` (default `describe::DEFAULT_MODEL`, the model `make demo` maps with). The map's segments are padded to 100k with copies of
 //! its own segments (descriptors jittered by ±0.03) moved 5 km away per copy, so the
 //! matcher and verifier see 100k competitors. Prints BENCH lines (p50 over the scans).
 //! The copies are a worst case for recall (every place repeats six times with nearly
@@ -11,7 +12,6 @@
 //! localized count in the note shows it.
 
 use oneshot::dataset::Sequence;
-use oneshot::describe::EigenDescriber;
 use oneshot::localizer::{Localizer, LocalizerConfig, OutcomeStatus};
 use oneshot::sensor::SensorModel;
 use rand::{Rng, SeedableRng};
@@ -46,7 +46,10 @@ fn main() {
     let s = &mut map.segments;
     let base = s.len();
     let dim = map.meta.dim;
-    let target = 100_000;
+    let target: usize = std::env::var("ONESHOT_BENCH_SEGMENTS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(100_000);
     let mut copy = 0;
     while s.len() < target {
         let i = s.len() % base;
@@ -67,14 +70,13 @@ fn main() {
     }
     let segments = s.len();
     let sensor = SensorModel::by_name("vlp16").expect("vlp16");
-    let mut loc = Localizer::new(
-        map,
-        Box::new(EigenDescriber::new()),
-        &sensor,
-        None,
-        LocalizerConfig::default(),
-    )
-    .expect("localizer");
+    let model = std::env::var("ONESHOT_BENCH_MODEL")
+        .unwrap_or_else(|_| oneshot::describe::DEFAULT_MODEL.to_string());
+    let describer =
+        oneshot::describe::by_name(&model).unwrap_or_else(|e| panic!("model {model}: {e}"));
+    let model_id = map.meta.model_id.clone();
+    let mut loc = Localizer::new(map, describer, &sensor, None, LocalizerConfig::default())
+        .unwrap_or_else(|e| panic!("localizer for {}: {e}", map_path.display()));
     let frames: Vec<usize> = seq.frames().iter().copied().step_by(12).collect();
     let mut stages: Vec<(&'static str, Vec<f64>)> = Vec::new();
     let mut localized = 0;
@@ -92,7 +94,7 @@ fn main() {
     }
     for (name, mut v) in stages {
         println!(
-            "BENCH\tlocalize_100k_{name}_p50\t{:.2}\tms\t{} scans of the urban-loop query drive, {segments} map segments, {localized} localized",
+            "BENCH\tlocalize_100k_{name}_p50\t{:.2}\tms\t{} scans of the urban-loop query drive, {segments} map segments ({model_id}), {localized} localized",
             p50(&mut v),
             frames.len()
         );

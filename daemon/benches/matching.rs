@@ -7,6 +7,7 @@
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use oneshot::describe::eigen::DIM;
+use oneshot::matching::KD_INTENSITY_DIM;
 use oneshot::matching::Matcher;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -16,32 +17,49 @@ use std::time::Instant;
 const K: usize = 60;
 const QUERIES: usize = 100;
 
-fn base_descriptors(rng: &mut ChaCha8Rng) -> (Vec<f32>, &'static str) {
+/// `D`-wide rows of the built map (`$ONESHOT_BENCH_MAP`): its rows when they are `D` wide,
+/// or their leading `D` values when the map is the eigen descriptor with values appended
+/// (`eigen+int`: the first 15 are eigen-v1's); else 200 synthetic clusters of 50.
+fn base_descriptors<const D: usize>(rng: &mut ChaCha8Rng) -> (Vec<f32>, String) {
     let path = std::env::var("ONESHOT_BENCH_MAP").unwrap_or_else(|_| {
         concat!(env!("CARGO_MANIFEST_DIR"), "/../out/demo/urban-loop.map").into()
     });
     if let Ok(map) = oneshot::map::load(std::path::Path::new(&path))
-        && map.meta.dim == DIM
         && !map.segments.is_empty()
     {
-        return (map.segments.descriptors, "map descriptors");
+        let dim = map.meta.dim;
+        if dim == D {
+            return (
+                map.segments.descriptors,
+                format!("map descriptors ({})", map.meta.model_id),
+            );
+        }
+        if dim > D && D == DIM && map.meta.model_id.starts_with("eigen-v1+") {
+            let rows = map.segments.descriptors.chunks_exact(dim);
+            return (
+                rows.flat_map(|r| r[..D].iter().copied()).collect(),
+                format!(
+                    "map descriptors (the eigen-v1 part of {})",
+                    map.meta.model_id
+                ),
+            );
+        }
     }
-    // 200 clusters of 50.
     let mut d = Vec::new();
     for _ in 0..200 {
-        let c: Vec<f32> = (0..DIM).map(|_| rng.random_range(0.0..1.5)).collect();
+        let c: Vec<f32> = (0..D).map(|_| rng.random_range(0.0..1.5)).collect();
         for _ in 0..50 {
             d.extend(c.iter().map(|v| v + rng.random_range(-0.05..0.05)));
         }
     }
-    (d, "synthetic clusters")
+    (d, "synthetic clusters".to_string())
 }
 
-fn tile(base: &[f32], n: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
-    let rows = base.len() / DIM;
-    let mut out = Vec::with_capacity(n * DIM);
+fn tile(base: &[f32], dim: usize, n: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
+    let rows = base.len() / dim;
+    let mut out = Vec::with_capacity(n * dim);
     for i in 0..n {
-        let r = &base[(i % rows) * DIM..(i % rows + 1) * DIM];
+        let r = &base[(i % rows) * dim..(i % rows + 1) * dim];
         let jitter = if i < rows { 0.0 } else { 0.03 };
         out.extend(r.iter().map(|v| v + rng.random_range(-1.0..=1.0) * jitter));
     }
@@ -50,14 +68,26 @@ fn tile(base: &[f32], n: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
 
 fn main() {
     let mut rng = ChaCha8Rng::seed_from_u64(9);
-    let (base, source) = base_descriptors(&mut rng);
-    let queries = tile(&base, QUERIES, &mut rng)
+    // The eigen descriptor (15 values) and the default describer, eigen+int (33 values):
+    // both matched with the localizer's k-d tree.
+    bench_tree::<DIM>("", &mut rng);
+    bench_tree::<KD_INTENSITY_DIM>("_int", &mut rng);
+    bench_dim64(&mut rng);
+    bench_learned(&mut rng);
+    bench_load(&mut rng);
+}
+
+/// Brute force, `kiddo` and the localizer's k-d tree on `D`-wide rows tiled to 10k, 100k
+/// and 1M; the names carry `suffix`.
+fn bench_tree<const D: usize>(suffix: &str, rng: &mut ChaCha8Rng) {
+    let (base, source) = base_descriptors::<D>(rng);
+    let queries = tile(&base, D, QUERIES, rng)
         .iter()
         .map(|v| v + rng.random_range(-0.05..0.05))
         .collect::<Vec<f32>>();
     for n in [10_000usize, 100_000, 1_000_000] {
-        let map = tile(&base, n, &mut rng);
-        let mut m = Matcher::new(K, DIM, QUERIES);
+        let map = tile(&base, D, n, rng);
+        let mut m = Matcher::new(K, D, QUERIES);
         m.knn(&map, &queries).expect("knn");
         let reps = if n >= 1_000_000 { 2 } else { 5 };
         let t = Instant::now();
@@ -66,26 +96,26 @@ fn main() {
         }
         let brute_ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
         println!(
-            "BENCH\tmatch_brute_{n}\t{brute_ms:.2}\tms\t{QUERIES} queries, k={K}, dim {DIM}, {source}"
+            "BENCH\tmatch_brute{suffix}_{n}\t{brute_ms:.2}\tms\t{QUERIES} queries, k={K}, dim {D}, {source}"
         );
-        let rows: Vec<[f32; DIM]> = map
-            .chunks_exact(DIM)
+        let rows: Vec<[f32; D]> = map
+            .chunks_exact(D)
             .map(|c| {
-                let mut a = [0.0; DIM];
+                let mut a = [0.0; D];
                 a.copy_from_slice(c);
                 a
             })
             .collect();
         let t = Instant::now();
-        let tree: ImmutableKdTree<f32, DIM> = ImmutableKdTree::new_from_slice(&rows).expect("tree");
+        let tree: ImmutableKdTree<f32, D> = ImmutableKdTree::new_from_slice(&rows).expect("tree");
         let build_ms = t.elapsed().as_secs_f64() * 1e3;
         let k = NonZeroUsize::new(K).expect("k");
         let t = Instant::now();
         let mut agree = 0usize;
         for _ in 0..reps {
             agree = 0;
-            for (q, row) in queries.chunks_exact(DIM).enumerate() {
-                let mut a = [0.0; DIM];
+            for (q, row) in queries.chunks_exact(D).enumerate() {
+                let mut a = [0.0; D];
                 a.copy_from_slice(row);
                 let nn = tree
                     .query(&a)
@@ -102,13 +132,13 @@ fn main() {
         }
         let tree_ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
         println!(
-            "BENCH\tmatch_kiddo_{n}\t{tree_ms:.2}\tms\t{QUERIES} queries, k={K}; build {build_ms:.0} ms; nearest agrees with brute force on {agree}/{QUERIES}"
+            "BENCH\tmatch_kiddo{suffix}_{n}\t{tree_ms:.2}\tms\t{QUERIES} queries, k={K}; build {build_ms:.0} ms; nearest agrees with brute force on {agree}/{QUERIES}"
         );
         // The localizer's allocation-free tree.
         let t = Instant::now();
-        let index = oneshot::matching::MatchIndex::build(&map, DIM);
+        let index = oneshot::matching::MatchIndex::build(&map, D);
         let build_ms = t.elapsed().as_secs_f64() * 1e3;
-        let mut mt = Matcher::new(K, DIM, QUERIES);
+        let mut mt = Matcher::new(K, D, QUERIES);
         mt.knn_indexed(&index, &map, &queries).expect("tree");
         let t = Instant::now();
         for _ in 0..reps {
@@ -125,12 +155,9 @@ fn main() {
             })
             .count();
         println!(
-            "BENCH\tmatch_kdtree_{n}\t{own_ms:.2}\tms\t{QUERIES} queries, k={K}; oneshot KdTree (no allocation); build {build_ms:.0} ms; all {K} distances agree with brute force on {same}/{QUERIES}"
+            "BENCH\tmatch_kdtree{suffix}_{n}\t{own_ms:.2}\tms\t{QUERIES} queries, k={K}; oneshot KdTree (no allocation); build {build_ms:.0} ms; all {K} distances agree with brute force on {same}/{QUERIES}"
         );
     }
-    bench_dim64(&mut rng);
-    bench_learned(&mut rng);
-    bench_load(&mut rng);
 }
 
 /// A learned descriptor's map (`$ONESHOT_BENCH_LEARNED_MAP`; `make bench` builds one with

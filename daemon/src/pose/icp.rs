@@ -257,10 +257,10 @@ impl Icp {
         for p in &self.used {
             let ps = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
             let pm = r * ps + tr;
-            let (i, d_sq) = map.nearest(&[pm.x as f32, pm.y as f32, pm.z as f32]);
-            if d_sq.is_nan() || d_sq > max_sq {
+            let Some((i, _)) = map.nearest_within(&[pm.x as f32, pm.y as f32, pm.z as f32], max_sq)
+            else {
                 continue;
-            }
+            };
             let (Some(q), Some(n)) = (points.get(i), normals.get(i)) else {
                 continue;
             };

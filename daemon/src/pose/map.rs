@@ -36,6 +36,103 @@ pub struct PointMap {
     points: Vec<[f32; 3]>,
     normals: Vec<[f32; 3]>,
     tree: ImmutableKdTree<f32, 3>,
+    occupied: Occupancy,
+}
+
+/// Edge of the [`Occupancy`] cells, metres: a lookup within less than this distance can be
+/// answered "none" from the cells alone (ICP's largest correspondence distance is 2 m).
+pub const OCCUPANCY_CELL_M: f32 = 2.5;
+/// Most cells of the [`Occupancy`] grid (8 MiB of bits); a larger map's extent gets the
+/// bounding box test only.
+const OCCUPANCY_MAX_CELLS: u64 = 1 << 26;
+
+/// Which [`OCCUPANCY_CELL_M`] cells of the horizontal plane lie within one cell of a map
+/// point, and the points' bounding box. A k-d tree query from far outside the points
+/// (a wrong clique's pose, off the map's structure) visits a large share of the tree's
+/// leaves, because every point is about equally far: tens of milliseconds per ICP
+/// iteration on a 2.6 M-point map. A query point in a cell this marks empty has no map
+/// point within one cell edge, so lookups within that distance skip the tree.
+#[derive(Debug, Clone)]
+struct Occupancy {
+    min: [f32; 3],
+    max: [f32; 3],
+    /// Cells along x and y; 0 when the extent has more than [`OCCUPANCY_MAX_CELLS`].
+    nx: usize,
+    ny: usize,
+    bits: Vec<u64>,
+}
+
+impl Occupancy {
+    fn build(points: &[[f32; 3]]) -> Self {
+        let mut min = [f32::INFINITY; 3];
+        let mut max = [f32::NEG_INFINITY; 3];
+        for p in points {
+            for a in 0..3 {
+                min[a] = min[a].min(p[a]);
+                max[a] = max[a].max(p[a]);
+            }
+        }
+        // One cell of margin on each side holds the dilation.
+        let cells = |a: usize| ((max[a] - min[a]) / OCCUPANCY_CELL_M) as u64 + 3;
+        let (nx, ny) = (cells(0), cells(1));
+        let mut occ = Occupancy {
+            min,
+            max,
+            nx: 0,
+            ny: 0,
+            bits: Vec::new(),
+        };
+        if points.is_empty() || nx.saturating_mul(ny) > OCCUPANCY_MAX_CELLS {
+            return occ;
+        }
+        let (nx, ny) = (nx as usize, ny as usize);
+        occ.nx = nx;
+        occ.ny = ny;
+        occ.bits = vec![0u64; (nx * ny).div_ceil(64)];
+        for p in points {
+            let (cx, cy) = occ.cell(p);
+            for y in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
+                for x in cx.saturating_sub(1)..=(cx + 1).min(nx - 1) {
+                    let i = y * nx + x;
+                    occ.bits[i / 64] |= 1 << (i % 64);
+                }
+            }
+        }
+        occ
+    }
+
+    /// The cell of a point inside the grid (one cell of margin around the bounding box).
+    fn cell(&self, p: &[f32; 3]) -> (usize, usize) {
+        let c = |a: usize| ((p[a] - self.min[a]) / OCCUPANCY_CELL_M) as usize + 1;
+        (c(0), c(1))
+    }
+
+    /// False only when no map point can lie within `sqrt(max_sq)` of `p`: `p` is farther
+    /// than that from the bounding box, or `max_sq` is below one cell edge squared and no
+    /// point lies in `p`'s cell or the eight around it (every other point is at least one
+    /// cell edge away horizontally).
+    fn may_have_within(&self, p: &[f32; 3], max_sq: f32) -> bool {
+        // Squared distance from the bounding box.
+        let d_sq: f32 = (0..3)
+            .map(|a| {
+                let d = (self.min[a] - p[a]).max(p[a] - self.max[a]).max(0.0);
+                d * d
+            })
+            .sum();
+        if d_sq > max_sq {
+            return false;
+        }
+        if self.nx == 0 || max_sq >= OCCUPANCY_CELL_M * OCCUPANCY_CELL_M {
+            return true;
+        }
+        // Inside the box grown by at most one cell edge: the cell is on the grid.
+        let (cx, cy) = self.cell(p);
+        if cx >= self.nx || cy >= self.ny {
+            return true;
+        }
+        let i = cy * self.nx + cx;
+        self.bits[i / 64] & (1 << (i % 64)) != 0
+    }
 }
 
 impl std::fmt::Debug for PointMap {
@@ -176,10 +273,12 @@ impl PointMap {
             }
         }
         let tree = build_tree(&points)?;
+        let occupied = Occupancy::build(&points);
         Ok(PointMap {
             points,
             normals,
             tree,
+            occupied,
         })
     }
 
@@ -211,6 +310,17 @@ impl PointMap {
             .nearest_one::<SquaredEuclidean<f32>>()
             .execute();
         (nn.item as usize, nn.distance)
+    }
+
+    /// The nearest map point to `p` when it lies within `sqrt(max_sq)`: its index and
+    /// squared distance; `None` otherwise. Points off the map's structure are answered
+    /// from a coarse occupancy grid without a tree query. Allocation-free.
+    pub fn nearest_within(&self, p: &[f32; 3], max_sq: f32) -> Option<(usize, f32)> {
+        if !self.occupied.may_have_within(p, max_sq) {
+            return None;
+        }
+        let (i, d_sq) = self.nearest(p);
+        (d_sq <= max_sq).then_some((i, d_sq))
     }
 }
 
@@ -262,5 +372,59 @@ mod tests {
         assert!(PointMap::build([[0.0; 3]; 10], &cfg).is_err());
         assert!(PointMap::from_parts(vec![[0.0; 3]; 6], vec![[0.0; 3]; 6]).is_err());
         assert!(PointMap::from_parts(vec![[0.0; 3]; 6], vec![[0.0, 0.0, 1.0]; 5]).is_err());
+    }
+
+    #[test]
+    fn nearest_within_agrees_with_brute_force_on_and_off_the_structure() {
+        use rand::{Rng, SeedableRng};
+        // Two patches 40 m apart: the space between them lies inside the bounding box but
+        // far from every point; queries also go far outside it, and one is NaN.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut points = Vec::new();
+        for i in 0..60 {
+            for j in 0..60 {
+                points.push([
+                    i as f32 * 0.1,
+                    j as f32 * 0.1,
+                    rng.random_range(-0.05..0.05),
+                ]);
+                points.push([40.0 + i as f32 * 0.1, j as f32 * 0.1, 2.0]);
+            }
+        }
+        let map =
+            PointMap::from_parts(points.clone(), vec![[0.0, 0.0, 1.0]; points.len()]).expect("map");
+        let mut skipped = 0;
+        for q in 0..4000 {
+            let p = if q == 0 {
+                [f32::NAN, 0.0, 0.0]
+            } else {
+                [
+                    rng.random_range(-30.0..80.0),
+                    rng.random_range(-20.0..30.0),
+                    rng.random_range(-3.0..5.0),
+                ]
+            };
+            for max_m in [0.3f32, 1.0, 2.0, 2.49, 3.0] {
+                let max_sq = max_m * max_m;
+                let truth = points
+                    .iter()
+                    .map(|m| (0..3).map(|a| (m[a] - p[a]) * (m[a] - p[a])).sum::<f32>())
+                    .fold(f32::INFINITY, f32::min);
+                let got = map.nearest_within(&p, max_sq);
+                if truth <= max_sq {
+                    let (i, d_sq) = got.unwrap_or_else(|| panic!("{p:?} within {max_m}: none"));
+                    assert!((d_sq - truth).abs() <= 1e-4, "{p:?}: {d_sq} vs {truth}");
+                    assert!(i < points.len());
+                } else {
+                    assert!(
+                        got.is_none(),
+                        "{p:?} within {max_m}: {got:?}, truth {truth}"
+                    );
+                }
+                skipped += usize::from(!map.occupied.may_have_within(&p, max_sq));
+            }
+        }
+        // Most queries lie off the patches and are answered without the tree.
+        assert!(skipped > 15_000, "{skipped}");
     }
 }
