@@ -23,7 +23,7 @@
 //! is hashed into the model's SHA-256, so a map built with the context refuses a
 //! describer without it or with another version, and the reverse.
 
-use super::{DescribeError, SegmentDescriber, check_buffer};
+use super::{DescribeError, SegmentDescriber, check_buffer, spread_rows};
 use crate::segment::SegmentsView;
 use sha2::{Digest, Sha256};
 
@@ -179,12 +179,10 @@ impl ContextDescriber {
         let n = segments.len();
         self.contexts.resize(n * DIM, 0.0);
         scan_contexts(segments, &mut self.scratch, &mut self.contexts)?;
-        // Last row first: row i moves from i·d_in to i·d ≥ i·d_in, never over a row
-        // not yet moved.
-        for i in (0..n).rev() {
-            out.copy_within(i * d_in..(i + 1) * d_in, i * d);
-            out[i * d + d_in..(i + 1) * d].copy_from_slice(&self.contexts[i * DIM..(i + 1) * DIM]);
-        }
+        let contexts = &self.contexts;
+        spread_rows(out, n, d_in, d, |i, tail| {
+            tail.copy_from_slice(&contexts[i * DIM..(i + 1) * DIM]);
+        });
         Ok(())
     }
 }
@@ -231,29 +229,8 @@ impl SegmentDescriber for ContextDescriber {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cloud::Point;
     use crate::describe::EigenDescriber;
-    use crate::segment::synth::Aabb;
-    use crate::segment::{SegmentationConfig, Segmenter};
-    use crate::sensor::SensorModel;
-
-    /// A scan of boxes (centre x, y; height above the ground), the sensor 1.73 m up.
-    fn scan(boxes: &[(f32, f32, f32)]) -> Vec<Point> {
-        let sensor = SensorModel::by_name("vlp16").expect("vlp16");
-        let aabbs: Vec<Aabb> = boxes
-            .iter()
-            .map(|&(x, y, h)| Aabb {
-                min: [x - 0.4, y - 0.4, -1.73],
-                max: [x + 0.4, y + 0.4, h - 1.73],
-            })
-            .collect();
-        crate::segment::synth::scan(&sensor, Some(-1.73), &aabbs).0
-    }
-
-    fn segmenter() -> Segmenter {
-        let sensor = SensorModel::by_name("vlp16").expect("vlp16");
-        Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter")
-    }
+    use crate::describe::test_scenes::{scan, segmenter};
 
     #[test]
     fn counts_neighbours_by_distance_and_height() {

@@ -25,7 +25,7 @@
 //! describer's rows (`eigen+int`, `models/edge.onnx+int`, and with the scan context
 //! `models/edge.onnx+int+ctx`).
 
-use super::{DescribeError, SegmentDescriber, check_buffer};
+use super::{DescribeError, SegmentDescriber, check_buffer, spread_rows};
 use crate::cloud::Point;
 use crate::segment::SegmentsView;
 use sha2::{Digest, Sha256};
@@ -163,15 +163,12 @@ impl IntensityDescriber {
         let n = segments.len();
         let mut row = [0f32; DIM];
         let full_scale = self.full_scale.of_scan(segments);
-        // Last row first: row i moves from i·d_in to i·d ≥ i·d_in, never over a row not
-        // yet moved.
-        for i in (0..n).rev() {
-            out.copy_within(i * d_in..(i + 1) * d_in, i * d);
+        spread_rows(out, n, d_in, d, |i, tail| {
             if let Some(s) = segments.get(i) {
                 intensity_of(s.points, full_scale, &mut row);
             }
-            out[i * d + d_in..(i + 1) * d].copy_from_slice(&row);
-        }
+            tail.copy_from_slice(&row);
+        });
     }
 }
 

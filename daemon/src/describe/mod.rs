@@ -96,6 +96,23 @@ pub trait SegmentDescriber: Send {
     }
 }
 
+/// Spreads `n` rows of `d_in` floats, contiguous at the start of `out`, to a stride of
+/// `d ≥ d_in` and lets `tail(i, row_tail)` write the `d − d_in` floats after row `i`
+/// (what the wrapping describers `+int`, `+ctx` and `+pool` append). The last row moves
+/// first: row `i` goes from `i·d_in` to `i·d ≥ i·d_in`, never over a row not yet moved.
+pub(crate) fn spread_rows(
+    out: &mut [f32],
+    n: usize,
+    d_in: usize,
+    d: usize,
+    mut tail: impl FnMut(usize, &mut [f32]),
+) {
+    for i in (0..n).rev() {
+        out.copy_within(i * d_in..(i + 1) * d_in, i * d);
+        tail(i, &mut out[i * d + d_in..(i + 1) * d]);
+    }
+}
+
 /// Checks the buffer size for a batch of `segments` descriptors of `dim` floats.
 pub fn check_buffer(segments: usize, dim: usize, out: &[f32]) -> Result<(), DescribeError> {
     let needed = segments * dim;
@@ -229,4 +246,32 @@ pub const INTENSITY_SUFFIX: &str = "+int";
 /// Lower-case hex of a digest.
 pub fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Scenes for the wrapping describers' tests.
+#[cfg(test)]
+pub(crate) mod test_scenes {
+    use crate::cloud::Point;
+    use crate::segment::synth::Aabb;
+    use crate::segment::{SegmentationConfig, Segmenter};
+    use crate::sensor::SensorModel;
+
+    /// A scan of boxes (centre x, y; height above the ground), the sensor 1.73 m up.
+    pub(crate) fn scan(boxes: &[(f32, f32, f32)]) -> Vec<Point> {
+        let sensor = SensorModel::by_name("vlp16").expect("vlp16");
+        let aabbs: Vec<Aabb> = boxes
+            .iter()
+            .map(|&(x, y, h)| Aabb {
+                min: [x - 0.4, y - 0.4, -1.73],
+                max: [x + 0.4, y + 0.4, h - 1.73],
+            })
+            .collect();
+        crate::segment::synth::scan(&sensor, Some(-1.73), &aabbs).0
+    }
+
+    /// The default segmenter of a VLP-16.
+    pub(crate) fn segmenter() -> Segmenter {
+        let sensor = SensorModel::by_name("vlp16").expect("vlp16");
+        Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter")
+    }
 }

@@ -17,7 +17,7 @@
 //! model's SHA-256, so a map built with the pooling refuses a describer without it, and the
 //! reverse. [`PoolDescriber`] appends it to any describer's rows (`edge.onnx+int+ctx+pool`).
 
-use super::{DescribeError, SegmentDescriber, check_buffer};
+use super::{DescribeError, SegmentDescriber, check_buffer, spread_rows};
 use crate::segment::SegmentsView;
 use sha2::{Digest, Sha256};
 
@@ -116,13 +116,10 @@ impl PoolDescriber {
         let n = segments.len();
         self.pooled.resize(n * shape, 0.0);
         pool_rows(segments, &out[..n * d_in], d_in, shape, &mut self.pooled)?;
-        // Last row first: row i moves from i·d_in to i·d ≥ i·d_in, never over a row
-        // not yet moved.
-        for i in (0..n).rev() {
-            out.copy_within(i * d_in..(i + 1) * d_in, i * d);
-            out[i * d + d_in..(i + 1) * d]
-                .copy_from_slice(&self.pooled[i * shape..(i + 1) * shape]);
-        }
+        let pooled = &self.pooled;
+        spread_rows(out, n, d_in, d, |i, tail| {
+            tail.copy_from_slice(&pooled[i * shape..(i + 1) * shape]);
+        });
         Ok(())
     }
 }
@@ -170,28 +167,7 @@ impl SegmentDescriber for PoolDescriber {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cloud::Point;
-    use crate::segment::synth::Aabb;
-    use crate::segment::{SegmentationConfig, Segmenter};
-    use crate::sensor::SensorModel;
-
-    /// A scan of boxes (centre x, y; height above the ground), the sensor 1.73 m up.
-    fn scan(boxes: &[(f32, f32, f32)]) -> Vec<Point> {
-        let sensor = SensorModel::by_name("vlp16").expect("vlp16");
-        let aabbs: Vec<Aabb> = boxes
-            .iter()
-            .map(|&(x, y, h)| Aabb {
-                min: [x - 0.4, y - 0.4, -1.73],
-                max: [x + 0.4, y + 0.4, h - 1.73],
-            })
-            .collect();
-        crate::segment::synth::scan(&sensor, Some(-1.73), &aabbs).0
-    }
-
-    fn segmenter() -> Segmenter {
-        let sensor = SensorModel::by_name("vlp16").expect("vlp16");
-        Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter")
-    }
+    use crate::describe::test_scenes::{scan, segmenter};
 
     #[test]
     fn pools_the_rows_of_the_neighbours_within_the_radius() {
