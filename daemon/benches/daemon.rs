@@ -342,7 +342,7 @@ fn boot(map: &std::path::Path, scans: &[Vec<oneshot::cloud::Point>]) {
         std::fs::write(
             &config,
             format!(
-                "[service]\nprefix = \"{prefix}\"\nnode_name = \"bench-boot-{run}\"\n[map]\npath = \"{}\"\n",
+                "[service]\nprefix = \"{prefix}\"\nnode_name = \"bench-boot-{run}\"\n[map]\npath = \"{}\"\nmodel = \"eigen\"\n",
                 map100k.display()
             ),
         )

@@ -418,21 +418,24 @@ pub enum LocalizerError {
     #[error(
         "descriptor model '{model}' (sha256 {sha}, dim {dim}) does not match the map's \
          '{map_model}' (sha256 {map_sha}, dim {map_dim}): rebuild the map with this model or \
-         localize with the map's"
+         localize with the map's{map_model_hint}"
     )]
     ModelMismatch {
         /// Describer model.
         model: String,
         /// Its SHA-256, hex.
-        sha: String,
+        sha: Box<str>,
         /// Describer dimension.
         dim: usize,
         /// Map model.
         map_model: String,
         /// Its SHA-256, hex.
-        map_sha: String,
+        map_sha: Box<str>,
         /// Map dimension.
         map_dim: usize,
+        /// How to name the map's model, where this build makes it without a file:
+        /// ` (--model eigen, config map.model = "eigen")`; empty otherwise.
+        map_model_hint: Box<str>,
     },
 }
 
@@ -512,11 +515,18 @@ impl Localizer {
         {
             return Err(LocalizerError::ModelMismatch {
                 model: describer.model_id().to_string(),
-                sha: crate::describe::hex(&describer.model_sha256()),
+                sha: crate::describe::hex(&describer.model_sha256()).into(),
                 dim: describer.dim(),
                 map_model: map.meta.model_id.clone(),
-                map_sha: crate::describe::hex(&map.meta.model_sha256),
+                map_sha: crate::describe::hex(&map.meta.model_sha256).into(),
                 map_dim: map.meta.dim,
+                map_model_hint: crate::describe::name_for_model(
+                    &map.meta.model_id,
+                    &map.meta.model_sha256,
+                )
+                .map(|n| format!(" (--model {n}, config map.model = \"{n}\")"))
+                .unwrap_or_default()
+                .into(),
             });
         }
         check_max_candidates(config.max_candidates)?;
@@ -1336,5 +1346,24 @@ mod tests {
         let msg = refusal(map);
         assert!(msg.contains(&ours) && msg.contains(&theirs), "{msg}");
         assert!(msg.contains("rebuild the map"), "{msg}");
+        // Neither map's model is one this build makes: no `--model` is offered for them.
+        assert!(!msg.contains("--model"), "{msg}");
+        // An eigen map and the default describer (eigen+int): the message names the
+        // `--model` and the config value that fit the map.
+        let e = Localizer::new(
+            build_map(&boxes, &[[0.0, 0.0, 0.0]]),
+            crate::describe::by_name(crate::describe::DEFAULT_MODEL).expect("default"),
+            &sensor(),
+            None,
+            LocalizerConfig::default(),
+        )
+        .expect_err("an eigen map refuses eigen+int");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("'eigen-v1+int-v1'")
+                && msg.contains("the map's 'eigen-v1'")
+                && msg.contains("(--model eigen, config map.model = \"eigen\")"),
+            "{msg}"
+        );
     }
 }

@@ -192,6 +192,31 @@ pub fn by_name(name: &str) -> Result<Box<dyn SegmentDescriber>, DescribeError> {
     by_parsed_name(&parse_model_name(name)?, None)
 }
 
+/// The `--model` name that makes the describer with model id `id` and SHA-256 `sha256`
+/// when that describer needs no file (`eigen-v1+int-v1` → `eigen+int`); `None` for an
+/// ONNX model (its file's path is not in the id) or a model this build does not make
+/// (e.g. `ctx-v1`, or another SHA-256).
+pub fn name_for_model(id: &str, sha256: &[u8; 32]) -> Option<String> {
+    let mut parts = id.split('+');
+    if parts.next()? != eigen::MODEL_ID {
+        return None;
+    }
+    let mut name = String::from("eigen");
+    for part in parts {
+        name.push_str(match part {
+            intensity::INTENSITY_ID => INTENSITY_SUFFIX,
+            context::CONTEXT_ID => CONTEXT_SUFFIX,
+            pool::POOL_ID => POOL_SUFFIX,
+            _ => return None,
+        });
+    }
+    // The grammar fixes the order: a name that does not make this model is not its name.
+    by_name(&name)
+        .ok()
+        .filter(|d| d.model_id() == id && d.model_sha256() == *sha256)
+        .map(|_| name)
+}
+
 /// [`by_name`] of a name taken apart, its ONNX model loaded with ONNX Runtime from
 /// `ort_library` (default: `ORT_DYLIB_PATH`).
 pub fn by_parsed_name(
@@ -273,5 +298,48 @@ pub(crate) mod test_scenes {
     pub(crate) fn segmenter() -> Segmenter {
         let sensor = SensorModel::by_name("vlp16").expect("vlp16");
         Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_name_of_a_file_free_model_id_makes_that_describer() {
+        for name in [
+            "eigen",
+            "eigen+int",
+            "eigen+ctx",
+            "eigen+pool",
+            "eigen+int+ctx",
+            "eigen+int+pool",
+            "eigen+ctx+pool",
+            "eigen+int+ctx+pool",
+        ] {
+            let d = by_name(name).expect(name);
+            let (id, sha) = (d.model_id(), d.model_sha256());
+            assert_eq!(name_for_model(id, &sha).as_deref(), Some(name), "{id}");
+            let mut other = sha;
+            other[0] ^= 1;
+            assert_eq!(
+                name_for_model(id, &other),
+                None,
+                "{id} with another SHA-256"
+            );
+        }
+        let sha = by_name("eigen").expect("eigen").model_sha256();
+        // An ONNX model's id does not say where its file is; an older or a reordered id is
+        // not one this build makes.
+        for id in [
+            "edge-v4",
+            "edge-v4+int-v1",
+            "eigen-v1+ctx-v1",
+            "eigen-v1+ctx-v2+int-v1",
+            "eigen-v2",
+            "",
+        ] {
+            assert_eq!(name_for_model(id, &sha), None, "{id}");
+        }
     }
 }
