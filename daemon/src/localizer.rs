@@ -520,13 +520,10 @@ impl Localizer {
                 map_model: map.meta.model_id.clone(),
                 map_sha: crate::describe::hex(&map.meta.model_sha256).into(),
                 map_dim: map.meta.dim,
-                map_model_hint: crate::describe::name_for_model(
+                map_model_hint: crate::describe::model_name_hint(
                     &map.meta.model_id,
                     &map.meta.model_sha256,
-                )
-                .map(|n| format!(" (--model {n}, config map.model = \"{n}\")"))
-                .unwrap_or_default()
-                .into(),
+                ),
             });
         }
         check_max_candidates(config.max_candidates)?;

@@ -326,6 +326,58 @@ fn sigterm_exits_0_notifies_systemd_and_removes_shared_memory() {
 }
 
 #[test]
+fn a_map_of_another_model_fails_the_start_naming_the_map_model_that_fits() {
+    // The drive's map is built with the default describer (eigen+int); a config that
+    // says "eigen" (an older default) is refused at the start with exit code 2, and the
+    // message says which map.model the map needs.
+    let d = drive();
+    let dir = tempfile::tempdir().expect("tmp");
+    let config = dir.path().join("oneshot.toml");
+    let prefix = prefix("othermodel");
+    std::fs::write(
+        &config,
+        format!(
+            "[service]\nprefix = \"{prefix}\"\nnode_name = \"oneshotd-{prefix}\"\n[map]\npath = \"{}\"\nmodel = \"eigen\"\n",
+            d.map.display()
+        ),
+    )
+    .expect("config");
+    let mut child = Command::new(oneshot_e2e::oneshot_bin())
+        .arg("run")
+        .arg("--config")
+        .arg(&config)
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
+        .env_remove("NOTIFY_SOCKET")
+        .env_remove("WATCHDOG_USEC")
+        .spawn()
+        .expect("spawn oneshot run");
+    let t = Instant::now();
+    let code = loop {
+        if let Some(status) = child.try_wait().expect("wait") {
+            break status.code();
+        }
+        if t.elapsed() > WAIT {
+            let _ = child.kill();
+            panic!("the daemon kept running with a map of another model");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().expect("stderr"), &mut stderr)
+        .expect("stderr");
+    assert_eq!(code, Some(2), "{stderr}");
+    let want = format!(
+        "(--model {m}, config map.model = \"{m}\")",
+        m = oneshot::describe::DEFAULT_MODEL
+    );
+    assert!(
+        stderr.contains("'eigen-v1+int-v1'") && stderr.contains(&want),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn sigterm_while_the_map_loads_stops_without_waiting_for_the_load() {
     // A map that never finishes loading: a FIFO that nobody writes (opening it blocks),
     // standing in for a large map or model on slow storage.

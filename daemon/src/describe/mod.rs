@@ -217,6 +217,15 @@ pub fn name_for_model(id: &str, sha256: &[u8; 32]) -> Option<String> {
         .map(|_| name)
 }
 
+/// ` (--model NAME, config map.model = "NAME")` with the [`name_for_model`] of a map's
+/// model, for the errors that refuse a describer; empty where it has none.
+pub fn model_name_hint(id: &str, sha256: &[u8; 32]) -> Box<str> {
+    name_for_model(id, sha256)
+        .map(|n| format!(" (--model {n}, config map.model = \"{n}\")"))
+        .unwrap_or_default()
+        .into()
+}
+
 /// [`by_name`] of a name taken apart, its ONNX model loaded with ONNX Runtime from
 /// `ort_library` (default: `ORT_DYLIB_PATH`).
 pub fn by_parsed_name(

@@ -124,8 +124,8 @@ pub enum MapFileError {
     /// The map was built with another descriptor model.
     #[error(
         "map '{path}' was built with descriptor model '{map_model}' (sha256 {map_sha}), but the \
-         localizer uses '{model}' (sha256 {sha}): rebuild the map with --model {model} or \
-         localize with the map's model"
+         localizer uses '{model}' (sha256 {sha}): rebuild the map with the localizer's model or \
+         localize with the map's{map_model_hint}"
     )]
     ModelMismatch {
         /// The file.
@@ -133,11 +133,14 @@ pub enum MapFileError {
         /// The map's model.
         map_model: String,
         /// Its hash, hex.
-        map_sha: String,
+        map_sha: Box<str>,
         /// The describer's model.
         model: String,
         /// Its hash, hex.
-        sha: String,
+        sha: Box<str>,
+        /// How to name the map's model, where this build makes it without a file:
+        /// ` (--model eigen, config map.model = "eigen")`; empty otherwise.
+        map_model_hint: Box<str>,
     },
 }
 
@@ -477,9 +480,13 @@ pub fn check_model(
         return Err(MapFileError::ModelMismatch {
             path: path.to_path_buf(),
             map_model: map.meta.model_id.clone(),
-            map_sha: crate::describe::hex(&map.meta.model_sha256),
+            map_sha: crate::describe::hex(&map.meta.model_sha256).into(),
             model: model_id.to_string(),
-            sha: crate::describe::hex(model_sha256),
+            sha: crate::describe::hex(model_sha256).into(),
+            map_model_hint: crate::describe::model_name_hint(
+                &map.meta.model_id,
+                &map.meta.model_sha256,
+            ),
         });
     }
     Ok(())
@@ -576,6 +583,8 @@ mod tests {
         assert!(e.to_string().contains("eigen-v1") && e.to_string().contains("onnx-segmap-v1"));
         let e = check_model(&map, path, "eigen-v1", &[8; 32], 3).expect_err("sha");
         assert!(matches!(e, MapFileError::ModelMismatch { .. }));
+        // This test map's SHA-256 is not eigen-v1's: no `--model` is offered for it.
+        assert!(!e.to_string().contains("--model"), "{e}");
         let e = load(Path::new("/nonexistent/m.map")).expect_err("missing");
         assert!(matches!(e, MapFileError::Read { .. }));
     }
