@@ -83,6 +83,12 @@ pub struct CliqueSolver {
     coloured: Vec<(u32, u32)>,
     current: Vec<u32>,
     best: Vec<u32>,
+    /// Per vertex, the first candidate with the same query segment: candidates of one
+    /// query segment are never adjacent, so a clique holds at most one of each group.
+    group: Vec<u32>,
+    /// `epoch` where a group was last counted (the distinct-group bound of `expand`).
+    group_seen: Vec<u64>,
+    epoch: u64,
     budget: u64,
     expansions: u64,
 }
@@ -107,6 +113,9 @@ impl CliqueSolver {
             coloured: vec![(0, 0); capacity * (capacity + 1) / 2 + 1],
             current: Vec::with_capacity(capacity),
             best: Vec::with_capacity(capacity),
+            group: vec![0; capacity],
+            group_seen: vec![0; capacity],
+            epoch: 0,
             budget,
             expansions: 0,
         }
@@ -139,6 +148,9 @@ impl CliqueSolver {
         }
         self.n = n;
         self.adjacency[..n * self.words].fill(0);
+        for (v, g) in self.group[..n].iter_mut().enumerate() {
+            *g = v as u32;
+        }
         Ok(())
     }
 
@@ -154,6 +166,11 @@ impl CliqueSolver {
         for (i, a) in candidates.iter().enumerate() {
             for (j, b) in candidates.iter().enumerate().skip(i + 1) {
                 if a.query == b.query || a.map == b.map {
+                    // `i` ascends, so the first candidate of a query segment names the
+                    // group of every later one.
+                    if a.query == b.query && self.group[j] == j as u32 {
+                        self.group[j] = self.group[i];
+                    }
                     continue;
                 }
                 let ds = dist(&a.query_centroid, &b.query_centroid);
@@ -298,8 +315,8 @@ impl CliqueSolver {
         }
     }
 
-    /// Branch and bound over the candidate set of `depth` (MCQ colour bounds). Returns
-    /// false when the work budget ran out.
+    /// Branch and bound over the candidate set of `depth` (MCQ colour bounds, tightened by
+    /// the count of distinct query segments). Returns false when the work budget ran out.
     fn expand(&mut self, depth: usize, list_offset: usize) -> bool {
         self.expansions += 1;
         if self.expansions > self.budget {
@@ -335,6 +352,19 @@ impl CliqueSolver {
                     len += 1;
                 }
             }
+        }
+        // A clique in the first idx + 1 listed vertices has at most as many vertices as
+        // they have colours, and at most one per query segment: each entry's bound is the
+        // smaller of the two (both grow along the list, so the prune below stays valid).
+        self.epoch += 1;
+        let mut groups = 0u32;
+        for entry in &mut self.coloured[list_offset..list_offset + len] {
+            let g = self.group[entry.0 as usize] as usize;
+            if self.group_seen[g] != self.epoch {
+                self.group_seen[g] = self.epoch;
+                groups += 1;
+            }
+            entry.1 = entry.1.min(groups);
         }
         let next_offset = list_offset + len;
         for idx in (0..len).rev() {
@@ -466,6 +496,59 @@ mod tests {
             let st = s.solve();
             assert!(st.size >= 12, "trial {trial}: found {}", st.size);
             assert!(is_clique(&s));
+        }
+    }
+
+    #[test]
+    fn consistency_graphs_with_many_candidates_per_query_match_brute_force() {
+        // The query-segment bound of `expand` on graphs `build_graph` makes: several map
+        // candidates per query segment (near-duplicate map segments), mostly consistent.
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut s = CliqueSolver::new(32, 10_000_000);
+        for trial in 0..150 {
+            let queries = rng.random_range(2..=7u32);
+            let n = rng.random_range(2..=16usize);
+            let candidates: Vec<Candidate> = (0..n)
+                .map(|i| {
+                    let q = rng.random_range(0..queries);
+                    let p = [q as f32 * 3.0, (q * q) as f32 * 0.7, 0.0];
+                    // The true place, a duplicate 0.3 m off, or a wrong one.
+                    let off = match rng.random_range(0..3) {
+                        0 => [0.0, 0.0, 0.0],
+                        1 => [0.3, 0.0, 0.1],
+                        _ => [
+                            rng.random_range(-9.0..9.0),
+                            rng.random_range(-9.0..9.0),
+                            0.0,
+                        ],
+                    };
+                    Candidate {
+                        query: q,
+                        map: i as u32,
+                        query_centroid: p,
+                        map_centroid: [p[0] + 50.0 + off[0], p[1] + off[1], p[2] + off[2]],
+                    }
+                })
+                .collect();
+            s.build_graph(&candidates, 0.6).expect("graph");
+            let st = s.solve();
+            let adj = |a: usize, b: usize| {
+                let (x, y) = (&candidates[a], &candidates[b]);
+                x.query != y.query
+                    && x.map != y.map
+                    && (dist(&x.query_centroid, &y.query_centroid)
+                        - dist(&x.map_centroid, &y.map_centroid))
+                    .abs()
+                        <= 0.6
+            };
+            assert_eq!(st.size, brute_force(n, &adj), "trial {trial}: n={n}");
+            assert!(is_clique(&s) && st.proven_maximum, "trial {trial}");
+            let clique = s.clique();
+            for (k, &a) in clique.iter().enumerate() {
+                for &b in &clique[k + 1..] {
+                    assert_ne!(candidates[a as usize].query, candidates[b as usize].query);
+                }
+            }
         }
     }
 
