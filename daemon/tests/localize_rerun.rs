@@ -5,7 +5,6 @@
 use nalgebra::{Isometry3, Point3};
 use oneshot::cloud::Point;
 use oneshot::dataset::Sequence;
-use oneshot::describe::EigenDescriber;
 use oneshot::localizer::{Localizer, LocalizerConfig, OutcomeStatus};
 use oneshot::segment::{POINT_GROUND, POINT_NONE, SegmentationConfig, Segmenter};
 use oneshot::sensor::SensorModel;
@@ -158,13 +157,14 @@ fn records_scans_segments_matches_and_poses_of_a_simulated_drive() {
     assert!(!tmp.path().join("drive.rrd.tmp").exists());
     let rows = decode(&rrd);
 
-    // The same localizer as the CLI's defaults (vlp16, eigen), and its segmenter.
+    // The same localizer as the CLI's defaults (vlp16, describe::DEFAULT_MODEL), and its
+    // segmenter.
     let map = oneshot::map::load(&map_path).expect("map");
     let map_centroids = map.segments.centroids.clone();
     let sensor = SensorModel::by_name("vlp16").expect("vlp16");
     let mut loc = Localizer::new(
         map,
-        Box::new(EigenDescriber::new()),
+        oneshot::describe::by_name(oneshot::describe::DEFAULT_MODEL).expect("default model"),
         &sensor,
         None,
         LocalizerConfig::default(),
