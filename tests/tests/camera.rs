@@ -132,8 +132,14 @@ fn camera_images_within_the_tolerance_fuse_and_bad_ones_fall_back_to_lidar() {
         &ServiceOptions::default(),
     )
     .expect("camera publisher");
+    // A sensor timeout far beyond the test's pauses. The reload below loads the map and
+    // the fused model while no scan comes; once, in clean-clone CI, the daemon logged the
+    // reload but the status never said "reloaded" within 20 s, and a sensor timeout (1 s
+    // by default) standing in the status is the likely cause, as for `plain` above.
+    // Timeouts have their own test (daemon.rs).
     let extra = format!(
-        "[camera]\nenabled = true\nmax_offset_s = 0.05\nfused_model = \"{}\"\n\
+        "[sensor]\ntimeout_ms = 60000\n\
+         [camera]\nenabled = true\nmax_offset_s = 0.05\nfused_model = \"{}\"\n\
          [[camera.calibrations]]\nid = {CALIBRATION}\nwidth = {w}\nheight = {h}\n\
          calib_file = \"{}\"\n",
         fused_model.display(),
