@@ -713,16 +713,29 @@ mod tests {
         queries[..dim].copy_from_slice(&map[9 * dim..10 * dim]);
         let index = MatchIndex::build(&map, dim);
         assert!(matches!(index, MatchIndex::KdTreeContext(_)), "{index:?}");
-        let mut a = Matcher::new(k, dim, nq);
-        let mut b = Matcher::new(k, dim, nq);
-        a.knn(&map, &queries).expect("brute");
-        b.knn_indexed(&index, &map, &queries).expect("tree");
-        same_distances(&a, &b, nq, k);
-        assert_eq!(b.neighbours(0)[0].map, 9);
-        assert_eq!(b.neighbours(0)[0].distance_sq, 0.0);
+        tree_agrees_with_brute_force(&index, &map, &queries, dim, k);
         // A width neither tree takes is searched by brute force.
         let other = MatchIndex::build(&map[..(dim - 1) * 100], dim - 1);
         assert!(matches!(other, MatchIndex::BruteForce));
+    }
+
+    /// `index`'s k nearest of every query are the brute force's, and query 0, a copy of map
+    /// row 9, finds it at distance 0.
+    fn tree_agrees_with_brute_force(
+        index: &MatchIndex,
+        map: &[f32],
+        queries: &[f32],
+        dim: usize,
+        k: usize,
+    ) {
+        let nq = queries.len() / dim;
+        let mut a = Matcher::new(k, dim, nq);
+        let mut b = Matcher::new(k, dim, nq);
+        a.knn(map, queries).expect("brute");
+        b.knn_indexed(index, map, queries).expect("tree");
+        same_distances(&a, &b, nq, k);
+        assert_eq!(b.neighbours(0)[0].map, 9);
+        assert_eq!(b.neighbours(0)[0].distance_sq, 0.0);
     }
 
     /// `eigen+int` rows (15 continuous values, then the intensity's mean, spread and a
@@ -754,13 +767,7 @@ mod tests {
         queries[..dim].copy_from_slice(&map[9 * dim..10 * dim]);
         let index = MatchIndex::build(&map, dim);
         assert!(matches!(index, MatchIndex::KdTreeIntensity(_)), "{index:?}");
-        let mut a = Matcher::new(k, dim, nq);
-        let mut b = Matcher::new(k, dim, nq);
-        a.knn(&map, &queries).expect("brute");
-        b.knn_indexed(&index, &map, &queries).expect("tree");
-        same_distances(&a, &b, nq, k);
-        assert_eq!(b.neighbours(0)[0].map, 9);
-        assert_eq!(b.neighbours(0)[0].distance_sq, 0.0);
+        tree_agrees_with_brute_force(&index, &map, &queries, dim, k);
     }
 
     /// The grouped distances (portable and, where the CPU has it, AVX2) have the bits of

@@ -151,17 +151,8 @@ impl SegmentDescriber for PoolDescriber {
         self.append_pooled(segments, out)
     }
 
-    fn describe_except(
-        &mut self,
-        segments: &SegmentsView<'_>,
-        skip: &[bool],
-        out: &mut [f32],
-    ) -> Result<(), DescribeError> {
-        // A skipped row is not written by the inner describer, so its neighbours cannot
-        // pool it: every row is described.
-        let _ = skip;
-        self.describe(segments, out)
-    }
+    // `describe_except` is the trait's default, which describes every row: a skipped row
+    // would not be written by the inner describer, so its neighbours could not pool it.
 }
 
 #[cfg(test)]
