@@ -5,7 +5,9 @@
 //! them. Run on a labelled sequence with
 //! `SEG_BREAKDOWN_SEQ=DIR [SEG_BREAKDOWN_STEP=10] [SEG_BREAKDOWN_CONFIG=FILE.json]
 //! cargo test -p oneshot --lib segment::breakdown -- --ignored --nocapture` (DIR
-//! absolute: tests run in `daemon/`).
+//! absolute: tests run in `daemon/`). `completeness_breakdown` also gives each class's
+//! completeness by object size; `building_pieces` lists, per building of each scan, the
+//! kept segments holding it with their image spans and plane fits (what splits facades).
 
 // Several per-point and per-cell arrays are read side by side by index.
 #![allow(clippy::needless_range_loop)]
@@ -59,6 +61,19 @@ pub(crate) struct ClassLoss {
     /// Fragments (non-largest clusters) whose cells lie over the horizontal footprint
     /// (axis-aligned box, grown by 0.5 m) of the object's largest cluster.
     pub fragments_over_footprint: usize,
+    /// By the object's size (points in the image): objects and the sum of their
+    /// completeness (share in the largest segment).
+    pub completeness_by_size: BTreeMap<&'static str, (usize, f64)>,
+}
+
+fn object_size_bin(points: usize) -> &'static str {
+    match points {
+        0..=59 => "a:30-59",
+        60..=119 => "b:60-119",
+        120..=239 => "c:120-239",
+        240..=479 => "d:240-479",
+        _ => "e:480+",
+    }
 }
 
 fn size_bin(cells: usize) -> &'static str {
@@ -276,6 +291,12 @@ pub(crate) fn add_scan(
             .iter()
             .max_by_key(|(s, c)| (**c, u32::MAX - **s));
         let best_seg = best.map(|(s, _)| *s);
+        let size = e
+            .completeness_by_size
+            .entry(object_size_bin(o.points))
+            .or_default();
+        size.0 += 1;
+        size.1 += best.map_or(0, |(_, c)| *c) as f64 / o.points as f64;
         for &(i, fate) in &o.fates {
             let f = fate.unwrap_or(if Some(seg_of[i]) == best_seg {
                 Fate::Largest
@@ -385,8 +406,19 @@ fn print(out: &BTreeMap<u16, ClassLoss>) {
             e.splits.get(&Split::Beta).unwrap_or(&0),
             e.splits.get(&Split::DistanceCap).unwrap_or(&0),
         );
+        let sizes: Vec<String> = e
+            .completeness_by_size
+            .iter()
+            .map(|(b, (k, sum))| format!("{b} {k} {:.3}", sum / (*k).max(1) as f64))
+            .collect();
+        println!("    completeness by object points: {}", sizes.join(", "));
         all.objects += e.objects;
         all.points += e.points;
+        for (b, (k, sum)) in &e.completeness_by_size {
+            let a = all.completeness_by_size.entry(b).or_default();
+            a.0 += k;
+            a.1 += sum;
+        }
         for (k, v) in &e.fate {
             *all.fate.entry(*k).or_default() += v;
         }
@@ -403,6 +435,12 @@ fn print(out: &BTreeMap<u16, ClassLoss>) {
             .map(|(k, v)| format!("{k:?} {:.3}", *v as f64 / p))
             .collect::<Vec<_>>()
     );
+    let sizes: Vec<String> = all
+        .completeness_by_size
+        .iter()
+        .map(|(b, (k, sum))| format!("{b} {k} {:.3}", sum / (*k).max(1) as f64))
+        .collect();
+    println!("all, completeness by object points: {}", sizes.join(", "));
 }
 
 /// The diagnostics' set-up from the environment: `SEG_BREAKDOWN_SEQ` (a labelled
@@ -574,4 +612,85 @@ fn class_joins() {
             e.step_bins[3] as f64 / p,
         );
     }
+}
+
+/// Per building object (class 50) of each scan: the kept segments holding its points,
+/// with their cells' column and row spans, plane fit (normal, RMS) and median range.
+#[test]
+#[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ (a labelled sequence)"]
+fn building_pieces() {
+    let _ = over_labelled_scans(|seg, pts, labels| {
+        let n = pts.len().min(labels.len());
+        let mut by_obj: HashMap<u32, HashMap<u32, Vec<usize>>> = HashMap::new();
+        for i in 0..n {
+            let l = labels[i];
+            if (l & 0xFFFF) != 50 || l >> 16 == 0 || seg.point_cell[i] == EMPTY {
+                continue;
+            }
+            let s = seg.point_segment[i];
+            by_obj
+                .entry(l >> 16)
+                .or_default()
+                .entry(s)
+                .or_default()
+                .push(i);
+        }
+        for (obj, segs) in by_obj {
+            let total: usize = segs.values().map(|v| v.len()).sum();
+            let kept: Vec<_> = segs.iter().filter(|(s, _)| **s < POINT_GROUND).collect();
+            if total < 200 || kept.len() < 2 {
+                continue;
+            }
+            println!("object {obj}: {total} points, {} kept segments", kept.len());
+            for (s, idx) in kept {
+                let mut cs: Vec<usize> = idx
+                    .iter()
+                    .map(|&i| seg.point_cell[i] as usize % seg.cols)
+                    .collect();
+                let rs: Vec<usize> = idx
+                    .iter()
+                    .map(|&i| seg.point_cell[i] as usize / seg.cols)
+                    .collect();
+                cs.sort();
+                let m = idx.iter().fold([0f64; 3], |a, &i| {
+                    [
+                        a[0] + pts[i].x as f64,
+                        a[1] + pts[i].y as f64,
+                        a[2] + pts[i].z as f64,
+                    ]
+                });
+                let k = idx.len() as f64;
+                let m = [m[0] / k, m[1] / k, m[2] / k];
+                let mut cov = nalgebra::Matrix3::<f64>::zeros();
+                for &i in idx {
+                    let d = nalgebra::Vector3::new(
+                        pts[i].x as f64 - m[0],
+                        pts[i].y as f64 - m[1],
+                        pts[i].z as f64 - m[2],
+                    );
+                    cov += d * d.transpose() / k;
+                }
+                let eig = nalgebra::SymmetricEigen::new(cov);
+                let mut o = [0usize, 1, 2];
+                o.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+                let nv = eig.eigenvectors.column(o[0]);
+                let seg_total = seg.point_segment[..n].iter().filter(|&&x| x == *s).count();
+                println!(
+                    "  seg {s}: {} pts (of {seg_total} in seg), cols {}..{} rows {}..{} range {:.1} n ({:.2},{:.2},{:.2}) d {:.2} rms {:.2} mid {:.2}",
+                    idx.len(),
+                    cs[0],
+                    cs[cs.len() - 1],
+                    rs.iter().min().unwrap_or(&0),
+                    rs.iter().max().unwrap_or(&0),
+                    pts[idx[idx.len() / 2]].range_m(),
+                    nv[0],
+                    nv[1],
+                    nv[2],
+                    nv[0] * m[0] + nv[1] * m[1] + nv[2] * m[2],
+                    eig.eigenvalues[o[0]].max(0.0).sqrt(),
+                    eig.eigenvalues[o[1]].max(0.0).sqrt()
+                );
+            }
+        }
+    });
 }
