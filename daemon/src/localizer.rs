@@ -74,7 +74,9 @@ pub struct LocalizerConfig {
     pub epsilon_m: f32,
     /// Fewest clique members for a pose.
     pub min_clique: usize,
-    /// Branch-and-bound nodes per clique search.
+    /// Branch-and-bound nodes per clique search; past it the largest clique found so far
+    /// is used (20,000: the learned describers' dense graphs ran to 200,000, 0.6 s at p90,
+    /// for the same poses to 2 mm; README, "Localization").
     pub clique_budget: u64,
     /// Kabsch degeneracy thresholds.
     pub kabsch: KabschConfig,
@@ -147,7 +149,7 @@ impl Default for LocalizerConfig {
             max_candidates: 1500,
             epsilon_m: 0.6,
             min_clique: 4,
-            clique_budget: 200_000,
+            clique_budget: 20_000,
             kabsch: KabschConfig {
                 min_points: 3,
                 min_spread_m: 0.5,

@@ -59,6 +59,10 @@ pub struct Args {
     /// Consistency tolerance, metres.
     #[arg(long)]
     pub epsilon_m: Option<f32>,
+    /// Most branch-and-bound expansions of the maximum-clique search per scan; past it
+    /// the largest clique found so far is used (default: the localizer's).
+    #[arg(long)]
+    pub clique_budget: Option<u64>,
     /// Confidence threshold for `localized`.
     #[arg(long)]
     pub threshold: Option<f64>,
@@ -190,6 +194,7 @@ fn localizer(args: &Args) -> anyhow::Result<Localizer> {
         max_candidates: args.max_candidates.unwrap_or(d.max_candidates),
         min_clique: args.min_clique.unwrap_or(d.min_clique),
         epsilon_m: args.epsilon_m.unwrap_or(d.epsilon_m),
+        clique_budget: args.clique_budget.unwrap_or(d.clique_budget),
         confidence_threshold: args.threshold.unwrap_or(d.confidence_threshold),
         fused_lidar_in_view: !args.fused_only_in_view,
         fused_k: args.fused_k.unwrap_or(d.fused_k),
