@@ -137,6 +137,9 @@ pub struct LocalizerSection {
     pub min_clique: usize,
     /// Consistency tolerance, metres.
     pub epsilon_m: f32,
+    /// Most branch-and-bound expansions of the maximum-clique search per scan (≥ 1); past
+    /// it the largest clique found so far is used. Bounds the verification's worst case.
+    pub clique_budget: u64,
     /// Confidence threshold for `localized`.
     pub confidence_threshold: f64,
     /// Most segments per scan (sizes the segment and descriptor buffers).
@@ -151,6 +154,7 @@ impl Default for LocalizerSection {
             max_candidates: d.max_candidates,
             min_clique: d.min_clique,
             epsilon_m: d.epsilon_m,
+            clique_budget: d.clique_budget,
             confidence_threshold: d.confidence_threshold,
             max_segments: d.segmentation.max_segments,
         }
@@ -427,6 +431,7 @@ impl DaemonConfig {
         oneshot::localizer::check_max_candidates(self.localizer.max_candidates)
             .with_context(|| "config key localizer.max_candidates")?;
         at_least("localizer.min_clique", self.localizer.min_clique, 3)?;
+        at_least("localizer.clique_budget", self.localizer.clique_budget, 1)?;
         if !(self.localizer.epsilon_m.is_finite() && self.localizer.epsilon_m > 0.0) {
             bail!(
                 "config key localizer.epsilon_m = {}: must be > 0",
@@ -595,6 +600,11 @@ mod tests {
         assert!(format!("{e:#}").contains("sensor.model"), "{e:#}");
         let e = load(None, env(&[("ONESHOT_BUFFERS__MAX_POINTS", "200000")])).expect_err("cap");
         assert!(format!("{e:#}").contains("buffers.max_points"), "{e:#}");
+        let e = load(None, env(&[("ONESHOT_LOCALIZER__CLIQUE_BUDGET", "0")])).expect_err("budget");
+        assert!(
+            format!("{e:#}").contains("localizer.clique_budget"),
+            "{e:#}"
+        );
         for bad in ["0", "4097"] {
             let e = load(None, env(&[("ONESHOT_LOCALIZER__MAX_CANDIDATES", bad)])).expect_err(bad);
             assert!(

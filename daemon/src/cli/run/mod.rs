@@ -76,6 +76,7 @@ pub fn build_localizer(cfg: &DaemonConfig) -> anyhow::Result<Localizer> {
         max_candidates: cfg.localizer.max_candidates,
         min_clique: cfg.localizer.min_clique,
         epsilon_m: cfg.localizer.epsilon_m,
+        clique_budget: cfg.localizer.clique_budget,
         confidence_threshold: cfg.localizer.confidence_threshold,
         fused_lidar_in_view: !cfg.camera.fused_only_in_view,
         fused_k: cfg.camera.fused_k,
