@@ -66,24 +66,38 @@ pub(crate) struct ClassLoss {
     pub completeness_by_size: BTreeMap<&'static str, (usize, f64)>,
 }
 
+/// The label of the first bin whose upper bound (inclusive) holds `v`, else the last's.
+fn bin(v: usize, bins: &[(usize, &'static str)]) -> &'static str {
+    bins.iter()
+        .find(|(hi, _)| v <= *hi)
+        .or(bins.last())
+        .map_or("", |(_, label)| label)
+}
+
 fn object_size_bin(points: usize) -> &'static str {
-    match points {
-        0..=59 => "a:30-59",
-        60..=119 => "b:60-119",
-        120..=239 => "c:120-239",
-        240..=479 => "d:240-479",
-        _ => "e:480+",
-    }
+    bin(
+        points,
+        &[
+            (59, "a:30-59"),
+            (119, "b:60-119"),
+            (239, "c:120-239"),
+            (479, "d:240-479"),
+            (usize::MAX, "e:480+"),
+        ],
+    )
 }
 
 fn size_bin(cells: usize) -> &'static str {
-    match cells {
-        0..=1 => "a:1",
-        2..=4 => "b:2-4",
-        5..=14 => "c:5-14",
-        15..=29 => "d:15-29",
-        _ => "e:30+",
-    }
+    bin(
+        cells,
+        &[
+            (1, "a:1"),
+            (4, "b:2-4"),
+            (14, "c:5-14"),
+            (29, "d:15-29"),
+            (usize::MAX, "e:30+"),
+        ],
+    )
 }
 
 /// Owner point of each cell: the first point whose range is the cell's.
@@ -376,6 +390,15 @@ pub(crate) fn add_scan(
     }
 }
 
+/// "bin objects mean-completeness" per size bin.
+fn by_size(sizes: &BTreeMap<&'static str, (usize, f64)>) -> String {
+    let parts: Vec<String> = sizes
+        .iter()
+        .map(|(b, (k, sum))| format!("{b} {k} {:.3}", sum / (*k).max(1) as f64))
+        .collect();
+    parts.join(", ")
+}
+
 fn print(out: &BTreeMap<u16, ClassLoss>) {
     println!(
         "class objects points | largest other ground collision small extent | clusters/obj fragments isolated over_footprint | frag cells 1/2-4/5-14/15-29/30+ | splits beta cap"
@@ -406,12 +429,10 @@ fn print(out: &BTreeMap<u16, ClassLoss>) {
             e.splits.get(&Split::Beta).unwrap_or(&0),
             e.splits.get(&Split::DistanceCap).unwrap_or(&0),
         );
-        let sizes: Vec<String> = e
-            .completeness_by_size
-            .iter()
-            .map(|(b, (k, sum))| format!("{b} {k} {:.3}", sum / (*k).max(1) as f64))
-            .collect();
-        println!("    completeness by object points: {}", sizes.join(", "));
+        println!(
+            "    completeness by object points: {}",
+            by_size(&e.completeness_by_size)
+        );
         all.objects += e.objects;
         all.points += e.points;
         for (b, (k, sum)) in &e.completeness_by_size {
@@ -435,12 +456,10 @@ fn print(out: &BTreeMap<u16, ClassLoss>) {
             .map(|(k, v)| format!("{k:?} {:.3}", *v as f64 / p))
             .collect::<Vec<_>>()
     );
-    let sizes: Vec<String> = all
-        .completeness_by_size
-        .iter()
-        .map(|(b, (k, sum))| format!("{b} {k} {:.3}", sum / (*k).max(1) as f64))
-        .collect();
-    println!("all, completeness by object points: {}", sizes.join(", "));
+    println!(
+        "all, completeness by object points: {}",
+        by_size(&all.completeness_by_size)
+    );
 }
 
 /// The diagnostics' set-up from the environment: `SEG_BREAKDOWN_SEQ` (a labelled
