@@ -663,6 +663,7 @@ mod tests {
             fused_segments: 0,
             candidates: 900,
             clique: 12,
+            clique_proven: true,
             icp_fitness: 0.9,
             reason: None,
             stage_ms: StageTimes {

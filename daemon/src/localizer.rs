@@ -339,6 +339,9 @@ pub struct LocalizationOutcome {
     pub candidates: usize,
     /// Clique size.
     pub clique: usize,
+    /// The clique search proved its clique the largest; false when it stopped at
+    /// `clique_budget` with the largest found so far (or did not run).
+    pub clique_proven: bool,
     /// ICP fitness (0 when ICP did not run).
     pub icp_fitness: f64,
     /// Why it was refused, when it was.
@@ -755,6 +758,7 @@ impl Localizer {
             fused_segments: 0,
             candidates: 0,
             clique: 0,
+            clique_proven: false,
             icp_fitness: 0.0,
             reason: None,
             stage_ms: StageTimes::default(),
@@ -923,6 +927,7 @@ impl Localizer {
             .build_graph(&self.candidates, self.config.epsilon_m)?;
         let stats = self.solver.solve();
         out.clique = stats.size;
+        out.clique_proven = stats.proven_maximum;
         out.stage_ms.verify = ms(t);
         if stats.size < self.config.min_clique.max(3) {
             out.reason = Some(Refusal::SmallClique {
@@ -1194,6 +1199,42 @@ mod tests {
         let (pts, _) = scan(&sensor(), Some(GROUND_Z), &local);
         let o = loc.localize(&pts).expect("localize");
         assert_ne!(o.status, OutcomeStatus::Localized, "{o:?}");
+    }
+
+    #[test]
+    fn a_clique_search_cut_by_its_budget_says_so() {
+        let boxes = street(3);
+        let positions: Vec<[f32; 3]> = (0..30).map(|i| [i as f32 * 2.5, 0.0, 0.0]).collect();
+        let (local, _) = view(&boxes, [13.3, 0.6, 0.0], 0);
+        let (pts, _) = scan(&sensor(), Some(GROUND_Z), &local);
+        let run = |clique_budget: u64| {
+            let config = LocalizerConfig {
+                clique_budget,
+                ..LocalizerConfig::default()
+            };
+            let map = build_map(&boxes, &positions);
+            let mut loc = Localizer::new(
+                map,
+                Box::new(EigenDescriber::new()),
+                &sensor(),
+                None,
+                config,
+            )
+            .expect("localizer");
+            loc.localize(&pts).expect("localize")
+        };
+        let full = run(LocalizerConfig::default().clique_budget);
+        assert!(full.clique_proven, "{full:?}");
+        assert_eq!(full.status, OutcomeStatus::Localized, "{full:?}");
+        // One expansion cannot prove a clique of several members the largest.
+        let cut = run(1);
+        assert!(!cut.clique_proven, "{cut:?}");
+        assert!(
+            cut.clique <= full.clique,
+            "{} > {}",
+            cut.clique,
+            full.clique
+        );
     }
 
     #[test]

@@ -207,6 +207,7 @@ fn real_kitti_sequence_wakeup_distance() {
             stage_ms: None,
             covariance: None,
             fused_segments: None,
+            verification: None,
         })
         .collect();
     let r = tmp.path().join("r.jsonl");

@@ -3,7 +3,9 @@
 use super::map::{load_fused, progress, read_camera, segmenter_for, select_frames};
 use anyhow::{Context, bail};
 use oneshot::dataset::Sequence;
-use oneshot::eval::results::{LocalizationResult, ResultsWriter, Status, to_json_line};
+use oneshot::eval::results::{
+    LocalizationResult, ResultsWriter, Status, Verification, to_json_line,
+};
 use oneshot::localizer::{LocalizationOutcome, Localizer, LocalizerConfig, OutcomeStatus};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -160,6 +162,12 @@ pub fn record(
         ),
         covariance: o.covariance,
         fused_segments: fused.then_some(o.fused_segments as u64),
+        verification: Some(Verification {
+            segments: o.segments as u64,
+            candidates: o.candidates as u64,
+            clique: o.clique as u64,
+            clique_proven: o.clique_proven,
+        }),
     }
 }
 

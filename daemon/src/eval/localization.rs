@@ -187,6 +187,9 @@ pub struct Counts {
     pub correct_with_pose: usize,
     /// Results per status.
     pub by_status: BTreeMap<String, usize>,
+    /// Results whose clique search stopped at its budget, unproven (of those that say;
+    /// see [`crate::eval::results::Verification`]).
+    pub clique_unproven: usize,
 }
 
 /// The whole evaluation; serialised as `report.json`.
@@ -498,6 +501,10 @@ pub fn evaluate(
         wrong: accepted - correct,
         correct_with_pose: scored.iter().filter(|s| s.correct).count(),
         by_status,
+        clique_unproven: results
+            .iter()
+            .filter(|r| r.verification.is_some_and(|v| !v.clique_proven))
+            .count(),
     };
 
     let curve = pr_curve(&scored);
@@ -630,6 +637,7 @@ mod tests {
             stage_ms: None,
             covariance: None,
             fused_segments: None,
+            verification: None,
         }
     }
 

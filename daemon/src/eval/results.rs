@@ -106,6 +106,23 @@ pub struct LocalizationResult {
     /// Query segments described with the fused LiDAR–vision model (`oneshot localize
     /// --camera`; absent without a camera).
     pub fused_segments: Option<u64>,
+    /// What verification saw (`oneshot localize` writes it; optional).
+    pub verification: Option<Verification>,
+}
+
+/// A result's verification: how many query segments and candidate correspondences it
+/// had, the clique it found, and whether the clique search proved that clique the
+/// largest (false: it stopped at its budget, `clique_budget`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Verification {
+    /// Query segments.
+    pub segments: u64,
+    /// Candidate correspondences.
+    pub candidates: u64,
+    /// Clique size.
+    pub clique: u64,
+    /// The search proved the clique the largest.
+    pub clique_proven: bool,
 }
 
 /// The record as it is on the wire.
@@ -123,6 +140,8 @@ struct RawRecord {
     covariance: Option<Vec<f64>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     fused_segments: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    verification: Option<Verification>,
 }
 
 /// Errors reading or writing a results stream.
@@ -289,6 +308,7 @@ impl RawRecord {
             stage_ms: self.stage_ms,
             covariance,
             fused_segments: self.fused_segments,
+            verification: self.verification,
         })
     }
 
@@ -300,6 +320,7 @@ impl RawRecord {
             t_map_sensor: r.t_map_sensor.map(|t| isometry_to_row_major(&t).to_vec()),
             confidence: r.confidence,
             fused_segments: r.fused_segments,
+            verification: r.verification,
             stage_ms: r.stage_ms.clone(),
             covariance: r.covariance.map(|c| {
                 let mut v = Vec::with_capacity(36);
@@ -454,6 +475,12 @@ mod tests {
             stage_ms: Some(stages),
             covariance: Some(Matrix6::from_fn(|r, c| (r * 6 + c) as f64 * 1e-3)),
             fused_segments: Some(12),
+            verification: Some(Verification {
+                segments: 40,
+                candidates: 900,
+                clique: 12,
+                clique_proven: false,
+            }),
         }
     }
 
@@ -469,6 +496,7 @@ mod tests {
             stage_ms: None,
             covariance: None,
             fused_segments: None,
+            verification: None,
         };
         let text = results_to_string(&[a.clone(), b.clone()]).expect("write");
         assert_eq!(text.lines().count(), 2);
@@ -481,6 +509,19 @@ mod tests {
         assert_eq!(back[0].frame, 7);
         assert_eq!(back[0].stage_ms, a.stage_ms);
         assert_eq!(back[0].fused_segments, Some(12));
+        assert!(
+            text.contains(
+                "\"verification\":{\"segments\":40,\"candidates\":900,\"clique\":12,\"clique_proven\":false}"
+            ),
+            "{text}"
+        );
+        assert_eq!(back[0].verification, a.verification);
+        assert!(
+            !text
+                .lines()
+                .nth(1)
+                .is_some_and(|l| l.contains("verification"))
+        );
         // serde_json's default float parser may be off by one ulp.
         let (c0, c1) = (back[0].covariance.expect("cov"), a.covariance.expect("cov"));
         assert!((c0 - c1).abs().max() < 1e-15);
