@@ -162,7 +162,8 @@ pub fn record(
         ),
         covariance: o.covariance,
         fused_segments: fused.then_some(o.fused_segments as u64),
-        verification: Some(Verification {
+        // Only where the clique search ran (a scan without candidates has none).
+        verification: (o.candidates > 0).then_some(Verification {
             segments: o.segments as u64,
             candidates: o.candidates as u64,
             clique: o.clique as u64,

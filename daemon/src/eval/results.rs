@@ -106,7 +106,8 @@ pub struct LocalizationResult {
     /// Query segments described with the fused LiDAR–vision model (`oneshot localize
     /// --camera`; absent without a camera).
     pub fused_segments: Option<u64>,
-    /// What verification saw (`oneshot localize` writes it; optional).
+    /// What verification saw, where the clique search ran (`oneshot localize` writes
+    /// it; optional).
     pub verification: Option<Verification>,
 }
 
