@@ -640,6 +640,11 @@ fn class_joins() {
 fn building_pieces() {
     let _ = over_labelled_scans(|seg, pts, labels| {
         let n = pts.len().min(labels.len());
+        // Points per kept segment, counted once per scan.
+        let mut seg_points: HashMap<u32, usize> = HashMap::new();
+        for &s in &seg.point_segment[..n] {
+            *seg_points.entry(s).or_default() += 1;
+        }
         let mut by_obj: HashMap<u32, HashMap<u32, Vec<usize>>> = HashMap::new();
         for i in 0..n {
             let l = labels[i];
@@ -662,15 +667,11 @@ fn building_pieces() {
             }
             println!("object {obj}: {total} points, {} kept segments", kept.len());
             for (s, idx) in kept {
-                let mut cs: Vec<usize> = idx
-                    .iter()
-                    .map(|&i| seg.point_cell[i] as usize % seg.cols)
-                    .collect();
-                let rs: Vec<usize> = idx
-                    .iter()
-                    .map(|&i| seg.point_cell[i] as usize / seg.cols)
-                    .collect();
-                cs.sort();
+                let span = |f: &dyn Fn(usize) -> usize| {
+                    let v = idx.iter().map(|&i| f(seg.point_cell[i] as usize));
+                    (v.clone().min().unwrap_or(0), v.max().unwrap_or(0))
+                };
+                let (cols, rows) = (span(&|c| c % seg.cols), span(&|c| c / seg.cols));
                 let m = idx.iter().fold([0f64; 3], |a, &i| {
                     [
                         a[0] + pts[i].x as f64,
@@ -693,14 +694,14 @@ fn building_pieces() {
                 let mut o = [0usize, 1, 2];
                 o.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
                 let nv = eig.eigenvectors.column(o[0]);
-                let seg_total = seg.point_segment[..n].iter().filter(|&&x| x == *s).count();
+                let seg_total = seg_points.get(s).copied().unwrap_or(0);
                 println!(
                     "  seg {s}: {} pts (of {seg_total} in seg), cols {}..{} rows {}..{} range {:.1} n ({:.2},{:.2},{:.2}) d {:.2} rms {:.2} mid {:.2}",
                     idx.len(),
-                    cs[0],
-                    cs[cs.len() - 1],
-                    rs.iter().min().unwrap_or(&0),
-                    rs.iter().max().unwrap_or(&0),
+                    cols.0,
+                    cols.1,
+                    rows.0,
+                    rows.1,
                     pts[idx[idx.len() / 2]].range_m(),
                     nv[0],
                     nv[1],
