@@ -7,7 +7,10 @@
 //! cargo test -p oneshot --lib segment::breakdown -- --ignored --nocapture` (DIR
 //! absolute: tests run in `daemon/`). `completeness_breakdown` also gives each class's
 //! completeness by object size; `building_pieces` lists, per building of each scan, the
-//! kept segments holding it with their image spans and plane fits (what splits facades).
+//! kept segments holding it with their image spans and plane fits (what splits facades);
+//! `component_completeness` measures completeness on instance-free components of a class
+//! (the same on KITTI's stuff classes as on the simulator's) and how whole each instance is
+//! within a link distance (a ceiling for any segmenter that joins only points that close).
 
 // Several per-point and per-cell arrays are read side by side by index.
 #![allow(clippy::needless_range_loop)]
@@ -713,4 +716,189 @@ fn building_pieces() {
             }
         }
     });
+}
+
+/// Instance-free objects of one class: the class's points in the image (ground cells
+/// included), joined into components when within `link_m` of each other (3D). KITTI
+/// gives stuff classes (building, vegetation) no instance ids; these components let the
+/// same completeness be measured on real and simulated scans alike.
+/// With `spacing_rad` > 0 the link grows with range: two points also join when closer
+/// than the nearer one's range times `spacing_rad` (e.g. 1.5 beam spacings: the distance
+/// cap of the β test's joins, so that the rows of a far wall stay one component).
+pub(crate) fn class_components(
+    points: &[Point],
+    idx: &[usize],
+    link_m: f32,
+    spacing_rad: f32,
+) -> Vec<u32> {
+    let max_range = idx.iter().map(|&i| points[i].range_m()).fold(0.0, f32::max);
+    let cell_m = link_m.max(max_range * spacing_rad);
+    let key = |p: &Point| {
+        (
+            (p.x / cell_m).floor() as i32,
+            (p.y / cell_m).floor() as i32,
+            (p.z / cell_m).floor() as i32,
+        )
+    };
+    let mut grid: HashMap<(i32, i32, i32), Vec<u32>> = HashMap::new();
+    for (k, &i) in idx.iter().enumerate() {
+        grid.entry(key(&points[i])).or_default().push(k as u32);
+    }
+    let mut parent: Vec<u32> = (0..idx.len() as u32).collect();
+    for (k, &i) in idx.iter().enumerate() {
+        let p = &points[i];
+        let r = p.range_m();
+        let (gx, gy, gz) = key(p);
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    let Some(v) = grid.get(&(gx + dx, gy + dy, gz + dz)) else {
+                        continue;
+                    };
+                    for &m in v {
+                        if m as usize <= k {
+                            continue;
+                        }
+                        let q = &points[idx[m as usize]];
+                        let d = (p.x - q.x).powi(2) + (p.y - q.y).powi(2) + (p.z - q.z).powi(2);
+                        let link = link_m.max(r.min(q.range_m()) * spacing_rad);
+                        if d < link * link {
+                            union(&mut parent, k as u32, m);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    (0..idx.len() as u32)
+        .map(|k| find(&mut parent, k))
+        .collect()
+}
+
+/// Per class (`SEG_BREAKDOWN_CLASSES`, default `10,50,70`): the completeness of its
+/// instance-free components ([`class_components`], `SEG_BREAKDOWN_LINK_M`, default 1.0)
+/// of at least 30 points, and where the class has instance ids, that of its instances
+/// on the same scans: whether a simulated class is as whole as the real one.
+#[test]
+#[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ (a labelled sequence)"]
+fn component_completeness() {
+    let classes: Vec<u32> = std::env::var("SEG_BREAKDOWN_CLASSES")
+        .unwrap_or_else(|_| "10,50,70".into())
+        .split(',')
+        .filter_map(|c| c.trim().parse().ok())
+        .collect();
+    let link_m: f32 = std::env::var("SEG_BREAKDOWN_LINK_M")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1.0);
+    // `SEG_BREAKDOWN_LINK_SPACINGS` (default 0): the link's growth with range, in the
+    // sensor's mean beam spacing.
+    let spacings: f32 = std::env::var("SEG_BREAKDOWN_LINK_SPACINGS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.0);
+    let mut spacing_rad = None;
+    // class -> (components, sum of completeness, instances, sum of completeness, sum of
+    // the share of each instance's points in its largest component)
+    let mut out: BTreeMap<u32, (usize, f64, usize, f64, f64)> = BTreeMap::new();
+    let largest_share = |groups: &HashMap<u32, Vec<usize>>, seg: &Segmenter| {
+        groups
+            .values()
+            .filter(|v| v.len() >= 30)
+            .map(|v| {
+                let mut per_seg: HashMap<u32, usize> = HashMap::new();
+                for &i in v {
+                    let s = seg.point_segment[i];
+                    if s < POINT_GROUND {
+                        *per_seg.entry(s).or_default() += 1;
+                    }
+                }
+                per_seg.values().copied().max().unwrap_or(0) as f64 / v.len() as f64
+            })
+            .collect::<Vec<f64>>()
+    };
+    let ran = over_labelled_scans(|seg, pts, labels| {
+        let n = pts.len().min(labels.len());
+        let spacing_rad = *spacing_rad.get_or_insert_with(|| {
+            let e = &seg.sensor().elevations_deg;
+            let mean_deg = (e[0] - e[e.len() - 1]) / (e.len() - 1).max(1) as f32;
+            spacings * mean_deg.to_radians()
+        });
+        for &class in &classes {
+            let idx: Vec<usize> = (0..n)
+                .filter(|&i| labels[i] & 0xFFFF == class && seg.point_cell[i] != EMPTY)
+                .collect();
+            let comp = class_components(pts, &idx, link_m, spacing_rad);
+            let mut by_comp: HashMap<u32, Vec<usize>> = HashMap::new();
+            let mut by_inst: HashMap<u32, Vec<usize>> = HashMap::new();
+            for (k, &i) in idx.iter().enumerate() {
+                by_comp.entry(comp[k]).or_default().push(i);
+                if labels[i] >> 16 != 0 {
+                    by_inst.entry(labels[i] >> 16).or_default().push(i);
+                }
+            }
+            let e = out.entry(class).or_default();
+            let c = largest_share(&by_comp, seg);
+            e.0 += c.len();
+            e.1 += c.iter().sum::<f64>();
+            let c = largest_share(&by_inst, seg);
+            e.2 += c.len();
+            e.3 += c.iter().sum::<f64>();
+            for v in by_inst.values().filter(|v| v.len() >= 30) {
+                let comp = class_components(pts, v, link_m, spacing_rad);
+                let mut sizes: HashMap<u32, usize> = HashMap::new();
+                for c in comp {
+                    *sizes.entry(c).or_default() += 1;
+                }
+                e.4 += sizes.values().copied().max().unwrap_or(0) as f64 / v.len() as f64;
+            }
+        }
+    });
+    if !ran {
+        return;
+    }
+    println!(
+        "class | components (link {link_m} m, {spacings} spacings) completeness | instances completeness, \
+         share in their largest component"
+    );
+    for (class, (nc, sc, ni, si, ci)) in &out {
+        println!(
+            "{class:>3} | {nc:>6} {:.3} | {ni:>6} {:.3} {:.3}",
+            sc / (*nc).max(1) as f64,
+            si / (*ni).max(1) as f64,
+            ci / (*ni).max(1) as f64
+        );
+    }
+}
+
+#[test]
+fn class_components_link_by_distance_and_by_range() {
+    let p = |x: f32, y: f32| Point {
+        x,
+        y,
+        z: 0.0,
+        intensity: 0.0,
+    };
+    // Two rows 0.9 m apart at 10 m, and a point 5 m away from both.
+    let pts = [
+        p(10.0, 0.0),
+        p(10.0, 0.5),
+        p(10.9, 0.0),
+        p(10.9, 0.5),
+        p(16.0, 0.0),
+    ];
+    let idx = [0, 1, 2, 3, 4];
+    let c = class_components(&pts, &idx, 0.7, 0.0);
+    assert_eq!(c[0], c[1]);
+    assert_eq!(c[2], c[3]);
+    assert_ne!(c[0], c[2], "0.9 m apart: beyond the fixed 0.7 m link");
+    assert_ne!(c[0], c[4]);
+    // 0.1 rad per unit of range: 1.0 m at 10 m joins the rows, not the far point.
+    let c = class_components(&pts, &idx, 0.7, 0.1);
+    assert!(c[..4].iter().all(|&k| k == c[0]));
+    assert_ne!(c[0], c[4]);
+    // Only the listed points take part.
+    let c = class_components(&pts, &[0, 4], 0.7, 0.0);
+    assert_eq!(c.len(), 2);
+    assert_ne!(c[0], c[1]);
 }
