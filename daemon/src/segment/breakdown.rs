@@ -799,8 +799,9 @@ fn component_completeness() {
         .unwrap_or(0.0);
     let mut spacing_rad = None;
     // class -> (components, sum of completeness, instances, sum of completeness, sum of
-    // the share of each instance's points in its largest component)
-    let mut out: BTreeMap<u32, (usize, f64, usize, f64, f64)> = BTreeMap::new();
+    // the share of each instance's points in its largest component, the same in the
+    // largest component of its cells in the image)
+    let mut out: BTreeMap<u32, (usize, f64, usize, f64, f64, f64)> = BTreeMap::new();
     let largest_share = |groups: &HashMap<u32, Vec<usize>>, seg: &Segmenter| {
         groups
             .values()
@@ -819,6 +820,25 @@ fn component_completeness() {
     };
     let ran = over_labelled_scans(|seg, pts, labels| {
         let n = pts.len().min(labels.len());
+        // Cells joined when image neighbours (as the labelling finds them) whose returns
+        // belong to one instance: how whole an instance is in the image at best.
+        let owner = cell_owners(seg, n);
+        let inst_of = |c: usize| match owner[c] {
+            u32::MAX => 0,
+            o => labels[o as usize] >> 16,
+        };
+        let mut cell_parent: Vec<u32> = (0..(seg.rows * seg.cols) as u32).collect();
+        for cell in 0..seg.rows * seg.cols {
+            let inst = inst_of(cell);
+            if inst == 0 {
+                continue;
+            }
+            for (nb, _, _) in right_and_down(seg, cell) {
+                if inst_of(nb) == inst {
+                    union(&mut cell_parent, cell as u32, nb as u32);
+                }
+            }
+        }
         let spacing_rad = *spacing_rad.get_or_insert_with(|| {
             let e = &seg.sensor().elevations_deg;
             let mean_deg = (e[0] - e[e.len() - 1]) / (e.len() - 1).max(1) as f32;
@@ -851,6 +871,14 @@ fn component_completeness() {
                     *sizes.entry(c).or_default() += 1;
                 }
                 e.4 += sizes.values().copied().max().unwrap_or(0) as f64 / v.len() as f64;
+                let mut in_image: HashMap<u32, usize> = HashMap::new();
+                for &i in v {
+                    let c = seg.point_cell[i] as usize;
+                    if inst_of(c) == labels[i] >> 16 {
+                        *in_image.entry(find(&mut cell_parent, c as u32)).or_default() += 1;
+                    }
+                }
+                e.5 += in_image.values().copied().max().unwrap_or(0) as f64 / v.len() as f64;
             }
         }
     });
@@ -859,14 +887,15 @@ fn component_completeness() {
     }
     println!(
         "class | components (link {link_m} m, {spacings} spacings) completeness | instances completeness, \
-         share in their largest component"
+         share in their largest component, in their largest image component"
     );
-    for (class, (nc, sc, ni, si, ci)) in &out {
+    for (class, (nc, sc, ni, si, ci, ii)) in &out {
         println!(
-            "{class:>3} | {nc:>6} {:.3} | {ni:>6} {:.3} {:.3}",
+            "{class:>3} | {nc:>6} {:.3} | {ni:>6} {:.3} {:.3} {:.3}",
             sc / (*nc).max(1) as f64,
             si / (*ni).max(1) as f64,
-            ci / (*ni).max(1) as f64
+            ci / (*ni).max(1) as f64,
+            ii / (*ni).max(1) as f64
         );
     }
 }
