@@ -10,7 +10,8 @@
 //! kept segments holding it with their image spans and plane fits (what splits facades);
 //! `component_completeness` measures completeness on instance-free components of a class
 //! (the same on KITTI's stuff classes as on the simulator's) and how whole each instance is
-//! within a link distance (a ceiling for any segmenter that joins only points that close).
+//! within a link distance (a ceiling for any segmenter that joins only points that close);
+//! `true_rings_against_recovered` segments KITTI at 64 beams with the true rings.
 
 // Several per-point and per-cell arrays are read side by side by index.
 #![allow(clippy::needless_range_loop)]
@@ -875,7 +876,9 @@ fn component_completeness() {
                 for &i in v {
                     let c = seg.point_cell[i] as usize;
                     if inst_of(c) == labels[i] >> 16 {
-                        *in_image.entry(find(&mut cell_parent, c as u32)).or_default() += 1;
+                        *in_image
+                            .entry(find(&mut cell_parent, c as u32))
+                            .or_default() += 1;
                     }
                 }
                 e.5 += in_image.values().copied().max().unwrap_or(0) as f64 / v.len() as f64;
@@ -930,4 +933,63 @@ fn class_components_link_by_distance_and_by_range() {
     let c = class_components(&pts, &[0, 4], 0.7, 0.0);
     assert_eq!(c.len(), 2);
     assert_ne!(c[0], c[1]);
+}
+
+/// KITTI 05 frames 0–9 at 64 beams, segmented with the rings recovered from elevation and
+/// with the true rings of storage order (as in `ring_recovery_on_real_kitti_scans`; only
+/// for checking) given as a driver layout: what better ring recovery could gain.
+#[test]
+#[ignore = "diagnostic: reads ../shared/data (about 10 s)"]
+fn true_rings_against_recovered() {
+    use crate::eval::segmentation::{GROUND_SEGMENT, NO_SEGMENT, Scores, score_scan};
+    let Some(dir) = crate::dataset::shared_data_dir() else {
+        eprintln!("skipped: ../shared/data absent");
+        return;
+    };
+    let seq = crate::dataset::Sequence::open(&dir.join("kitti/sequences/05")).expect("seq");
+    let h64 = SensorModel::by_name("hdl64").expect("hdl64");
+    let cfg = Segmenter::with_kitti_hdl64_rings(SegmentationConfig::default());
+    let mut seg = Segmenter::new(&h64, cfg).expect("seg");
+    let inv_step = 1.0 / h64.azimuth_step_rad();
+    let (mut rec, mut truth) = (Scores::default(), Scores::default());
+    for frame in 0..10 {
+        let points = seq.read_scan(frame).expect("scan");
+        let labels = seq.read_labels(frame).expect("labels").expect("labels");
+        let a0 = points[0].y.atan2(points[0].x);
+        let (mut run, mut prev) = (0i32, a0);
+        let layout: Vec<RingColumn> = points
+            .iter()
+            .map(|p| {
+                let az = p.y.atan2(p.x);
+                if (az - prev).abs() > std::f32::consts::PI {
+                    run += 1;
+                }
+                prev = az;
+                let ring = (run - i32::from(az < a0)).clamp(0, 63) as u16;
+                let column = column_of(ground::fast_atan2(p.y, p.x), inv_step, h64.columns) as u16;
+                RingColumn { ring, column }
+            })
+            .collect();
+        for (layout, scores) in [(None, &mut rec), (Some(&layout[..]), &mut truth)] {
+            let view = seg.segment(&points, layout).expect("segment");
+            let used: Vec<bool> = (0..points.len()).map(|i| view.point_used(i)).collect();
+            let ours: Vec<u32> = view
+                .point_segments()
+                .iter()
+                .map(|&s| match s {
+                    POINT_NONE => NO_SEGMENT,
+                    POINT_GROUND => GROUND_SEGMENT,
+                    s => s,
+                })
+                .collect();
+            score_scan(&labels, &used, &ours, view.len(), 30, scores);
+        }
+    }
+    for (name, s) in [("recovered", rec), ("true rings", truth)] {
+        let s = s.summary();
+        println!(
+            "{name}: purity {:.4} completeness {:.4} segments/scan {:.1} objects {}",
+            s.purity_mean, s.completeness_mean, s.segments_per_scan, s.objects
+        );
+    }
 }
