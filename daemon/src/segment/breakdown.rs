@@ -11,7 +11,10 @@
 //! `component_completeness` measures completeness on instance-free components of a class
 //! (the same on KITTI's stuff classes as on the simulator's) and how whole each instance is
 //! within a link distance (a ceiling for any segmenter that joins only points that close);
-//! `true_rings_against_recovered` segments KITTI at 64 beams with the true rings.
+//! `true_rings_against_recovered` segments KITTI at 64 beams with the true rings;
+//! `oracle_merge` scores the configured fragment merging against the same merging judged
+//! by the labels, and `merge_pairs_dump` / `merge_pairs_apply` do so for a judge learned
+//! outside (`scripts/merge_judge_probe.py`).
 
 // Several per-point and per-cell arrays are read side by side by index.
 #![allow(clippy::needless_range_loop)]
@@ -990,6 +993,285 @@ fn true_rings_against_recovered() {
         println!(
             "{name}: purity {:.4} completeness {:.4} segments/scan {:.1} objects {}",
             s.purity_mean, s.completeness_mean, s.segments_per_scan, s.objects
+        );
+    }
+}
+
+/// The configured fragment merging as it is and as a perfect judge of objects would do
+/// it ([`Segmenter::set_merge_oracle`], keyed by instance, or by class where a point has
+/// no instance; unlabelled and outlier points unknown), scored as `oneshot eval
+/// segmentation` scores (objects of at least 30 points): how much of the purity that
+/// merging costs is the merging's judgement. Set `SEG_BREAKDOWN_CONFIG` to a merging
+/// configuration (without one, the defaults do not merge and both rows are the same).
+#[test]
+#[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ (a labelled sequence)"]
+fn oracle_merge() {
+    use crate::eval::segmentation::{GROUND_SEGMENT, NO_SEGMENT, Scores, score_scan};
+    let Some((mut seg, s, step, max_frames)) = diagnostic_setup() else {
+        return;
+    };
+    let (mut plain, mut oracle) = (Scores::default(), Scores::default());
+    for &frame in s.frames().iter().step_by(step).take(max_frames) {
+        let pts = s.read_scan(frame).expect("scan");
+        let Some(labels) = s.read_labels(frame).expect("labels") else {
+            continue;
+        };
+        let keys: Vec<u32> = labels
+            .iter()
+            .map(|&l| match (l & 0xFFFF, l >> 16) {
+                (0 | 1, _) => u32::MAX,
+                (class, 0) => class,
+                (_, instance) => instance | 0x8000_0000,
+            })
+            .collect();
+        for (with, scores) in [(false, &mut plain), (true, &mut oracle)] {
+            seg.set_merge_oracle(with.then(|| keys.clone()));
+            let view = seg.segment(&pts, None).expect("segment");
+            let used: Vec<bool> = (0..pts.len()).map(|i| view.point_used(i)).collect();
+            let ours: Vec<u32> = view
+                .point_segments()
+                .iter()
+                .map(|&s| match s {
+                    POINT_NONE => NO_SEGMENT,
+                    POINT_GROUND => GROUND_SEGMENT,
+                    s => s,
+                })
+                .collect();
+            score_scan(&labels, &used, &ours, view.len(), 30, scores);
+        }
+    }
+    for (name, s) in [("as configured", plain), ("oracle merges", oracle)] {
+        let s = s.summary();
+        println!(
+            "{name}: purity {:.4} completeness {:.4} segments/scan {:.1}",
+            s.purity_mean, s.completeness_mean, s.segments_per_scan
+        );
+    }
+}
+
+/// Shape of one cluster of the β test from its cells' returns: cells, centroid, mean
+/// range, sorted eigenvalue ratios, |z| of its normal and of its main axis, z extent.
+fn cluster_shape(seg: &Segmenter, cells: &[u32]) -> [f32; 12] {
+    let n = cells.len() as f64;
+    let mut m = [0f64; 4];
+    let (mut zlo, mut zhi) = (f32::INFINITY, f32::NEG_INFINITY);
+    for &c in cells {
+        let p = &seg.cell_xyzr[c as usize];
+        for a in 0..4 {
+            m[a] += p[a] as f64 / n;
+        }
+        zlo = zlo.min(p[2]);
+        zhi = zhi.max(p[2]);
+    }
+    let mut cov = nalgebra::Matrix3::<f64>::zeros();
+    for &c in cells {
+        let p = &seg.cell_xyzr[c as usize];
+        let d = nalgebra::Vector3::new(p[0] as f64 - m[0], p[1] as f64 - m[1], p[2] as f64 - m[2]);
+        cov += d * d.transpose() / n;
+    }
+    let eig = nalgebra::SymmetricEigen::new(cov);
+    let mut o = [0usize, 1, 2];
+    o.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+    let l = |k: usize| eig.eigenvalues[o[k]].max(0.0);
+    let l1 = l(0).max(1e-12);
+    [
+        (n as f32).ln(),
+        m[0] as f32,
+        m[1] as f32,
+        m[2] as f32,
+        m[3] as f32,
+        (l(1) / l1) as f32,
+        (l(2) / l(1).max(1e-12)) as f32,
+        l1.sqrt() as f32,
+        eig.eigenvectors.column(o[2])[2].abs() as f32,
+        eig.eigenvectors.column(o[0])[2].abs() as f32,
+        zhi - zlo,
+        zlo,
+    ]
+}
+
+/// The cluster pairs fragment merging would test and find near (its window and distance
+/// rule), each with the least distance found: `(smaller label, larger) -> m`.
+fn merge_candidates(seg: &Segmenter) -> BTreeMap<(u32, u32), f32> {
+    let (rows, cols) = (seg.rows, seg.cols);
+    let (mr, mc) = (seg.cfg.merge_rows, seg.cfg.merge_cols.min(cols / 2));
+    let fixed2 = seg.cfg.merge_distance_m.powi(2);
+    let sp2 = seg.cfg.merge_spacings.powi(2);
+    let mut out: BTreeMap<(u32, u32), f32> = BTreeMap::new();
+    let solid = |l: u32| l != LABEL_NONE && l < LABEL_EMPTY;
+    for cell in 0..rows * cols {
+        let l = seg.cell_label[cell];
+        if !solid(l) {
+            continue;
+        }
+        let (row, col) = (cell / cols, cell % cols);
+        let a = &seg.cell_xyzr[cell];
+        for r2 in row..(row + mr).min(rows - 1) + 1 {
+            let sv = seg.merge_row_sin[row * (mr + 1) + (r2 - row)];
+            let from = if r2 == row { 1 } else { -(mc as isize) };
+            for dc in from..mc as isize + 1 {
+                let c2 = (col as isize + dc).rem_euclid(cols as isize) as usize;
+                let nb = r2 * cols + c2;
+                let ln = seg.cell_label[nb];
+                if !solid(ln) || ln == l {
+                    continue;
+                }
+                let b = &seg.cell_xyzr[nb];
+                let d2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
+                let near = a[3].min(b[3]);
+                let sh = seg.merge_col_sin[dc.unsigned_abs()];
+                if d2 > fixed2 && d2 > sp2 * near * near * (sv * sv + sh * sh) {
+                    continue;
+                }
+                let e = out.entry((l.min(ln), l.max(ln))).or_insert(f32::INFINITY);
+                *e = e.min(d2.sqrt());
+            }
+        }
+    }
+    out
+}
+
+/// The oracle key of each input point (as in [`oracle_merge`]).
+fn oracle_point_keys(labels: &[u32]) -> Vec<u32> {
+    labels
+        .iter()
+        .map(|&l| match (l & 0xFFFF, l >> 16) {
+            (0 | 1, _) => u32::MAX,
+            (class, 0) => class,
+            (_, instance) => instance | 0x8000_0000,
+        })
+        .collect()
+}
+
+/// Per scan, the pairs of clusters of the β test that the configured merging would test
+/// and find near, with both clusters' shapes ([`cluster_shape`]) and whether the oracle
+/// keys they hold most are the same (1, 0; -1 unknown), as CSV to `SEG_MERGE_DUMP`:
+/// `frame,label_a,label_b,same,distance_m,` then both shapes. For a judge of pairs
+/// learned outside (`scripts/merge_judge_probe.py`).
+#[test]
+#[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ and SEG_MERGE_DUMP"]
+fn merge_pairs_dump() {
+    use std::io::Write;
+    let Ok(path) = std::env::var("SEG_MERGE_DUMP") else {
+        return;
+    };
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path).expect("dump"));
+    let Some((mut seg, s, step, max_frames)) = diagnostic_setup() else {
+        return;
+    };
+    for &frame in s.frames().iter().step_by(step).take(max_frames) {
+        let pts = s.read_scan(frame).expect("scan");
+        let Some(labels) = s.read_labels(frame).expect("labels") else {
+            continue;
+        };
+        let keys = oracle_point_keys(&labels);
+        seg.segment(&pts, None).expect("segment");
+        let end = seg.queue_end;
+        let cells_of = |k: usize| {
+            let s0 = seg.cluster_start[k] as usize;
+            let e = seg.cluster_start.get(k + 1).map_or(end, |&v| v as usize);
+            &seg.queue[s0..e]
+        };
+        let owner = cell_owners(&seg, pts.len());
+        let major = |k: usize| {
+            let mut count: HashMap<u32, usize> = HashMap::new();
+            for &c in cells_of(k) {
+                let o = owner[c as usize];
+                let key = if o == u32::MAX {
+                    u32::MAX
+                } else {
+                    keys[o as usize]
+                };
+                *count.entry(key).or_default() += 1;
+            }
+            count
+                .iter()
+                .max_by_key(|(k, c)| (**c, std::cmp::Reverse(**k)))
+                .map_or(u32::MAX, |(k, _)| *k)
+        };
+        let mut shapes: HashMap<u32, ([f32; 12], u32)> = HashMap::new();
+        for ((la, lb), d) in merge_candidates(&seg) {
+            let mut get = |l: u32| {
+                *shapes.entry(l).or_insert_with(|| {
+                    (
+                        cluster_shape(&seg, cells_of(l as usize - 1)),
+                        major(l as usize - 1),
+                    )
+                })
+            };
+            let (sa, ka) = get(la);
+            let (sb, kb) = get(lb);
+            let same = if ka == u32::MAX || kb == u32::MAX {
+                -1
+            } else {
+                i32::from(ka == kb)
+            };
+            let fa: Vec<String> = sa.iter().map(|v| format!("{v:.4}")).collect();
+            let fb: Vec<String> = sb.iter().map(|v| format!("{v:.4}")).collect();
+            writeln!(
+                f,
+                "{frame},{la},{lb},{same},{d:.4},{},{}",
+                fa.join(","),
+                fb.join(",")
+            )
+            .expect("write");
+        }
+    }
+}
+
+/// The configured merging as it is and restricted to the cluster pairs listed in
+/// `SEG_MERGE_ALLOWED` (lines `frame,label_a,label_b`, as [`merge_pairs_dump`] numbers
+/// them for the same sequence and config), scored as in [`oracle_merge`].
+#[test]
+#[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ and SEG_MERGE_ALLOWED"]
+fn merge_pairs_apply() {
+    use crate::eval::segmentation::{GROUND_SEGMENT, NO_SEGMENT, Scores, score_scan};
+    let Ok(path) = std::env::var("SEG_MERGE_ALLOWED") else {
+        return;
+    };
+    let mut allowed: HashMap<usize, std::collections::HashSet<(u32, u32)>> = HashMap::new();
+    for line in std::fs::read_to_string(path).expect("allowed").lines() {
+        let v: Vec<u64> = line
+            .split(',')
+            .filter_map(|x| x.trim().parse().ok())
+            .collect();
+        if v.len() == 3 {
+            allowed
+                .entry(v[0] as usize)
+                .or_default()
+                .insert((v[1] as u32, v[2] as u32));
+        }
+    }
+    let Some((mut seg, s, step, max_frames)) = diagnostic_setup() else {
+        return;
+    };
+    let (mut plain, mut judged) = (Scores::default(), Scores::default());
+    for &frame in s.frames().iter().step_by(step).take(max_frames) {
+        let pts = s.read_scan(frame).expect("scan");
+        let Some(labels) = s.read_labels(frame).expect("labels") else {
+            continue;
+        };
+        for (with, scores) in [(false, &mut plain), (true, &mut judged)] {
+            seg.set_merge_allowed(with.then(|| allowed.get(&frame).cloned().unwrap_or_default()));
+            let view = seg.segment(&pts, None).expect("segment");
+            let used: Vec<bool> = (0..pts.len()).map(|i| view.point_used(i)).collect();
+            let ours: Vec<u32> = view
+                .point_segments()
+                .iter()
+                .map(|&s| match s {
+                    POINT_NONE => NO_SEGMENT,
+                    POINT_GROUND => GROUND_SEGMENT,
+                    s => s,
+                })
+                .collect();
+            score_scan(&labels, &used, &ours, view.len(), 30, scores);
+        }
+    }
+    for (name, s) in [("as configured", plain), ("listed pairs only", judged)] {
+        let s = s.summary();
+        println!(
+            "{name}: purity {:.4} completeness {:.4} segments/scan {:.1}",
+            s.purity_mean, s.completeness_mean, s.segments_per_scan
         );
     }
 }
