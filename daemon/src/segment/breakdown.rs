@@ -1016,14 +1016,7 @@ fn oracle_merge() {
         let Some(labels) = s.read_labels(frame).expect("labels") else {
             continue;
         };
-        let keys: Vec<u32> = labels
-            .iter()
-            .map(|&l| match (l & 0xFFFF, l >> 16) {
-                (0 | 1, _) => u32::MAX,
-                (class, 0) => class,
-                (_, instance) => instance | 0x8000_0000,
-            })
-            .collect();
+        let keys = oracle_point_keys(&labels);
         for (with, scores) in [(false, &mut plain), (true, &mut oracle)] {
             seg.set_merge_oracle(with.then(|| keys.clone()));
             let view = seg.segment(&pts, None).expect("segment");
@@ -1132,12 +1125,16 @@ fn merge_candidates(seg: &Segmenter) -> BTreeMap<(u32, u32), f32> {
 }
 
 /// The oracle key of each input point (as in [`oracle_merge`]).
+/// With `SEG_ORACLE_BY_CLASS` set, an instance's points of different classes (a tree's
+/// trunk and crown in the simulator) get different keys, as KITTI's stuff classes do.
 fn oracle_point_keys(labels: &[u32]) -> Vec<u32> {
+    let by_class = std::env::var("SEG_ORACLE_BY_CLASS").is_ok();
     labels
         .iter()
         .map(|&l| match (l & 0xFFFF, l >> 16) {
             (0 | 1, _) => u32::MAX,
             (class, 0) => class,
+            (class, instance) if by_class => (instance << 8 | class & 0xFF) | 0x8000_0000,
             (_, instance) => instance | 0x8000_0000,
         })
         .collect()
@@ -1146,7 +1143,8 @@ fn oracle_point_keys(labels: &[u32]) -> Vec<u32> {
 /// Per scan, the pairs of clusters of the β test that the configured merging would test
 /// and find near, with both clusters' shapes ([`cluster_shape`]) and whether the oracle
 /// keys they hold most are the same (1, 0; -1 unknown), as CSV to `SEG_MERGE_DUMP`:
-/// `frame,label_a,label_b,same,distance_m,` then both shapes. For a judge of pairs
+/// `frame,label_a,label_b,same,distance_m,` then both shapes and both main classes. For a
+/// judge of pairs
 /// learned outside (`scripts/merge_judge_probe.py`).
 #[test]
 #[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ and SEG_MERGE_DUMP"]
@@ -1173,23 +1171,28 @@ fn merge_pairs_dump() {
             &seg.queue[s0..e]
         };
         let owner = cell_owners(&seg, pts.len());
+        // The key and the class most of a cluster's cells carry.
         let major = |k: usize| {
             let mut count: HashMap<u32, usize> = HashMap::new();
+            let mut classes: HashMap<u32, usize> = HashMap::new();
             for &c in cells_of(k) {
                 let o = owner[c as usize];
-                let key = if o == u32::MAX {
-                    u32::MAX
+                let (key, class) = if o == u32::MAX {
+                    (u32::MAX, 0)
                 } else {
-                    keys[o as usize]
+                    (keys[o as usize], labels[o as usize] & 0xFFFF)
                 };
                 *count.entry(key).or_default() += 1;
+                *classes.entry(class).or_default() += 1;
             }
-            count
-                .iter()
-                .max_by_key(|(k, c)| (**c, std::cmp::Reverse(**k)))
-                .map_or(u32::MAX, |(k, _)| *k)
+            let most = |m: &HashMap<u32, usize>| {
+                m.iter()
+                    .max_by_key(|(k, c)| (**c, std::cmp::Reverse(**k)))
+                    .map_or(u32::MAX, |(k, _)| *k)
+            };
+            (most(&count), most(&classes))
         };
-        let mut shapes: HashMap<u32, ([f32; 12], u32)> = HashMap::new();
+        let mut shapes: HashMap<u32, ([f32; 12], (u32, u32))> = HashMap::new();
         for ((la, lb), d) in merge_candidates(&seg) {
             let mut get = |l: u32| {
                 *shapes.entry(l).or_insert_with(|| {
@@ -1199,8 +1202,8 @@ fn merge_pairs_dump() {
                     )
                 })
             };
-            let (sa, ka) = get(la);
-            let (sb, kb) = get(lb);
+            let (sa, (ka, ca)) = get(la);
+            let (sb, (kb, cb)) = get(lb);
             let same = if ka == u32::MAX || kb == u32::MAX {
                 -1
             } else {
@@ -1210,7 +1213,7 @@ fn merge_pairs_dump() {
             let fb: Vec<String> = sb.iter().map(|v| format!("{v:.4}")).collect();
             writeln!(
                 f,
-                "{frame},{la},{lb},{same},{d:.4},{},{}",
+                "{frame},{la},{lb},{same},{d:.4},{},{},{ca},{cb}",
                 fa.join(","),
                 fb.join(",")
             )
