@@ -15,6 +15,7 @@ environment (`python3 -m venv V && V/bin/pip install numpy scikit-learn`).
 4. Score the merging with only those pairs (`segment::breakdown::merge_pairs_apply`,
    `SEG_MERGE_ALLOWED=OUT.txt`, the same sequence and config).
 """
+import os
 import pickle
 import sys
 
@@ -45,6 +46,17 @@ def load(path):
             A[:, 0] - B[:, 0],
         ]
     )
+    # MERGE_JUDGE_FEATURES: "contact" adds the closest cells' range difference (also
+    # relative to the nearer cluster's mean range) and whether they lie in different rows;
+    # "contact+intensity" also both clusters' mean intensity.
+    extra = os.environ.get("MERGE_JUDGE_FEATURES", "")
+    if extra.startswith("contact"):
+        dr, vertical = a[:, 31], a[:, 32]
+        X = np.column_stack([X, dr, dr / np.maximum(np.minimum(A[:, 4], B[:, 4]), 1e-3), vertical])
+    if extra == "contact+intensity":
+        ia = np.where(swap, a[:, 34], a[:, 33])
+        ib = np.where(swap, a[:, 33], a[:, 34])
+        X = np.column_stack([X, ia, ib, np.abs(ia - ib)])
     return X, same, frame, la, lb
 
 

@@ -1084,13 +1084,15 @@ fn cluster_shape(seg: &Segmenter, cells: &[u32]) -> [f32; 12] {
 }
 
 /// The cluster pairs fragment merging would test and find near (its window and distance
-/// rule), each with the least distance found: `(smaller label, larger) -> m`.
-fn merge_candidates(seg: &Segmenter) -> BTreeMap<(u32, u32), f32> {
+/// rule), each with the least distance found and, at that closest pair of cells, their
+/// range difference and whether they lie in different rows: `(smaller label, larger) ->
+/// (m, m, 0 or 1)`.
+fn merge_candidates(seg: &Segmenter) -> BTreeMap<(u32, u32), (f32, f32, f32)> {
     let (rows, cols) = (seg.rows, seg.cols);
     let (mr, mc) = (seg.cfg.merge_rows, seg.cfg.merge_cols.min(cols / 2));
     let fixed2 = seg.cfg.merge_distance_m.powi(2);
     let sp2 = seg.cfg.merge_spacings.powi(2);
-    let mut out: BTreeMap<(u32, u32), f32> = BTreeMap::new();
+    let mut out: BTreeMap<(u32, u32), (f32, f32, f32)> = BTreeMap::new();
     let solid = |l: u32| l != LABEL_NONE && l < LABEL_EMPTY;
     for cell in 0..rows * cols {
         let l = seg.cell_label[cell];
@@ -1116,8 +1118,16 @@ fn merge_candidates(seg: &Segmenter) -> BTreeMap<(u32, u32), f32> {
                 if d2 > fixed2 && d2 > sp2 * near * near * (sv * sv + sh * sh) {
                     continue;
                 }
-                let e = out.entry((l.min(ln), l.max(ln))).or_insert(f32::INFINITY);
-                *e = e.min(d2.sqrt());
+                let e = out
+                    .entry((l.min(ln), l.max(ln)))
+                    .or_insert((f32::INFINITY, 0.0, 0.0));
+                if d2.sqrt() < e.0 {
+                    *e = (
+                        d2.sqrt(),
+                        (a[3] - b[3]).abs(),
+                        f32::from(u8::from(r2 != row)),
+                    );
+                }
             }
         }
     }
@@ -1143,8 +1153,8 @@ fn oracle_point_keys(labels: &[u32]) -> Vec<u32> {
 /// Per scan, the pairs of clusters of the β test that the configured merging would test
 /// and find near, with both clusters' shapes ([`cluster_shape`]) and whether the oracle
 /// keys they hold most are the same (1, 0; -1 unknown), as CSV to `SEG_MERGE_DUMP`:
-/// `frame,label_a,label_b,same,distance_m,` then both shapes and both main classes. For a
-/// judge of pairs
+/// `frame,label_a,label_b,same,distance_m,` then both shapes, both main classes, the
+/// contact's range difference and row flag and both mean intensities. For a judge of pairs
 /// learned outside (`scripts/merge_judge_probe.py`).
 #[test]
 #[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ and SEG_MERGE_DUMP"]
@@ -1193,7 +1203,19 @@ fn merge_pairs_dump() {
             (most(&count), most(&classes))
         };
         let mut shapes: HashMap<u32, ([f32; 12], (u32, u32))> = HashMap::new();
-        for ((la, lb), d) in merge_candidates(&seg) {
+        // Mean intensity of a cluster's cells' returns.
+        let intensity = |k: usize| {
+            let cells = cells_of(k);
+            let sum: f32 = cells
+                .iter()
+                .map(|&c| match owner[c as usize] {
+                    u32::MAX => 0.0,
+                    o => pts[o as usize].intensity,
+                })
+                .sum();
+            sum / cells.len().max(1) as f32
+        };
+        for ((la, lb), (d, dr, vertical)) in merge_candidates(&seg) {
             let mut get = |l: u32| {
                 *shapes.entry(l).or_insert_with(|| {
                     (
@@ -1213,9 +1235,11 @@ fn merge_pairs_dump() {
             let fb: Vec<String> = sb.iter().map(|v| format!("{v:.4}")).collect();
             writeln!(
                 f,
-                "{frame},{la},{lb},{same},{d:.4},{},{},{ca},{cb}",
+                "{frame},{la},{lb},{same},{d:.4},{},{},{ca},{cb},{dr:.4},{vertical},{:.4},{:.4}",
                 fa.join(","),
-                fb.join(",")
+                fb.join(","),
+                intensity(la as usize - 1),
+                intensity(lb as usize - 1)
             )
             .expect("write");
         }
