@@ -3,8 +3,8 @@
 
 use anyhow::{Context, bail};
 use oneshot::dataset::Sequence;
-use oneshot::eval::segmentation::{GROUND_SEGMENT, NO_SEGMENT, Scores, score_scan};
-use oneshot::segment::{POINT_GROUND, POINT_NONE, SegmentationConfig, Segmenter, euclidean};
+use oneshot::eval::segmentation::{GROUND_SEGMENT, NO_SEGMENT, Scores, score_scan, view_ids};
+use oneshot::segment::{POINT_GROUND, SegmentationConfig, Segmenter, euclidean};
 use oneshot::sensor::SensorModel;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -107,16 +107,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .segment(&points, None)
             .with_context(|| format!("segmenting '{}'", seq.scan_path(frame).display()))?;
         seg_time_s.push(t0.elapsed().as_secs_f64());
-        let used: Vec<bool> = (0..points.len()).map(|i| view.point_used(i)).collect();
-        let labels_ours: Vec<u32> = view
-            .point_segments()
-            .iter()
-            .map(|&s| match s {
-                POINT_NONE => NO_SEGMENT,
-                POINT_GROUND => GROUND_SEGMENT,
-                s => s,
-            })
-            .collect();
+        let (used, labels_ours) = view_ids(&view);
         score_scan(
             &labels,
             &used,

@@ -45,6 +45,25 @@ pub const NO_SEGMENT: u32 = u32::MAX;
 /// segment, like [`NO_SEGMENT`]; told apart only in the per-class breakdown).
 pub const GROUND_SEGMENT: u32 = u32::MAX - 1;
 
+/// A segmenter's output as [`score_scan`] reads it: per point whether the segmenter used
+/// it, and its segment id ([`NO_SEGMENT`] or [`GROUND_SEGMENT`] outside segments).
+pub fn view_ids(view: &crate::segment::SegmentsView<'_>) -> (Vec<bool>, Vec<u32>) {
+    use crate::segment::{POINT_GROUND, POINT_NONE};
+    let ids = view
+        .point_segments()
+        .iter()
+        .map(|&s| match s {
+            POINT_NONE => NO_SEGMENT,
+            POINT_GROUND => GROUND_SEGMENT,
+            s => s,
+        })
+        .collect();
+    let used = (0..view.point_segments().len())
+        .map(|i| view.point_used(i))
+        .collect();
+    (used, ids)
+}
+
 /// True for labels that count as an object (see the module documentation).
 pub fn is_object(label: u32) -> bool {
     let class = (label & 0xFFFF) as u16;

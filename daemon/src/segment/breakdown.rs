@@ -944,7 +944,7 @@ fn class_components_link_by_distance_and_by_range() {
 #[test]
 #[ignore = "diagnostic: reads ../shared/data (about 10 s)"]
 fn true_rings_against_recovered() {
-    use crate::eval::segmentation::{GROUND_SEGMENT, NO_SEGMENT, Scores, score_scan};
+    use crate::eval::segmentation::Scores;
     let Some(dir) = crate::dataset::shared_data_dir() else {
         eprintln!("skipped: ../shared/data absent");
         return;
@@ -975,17 +975,7 @@ fn true_rings_against_recovered() {
             .collect();
         for (layout, scores) in [(None, &mut rec), (Some(&layout[..]), &mut truth)] {
             let view = seg.segment(&points, layout).expect("segment");
-            let used: Vec<bool> = (0..points.len()).map(|i| view.point_used(i)).collect();
-            let ours: Vec<u32> = view
-                .point_segments()
-                .iter()
-                .map(|&s| match s {
-                    POINT_NONE => NO_SEGMENT,
-                    POINT_GROUND => GROUND_SEGMENT,
-                    s => s,
-                })
-                .collect();
-            score_scan(&labels, &used, &ours, view.len(), 30, scores);
+            score_view(&view, &labels, scores);
         }
     }
     for (name, s) in [("recovered", rec), ("true rings", truth)] {
@@ -1006,7 +996,7 @@ fn true_rings_against_recovered() {
 #[test]
 #[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ (a labelled sequence)"]
 fn oracle_merge() {
-    use crate::eval::segmentation::{GROUND_SEGMENT, NO_SEGMENT, Scores, score_scan};
+    use crate::eval::segmentation::Scores;
     let Some((mut seg, s, step, max_frames)) = diagnostic_setup() else {
         return;
     };
@@ -1020,17 +1010,7 @@ fn oracle_merge() {
         for (with, scores) in [(false, &mut plain), (true, &mut oracle)] {
             seg.set_merge_oracle(with.then(|| keys.clone()));
             let view = seg.segment(&pts, None).expect("segment");
-            let used: Vec<bool> = (0..pts.len()).map(|i| view.point_used(i)).collect();
-            let ours: Vec<u32> = view
-                .point_segments()
-                .iter()
-                .map(|&s| match s {
-                    POINT_NONE => NO_SEGMENT,
-                    POINT_GROUND => GROUND_SEGMENT,
-                    s => s,
-                })
-                .collect();
-            score_scan(&labels, &used, &ours, view.len(), 30, scores);
+            score_view(&view, &labels, scores);
         }
     }
     for (name, s) in [("as configured", plain), ("oracle merges", oracle)] {
@@ -1134,6 +1114,17 @@ fn merge_candidates(seg: &Segmenter) -> BTreeMap<(u32, u32), (f32, f32, f32)> {
     out
 }
 
+/// Scores a segmented scan as `oneshot eval segmentation` does (objects of at least 30
+/// points).
+fn score_view(
+    view: &SegmentsView<'_>,
+    labels: &[u32],
+    scores: &mut crate::eval::segmentation::Scores,
+) {
+    let (used, ids) = crate::eval::segmentation::view_ids(view);
+    crate::eval::segmentation::score_scan(labels, &used, &ids, view.len(), 30, scores);
+}
+
 /// The oracle key of each input point (as in [`oracle_merge`]).
 /// With `SEG_ORACLE_BY_CLASS` set, an instance's points of different classes (a tree's
 /// trunk and crown in the simulator) get different keys, as KITTI's stuff classes do.
@@ -1175,11 +1166,7 @@ fn merge_pairs_dump() {
         let keys = oracle_point_keys(&labels);
         seg.segment(&pts, None).expect("segment");
         let end = seg.queue_end;
-        let cells_of = |k: usize| {
-            let s0 = seg.cluster_start[k] as usize;
-            let e = seg.cluster_start.get(k + 1).map_or(end, |&v| v as usize);
-            &seg.queue[s0..e]
-        };
+        let cells_of = |k: usize| &seg.queue[cluster_span(&seg.cluster_start, k, end)];
         let owner = cell_owners(&seg, pts.len());
         // The key and the class most of a cluster's cells carry.
         let major = |k: usize| {
@@ -1252,7 +1239,7 @@ fn merge_pairs_dump() {
 #[test]
 #[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ and SEG_MERGE_ALLOWED"]
 fn merge_pairs_apply() {
-    use crate::eval::segmentation::{GROUND_SEGMENT, NO_SEGMENT, Scores, score_scan};
+    use crate::eval::segmentation::Scores;
     let Ok(path) = std::env::var("SEG_MERGE_ALLOWED") else {
         return;
     };
@@ -1281,17 +1268,7 @@ fn merge_pairs_apply() {
         for (with, scores) in [(false, &mut plain), (true, &mut judged)] {
             seg.set_merge_allowed(with.then(|| allowed.get(&frame).cloned().unwrap_or_default()));
             let view = seg.segment(&pts, None).expect("segment");
-            let used: Vec<bool> = (0..pts.len()).map(|i| view.point_used(i)).collect();
-            let ours: Vec<u32> = view
-                .point_segments()
-                .iter()
-                .map(|&s| match s {
-                    POINT_NONE => NO_SEGMENT,
-                    POINT_GROUND => GROUND_SEGMENT,
-                    s => s,
-                })
-                .collect();
-            score_scan(&labels, &used, &ours, view.len(), 30, scores);
+            score_view(&view, &labels, scores);
         }
     }
     for (name, s) in [("as configured", plain), ("listed pairs only", judged)] {

@@ -1193,20 +1193,14 @@ impl Segmenter {
     /// (`root_cells` holds each root's cell count; the merge keeps it).
     fn merge_and_box(&mut self, nclusters: usize, clusters_end: usize) {
         for k in 0..nclusters {
-            let e = self
-                .cluster_start
-                .get(k + 1)
-                .map_or(clusters_end, |&v| v as usize);
-            self.root_cells[k + 1] = e as u32 - self.cluster_start[k];
+            self.root_cells[k + 1] =
+                cluster_span(&self.cluster_start, k, clusters_end).len() as u32;
             self.cluster_cells[k + 1] = self.root_cells[k + 1];
         }
         if self.cfg.merge_footprint_m > 0.0 {
             for k in 0..nclusters {
-                let s = self.cluster_start[k] as usize;
-                let e = self
-                    .cluster_start
-                    .get(k + 1)
-                    .map_or(clusters_end, |&v| v as usize);
+                let std::ops::Range { start: s, end: e } =
+                    cluster_span(&self.cluster_start, k, clusters_end);
                 let mut b = [
                     f32::INFINITY,
                     f32::INFINITY,
@@ -1242,11 +1236,8 @@ impl Segmenter {
             if cells < self.cfg.min_points || cells > self.cfg.max_points {
                 continue;
             }
-            let s = self.cluster_start[k] as usize;
-            let e = self
-                .cluster_start
-                .get(k + 1)
-                .map_or(clusters_end, |&v| v as usize);
+            let std::ops::Range { start: s, end: e } =
+                cluster_span(&self.cluster_start, k, clusters_end);
             let [lo, hi] = &mut self.root_box[root];
             for &cell in &self.queue[s..e] {
                 let p = &self.cell_xyzr[cell as usize];
@@ -1275,11 +1266,8 @@ impl Segmenter {
         self.oracle_cells = vec![u32::MAX; self.rows * self.cols];
         let mut count: std::collections::HashMap<u32, usize> = Default::default();
         for k in 0..nclusters {
-            let s = self.cluster_start[k] as usize;
-            let e = self
-                .cluster_start
-                .get(k + 1)
-                .map_or(clusters_end, |&v| v as usize);
+            let std::ops::Range { start: s, end: e } =
+                cluster_span(&self.cluster_start, k, clusters_end);
             count.clear();
             for &cell in &self.queue[s..e] {
                 *count.entry(cell_key[cell as usize]).or_default() += 1;
@@ -1342,11 +1330,8 @@ impl Segmenter {
                 if self.cluster_cells[k + 1] >= max_cells {
                     continue;
                 }
-                let s = self.cluster_start[k] as usize;
-                let e = self
-                    .cluster_start
-                    .get(k + 1)
-                    .map_or(clusters_end, |&v| v as usize);
+                let std::ops::Range { start: s, end: e } =
+                    cluster_span(&self.cluster_start, k, clusters_end);
                 // Second pass: a fragment already inside a large cluster has nothing to
                 // add (its small neighbours look at it themselves).
                 if !fragments_only && size[find(parent, k as u32 + 1) as usize] >= max_cells {
@@ -1733,6 +1718,13 @@ impl Join<'_> {
         }
         (next as usize, nl)
     }
+}
+
+/// The span in the queue of cluster `k`'s cells (clusters numbered from 0 here; their
+/// labels from 1): from its start to the next one's, or to `end` for the last.
+#[inline]
+fn cluster_span(cluster_start: &[u32], k: usize, end: usize) -> std::ops::Range<usize> {
+    cluster_start[k] as usize..cluster_start.get(k + 1).map_or(end, |&v| v as usize)
 }
 
 /// Joins the sets of provisional labels `a` and `b`; returns the root.
