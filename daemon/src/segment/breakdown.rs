@@ -988,11 +988,12 @@ fn true_rings_against_recovered() {
 }
 
 /// The configured fragment merging as it is and as a perfect judge of objects would do
-/// it ([`Segmenter::set_merge_oracle`], keyed by instance, or by class where a point has
-/// no instance; unlabelled and outlier points unknown), scored as `oneshot eval
-/// segmentation` scores (objects of at least 30 points): how much of the purity that
-/// merging costs is the merging's judgement. Set `SEG_BREAKDOWN_CONFIG` to a merging
-/// configuration (without one, the defaults do not merge and both rows are the same).
+/// it: two clusters of the β test may merge only when the labels most of their cells'
+/// returns carry are the same object ([`oracle_point_keys`]: the instance, or the class
+/// where a point has none; unlabelled and outlier points unknown). Scored as `oneshot
+/// eval segmentation` scores: how much of the purity that merging costs is the merging's
+/// judgement. Set `SEG_BREAKDOWN_CONFIG` to a merging configuration (without one, the
+/// defaults do not merge and both rows are the same).
 #[test]
 #[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ (a labelled sequence)"]
 fn oracle_merge() {
@@ -1006,12 +1007,28 @@ fn oracle_merge() {
         let Some(labels) = s.read_labels(frame).expect("labels") else {
             continue;
         };
+        seg.set_merge_allowed(None);
+        let view = seg.segment(&pts, None).expect("segment");
+        score_view(&view, &labels, &mut plain);
+        // Every pair of clusters of one known key may merge.
         let keys = oracle_point_keys(&labels);
-        for (with, scores) in [(false, &mut plain), (true, &mut oracle)] {
-            seg.set_merge_oracle(with.then(|| keys.clone()));
-            let view = seg.segment(&pts, None).expect("segment");
-            score_view(&view, &labels, scores);
+        let mut by_key: HashMap<u32, Vec<u32>> = HashMap::new();
+        for (k, &(key, _)) in cluster_majors(&seg, &labels, &keys).iter().enumerate() {
+            if key != u32::MAX {
+                by_key.entry(key).or_default().push(k as u32 + 1);
+            }
         }
+        let mut allowed = std::collections::HashSet::new();
+        for group in by_key.values() {
+            for (i, &a) in group.iter().enumerate() {
+                for &b in &group[i + 1..] {
+                    allowed.insert((a.min(b), a.max(b)));
+                }
+            }
+        }
+        seg.set_merge_allowed(Some(allowed));
+        let view = seg.segment(&pts, None).expect("segment");
+        score_view(&view, &labels, &mut oracle);
     }
     for (name, s) in [("as configured", plain), ("oracle merges", oracle)] {
         let s = s.summary();
@@ -1126,6 +1143,32 @@ fn score_view(
 }
 
 /// The oracle key of each input point (as in [`oracle_merge`]).
+/// Per cluster of the β test of the last frame (index = label − 1): the oracle key and
+/// the class most of its cells' returns carry (`u32::MAX` / 0 where unknown; the
+/// smallest on a tie).
+fn cluster_majors(seg: &Segmenter, labels: &[u32], keys: &[u32]) -> Vec<(u32, u32)> {
+    let owner = cell_owners(seg, labels.len().min(keys.len()));
+    let most = |m: &HashMap<u32, usize>| {
+        m.iter()
+            .max_by_key(|(k, c)| (**c, std::cmp::Reverse(**k)))
+            .map_or(u32::MAX, |(k, _)| *k)
+    };
+    (0..seg.cluster_start.len())
+        .map(|k| {
+            let (mut count, mut classes) = (HashMap::new(), HashMap::new());
+            for &c in &seg.queue[cluster_span(&seg.cluster_start, k, seg.queue_end)] {
+                let (key, class) = match owner[c as usize] {
+                    u32::MAX => (u32::MAX, 0),
+                    o => (keys[o as usize], labels[o as usize] & 0xFFFF),
+                };
+                *count.entry(key).or_insert(0usize) += 1;
+                *classes.entry(class).or_insert(0usize) += 1;
+            }
+            (most(&count), most(&classes))
+        })
+        .collect()
+}
+
 /// With `SEG_ORACLE_BY_CLASS` set, an instance's points of different classes (a tree's
 /// trunk and crown in the simulator) get different keys, as KITTI's stuff classes do.
 fn oracle_point_keys(labels: &[u32]) -> Vec<u32> {
@@ -1168,27 +1211,7 @@ fn merge_pairs_dump() {
         let end = seg.queue_end;
         let cells_of = |k: usize| &seg.queue[cluster_span(&seg.cluster_start, k, end)];
         let owner = cell_owners(&seg, pts.len());
-        // The key and the class most of a cluster's cells carry.
-        let major = |k: usize| {
-            let mut count: HashMap<u32, usize> = HashMap::new();
-            let mut classes: HashMap<u32, usize> = HashMap::new();
-            for &c in cells_of(k) {
-                let o = owner[c as usize];
-                let (key, class) = if o == u32::MAX {
-                    (u32::MAX, 0)
-                } else {
-                    (keys[o as usize], labels[o as usize] & 0xFFFF)
-                };
-                *count.entry(key).or_default() += 1;
-                *classes.entry(class).or_default() += 1;
-            }
-            let most = |m: &HashMap<u32, usize>| {
-                m.iter()
-                    .max_by_key(|(k, c)| (**c, std::cmp::Reverse(**k)))
-                    .map_or(u32::MAX, |(k, _)| *k)
-            };
-            (most(&count), most(&classes))
-        };
+        let majors = cluster_majors(&seg, &labels, &keys);
         let mut shapes: HashMap<u32, ([f32; 12], (u32, u32))> = HashMap::new();
         // Mean intensity of a cluster's cells' returns.
         let intensity = |k: usize| {
@@ -1207,7 +1230,7 @@ fn merge_pairs_dump() {
                 *shapes.entry(l).or_insert_with(|| {
                     (
                         cluster_shape(&seg, cells_of(l as usize - 1)),
-                        major(l as usize - 1),
+                        majors[l as usize - 1],
                     )
                 })
             };

@@ -462,10 +462,6 @@ pub struct Segmenter {
     /// Per cluster of the β test, its horizontal box (min x, min y, max x, max y),
     /// for merging by footprint.
     cluster_xy: Vec<[f32; 4]>,
-    /// Diagnostics only ([`Self::set_merge_oracle`]): per input point a label key, and
-    /// per cell the key its cluster holds most of.
-    merge_oracle: Option<Vec<u32>>,
-    oracle_cells: Vec<u32>,
     /// Diagnostics only ([`Self::set_merge_allowed`]).
     merge_allowed: Option<std::collections::HashSet<(u32, u32)>>,
     /// The end of the last cluster's cells in `queue` (with merging; diagnostics).
@@ -617,8 +613,6 @@ impl Segmenter {
             cluster_cells: vec![0; cells + 1],
             root_box: vec![[[0.0; 4]; 2]; cells + 1],
             cluster_xy: vec![[0.0; 4]; cells + 1],
-            merge_oracle: None,
-            oracle_cells: Vec::new(),
             merge_allowed: None,
             queue_end: 0,
             merge_row_sin,
@@ -722,19 +716,10 @@ impl Segmenter {
         }
     }
 
-    /// Diagnostics: fragment merging as a perfect judge of objects would do it. With
-    /// `keys` (one per input point of the next frames: an object or class key,
-    /// `u32::MAX` = unknown), two clusters of the β test merge only when the keys most
-    /// of their cells' returns carry are the same (and known): an upper bound on what
-    /// any rule for telling objects apart could make of the configured merging.
-    #[cfg(test)]
-    pub(crate) fn set_merge_oracle(&mut self, keys: Option<Vec<u32>>) {
-        self.merge_oracle = keys;
-    }
-
     /// Diagnostics: with `pairs` (of cluster labels of the β test, smaller first, for the
     /// next frame), fragment merging joins two clusters only when their pair is listed:
-    /// a judge of objects computed outside the segmenter.
+    /// a judge of objects computed outside the segmenter (the labels, or a learned one;
+    /// `segment::breakdown`).
     #[cfg(test)]
     pub(crate) fn set_merge_allowed(
         &mut self,
@@ -1219,9 +1204,6 @@ impl Segmenter {
                 self.cluster_xy[k + 1] = b;
             }
         }
-        if self.merge_oracle.is_some() {
-            self.oracle_keys(nclusters, clusters_end);
-        }
         if self.cfg.merge_max_cells > 0 {
             self.merge_fragments(true, clusters_end);
         }
@@ -1246,39 +1228,6 @@ impl Segmenter {
                     hi[a] = hi[a].max(p[a]);
                 }
                 self.root_points[root] += self.cell_points[cell as usize];
-            }
-        }
-    }
-
-    /// Per cell, the oracle key most of its cluster's cells carry (see
-    /// [`Self::set_merge_oracle`]; a cell's key is its return's point's).
-    fn oracle_keys(&mut self, nclusters: usize, clusters_end: usize) {
-        let Some(keys) = &self.merge_oracle else {
-            return;
-        };
-        let mut cell_key = vec![u32::MAX; self.rows * self.cols];
-        for (i, &k) in keys.iter().enumerate().take(self.point_cell.len()) {
-            let c = self.point_cell[i];
-            if c != EMPTY && self.point_range[i] == self.cell_xyzr[c as usize][3] {
-                cell_key[c as usize] = k;
-            }
-        }
-        self.oracle_cells = vec![u32::MAX; self.rows * self.cols];
-        let mut count: std::collections::HashMap<u32, usize> = Default::default();
-        for k in 0..nclusters {
-            let std::ops::Range { start: s, end: e } =
-                cluster_span(&self.cluster_start, k, clusters_end);
-            count.clear();
-            for &cell in &self.queue[s..e] {
-                *count.entry(cell_key[cell as usize]).or_default() += 1;
-            }
-            // The most cells; the smallest key on a tie (deterministic).
-            let major = count
-                .iter()
-                .max_by_key(|(k, c)| (**c, std::cmp::Reverse(**k)))
-                .map_or(u32::MAX, |(k, _)| *k);
-            for &cell in &self.queue[s..e] {
-                self.oracle_cells[cell as usize] = major;
             }
         }
     }
@@ -1319,7 +1268,6 @@ impl Segmenter {
             own: &self.cluster_cells,
             footprint_m: self.cfg.merge_footprint_m,
             xy: &self.cluster_xy,
-            oracle: self.merge_oracle.as_ref().map(|_| &self.oracle_cells[..]),
             allowed: self.merge_allowed.as_ref(),
         };
         let parent = &mut self.parent[..];
@@ -1371,8 +1319,6 @@ struct MergeCtx<'a> {
     own: &'a [u32],
     footprint_m: f32,
     xy: &'a [[f32; 4]],
-    /// Diagnostics: per cell its cluster's oracle key (see `Segmenter::set_merge_oracle`).
-    oracle: Option<&'a [u32]>,
     /// Diagnostics: the cluster pairs that may merge (see `Segmenter::set_merge_allowed`).
     allowed: Option<&'a std::collections::HashSet<(u32, u32)>>,
 }
@@ -1428,11 +1374,6 @@ impl MergeCtx<'_> {
                 // in the first (the distance is the same; roots only grow).
                 let fragment = self.own[ln as usize] < self.max_cells;
                 if self.fragments_only != fragment && self.max_cells != u32::MAX {
-                    continue;
-                }
-                if let Some(o) = self.oracle
-                    && (o[cell] != o[nb] || o[cell] == u32::MAX)
-                {
                     continue;
                 }
                 if let Some(a) = self.allowed
