@@ -736,47 +736,11 @@ pub(crate) fn class_components(
     spacing_rad: f32,
 ) -> Vec<u32> {
     let max_range = idx.iter().map(|&i| points[i].range_m()).fold(0.0, f32::max);
-    let cell_m = link_m.max(max_range * spacing_rad);
-    let key = |p: &Point| {
-        (
-            (p.x / cell_m).floor() as i32,
-            (p.y / cell_m).floor() as i32,
-            (p.z / cell_m).floor() as i32,
-        )
-    };
-    let mut grid: HashMap<(i32, i32, i32), Vec<u32>> = HashMap::new();
-    for (k, &i) in idx.iter().enumerate() {
-        grid.entry(key(&points[i])).or_default().push(k as u32);
-    }
-    let mut parent: Vec<u32> = (0..idx.len() as u32).collect();
-    for (k, &i) in idx.iter().enumerate() {
-        let p = &points[i];
-        let r = p.range_m();
-        let (gx, gy, gz) = key(p);
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
-                    let Some(v) = grid.get(&(gx + dx, gy + dy, gz + dz)) else {
-                        continue;
-                    };
-                    for &m in v {
-                        if m as usize <= k {
-                            continue;
-                        }
-                        let q = &points[idx[m as usize]];
-                        let d = (p.x - q.x).powi(2) + (p.y - q.y).powi(2) + (p.z - q.z).powi(2);
-                        let link = link_m.max(r.min(q.range_m()) * spacing_rad);
-                        if d < link * link {
-                            union(&mut parent, k as u32, m);
-                        }
-                    }
-                }
-            }
-        }
-    }
-    (0..idx.len() as u32)
-        .map(|k| find(&mut parent, k))
-        .collect()
+    let idx: Vec<u32> = idx.iter().map(|&i| i as u32).collect();
+    super::euclidean::grid_components(points, &idx, link_m.max(max_range * spacing_rad), |p, q| {
+        let link = link_m.max(p.range_m().min(q.range_m()) * spacing_rad);
+        (p.x - q.x).powi(2) + (p.y - q.y).powi(2) + (p.z - q.z).powi(2) < link * link
+    })
 }
 
 /// Per class (`SEG_BREAKDOWN_CLASSES`, default `10,50,70`): the completeness of its

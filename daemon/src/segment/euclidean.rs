@@ -4,19 +4,59 @@
 //! when closer than the tolerance (checked over the 27 neighbouring voxels, union–find).
 //! Clusters with fewer than `min_points` or more than `max_points` points are dropped.
 
+use super::{find, union};
 use crate::cloud::Point;
 use std::collections::HashMap;
 
 /// Label of a point in no cluster.
 pub const NONE: u32 = u32::MAX;
 
-fn find(parent: &mut [u32], mut i: u32) -> u32 {
-    while parent[i as usize] != i {
-        let p = parent[parent[i as usize] as usize];
-        parent[i as usize] = p;
-        i = p;
+/// Connected components of the points `idx` (indices into `points`) under `joins`, which
+/// is tried for the pairs in neighbouring voxels of `cell_m` (so it must be false for
+/// points farther apart than that): per listed point, the position in `idx` of its
+/// component's root. The baseline's clustering and a diagnostic share it.
+pub(crate) fn grid_components(
+    points: &[Point],
+    idx: &[u32],
+    cell_m: f32,
+    joins: impl Fn(&Point, &Point) -> bool,
+) -> Vec<u32> {
+    let inv = 1.0 / cell_m;
+    let key = |p: &Point| {
+        (
+            (p.x * inv).floor() as i32,
+            (p.y * inv).floor() as i32,
+            (p.z * inv).floor() as i32,
+        )
+    };
+    let mut grid: HashMap<(i32, i32, i32), Vec<u32>> = HashMap::new();
+    for (k, &i) in idx.iter().enumerate() {
+        grid.entry(key(&points[i as usize]))
+            .or_default()
+            .push(k as u32);
     }
-    i
+    let mut parent: Vec<u32> = (0..idx.len() as u32).collect();
+    for (k, &i) in idx.iter().enumerate() {
+        let p = &points[i as usize];
+        let (gx, gy, gz) = key(p);
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    let Some(other) = grid.get(&(gx + dx, gy + dy, gz + dz)) else {
+                        continue;
+                    };
+                    for &m in other {
+                        if m as usize > k && joins(p, &points[idx[m as usize] as usize]) {
+                            union(&mut parent, k as u32, m);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    (0..idx.len() as u32)
+        .map(|k| find(&mut parent, k))
+        .collect()
 }
 
 /// Clusters the points with `use_point[i]` true; returns a cluster id per point (0..n)
@@ -29,77 +69,32 @@ pub fn cluster(
     max_points: usize,
 ) -> (Vec<u32>, usize) {
     let n = points.len().min(use_point.len());
-    let inv = 1.0 / tolerance_m.max(1e-3);
-    let key = |p: &Point| {
-        (
-            (p.x * inv).floor() as i32,
-            (p.y * inv).floor() as i32,
-            (p.z * inv).floor() as i32,
-        )
-    };
-    let mut grid: HashMap<(i32, i32, i32), Vec<u32>> = HashMap::new();
-    for i in 0..n {
-        if use_point[i] && points[i].is_finite() {
-            grid.entry(key(&points[i])).or_default().push(i as u32);
-        }
-    }
-    let mut parent: Vec<u32> = (0..n as u32).collect();
+    let idx: Vec<u32> = (0..n as u32)
+        .filter(|&i| use_point[i as usize] && points[i as usize].is_finite())
+        .collect();
     let tol2 = tolerance_m * tolerance_m;
-    for (&(kx, ky, kz), members) in &grid {
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
-                    let Some(other) = grid.get(&(kx + dx, ky + dy, kz + dz)) else {
-                        continue;
-                    };
-                    for &a in members {
-                        let pa = &points[a as usize];
-                        for &b in other {
-                            if b <= a {
-                                continue;
-                            }
-                            let pb = &points[b as usize];
-                            let d2 = (pa.x - pb.x).powi(2)
-                                + (pa.y - pb.y).powi(2)
-                                + (pa.z - pb.z).powi(2);
-                            if d2 <= tol2 {
-                                let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
-                                if ra != rb {
-                                    parent[ra.max(rb) as usize] = ra.min(rb);
-                                }
-                            }
-                        }
-                    }
-                }
-            }
-        }
+    let roots = grid_components(points, &idx, tolerance_m.max(1e-3), |a, b| {
+        (a.x - b.x).powi(2) + (a.y - b.y).powi(2) + (a.z - b.z).powi(2) <= tol2
+    });
+    let mut size = vec![0u32; idx.len()];
+    for &r in &roots {
+        size[r as usize] += 1;
     }
-    let mut size = vec![0u32; n];
-    let mut root = vec![NONE; n];
-    for i in 0..n {
-        if use_point[i] && points[i].is_finite() {
-            let r = find(&mut parent, i as u32);
-            root[i] = r;
-            size[r as usize] += 1;
-        }
-    }
-    let mut id = vec![NONE; n];
+    // Numbered in the order of their first point.
+    let mut id = vec![NONE; idx.len()];
     let mut next = 0u32;
     let mut labels = vec![NONE; n];
-    for i in 0..n {
-        let r = root[i];
-        if r == NONE {
-            continue;
-        }
-        let s = size[r as usize] as usize;
+    for (k, &i) in idx.iter().enumerate() {
+        let r = roots[k] as usize;
+        let s = size[r] as usize;
         if s < min_points || s > max_points {
             continue;
         }
-        if id[r as usize] == NONE {
-            id[r as usize] = next;
+        if id[r] == NONE {
+            id[r] = next;
             next += 1;
         }
-        labels[i] = id[r as usize];
+        labels[i as usize] = id[r];
     }
     (labels, next as usize)
 }
