@@ -506,9 +506,9 @@ fn diagnostic_setup() -> Option<(Segmenter, crate::dataset::Sequence, usize, usi
     Some((seg, s, step, max_frames))
 }
 
-/// Segments the scans [`diagnostic_setup`] picks that have labels and hands each to `f`;
-/// false without `SEG_BREAKDOWN_SEQ`.
-fn over_labelled_scans(mut f: impl FnMut(&mut Segmenter, &[Point], &[u32])) -> bool {
+/// Hands the scans [`diagnostic_setup`] picks that have labels to `f`, with the segmenter
+/// and the frame number; false without `SEG_BREAKDOWN_SEQ`.
+fn over_labelled_frames(mut f: impl FnMut(&mut Segmenter, usize, &[Point], &[u32])) -> bool {
     let Some((mut seg, s, step, max_frames)) = diagnostic_setup() else {
         return false;
     };
@@ -517,10 +517,17 @@ fn over_labelled_scans(mut f: impl FnMut(&mut Segmenter, &[Point], &[u32])) -> b
         let Some(labels) = s.read_labels(frame).expect("labels") else {
             continue;
         };
-        seg.segment(&pts, None).expect("segment");
-        f(&mut seg, &pts, &labels);
+        f(&mut seg, frame, &pts, &labels);
     }
     true
+}
+
+/// [`over_labelled_frames`], each scan segmented before `f` sees it.
+fn over_labelled_scans(mut f: impl FnMut(&mut Segmenter, &[Point], &[u32])) -> bool {
+    over_labelled_frames(|seg, _, pts, labels| {
+        seg.segment(pts, None).expect("segment");
+        f(seg, pts, labels);
+    })
 }
 
 #[test]
@@ -962,22 +969,15 @@ fn true_rings_against_recovered() {
 #[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ (a labelled sequence)"]
 fn oracle_merge() {
     use crate::eval::segmentation::Scores;
-    let Some((mut seg, s, step, max_frames)) = diagnostic_setup() else {
-        return;
-    };
     let (mut plain, mut oracle) = (Scores::default(), Scores::default());
-    for &frame in s.frames().iter().step_by(step).take(max_frames) {
-        let pts = s.read_scan(frame).expect("scan");
-        let Some(labels) = s.read_labels(frame).expect("labels") else {
-            continue;
-        };
+    let ran = over_labelled_frames(|seg, _, pts, labels| {
         seg.set_merge_allowed(None);
-        let view = seg.segment(&pts, None).expect("segment");
-        score_view(&view, &labels, &mut plain);
+        let view = seg.segment(pts, None).expect("segment");
+        score_view(&view, labels, &mut plain);
         // Every pair of clusters of one known key may merge.
-        let keys = oracle_point_keys(&labels);
+        let keys = oracle_point_keys(labels);
         let mut by_key: HashMap<u32, Vec<u32>> = HashMap::new();
-        for (k, &(key, _)) in cluster_majors(&seg, &labels, &keys).iter().enumerate() {
+        for (k, &(key, _)) in cluster_majors(seg, labels, &keys).iter().enumerate() {
             if key != u32::MAX {
                 by_key.entry(key).or_default().push(k as u32 + 1);
             }
@@ -991,8 +991,11 @@ fn oracle_merge() {
             }
         }
         seg.set_merge_allowed(Some(allowed));
-        let view = seg.segment(&pts, None).expect("segment");
-        score_view(&view, &labels, &mut oracle);
+        let view = seg.segment(pts, None).expect("segment");
+        score_view(&view, labels, &mut oracle);
+    });
+    if !ran {
+        return;
     }
     for (name, s) in [("as configured", plain), ("oracle merges", oracle)] {
         let s = s.summary();
@@ -1162,20 +1165,13 @@ fn merge_pairs_dump() {
         return;
     };
     let mut f = std::io::BufWriter::new(std::fs::File::create(path).expect("dump"));
-    let Some((mut seg, s, step, max_frames)) = diagnostic_setup() else {
-        return;
-    };
-    for &frame in s.frames().iter().step_by(step).take(max_frames) {
-        let pts = s.read_scan(frame).expect("scan");
-        let Some(labels) = s.read_labels(frame).expect("labels") else {
-            continue;
-        };
-        let keys = oracle_point_keys(&labels);
-        seg.segment(&pts, None).expect("segment");
+    let ran = over_labelled_frames(|seg, frame, pts, labels| {
+        let keys = oracle_point_keys(labels);
+        seg.segment(pts, None).expect("segment");
         let end = seg.queue_end;
         let cells_of = |k: usize| &seg.queue[cluster_span(&seg.cluster_start, k, end)];
-        let owner = cell_owners(&seg, pts.len());
-        let majors = cluster_majors(&seg, &labels, &keys);
+        let owner = cell_owners(seg, pts.len());
+        let majors = cluster_majors(seg, labels, &keys);
         let mut shapes: HashMap<u32, ([f32; 12], (u32, u32))> = HashMap::new();
         // Mean intensity of a cluster's cells' returns.
         let intensity = |k: usize| {
@@ -1189,11 +1185,11 @@ fn merge_pairs_dump() {
                 .sum();
             sum / cells.len().max(1) as f32
         };
-        for ((la, lb), (d, dr, vertical)) in merge_candidates(&seg) {
+        for ((la, lb), (d, dr, vertical)) in merge_candidates(seg) {
             let mut get = |l: u32| {
                 *shapes.entry(l).or_insert_with(|| {
                     (
-                        cluster_shape(&seg, cells_of(l as usize - 1)),
+                        cluster_shape(seg, cells_of(l as usize - 1)),
                         majors[l as usize - 1],
                     )
                 })
@@ -1217,7 +1213,8 @@ fn merge_pairs_dump() {
             )
             .expect("write");
         }
-    }
+    });
+    if !ran {}
 }
 
 /// The configured merging as it is and restricted to the cluster pairs listed in
@@ -1243,20 +1240,16 @@ fn merge_pairs_apply() {
                 .insert((v[1] as u32, v[2] as u32));
         }
     }
-    let Some((mut seg, s, step, max_frames)) = diagnostic_setup() else {
-        return;
-    };
     let (mut plain, mut judged) = (Scores::default(), Scores::default());
-    for &frame in s.frames().iter().step_by(step).take(max_frames) {
-        let pts = s.read_scan(frame).expect("scan");
-        let Some(labels) = s.read_labels(frame).expect("labels") else {
-            continue;
-        };
+    let ran = over_labelled_frames(|seg, frame, pts, labels| {
         for (with, scores) in [(false, &mut plain), (true, &mut judged)] {
             seg.set_merge_allowed(with.then(|| allowed.get(&frame).cloned().unwrap_or_default()));
-            let view = seg.segment(&pts, None).expect("segment");
-            score_view(&view, &labels, scores);
+            let view = seg.segment(pts, None).expect("segment");
+            score_view(&view, labels, scores);
         }
+    });
+    if !ran {
+        return;
     }
     for (name, s) in [("as configured", plain), ("listed pairs only", judged)] {
         let s = s.summary();
