@@ -1184,15 +1184,14 @@ impl Segmenter {
         }
         if self.cfg.merge_footprint_m > 0.0 {
             for k in 0..nclusters {
-                let std::ops::Range { start: s, end: e } =
-                    cluster_span(&self.cluster_start, k, clusters_end);
+                let span = cluster_span(&self.cluster_start, k, clusters_end);
                 let mut b = [
                     f32::INFINITY,
                     f32::INFINITY,
                     f32::NEG_INFINITY,
                     f32::NEG_INFINITY,
                 ];
-                for &cell in &self.queue[s..e] {
+                for &cell in &self.queue[span] {
                     let p = &self.cell_xyzr[cell as usize];
                     b = [
                         b[0].min(p[0]),
@@ -1218,10 +1217,9 @@ impl Segmenter {
             if cells < self.cfg.min_points || cells > self.cfg.max_points {
                 continue;
             }
-            let std::ops::Range { start: s, end: e } =
-                cluster_span(&self.cluster_start, k, clusters_end);
+            let span = cluster_span(&self.cluster_start, k, clusters_end);
             let [lo, hi] = &mut self.root_box[root];
-            for &cell in &self.queue[s..e] {
+            for &cell in &self.queue[span] {
                 let p = &self.cell_xyzr[cell as usize];
                 for a in 0..3 {
                     lo[a] = lo[a].min(p[a]);
@@ -1278,8 +1276,7 @@ impl Segmenter {
                 if self.cluster_cells[k + 1] >= max_cells {
                     continue;
                 }
-                let std::ops::Range { start: s, end: e } =
-                    cluster_span(&self.cluster_start, k, clusters_end);
+                let span = cluster_span(&self.cluster_start, k, clusters_end);
                 // Second pass: a fragment already inside a large cluster has nothing to
                 // add (its small neighbours look at it themselves).
                 if !fragments_only && size[find(parent, k as u32 + 1) as usize] >= max_cells {
@@ -1287,7 +1284,7 @@ impl Segmenter {
                 }
                 // First pass: both cells are fragments, both visited, so half the
                 // window tests each pair once.
-                for &cell in &self.queue[s..e] {
+                for &cell in &self.queue[span] {
                     m.cell(cell as usize, fragments_only, parent, size);
                 }
             }
