@@ -949,13 +949,7 @@ fn true_rings_against_recovered() {
             score_view(&view, &labels, scores);
         }
     }
-    for (name, s) in [("recovered", rec), ("true rings", truth)] {
-        let s = s.summary();
-        println!(
-            "{name}: purity {:.4} completeness {:.4} segments/scan {:.1} objects {}",
-            s.purity_mean, s.completeness_mean, s.segments_per_scan, s.objects
-        );
-    }
+    print_scores([("recovered", rec), ("true rings", truth)]);
 }
 
 /// The configured fragment merging as it is and as a perfect judge of objects would do
@@ -997,13 +991,7 @@ fn oracle_merge() {
     if !ran {
         return;
     }
-    for (name, s) in [("as configured", plain), ("oracle merges", oracle)] {
-        let s = s.summary();
-        println!(
-            "{name}: purity {:.4} completeness {:.4} segments/scan {:.1}",
-            s.purity_mean, s.completeness_mean, s.segments_per_scan
-        );
-    }
+    print_scores([("as configured", plain), ("oracle merges", oracle)]);
 }
 
 /// Shape of one cluster of the β test from its cells' returns: cells, centroid, mean
@@ -1107,6 +1095,17 @@ fn score_view(
 ) {
     let (used, ids) = crate::eval::segmentation::view_ids(view);
     crate::eval::segmentation::score_scan(labels, &used, &ids, view.len(), 30, scores);
+}
+
+/// One line per scored variant: its means, segments per scan and objects.
+fn print_scores<const N: usize>(rows: [(&str, crate::eval::segmentation::Scores); N]) {
+    for (name, s) in rows {
+        let s = s.summary();
+        println!(
+            "{name}: purity {:.4} completeness {:.4} segments/scan {:.1} objects {}",
+            s.purity_mean, s.completeness_mean, s.segments_per_scan, s.objects
+        );
+    }
 }
 
 /// The oracle key of each input point (as in [`oracle_merge`]).
@@ -1251,11 +1250,5 @@ fn merge_pairs_apply() {
     if !ran {
         return;
     }
-    for (name, s) in [("as configured", plain), ("listed pairs only", judged)] {
-        let s = s.summary();
-        println!(
-            "{name}: purity {:.4} completeness {:.4} segments/scan {:.1}",
-            s.purity_mean, s.completeness_mean, s.segments_per_scan
-        );
-    }
+    print_scores([("as configured", plain), ("listed pairs only", judged)]);
 }
