@@ -971,7 +971,11 @@ fn oracle_merge() {
         // Every pair of clusters of one known key may merge.
         let keys = oracle_point_keys(labels);
         let mut by_key: HashMap<u32, Vec<u32>> = HashMap::new();
-        for (k, &(key, _)) in cluster_majors(seg, labels, &keys).iter().enumerate() {
+        let owner = cell_owners(seg, labels.len());
+        for (k, &(key, _)) in cluster_majors(seg, &owner, labels, &keys)
+            .iter()
+            .enumerate()
+        {
             if key != u32::MAX {
                 by_key.entry(key).or_default().push(k as u32 + 1);
             }
@@ -1108,12 +1112,11 @@ fn print_scores<const N: usize>(rows: [(&str, crate::eval::segmentation::Scores)
     }
 }
 
-/// The oracle key of each input point (as in [`oracle_merge`]).
 /// Per cluster of the β test of the last frame (index = label − 1): the oracle key and
 /// the class most of its cells' returns carry (`u32::MAX` / 0 where unknown; the
 /// smallest on a tie).
-fn cluster_majors(seg: &Segmenter, labels: &[u32], keys: &[u32]) -> Vec<(u32, u32)> {
-    let owner = cell_owners(seg, labels.len().min(keys.len()));
+/// `owner`: [`cell_owners`] of the frame.
+fn cluster_majors(seg: &Segmenter, owner: &[u32], labels: &[u32], keys: &[u32]) -> Vec<(u32, u32)> {
     let most = |m: &HashMap<u32, usize>| {
         m.iter()
             .max_by_key(|(k, c)| (**c, std::cmp::Reverse(**k)))
@@ -1135,8 +1138,10 @@ fn cluster_majors(seg: &Segmenter, labels: &[u32], keys: &[u32]) -> Vec<(u32, u3
         .collect()
 }
 
-/// With `SEG_ORACLE_BY_CLASS` set, an instance's points of different classes (a tree's
-/// trunk and crown in the simulator) get different keys, as KITTI's stuff classes do.
+/// The oracle key of each input point: its instance, or its class where it has none
+/// (unlabelled and outlier points: `u32::MAX`, unknown). With `SEG_ORACLE_BY_CLASS` set,
+/// an instance's points of different classes (a tree's trunk and crown in the simulator)
+/// get different keys, as KITTI's stuff classes do.
 fn oracle_point_keys(labels: &[u32]) -> Vec<u32> {
     let by_class = std::env::var("SEG_ORACLE_BY_CLASS").is_ok();
     labels
@@ -1170,7 +1175,7 @@ fn merge_pairs_dump() {
         let end = seg.queue_end;
         let cells_of = |k: usize| &seg.queue[cluster_span(&seg.cluster_start, k, end)];
         let owner = cell_owners(seg, pts.len());
-        let majors = cluster_majors(seg, labels, &keys);
+        let majors = cluster_majors(seg, &owner, labels, &keys);
         let mut shapes: HashMap<u32, ([f32; 12], (u32, u32))> = HashMap::new();
         // Mean intensity of a cluster's cells' returns.
         let intensity = |k: usize| {
