@@ -122,6 +122,27 @@ fn cell_owners(seg: &Segmenter, n: usize) -> Vec<u32> {
     owner
 }
 
+/// Per cluster of the β test of the last frame (index = label − 1), its lowest and mean
+/// height over the ground, as the height gate of fragment merging computes them
+/// (`merge_min_height_m`, [`ground_under_cells`]).
+fn cluster_heights_of(seg: &Segmenter) -> Vec<[f32; 2]> {
+    let mut column = vec![0.0; seg.cols];
+    let mut ground = vec![0.0; seg.rows * seg.cols];
+    let mean = ground_under_cells(
+        seg.rows,
+        &seg.cell_label,
+        &seg.cell_xyzr,
+        &mut column,
+        &mut ground,
+    );
+    (0..seg.cluster_start.len())
+        .map(|k| {
+            let cells = &seg.queue[cluster_span(&seg.cluster_start, k, seg.queue_end)];
+            height_over_ground(cells, &seg.cell_xyzr, &ground, mean)
+        })
+        .collect()
+}
+
 /// A cell's right (wrapping) and lower neighbours as the labelling finds them (across at
 /// most the gaps it bridges), with the sine and cosine of the angle between the beams:
 /// each pair of cells once.
@@ -1101,14 +1122,29 @@ fn score_view(
     crate::eval::segmentation::score_scan(labels, &used, &ids, view.len(), 30, scores);
 }
 
-/// One line per scored variant: its means, segments per scan and objects.
+/// One line per scored variant: its means, segments per scan and objects; with
+/// `SEG_BREAKDOWN_PER_CLASS` set, then one line per class with objects or segments.
 fn print_scores<const N: usize>(rows: [(&str, crate::eval::segmentation::Scores); N]) {
+    let per_class = std::env::var("SEG_BREAKDOWN_PER_CLASS").is_ok();
     for (name, s) in rows {
         let s = s.summary();
         println!(
             "{name}: purity {:.4} completeness {:.4} segments/scan {:.1} objects {}",
             s.purity_mean, s.completeness_mean, s.segments_per_scan, s.objects
         );
+        for (class, c) in s.per_class.iter().filter(|_| per_class) {
+            println!(
+                "  class {class}: objects {} completeness {:.3} (ground {:.3}, none {:.3}, \
+                 other segments {:.3}); segments {} purity {:.3}",
+                c.objects,
+                c.completeness_mean,
+                c.ground_share_mean,
+                c.none_share_mean,
+                c.other_segments_share_mean,
+                c.segments,
+                c.purity_mean
+            );
+        }
     }
 }
 
@@ -1138,17 +1174,26 @@ fn cluster_majors(seg: &Segmenter, owner: &[u32], labels: &[u32], keys: &[u32]) 
         .collect()
 }
 
-/// The oracle key of each input point: its instance, or its class where it has none
-/// (unlabelled and outlier points: `u32::MAX`, unknown). With `SEG_ORACLE_BY_CLASS` set,
-/// an instance's points of different classes (a tree's trunk and crown in the simulator)
-/// get different keys, as KITTI's stuff classes do.
+/// The oracle key of each input point (unlabelled and outlier points: `u32::MAX`,
+/// unknown), by `SEG_ORACLE_KEYS`:
+/// - `instance` (the default): its instance, or its class where it has none;
+/// - `instance-class`: the same, but an instance's points of different classes (a tree's
+///   trunk and crown in the simulator) get different keys, as KITTI's stuff classes do;
+/// - `class`: its class alone (a judge that knows what a cluster is, not which one).
 fn oracle_point_keys(labels: &[u32]) -> Vec<u32> {
-    let by_class = std::env::var("SEG_ORACLE_BY_CLASS").is_ok();
+    let keys = std::env::var("SEG_ORACLE_KEYS").unwrap_or_else(|_| "instance".into());
+    let (by_class, class_only) = match keys.as_str() {
+        "instance" => (false, false),
+        "instance-class" => (true, false),
+        "class" => (false, true),
+        other => panic!("SEG_ORACLE_KEYS: {other}: not instance, instance-class or class"),
+    };
     labels
         .iter()
         .map(|&l| match (l & 0xFFFF, l >> 16) {
             (0 | 1, _) => u32::MAX,
             (class, 0) => class,
+            (class, _) if class_only => class,
             (class, instance) if by_class => (instance << 8 | class & 0xFF) | 0x8000_0000,
             (_, instance) => instance | 0x8000_0000,
         })
@@ -1159,7 +1204,8 @@ fn oracle_point_keys(labels: &[u32]) -> Vec<u32> {
 /// and find near, with both clusters' shapes ([`cluster_shape`]) and whether the oracle
 /// keys they hold most are the same (1, 0; -1 unknown), as CSV to `SEG_MERGE_DUMP`:
 /// `frame,label_a,label_b,same,distance_m,` then both shapes, both main classes, the
-/// contact's range difference and row flag and both mean intensities. For a judge of pairs
+/// contact's range difference and row flag, both mean intensities, and both clusters'
+/// lowest and mean height over the ground ([`cluster_heights_of`]). For a judge of pairs
 /// learned outside (`scripts/merge_judge_probe.py`).
 #[test]
 #[ignore = "diagnostic: needs SEG_BREAKDOWN_SEQ and SEG_MERGE_DUMP"]
@@ -1176,6 +1222,7 @@ fn merge_pairs_dump() {
         let cells_of = |k: usize| &seg.queue[cluster_span(&seg.cluster_start, k, end)];
         let owner = cell_owners(seg, pts.len());
         let majors = cluster_majors(seg, &owner, labels, &keys);
+        let heights = cluster_heights_of(seg);
         let mut shapes: HashMap<u32, ([f32; 12], (u32, u32))> = HashMap::new();
         // Mean intensity of a cluster's cells' returns.
         let intensity = |k: usize| {
@@ -1207,13 +1254,19 @@ fn merge_pairs_dump() {
             };
             let fa: Vec<String> = sa.iter().map(|v| format!("{v:.4}")).collect();
             let fb: Vec<String> = sb.iter().map(|v| format!("{v:.4}")).collect();
+            let [ha, hb] = [la, lb].map(|l| heights[l as usize - 1]);
             writeln!(
                 f,
-                "{frame},{la},{lb},{same},{d:.4},{},{},{ca},{cb},{dr:.4},{vertical},{:.4},{:.4}",
+                "{frame},{la},{lb},{same},{d:.4},{},{},{ca},{cb},{dr:.4},{vertical},{:.4},{:.4},\
+                 {:.4},{:.4},{:.4},{:.4}",
                 fa.join(","),
                 fb.join(","),
                 intensity(la as usize - 1),
-                intensity(lb as usize - 1)
+                intensity(lb as usize - 1),
+                ha[0],
+                ha[1],
+                hb[0],
+                hb[1]
             )
             .expect("write");
         }

@@ -187,6 +187,20 @@ pub struct SegmentationConfig {
     /// apart the two cells are in 3D: the pieces of a porous crown stacked over one
     /// footprint. 0 = off (the default).
     pub merge_footprint_m: f32,
+    /// Height gate of fragment merging (with `merge_distance_m` or `merge_footprint_m`):
+    /// when set, two clusters of the β test merge only when both lie off the ground,
+    /// their lowest returns at least this high (m) above the ground under them, or
+    /// both their mean heights at least `merge_min_mean_height_m`. Near the ground,
+    /// different things touch (a hedge and a fence, a bush and a kerb, a car and the
+    /// ground left by ground removal); higher up, what touches is mostly one object (a
+    /// tree crown, a facade). The ground under a cell is the last ground return below
+    /// it in its column (in a column without one, the frame's mean ground height; in a
+    /// frame without ground returns, no pair passes the gate). `None` (the default):
+    /// no gate.
+    pub merge_min_height_m: Option<f32>,
+    /// See `merge_min_height_m`: the mean height (m) over the ground above which two
+    /// clusters pass the gate whatever their lowest returns; `None`: this test is off.
+    pub merge_min_mean_height_m: Option<f32>,
     /// Clusters with fewer range-image cells are dropped.
     pub min_points: usize,
     /// Clusters with more range-image cells are dropped.
@@ -223,6 +237,8 @@ impl Default for SegmentationConfig {
             merge_cols: 2,
             merge_max_cells: 15,
             merge_footprint_m: 0.0,
+            merge_min_height_m: None,
+            merge_min_mean_height_m: None,
             min_points: 30,
             max_points: 50_000,
             min_extent_m: 0.2,
@@ -462,6 +478,13 @@ pub struct Segmenter {
     /// Per cluster of the β test, its horizontal box (min x, min y, max x, max y),
     /// for merging by footprint.
     cluster_xy: Vec<[f32; 4]>,
+    /// With the height gate (`merge_min_height_m`): per cell the height of the ground
+    /// under it (NaN: none below in its column), per column the last ground height
+    /// seen, and per cluster of the β test its lowest and mean height over the ground.
+    /// Empty without the gate.
+    cell_ground_z: Vec<f32>,
+    column_ground_z: Vec<f32>,
+    cluster_height: Vec<[f32; 2]>,
     /// Diagnostics only ([`Self::set_merge_allowed`]).
     merge_allowed: Option<std::collections::HashSet<(u32, u32)>>,
     /// The end of the last cluster's cells in `queue` (with merging; diagnostics).
@@ -538,6 +561,13 @@ impl Segmenter {
         if cfg.cell_join_m < 0.0 {
             return bad("cell_join_m must be >= 0");
         }
+        if [cfg.merge_min_height_m, cfg.merge_min_mean_height_m]
+            .iter()
+            .any(|h| h.is_some_and(|h| !h.is_finite()))
+        {
+            return bad("merge_min_height_m and merge_min_mean_height_m must be finite");
+        }
+        let gated = cfg.merge_min_height_m.is_some() || cfg.merge_min_mean_height_m.is_some();
         if cfg.max_points_per_frame >= u32::MAX as usize - 2 || rows * cols >= u32::MAX as usize - 2
         {
             return bad("too many points or cells");
@@ -613,6 +643,9 @@ impl Segmenter {
             cluster_cells: vec![0; cells + 1],
             root_box: vec![[[0.0; 4]; 2]; cells + 1],
             cluster_xy: vec![[0.0; 4]; cells + 1],
+            cell_ground_z: vec![0.0; if gated { cells } else { 0 }],
+            column_ground_z: vec![0.0; if gated { cols } else { 0 }],
+            cluster_height: vec![[0.0; 2]; if gated { cells + 1 } else { 0 }],
             merge_allowed: None,
             queue_end: 0,
             merge_row_sin,
@@ -1203,6 +1236,9 @@ impl Segmenter {
                 self.cluster_xy[k + 1] = b;
             }
         }
+        if !self.cluster_height.is_empty() {
+            self.cluster_heights(nclusters, clusters_end);
+        }
         if self.cfg.merge_max_cells > 0 {
             self.merge_fragments(true, clusters_end);
         }
@@ -1227,6 +1263,27 @@ impl Segmenter {
                 }
                 self.root_points[root] += self.cell_points[cell as usize];
             }
+        }
+    }
+
+    /// For the height gate (`merge_min_height_m`): the ground under every cell, then
+    /// each cluster's lowest and mean height over it (`cluster_height`).
+    fn cluster_heights(&mut self, nclusters: usize, clusters_end: usize) {
+        let mean = ground_under_cells(
+            self.rows,
+            &self.cell_label,
+            &self.cell_xyzr,
+            &mut self.column_ground_z,
+            &mut self.cell_ground_z,
+        );
+        for k in 0..nclusters {
+            let span = cluster_span(&self.cluster_start, k, clusters_end);
+            self.cluster_height[k + 1] = height_over_ground(
+                &self.queue[span],
+                &self.cell_xyzr,
+                &self.cell_ground_z,
+                mean,
+            );
         }
     }
 
@@ -1266,6 +1323,11 @@ impl Segmenter {
             own: &self.cluster_cells,
             footprint_m: self.cfg.merge_footprint_m,
             xy: &self.cluster_xy,
+            height: (!self.cluster_height.is_empty()).then(|| HeightGate {
+                cluster: &self.cluster_height,
+                min_m: self.cfg.merge_min_height_m.unwrap_or(f32::INFINITY),
+                min_mean_m: self.cfg.merge_min_mean_height_m.unwrap_or(f32::INFINITY),
+            }),
             allowed: self.merge_allowed.as_ref(),
         };
         let parent = &mut self.parent[..];
@@ -1296,6 +1358,63 @@ impl Segmenter {
     }
 }
 
+/// The ground under each cell (`out`, row-major as the image): the height of the last
+/// ground return below it in its column (the last row is the lowest beam), NaN where
+/// there is none. `column` (one per column) is scratch. Returns the mean height of the
+/// frame's ground returns (NaN without any).
+fn ground_under_cells(
+    rows: usize,
+    labels: &[u32],
+    xyzr: &[[f32; 4]],
+    column: &mut [f32],
+    out: &mut [f32],
+) -> f32 {
+    let cols = column.len();
+    column.fill(f32::NAN);
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    // Bottom-up, row by row through memory.
+    for row in (0..rows).rev() {
+        let base = row * cols;
+        for (col, g) in column.iter_mut().enumerate() {
+            let cell = base + col;
+            if labels[cell] == LABEL_GROUND {
+                *g = xyzr[cell][2];
+                sum += f64::from(*g);
+                n += 1;
+            }
+            out[cell] = *g;
+        }
+    }
+    if n > 0 {
+        (sum / n as f64) as f32
+    } else {
+        f32::NAN
+    }
+}
+
+/// The lowest and mean height of `cells` over the ground under them ([`ground_under_cells`];
+/// `mean_ground` where a column has none). NaN when the frame has no ground at all (which
+/// fails every test of the height gate).
+fn height_over_ground(
+    cells: &[u32],
+    xyzr: &[[f32; 4]],
+    ground: &[f32],
+    mean_ground: f32,
+) -> [f32; 2] {
+    let (mut low, mut total) = (f32::INFINITY, 0.0f32);
+    for &cell in cells {
+        let g = ground[cell as usize];
+        let h = xyzr[cell as usize][2] - if g.is_nan() { mean_ground } else { g };
+        low = low.min(h);
+        total += h;
+    }
+    if low.is_nan() || total.is_nan() {
+        [f32::NAN; 2]
+    } else {
+        [low, total / cells.len().max(1) as f32]
+    }
+}
+
 /// What fragment merging reads.
 struct MergeCtx<'a> {
     cols: usize,
@@ -1316,8 +1435,28 @@ struct MergeCtx<'a> {
     own: &'a [u32],
     footprint_m: f32,
     xy: &'a [[f32; 4]],
+    /// The height gate (`merge_min_height_m`), when set.
+    height: Option<HeightGate<'a>>,
     /// Diagnostics: the cluster pairs that may merge (see `Segmenter::set_merge_allowed`).
     allowed: Option<&'a std::collections::HashSet<(u32, u32)>>,
+}
+
+/// The height gate of fragment merging (see `merge_min_height_m`).
+struct HeightGate<'a> {
+    /// Per cluster of the β test, its lowest and mean height over the ground.
+    cluster: &'a [[f32; 2]],
+    min_m: f32,
+    min_mean_m: f32,
+}
+
+impl HeightGate<'_> {
+    /// Whether clusters `a` and `b` both lie high enough over the ground to merge.
+    #[inline]
+    fn passes(&self, a: u32, b: u32) -> bool {
+        let (p, q) = (self.cluster[a as usize], self.cluster[b as usize]);
+        (p[0] >= self.min_m && q[0] >= self.min_m)
+            || (p[1] >= self.min_mean_m && q[1] >= self.min_mean_m)
+    }
 }
 
 impl MergeCtx<'_> {
@@ -1371,6 +1510,11 @@ impl MergeCtx<'_> {
                 // in the first (the distance is the same; roots only grow).
                 let fragment = self.own[ln as usize] < self.max_cells;
                 if self.fragments_only != fragment && self.max_cells != u32::MAX {
+                    continue;
+                }
+                if let Some(g) = &self.height
+                    && !g.passes(l, ln)
+                {
                     continue;
                 }
                 if let Some(a) = self.allowed

@@ -236,6 +236,114 @@ fn fragment_merging_gathers_a_porous_object_and_keeps_touching_objects_apart() {
     );
 }
 
+/// Returns of `boxes` over the ground at −1.73 m, the boxes' porous: half the rays pass
+/// through, the rest return up to 0.6 m deep, so the β test breaks each box into
+/// fragments. With its layout and a test for "on a box".
+fn porous_boxes(s: &SensorModel, boxes: &[Aabb]) -> (Vec<Point>, Vec<RingColumn>) {
+    let (all, all_lay) = scan(s, Some(-1.73), boxes);
+    let mut k = 0u32;
+    let mut rand = || {
+        k = k.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        (k >> 8) as f32 / (1u32 << 24) as f32
+    };
+    let (mut pts, mut lay) = (Vec::new(), Vec::new());
+    for (mut p, l) in all.into_iter().zip(all_lay) {
+        if p.z > -1.7 {
+            if rand() < 0.5 {
+                continue;
+            }
+            let r = p.range_m();
+            let f = (r + 0.6 * rand()) / r;
+            p.x *= f;
+            p.y *= f;
+            p.z *= f;
+        }
+        pts.push(p);
+        lay.push(l);
+    }
+    (pts, lay)
+}
+
+/// The height gate: a porous crown 2.2–4.2 m over the ground gathers into one segment
+/// with or without it; a porous hedge standing on the ground gathers only without it
+/// (its lowest returns are on the ground, its mean height 0.9 m); without ground returns
+/// in the frame, nothing passes the gate.
+#[test]
+fn height_gate_merges_off_the_ground_only() {
+    let s = vlp16();
+    let crown = Aabb {
+        min: [10.0, -2.0, 0.5],
+        max: [12.0, 2.0, 2.5],
+    };
+    let hedge = Aabb {
+        min: [-12.0, -2.0, -1.73],
+        max: [-10.0, 2.0, 0.0],
+    };
+    let (pts, lay) = porous_boxes(&s, &[crown, hedge]);
+    let inside = |p: &Point, b: &Aabb| p.x >= b.min[0] - 0.7 && p.x <= b.max[0] + 0.7 && p.z > -1.7;
+    // The largest share of each box's returns in one segment.
+    let shares = |cfg: SegmentationConfig| {
+        let mut seg = Segmenter::new(&s, cfg).expect("segmenter");
+        let view = seg.segment(&pts, Some(&lay)).expect("segment");
+        [crown, hedge].map(|b| {
+            let total = pts.iter().filter(|p| inside(p, &b)).count();
+            let best = view
+                .iter()
+                .map(|sg| sg.points.iter().filter(|p| inside(p, &b)).count())
+                .max()
+                .unwrap_or(0);
+            best as f32 / total as f32
+        })
+    };
+    let merging = SegmentationConfig {
+        merge_distance_m: 0.7,
+        merge_cols: 4,
+        merge_max_cells: 0,
+        ..Default::default()
+    };
+    let gated = SegmentationConfig {
+        merge_min_height_m: Some(0.5),
+        merge_min_mean_height_m: Some(2.0),
+        ..merging.clone()
+    };
+    let [crown_off, hedge_off] = shares(SegmentationConfig::default());
+    let [crown_on, hedge_on] = shares(merging.clone());
+    let [crown_gated, hedge_gated] = shares(gated.clone());
+    assert!(
+        crown_off < 0.5 && hedge_off < 0.5,
+        "without merging {crown_off} {hedge_off}"
+    );
+    assert!(
+        crown_on > 0.9 && hedge_on > 0.8,
+        "merging {crown_on} {hedge_on}"
+    );
+    assert!(crown_gated > 0.9, "gated crown {crown_gated}");
+    assert!(hedge_gated < 0.5, "gated hedge {hedge_gated}");
+    // The mean-height test alone lets the crown (mean 3.2 m over the ground) through.
+    let [crown_mean, hedge_mean] = shares(SegmentationConfig {
+        merge_min_height_m: None,
+        ..gated.clone()
+    });
+    assert!(
+        crown_mean > 0.9 && hedge_mean < 0.5,
+        "mean test {crown_mean} {hedge_mean}"
+    );
+    // No ground returns (ground removal off): no height to judge by, so no merging.
+    let no_ground = |cfg: SegmentationConfig| SegmentationConfig {
+        ground: GroundConfig {
+            enabled: false,
+            ..Default::default()
+        },
+        ..cfg
+    };
+    let [crown_ungrounded, _] = shares(no_ground(gated));
+    let [crown_ungrounded_plain, _] = shares(no_ground(SegmentationConfig::default()));
+    assert!(
+        crown_ungrounded_plain < 0.5 && (crown_ungrounded - crown_ungrounded_plain).abs() < 1e-6,
+        "{crown_ungrounded} against {crown_ungrounded_plain} without merging"
+    );
+}
+
 /// Merging by footprint: returns scattered up to 2 m in depth (farther apart than any
 /// distance test here allows) over one box's footprint gather; two solid boxes whose
 /// footprints overlap stay apart when both exceed `merge_max_cells`.
@@ -430,6 +538,11 @@ fn config_is_checked_and_round_trips() {
         ..Default::default()
     };
     assert!(Segmenter::new(&s, bad).is_err());
+    let nan_gate = SegmentationConfig {
+        merge_min_mean_height_m: Some(f32::NAN),
+        ..Default::default()
+    };
+    assert!(Segmenter::new(&s, nan_gate).is_err());
     let cfg: SegmentationConfig = serde_json::from_str(r#"{"theta_deg": 8.0}"#).expect("json");
     assert_eq!(cfg.theta_deg, 8.0);
     assert_eq!(cfg.min_points, SegmentationConfig::default().min_points);
