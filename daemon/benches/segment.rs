@@ -112,7 +112,21 @@ fn main() {
         "synthetic VLP-16 city, driver ring/column",
         &mut seg,
         std::slice::from_ref(&pts),
-        Some(&[lay]),
+        Some(std::slice::from_ref(&lay)),
+        300,
+    );
+    // The above-ground preset (gated fragment merging and the foot trim, issue #3).
+    let above: SegmentationConfig = serde_json::from_str(include_str!(
+        "../assets/segmentation/merge-above-ground.json"
+    ))
+    .expect("merge-above-ground.json");
+    let mut seg_above = Segmenter::new(&vlp, above.clone()).expect("segmenter");
+    bench(
+        "vlp16_synthetic_layout_above_ground",
+        "synthetic VLP-16 city, driver ring/column, merge-above-ground.json",
+        &mut seg_above,
+        std::slice::from_ref(&pts),
+        Some(std::slice::from_ref(&lay)),
         300,
     );
     bench(
@@ -153,6 +167,17 @@ fn main() {
             "kitti_hdl64_16",
             "real KITTI 00 scans at 16 of 64 beams (input ~120k points, ~30k kept)",
             &mut seg16,
+            &real,
+            None,
+            20,
+        );
+        let mut seg16_above =
+            Segmenter::new(&h16, Segmenter::with_kitti_hdl64_rings(above)).expect("segmenter");
+        seg16_above.set_source_sensor(Some(&h64)).expect("source");
+        bench(
+            "kitti_hdl64_16_above_ground",
+            "real KITTI 00 scans at 16 of 64 beams, merge-above-ground.json",
+            &mut seg16_above,
             &real,
             None,
             20,

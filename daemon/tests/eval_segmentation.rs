@@ -95,3 +95,53 @@ fn eval_segmentation_scores_a_synthetic_sequence() {
         .expect("run");
     assert_eq!(bad.status.code(), Some(2));
 }
+
+/// Issue #3's real-data target with the above-ground preset: on SemanticKITTI 00 and 05
+/// (frames 0–9, 16 of 64 beams) both measures above the Euclidean baseline's (the
+/// measured margins are thin on 05's purity: 0.9344 against 0.9331, see the README).
+#[test]
+fn above_ground_preset_beats_the_baseline_on_real_kitti_at_16_beams() {
+    let Some(data) = oneshot::dataset::shared_data_dir() else {
+        eprintln!("skipped: ../shared/data absent");
+        return;
+    };
+    let preset = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/assets/segmentation/merge-above-ground.json"
+    );
+    for seq in ["00", "05"] {
+        let dataset = data.join("kitti/sequences").join(seq);
+        if !dataset.join("labels").is_dir() {
+            eprintln!("skipped: {} has no labels", dataset.display());
+            return;
+        }
+        let dir = tempfile::tempdir().expect("tempdir");
+        let status = Command::new(env!("CARGO_BIN_EXE_oneshot"))
+            .args([
+                "eval",
+                "segmentation",
+                "--sensor",
+                "hdl64-16",
+                "--frames",
+                "0..9",
+            ])
+            .args(["--config", preset, "--dataset"])
+            .arg(&dataset)
+            .arg("--out")
+            .arg(dir.path())
+            .status()
+            .expect("run oneshot");
+        assert!(status.success(), "eval on {seq}");
+        let text = std::fs::read_to_string(dir.path().join("report.json")).expect("report");
+        let r: serde_json::Value = serde_json::from_str(&text).expect("json");
+        let f = |v: &serde_json::Value| v.as_f64().expect("number");
+        for key in ["purity_mean", "completeness_mean"] {
+            let (ours, base) = (f(&r[key]), f(&r["baseline"][key]));
+            assert!(
+                ours > base,
+                "{seq} {key}: {ours} against the baseline's {base}"
+            );
+        }
+        assert_eq!(r["frames_evaluated"], 10, "{seq}");
+    }
+}

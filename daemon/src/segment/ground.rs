@@ -8,7 +8,9 @@
 //! angle is below `max_angle_deg` and it continues a ground chain: the lowest valid
 //! return of a column starts a chain when its height is below `max_start_z_m`; later
 //! returns join when their height is within `max_step_m` of the last ground return
-//! (so a curb breaks the chain only for the curb itself).
+//! (so a curb breaks the chain only for the curb itself). With a foot trim
+//! (`trim_m`), a return that is not ground but lies less than that above the last ground
+//! return below it is ground as well (without continuing the chain from its height).
 
 use super::GroundConfig;
 
@@ -231,6 +233,7 @@ pub(crate) fn mark_ground(
             // the tests are combined without branches.
             let mut g = f32::NAN;
             let rescue = cfg.raw_rescue_m > 0.0;
+            let trim = cfg.trim_m > 0.0;
             for (k, (((&sk, &ak), &zk), &cell)) in smooth[..m]
                 .iter()
                 .zip(&alpha[..m])
@@ -250,6 +253,10 @@ pub(crate) fn mark_ground(
                     label[cell as usize] = ground_label;
                     count += 1;
                     g = zk;
+                } else if trim & (zk - g < cfg.trim_m) {
+                    // Foot trim: ground, but not a new chain height.
+                    label[cell as usize] = ground_label;
+                    count += 1;
                 }
             }
         }

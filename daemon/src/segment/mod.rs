@@ -107,6 +107,11 @@ pub struct GroundConfig {
     /// A return whose smoothed angle is steep but whose own angle to the return below is
     /// flat is still ground when within this height of the last ground return (0 = off).
     pub raw_rescue_m: f32,
+    /// Foot trim: a return off the ground less than this above the last ground return
+    /// below it in its column (or below that return) is ground too: the residue the
+    /// angle test leaves at kerbs, on raised verges and at objects' feet, which joins
+    /// what stands there into one cluster. 0 = off (the default).
+    pub trim_m: f32,
 }
 
 impl Default for GroundConfig {
@@ -118,6 +123,7 @@ impl Default for GroundConfig {
             max_start_z_m: -1.0,
             max_step_m: 0.3,
             raw_rescue_m: 0.1,
+            trim_m: 0.0,
         }
     }
 }
@@ -547,6 +553,9 @@ impl Segmenter {
         }
         if !(cfg.theta_deg > 0.0 && cfg.theta_deg < 90.0) {
             return bad("theta_deg must be in (0, 90)");
+        }
+        if !(cfg.ground.trim_m >= 0.0 && cfg.ground.trim_m.is_finite()) {
+            return bad("ground.trim_m must be finite and >= 0");
         }
         if ground::savgol_weights(cfg.ground.savgol_window).is_none() {
             return bad("ground.savgol_window must be 1, 5, 7, 9 or 11");
@@ -1450,6 +1459,14 @@ struct HeightGate<'a> {
 }
 
 impl HeightGate<'_> {
+    /// Whether cluster `a` lies high enough over the ground for some cluster to pass
+    /// the gate with it.
+    #[inline]
+    fn may_pass(&self, a: u32) -> bool {
+        let p = self.cluster[a as usize];
+        p[0] >= self.min_m || p[1] >= self.min_mean_m
+    }
+
     /// Whether clusters `a` and `b` both lie high enough over the ground to merge.
     #[inline]
     fn passes(&self, a: u32, b: u32) -> bool {
@@ -1468,11 +1485,15 @@ impl MergeCtx<'_> {
         if l == LABEL_NONE || l >= LABEL_EMPTY {
             return;
         }
+        // A cluster too low for the height gate merges with nothing.
+        if let Some(g) = &self.height
+            && !g.may_pass(l)
+        {
+            return;
+        }
         let cols = self.cols;
         let row = self.div_cols.div(cell as u32) as usize;
         let col = cell - row * cols;
-        let a = &self.xyzr[cell];
-        let da = a[3];
         let r_lo = if half {
             row
         } else {
@@ -1491,6 +1512,20 @@ impl MergeCtx<'_> {
                 -(self.mc as isize)
             };
             let base = r2 * cols;
+            let (lo, hi) = (col as isize + c_from, col + self.mc);
+            if lo >= 0 && hi < cols {
+                // No wrap-around: the window's labels are one slice, most of them this
+                // cluster's or no cluster's (a quick test each).
+                let lo = lo as usize;
+                for (k, &ln) in self.labels[base + lo..base + hi + 1].iter().enumerate() {
+                    if ln != l && ln != LABEL_NONE && ln < LABEL_EMPTY {
+                        let c2 = lo + k;
+                        let dc = c2 as isize - col as isize;
+                        self.pair([cell, base + c2], [l, ln], dc, sv, parent, size);
+                    }
+                }
+                continue;
+            }
             for dc in c_from..self.mc as isize + 1 {
                 let c2 = col as isize + dc;
                 let c2 = if c2 < 0 {
@@ -1505,53 +1540,70 @@ impl MergeCtx<'_> {
                 if ln == l || ln == LABEL_NONE || ln >= LABEL_EMPTY {
                     continue;
                 }
-                // First pass: fragments with fragments. Second pass (with a limit):
-                // fragments with large clusters only, as every fragment pair was tested
-                // in the first (the distance is the same; roots only grow).
-                let fragment = self.own[ln as usize] < self.max_cells;
-                if self.fragments_only != fragment && self.max_cells != u32::MAX {
-                    continue;
-                }
-                if let Some(g) = &self.height
-                    && !g.passes(l, ln)
-                {
-                    continue;
-                }
-                if let Some(a) = self.allowed
-                    && !a.contains(&(l.min(ln), l.max(ln)))
-                {
-                    continue;
-                }
-                let b = &self.xyzr[nb];
-                let dist2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
-                if dist2 > self.fixed2 {
-                    let d2 = da.min(b[3]);
-                    let sh = self.col_sin[dc.unsigned_abs()];
-                    if dist2 > self.sp2 * d2 * d2 * (sv * sv + sh * sh) {
-                        let (p, q) = (&self.xy[l as usize], &self.xy[ln as usize]);
-                        let g = self.footprint_m;
-                        let overlap = g > 0.0
-                            && p[0] <= q[2] + g
-                            && q[0] <= p[2] + g
-                            && p[1] <= q[3] + g
-                            && q[1] <= p[3] + g;
-                        if !overlap {
-                            continue;
-                        }
-                    }
-                }
-                let (ra, rb) = (find(parent, l), find(parent, ln));
-                if ra == rb
-                    || (size[ra as usize] >= self.max_cells && size[rb as usize] >= self.max_cells)
-                {
-                    continue;
-                }
-                // The smaller label becomes the root (deterministic).
-                let (root, child) = if ra < rb { (ra, rb) } else { (rb, ra) };
-                parent[child as usize] = root;
-                size[root as usize] += size[child as usize];
+                self.pair([cell, nb], [l, ln], dc, sv, parent, size);
             }
         }
+    }
+
+    /// Cells `cell` and `nb` of two clusters `l` and `ln` (both labelled, different), `dc`
+    /// columns apart, their rows' vertical angle `sv` (sine): merges the two clusters when
+    /// they pass the merge's tests.
+    #[inline(always)]
+    fn pair(
+        &self,
+        [cell, nb]: [usize; 2],
+        [l, ln]: [u32; 2],
+        dc: isize,
+        sv: f32,
+        parent: &mut [u32],
+        size: &mut [u32],
+    ) {
+        let a = &self.xyzr[cell];
+        let da = a[3];
+        // First pass: fragments with fragments. Second pass (with a limit):
+        // fragments with large clusters only, as every fragment pair was tested
+        // in the first (the distance is the same; roots only grow).
+        let fragment = self.own[ln as usize] < self.max_cells;
+        if self.fragments_only != fragment && self.max_cells != u32::MAX {
+            return;
+        }
+        if let Some(g) = &self.height
+            && !g.passes(l, ln)
+        {
+            return;
+        }
+        if let Some(a) = self.allowed
+            && !a.contains(&(l.min(ln), l.max(ln)))
+        {
+            return;
+        }
+        let b = &self.xyzr[nb];
+        let dist2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
+        if dist2 > self.fixed2 {
+            let d2 = da.min(b[3]);
+            let sh = self.col_sin[dc.unsigned_abs()];
+            if dist2 > self.sp2 * d2 * d2 * (sv * sv + sh * sh) {
+                let (p, q) = (&self.xy[l as usize], &self.xy[ln as usize]);
+                let g = self.footprint_m;
+                let overlap = g > 0.0
+                    && p[0] <= q[2] + g
+                    && q[0] <= p[2] + g
+                    && p[1] <= q[3] + g
+                    && q[1] <= p[3] + g;
+                if !overlap {
+                    return;
+                }
+            }
+        }
+        let (ra, rb) = (find(parent, l), find(parent, ln));
+        if ra == rb || (size[ra as usize] >= self.max_cells && size[rb as usize] >= self.max_cells)
+        {
+            return;
+        }
+        // The smaller label becomes the root (deterministic).
+        let (root, child) = if ra < rb { (ra, rb) } else { (rb, ra) };
+        parent[child as usize] = root;
+        size[root as usize] += size[child as usize];
     }
 }
 

@@ -236,6 +236,47 @@ fn fragment_merging_gathers_a_porous_object_and_keeps_touching_objects_apart() {
     );
 }
 
+/// The foot trim: a box standing 10 m ahead keeps its lowest returns (the −9° beam,
+/// 0.15 m over the ground) without it; with `trim_m` 0.2 they are ground and the box's
+/// segment starts above them.
+#[test]
+fn foot_trim_takes_the_returns_just_above_the_ground() {
+    let s = vlp16();
+    let b = Aabb {
+        min: [10.0, -2.0, -1.73],
+        max: [12.0, 2.0, 0.5],
+    };
+    let (pts, lay) = scan(&s, Some(-1.73), &[b]);
+    let run = |trim_m: f32| {
+        let cfg = SegmentationConfig {
+            ground: GroundConfig {
+                trim_m,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let mut seg = Segmenter::new(&s, cfg).expect("segmenter");
+        let view = seg.segment(&pts, Some(&lay)).expect("segment");
+        assert_eq!(view.len(), 1, "trim {trim_m}: {:?}", view.counters);
+        let lowest = view
+            .iter()
+            .flat_map(|sg| sg.points.iter().map(|p| p.z))
+            .fold(f32::INFINITY, f32::min);
+        (lowest, view.counters.ground_cells)
+    };
+    let (low_off, ground_off) = run(0.0);
+    let (low_on, ground_on) = run(0.2);
+    assert!(
+        low_off < -1.73 + 0.2,
+        "without the trim the foot stays: {low_off}"
+    );
+    assert!(
+        low_on >= -1.73 + 0.2,
+        "with it the foot is ground: {low_on}"
+    );
+    assert!(ground_on > ground_off, "{ground_on} against {ground_off}");
+}
+
 /// Returns of `boxes` over the ground at −1.73 m, the boxes' porous: half the rays pass
 /// through, the rest return up to 0.6 m deep, so the β test breaks each box into
 /// fragments. With its layout and a test for "on a box".
@@ -543,6 +584,14 @@ fn config_is_checked_and_round_trips() {
         ..Default::default()
     };
     assert!(Segmenter::new(&s, nan_gate).is_err());
+    let negative_trim = SegmentationConfig {
+        ground: GroundConfig {
+            trim_m: -0.1,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    assert!(Segmenter::new(&s, negative_trim).is_err());
     let cfg: SegmentationConfig = serde_json::from_str(r#"{"theta_deg": 8.0}"#).expect("json");
     assert_eq!(cfg.theta_deg, 8.0);
     assert_eq!(cfg.min_points, SegmentationConfig::default().min_points);
@@ -804,6 +853,23 @@ fn output_hashes(
         }
     }
     (a.0, s.0)
+}
+
+/// The preset of `daemon/assets/segmentation/merge-above-ground.json` (issue #3).
+pub(crate) fn above_ground() -> SegmentationConfig {
+    serde_json::from_str(include_str!(
+        "../../assets/segmentation/merge-above-ground.json"
+    ))
+    .expect("merge-above-ground.json")
+}
+
+#[test]
+fn above_ground_preset_is_a_gated_merge_with_a_foot_trim() {
+    let cfg = above_ground();
+    assert!(cfg.merge_distance_m > 0.0);
+    assert!(cfg.merge_min_height_m.is_some() && cfg.merge_min_mean_height_m.is_some());
+    assert!(cfg.ground.trim_m > 0.0);
+    assert!(Segmenter::new(&vlp16(), cfg).is_ok());
 }
 
 fn porous() -> SegmentationConfig {
