@@ -44,6 +44,14 @@
 //! drive (0.959 / 0.894), gathers them but costs purity on real KITTI (0.907 / 0.902 at
 //! `hdl64-16` for 00 / 05, below the baseline), so it is not the default.
 //!
+//! A **height gate** (`merge_min_height_m`, `merge_min_mean_height_m`) lets two clusters
+//! merge only when both lie off the ground (near it, different things touch), and a
+//! **foot trim** (`GroundConfig::trim_m`) takes the returns just above the ground as
+//! ground. Both are off by default; `daemon/assets/segmentation/merge-above-ground.json`
+//! turns them on with porous merging: simulated urban-loop query drive 0.960 / 0.867,
+//! real KITTI at `hdl64-16` 0.944 / 0.648 (00) and 0.934 / 0.537 (05) against the
+//! baseline's 0.931 / 0.436 and 0.933 / 0.480 (README, issue #3).
+//!
 //! Extents are axis-aligned boxes in the sensor frame. `min_points`/`max_points`
 //! count range-image cells (a segment's points can be more: returns that lost their
 //! cell to a nearer one join it).
@@ -1548,7 +1556,7 @@ impl MergeCtx<'_> {
     /// Cells `cell` and `nb` of two clusters `l` and `ln` (both labelled, different), `dc`
     /// columns apart, their rows' vertical angle `sv` (sine): merges the two clusters when
     /// they pass the merge's tests.
-    #[inline(always)]
+    #[inline]
     fn pair(
         &self,
         [cell, nb]: [usize; 2],
