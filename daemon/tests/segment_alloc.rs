@@ -85,9 +85,16 @@ fn no_heap_allocation_per_frame_after_the_first() {
     )
     .expect("h16");
     b.set_source_sensor(Some(&h64)).expect("source");
+    // The above-ground preset: fragment merging, its height gate and the foot trim.
+    let above: SegmentationConfig = serde_json::from_str(include_str!(
+        "../assets/segmentation/merge-above-ground.json"
+    ))
+    .expect("merge-above-ground.json");
+    let mut c = Segmenter::new(&vlp, above).expect("above-ground");
     // First frames may allocate (nothing does today, but the contract allows it).
     let _ = a.segment(&vlp_frames[0].0, None).expect("first");
     let _ = b.segment(&h64_frames[0].0, None).expect("first");
+    let _ = c.segment(&vlp_frames[0].0, None).expect("first");
 
     let before = allocs();
     let mut segments = 0usize;
@@ -98,6 +105,8 @@ fn no_heap_allocation_per_frame_after_the_first() {
             let v = a.segment(pts, layout).expect("segment");
             segments += v.len();
             features += v.iter().map(|s| s.info.features.planarity).sum::<f32>();
+            let v = c.segment(pts, layout).expect("segment");
+            segments += v.len();
         }
         for (pts, lay) in &h64_frames {
             let layout = (round % 2 == 1).then_some(&lay[..]);
@@ -114,7 +123,7 @@ fn no_heap_allocation_per_frame_after_the_first() {
     );
     // The frames did real work: every frame has at least one box.
     assert!(
-        segments >= 3 * (vlp_frames.len() + h64_frames.len()),
+        segments >= 3 * (2 * vlp_frames.len() + h64_frames.len()),
         "{segments}"
     );
     assert!(features > 0.0);
