@@ -172,29 +172,29 @@ fn large_boxes_stay_apart_only_with_the_size_limit(s: &SensorModel, cfg: Segment
     assert_eq!(seg.segment(&pts, Some(&lay)).expect("segment").len(), 1);
 }
 
-#[test]
-fn fragment_merging_gathers_a_porous_object_and_keeps_touching_objects_apart() {
-    let s = vlp16();
-    let b = Aabb {
-        min: [10.0, -2.0, -1.0],
-        max: [12.0, 2.0, 2.0],
-    };
-    let (all, all_lay) = scan(&s, Some(-1.73), &[b]);
-    let on_box = |p: &Point| p.z > -1.7;
-    let mut k = 0u32;
+/// Returns of `boxes` over the ground at −1.73 m, the boxes' porous: half the rays pass
+/// through, the rest return up to `depth_m` deeper (a fixed pseudo-random sequence from
+/// `seed`), so the β test breaks each box into fragments. With their layout.
+fn porous_boxes(
+    s: &SensorModel,
+    boxes: &[Aabb],
+    seed: u32,
+    depth_m: f32,
+) -> (Vec<Point>, Vec<RingColumn>) {
+    let (all, all_lay) = scan(s, Some(-1.73), boxes);
+    let mut k = seed;
     let mut rand = || {
         k = k.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
         (k >> 8) as f32 / (1u32 << 24) as f32
     };
     let (mut pts, mut lay) = (Vec::new(), Vec::new());
     for (mut p, l) in all.into_iter().zip(all_lay) {
-        if on_box(&p) {
+        if p.z > -1.7 {
             if rand() < 0.5 {
                 continue; // the ray passes through
             }
-            // Scatter 0..0.6 m along the ray.
             let r = p.range_m();
-            let f = (r + 0.6 * rand()) / r;
+            let f = (r + depth_m * rand()) / r;
             p.x *= f;
             p.y *= f;
             p.z *= f;
@@ -202,6 +202,19 @@ fn fragment_merging_gathers_a_porous_object_and_keeps_touching_objects_apart() {
         pts.push(p);
         lay.push(l);
     }
+    (pts, lay)
+}
+
+#[test]
+fn fragment_merging_gathers_a_porous_object_and_keeps_touching_objects_apart() {
+    let s = vlp16();
+    let b = Aabb {
+        min: [10.0, -2.0, -1.0],
+        max: [12.0, 2.0, 2.0],
+    };
+    let on_box = |p: &Point| p.z > -1.7;
+    // Scattered 0..0.6 m along the ray.
+    let (pts, lay) = porous_boxes(&s, &[b], 0, 0.6);
     let total = pts.iter().filter(|p| on_box(p)).count();
     let largest_share = |cfg: SegmentationConfig| {
         let mut seg = Segmenter::new(&s, cfg).expect("segmenter");
@@ -277,34 +290,6 @@ fn foot_trim_takes_the_returns_just_above_the_ground() {
     assert!(ground_on > ground_off, "{ground_on} against {ground_off}");
 }
 
-/// Returns of `boxes` over the ground at −1.73 m, the boxes' porous: half the rays pass
-/// through, the rest return up to 0.6 m deep, so the β test breaks each box into
-/// fragments. With its layout and a test for "on a box".
-fn porous_boxes(s: &SensorModel, boxes: &[Aabb]) -> (Vec<Point>, Vec<RingColumn>) {
-    let (all, all_lay) = scan(s, Some(-1.73), boxes);
-    let mut k = 0u32;
-    let mut rand = || {
-        k = k.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-        (k >> 8) as f32 / (1u32 << 24) as f32
-    };
-    let (mut pts, mut lay) = (Vec::new(), Vec::new());
-    for (mut p, l) in all.into_iter().zip(all_lay) {
-        if p.z > -1.7 {
-            if rand() < 0.5 {
-                continue;
-            }
-            let r = p.range_m();
-            let f = (r + 0.6 * rand()) / r;
-            p.x *= f;
-            p.y *= f;
-            p.z *= f;
-        }
-        pts.push(p);
-        lay.push(l);
-    }
-    (pts, lay)
-}
-
 /// The height gate: a porous crown 2.2–4.2 m over the ground gathers into one segment
 /// with or without it; a porous hedge standing on the ground gathers only without it
 /// (its lowest returns are on the ground, its mean height 0.9 m); without ground returns
@@ -320,7 +305,7 @@ fn height_gate_merges_off_the_ground_only() {
         min: [-12.0, -2.0, -1.73],
         max: [-10.0, 2.0, 0.0],
     };
-    let (pts, lay) = porous_boxes(&s, &[crown, hedge]);
+    let (pts, lay) = porous_boxes(&s, &[crown, hedge], 0, 0.6);
     let inside = |p: &Point, b: &Aabb| p.x >= b.min[0] - 0.7 && p.x <= b.max[0] + 0.7 && p.z > -1.7;
     // The largest share of each box's returns in one segment.
     let shares = |cfg: SegmentationConfig| {
@@ -395,28 +380,8 @@ fn footprint_merging_gathers_a_deep_porous_object() {
         min: [10.0, -2.0, -1.0],
         max: [12.0, 2.0, 2.0],
     };
-    let (all, all_lay) = scan(&s, Some(-1.73), &[b]);
     let on_box = |p: &Point| p.z > -1.7;
-    let mut k = 7u32;
-    let mut rand = || {
-        k = k.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-        (k >> 8) as f32 / (1u32 << 24) as f32
-    };
-    let (mut pts, mut lay) = (Vec::new(), Vec::new());
-    for (mut p, l) in all.into_iter().zip(all_lay) {
-        if on_box(&p) {
-            if rand() < 0.5 {
-                continue;
-            }
-            let r = p.range_m();
-            let f = (r + 2.0 * rand()) / r;
-            p.x *= f;
-            p.y *= f;
-            p.z *= f;
-        }
-        pts.push(p);
-        lay.push(l);
-    }
+    let (pts, lay) = porous_boxes(&s, &[b], 7, 2.0);
     let total = pts.iter().filter(|p| on_box(p)).count();
     let largest_share = |cfg: SegmentationConfig| {
         let mut seg = Segmenter::new(&s, cfg).expect("segmenter");
