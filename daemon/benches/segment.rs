@@ -116,10 +116,7 @@ fn main() {
         300,
     );
     // The above-ground preset (gated fragment merging and the foot trim, issue #3).
-    let above: SegmentationConfig = serde_json::from_str(include_str!(
-        "../assets/segmentation/merge-above-ground.json"
-    ))
-    .expect("merge-above-ground.json");
+    let above = SegmentationConfig::above_ground();
     let mut seg_above = Segmenter::new(&vlp, above.clone()).expect("segmenter");
     bench(
         "vlp16_synthetic_layout_above_ground",

@@ -86,11 +86,7 @@ fn no_heap_allocation_per_frame_after_the_first() {
     .expect("h16");
     b.set_source_sensor(Some(&h64)).expect("source");
     // The above-ground preset: fragment merging, its height gate and the foot trim.
-    let above: SegmentationConfig = serde_json::from_str(include_str!(
-        "../assets/segmentation/merge-above-ground.json"
-    ))
-    .expect("merge-above-ground.json");
-    let mut c = Segmenter::new(&vlp, above).expect("above-ground");
+    let mut c = Segmenter::new(&vlp, SegmentationConfig::above_ground()).expect("above-ground");
     // First frames may allocate (nothing does today, but the contract allows it).
     let _ = a.segment(&vlp_frames[0].0, None).expect("first");
     let _ = b.segment(&h64_frames[0].0, None).expect("first");

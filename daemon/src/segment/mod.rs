@@ -264,6 +264,18 @@ impl Default for SegmentationConfig {
     }
 }
 
+impl SegmentationConfig {
+    /// The above-ground preset, `daemon/assets/segmentation/merge-above-ground.json`
+    /// (embedded): fragment merging gated by height over the ground, with the foot trim
+    /// (issue #3; for 16-beam sensors, see the README).
+    pub fn above_ground() -> Self {
+        serde_json::from_str(include_str!(
+            "../../assets/segmentation/merge-above-ground.json"
+        ))
+        .expect("the embedded merge-above-ground.json parses (segment::tests)")
+    }
+}
+
 /// Errors from segmentation.
 #[derive(Debug, thiserror::Error)]
 pub enum SegmentError {

@@ -820,17 +820,9 @@ fn output_hashes(
     (a.0, s.0)
 }
 
-/// The preset of `daemon/assets/segmentation/merge-above-ground.json` (issue #3).
-pub(crate) fn above_ground() -> SegmentationConfig {
-    serde_json::from_str(include_str!(
-        "../../assets/segmentation/merge-above-ground.json"
-    ))
-    .expect("merge-above-ground.json")
-}
-
 #[test]
 fn above_ground_preset_is_a_gated_merge_with_a_foot_trim() {
-    let cfg = above_ground();
+    let cfg = SegmentationConfig::above_ground();
     assert!(cfg.merge_distance_m > 0.0);
     assert!(cfg.merge_min_height_m.is_some() && cfg.merge_min_mean_height_m.is_some());
     assert!(cfg.ground.trim_m > 0.0);
