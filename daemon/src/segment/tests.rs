@@ -867,19 +867,22 @@ fn output_is_unchanged_bit_for_bit() {
         (&vlp, SegmentationConfig::default()),
         (&vlp, porous()),
         (&h64, SegmentationConfig::default()),
+        (&vlp, SegmentationConfig::above_ground()),
     ] {
         let (pts, lay) = city(sensor);
         let mut seg = Segmenter::new(sensor, cfg).expect("segmenter");
         got.push(output_hashes(&mut seg, &pts, Some(&lay)));
         got.push(output_hashes(&mut seg, &pts, None));
     }
-    let want_sim: [(u64, u64); 6] = [
+    let want_sim: [(u64, u64); 8] = [
         (0x4f3f_5b8f_7d2d_7d01, 0x23af_9af7_9e83_1f1c),
         (0x4f3f_5b8f_7d2d_7d01, 0x23af_9af7_9e83_1f1c),
         (0xb990_0501_2eda_0f45, 0x0ade_62c4_dd4e_d7d8),
         (0xb990_0501_2eda_0f45, 0x0ade_62c4_dd4e_d7d8),
         (0xafdc_fa9e_8943_58b8, 0x1a0b_c3e6_379c_d812),
         (0xafdc_fa9e_8943_58b8, 0x1a0b_c3e6_379c_d812),
+        (0xf238_c648_991d_6fea, 0x102a_c0fe_3bec_66ac),
+        (0xf238_c648_991d_6fea, 0x102a_c0fe_3bec_66ac),
     ];
     assert_eq!(got, want_sim);
     let Some(dir) = crate::dataset::shared_data_dir() else {
@@ -925,6 +928,31 @@ fn output_is_unchanged_bit_for_bit() {
         (0xcdd0_c775_ce3b_3577, 0x6b28_e6df_7e89_44f4),
     ];
     assert_eq!(got, want_kitti);
+    // The above-ground preset at 16 beams (its own hashes, so that the ones above stay
+    // those of the earlier sessions).
+    let mut got = Vec::new();
+    for seq in ["00", "05"] {
+        let s = crate::dataset::Sequence::open(&dir.join("kitti/sequences").join(seq))
+            .expect("opened above");
+        let cfg = Segmenter::with_kitti_hdl64_rings(SegmentationConfig::above_ground());
+        let mut a16 = Segmenter::new(&h16, cfg).expect("segmenter");
+        a16.set_source_sensor(Some(&h64)).expect("source");
+        let (mut h, mut hs) = (Fnv(0xcbf2_9ce4_8422_2325), Fnv(0xcbf2_9ce4_8422_2325));
+        for &f in s.frames() {
+            let pts = s.read_scan(f).expect("scan");
+            let (a, b) = output_hashes(&mut a16, &pts, None);
+            h.word(a as u32);
+            h.word((a >> 32) as u32);
+            hs.word(b as u32);
+            hs.word((b >> 32) as u32);
+        }
+        got.push((h.0, hs.0));
+    }
+    let want_above: [(u64, u64); 2] = [
+        (0x54d4_c987_7816_9c97, 0x0603_0be0_513a_1555),
+        (0x51ee_db54_7e28_486f, 0x10cf_1a95_2cab_41d2),
+    ];
+    assert_eq!(got, want_above);
 }
 
 #[test]
