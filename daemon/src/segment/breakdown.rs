@@ -135,12 +135,23 @@ fn cluster_heights_of(seg: &Segmenter) -> Vec<[f32; 2]> {
         &mut column,
         &mut ground,
     );
-    (0..seg.cluster_start.len())
-        .map(|k| {
-            let cells = &seg.queue[cluster_span(&seg.cluster_start, k, seg.queue_end)];
-            height_over_ground(cells, &seg.cell_xyzr, &ground, mean)
-        })
-        .collect()
+    // The queue holds each cluster's cells in row-major order, as the segmenter sums them.
+    let cells: Vec<[u32; 2]> = seg.queue[..seg.queue_end].iter().map(|&c| [c, 0]).collect();
+    let n = seg.cluster_start.len();
+    let counts: Vec<u32> = std::iter::once(0)
+        .chain((0..n).map(|k| cluster_span(&seg.cluster_start, k, seg.queue_end).len() as u32))
+        .collect();
+    let mut out = vec![[0.0; 2]; n + 1];
+    heights_over_ground(
+        &cells,
+        &seg.cell_label,
+        &seg.cell_xyzr,
+        &ground,
+        mean,
+        &counts,
+        &mut out,
+    );
+    out.split_off(1)
 }
 
 /// A cell's right (wrapping) and lower neighbours as the labelling finds them (across at
@@ -520,6 +531,7 @@ fn diagnostic_setup() -> Option<(Segmenter, crate::dataset::Sequence, usize, usi
         cfg = Segmenter::with_kitti_hdl64_rings(cfg);
     }
     let mut seg = Segmenter::new(&sensor, cfg).expect("segmenter");
+    seg.set_queue_for_diagnostics(true);
     if sensor_name == "hdl64-16" {
         seg.set_source_sensor(Some(&h64)).expect("source");
     }

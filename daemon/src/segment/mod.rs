@@ -513,8 +513,19 @@ pub struct Segmenter {
     cluster_height: Vec<[f32; 2]>,
     /// Diagnostics only ([`Self::set_merge_allowed`]).
     merge_allowed: Option<std::collections::HashSet<(u32, u32)>>,
+    /// Diagnostics only: fill the queue (`cluster_start`, `queue`, `queue_end`) when
+    /// merging by runs too, which does not need it.
+    queue_for_diagnostics: bool,
     /// The end of the last cluster's cells in `queue` (with merging; diagnostics).
     queue_end: usize,
+    /// Fragment merging without a size limit: the runs of cells of one cluster along
+    /// each row (first and last column, packed as `first | last << 16`, and the label),
+    /// row by row; where each row's runs start (one more entry than rows); and per row
+    /// looked at below, the first run that can still touch the next run's window. Empty
+    /// otherwise.
+    merge_runs: Vec<[u32; 2]>,
+    merge_row_runs: Vec<u32>,
+    merge_cursor: Vec<u32>,
     /// sin of the vertical angle between row r and row r+k (k = 0..=merge_rows).
     merge_row_sin: Vec<f32>,
     merge_col_sin: Vec<f32>,
@@ -636,6 +647,8 @@ impl Segmenter {
             .map(|k| (step * k as f32).sin())
             .collect();
         let cells = rows * cols;
+        let by_runs =
+            (cfg.merge_distance_m > 0.0 || cfg.merge_footprint_m > 0.0) && cfg.merge_max_cells == 0;
         Ok(Self {
             sensor: sensor.clone(),
             rows,
@@ -676,7 +689,11 @@ impl Segmenter {
             column_ground_z: vec![0.0; if gated { cols } else { 0 }],
             cluster_height: vec![[0.0; 2]; if gated { cells + 1 } else { 0 }],
             merge_allowed: None,
+            queue_for_diagnostics: false,
             queue_end: 0,
+            merge_runs: vec![[0; 2]; if by_runs { cells } else { 0 }],
+            merge_row_runs: vec![0; if by_runs { rows + 1 } else { 0 }],
+            merge_cursor: vec![0; if by_runs { cfg.merge_rows + 1 } else { 0 }],
             merge_row_sin,
             merge_col_sin,
             cell_points: vec![0; cells],
@@ -776,6 +793,12 @@ impl Segmenter {
             None | Some(LUT_OUTSIDE | LUT_DROPPED) => None,
             Some(row) => Some(row as usize),
         }
+    }
+
+    /// Diagnostics: whether to fill the clusters' queue when merging by runs too.
+    #[cfg(test)]
+    pub(crate) fn set_queue_for_diagnostics(&mut self, on: bool) {
+        self.queue_for_diagnostics = on;
     }
 
     /// Diagnostics: with `pairs` (of cluster labels of the β test, smaller first, for the
@@ -984,11 +1007,13 @@ impl Segmenter {
             &mut self.up_scratch,
         );
         self.cluster_start.clear();
-        // Fragment merging reads the clusters' cells from the queue; without it, the
-        // clusters' cell counts and boxes are all the filter needs, and they are gathered
-        // in the same pass that numbers the clusters.
+        // Fragment merging with a size limit reads the clusters' cells from the queue;
+        // without merging, or merging by runs (no limit), the clusters' cell counts and
+        // boxes are what the filter needs, and they are gathered in the same pass that
+        // numbers the clusters.
         let merging = self.cfg.merge_distance_m > 0.0 || self.cfg.merge_footprint_m > 0.0;
-        let (nclusters, clusters_end) = if merging {
+        let queued = merging && self.cfg.merge_max_cells > 0;
+        let (nclusters, clusters_end) = if queued {
             let tail = gather_clusters(
                 &mut self.cell_label[..rows * cols],
                 &mut self.prov_parent[..nprov + 1],
@@ -1021,8 +1046,10 @@ impl Segmenter {
         for l in 0..nclusters + 1 {
             self.parent[l] = l as u32;
         }
-        if merging {
-            self.merge_and_box(nclusters, clusters_end);
+        if queued {
+            self.merge_and_box(nclusters, nlabelled, clusters_end);
+        } else if merging {
+            self.merge_by_runs(nclusters, nlabelled);
         }
         // (4) Filter clusters (merged) by cell count and extent; assign segment ids.
         // Roots get their segment id in `root_cells` (u32::MAX = dropped).
@@ -1238,7 +1265,7 @@ impl Segmenter {
     /// each root's box (min xyz, max xyz) and returns (`root_points`), for the roots
     /// within the cell-count limits
     /// (`root_cells` holds each root's cell count; the merge keeps it).
-    fn merge_and_box(&mut self, nclusters: usize, clusters_end: usize) {
+    fn merge_and_box(&mut self, nclusters: usize, nlabelled: usize, clusters_end: usize) {
         for k in 0..nclusters {
             self.root_cells[k + 1] =
                 cluster_span(&self.cluster_start, k, clusters_end).len() as u32;
@@ -1266,11 +1293,9 @@ impl Segmenter {
             }
         }
         if !self.cluster_height.is_empty() {
-            self.cluster_heights(nclusters, clusters_end);
+            self.cluster_heights(nclusters, nlabelled);
         }
-        if self.cfg.merge_max_cells > 0 {
-            self.merge_fragments(true, clusters_end);
-        }
+        self.merge_fragments(true, clusters_end);
         self.merge_fragments(false, clusters_end);
         for l in 1..nclusters + 1 {
             self.root_box[l] = EMPTY_BOX;
@@ -1295,9 +1320,70 @@ impl Segmenter {
         }
     }
 
+    /// Fragment merging without a size limit ([`MergeCtx::by_runs`]), then each root's
+    /// box and returns: `root_cells`, `root_box` and `root_points` hold each cluster's
+    /// ([`gather_cluster_boxes`]) and become each root's. With diagnostics
+    /// ([`Self::queue_for_diagnostics`]), the queue is filled as the size-limited merge
+    /// fills it.
+    fn merge_by_runs(&mut self, nclusters: usize, nlabelled: usize) {
+        let n = nclusters + 1;
+        self.cluster_cells[..n].copy_from_slice(&self.root_cells[..n]);
+        if self.cfg.merge_footprint_m > 0.0 {
+            for (xy, [lo, hi]) in self.cluster_xy[..n].iter_mut().zip(&self.root_box[..n]) {
+                *xy = [lo[0], lo[1], hi[0], hi[1]];
+            }
+        }
+        if !self.cluster_height.is_empty() {
+            self.cluster_heights(nclusters, nlabelled);
+        }
+        let nruns = cluster_runs(
+            &self.labelled[..nlabelled],
+            &self.cell_label,
+            DivU32::new(self.cols as u32),
+            self.cols,
+            &mut self.merge_runs,
+            &mut self.merge_row_runs,
+        );
+        // The buffers merging writes, out of `self` while it reads the rest (no
+        // allocation: an empty `Vec` takes their place).
+        let mut parent = std::mem::take(&mut self.parent);
+        let mut size = std::mem::take(&mut self.root_cells);
+        let mut cursor = std::mem::take(&mut self.merge_cursor);
+        self.merge_ctx(false).by_runs(
+            &self.merge_runs[..nruns],
+            &self.merge_row_runs,
+            &mut cursor,
+            &mut parent,
+            &mut size,
+        );
+        (self.parent, self.root_cells, self.merge_cursor) = (parent, size, cursor);
+        // A root is its set's smallest label, so it comes before its children.
+        for l in 1..n {
+            let root = find(&mut self.parent, l as u32) as usize;
+            if root != l {
+                let [lo, hi] = self.root_box[l];
+                let [rlo, rhi] = &mut self.root_box[root];
+                grow_box(rlo, rhi, &lo);
+                grow_box(rlo, rhi, &hi);
+                self.root_points[root] += self.root_points[l];
+            }
+        }
+        if self.queue_for_diagnostics {
+            let counts = &mut self.prov_final[..n];
+            counts.copy_from_slice(&self.cluster_cells[..n]);
+            self.queue_end = queue_clusters(
+                &self.cell_label,
+                counts,
+                &mut self.cluster_start,
+                &mut self.queue,
+                &self.labelled[..nlabelled],
+            );
+        }
+    }
+
     /// For the height gate (`merge_min_height_m`): the ground under every cell, then
     /// each cluster's lowest and mean height over it (`cluster_height`).
-    fn cluster_heights(&mut self, nclusters: usize, clusters_end: usize) {
+    fn cluster_heights(&mut self, nclusters: usize, nlabelled: usize) {
         let mean = ground_under_cells(
             self.rows,
             &self.cell_label,
@@ -1305,37 +1391,73 @@ impl Segmenter {
             &mut self.column_ground_z,
             &mut self.cell_ground_z,
         );
+        heights_over_ground(
+            &self.labelled[..nlabelled],
+            &self.cell_label,
+            &self.cell_xyzr,
+            &self.cell_ground_z,
+            mean,
+            &self.cluster_cells[..nclusters + 1],
+            &mut self.cluster_height[..nclusters + 1],
+        );
+    }
+
+    /// Fragment merging over the labelled image (see `merge_distance_m`) with a size
+    /// limit: only the cells of fragments (clusters of the β test below
+    /// `merge_max_cells`) look around them, at `merge_rows` rows up and down and
+    /// `merge_cols` columns on each side (in the first pass, fragments with fragments,
+    /// only below and to the right), since two large clusters never merge.
+    /// `clusters_end`: the end of the last cluster in the queue.
+    fn merge_fragments(&mut self, fragments_only: bool, clusters_end: usize) {
+        // See `merge_by_runs`.
+        let mut parent = std::mem::take(&mut self.parent);
+        let mut size = std::mem::take(&mut self.root_cells);
+        self.merge_fragments_with(fragments_only, clusters_end, &mut parent, &mut size);
+        (self.parent, self.root_cells) = (parent, size);
+    }
+
+    fn merge_fragments_with(
+        &self,
+        fragments_only: bool,
+        clusters_end: usize,
+        parent: &mut [u32],
+        size: &mut [u32],
+    ) {
+        let m = self.merge_ctx(fragments_only);
+        let max_cells = m.max_cells;
+        let nclusters = self.cluster_start.len();
         for k in 0..nclusters {
+            if self.cluster_cells[k + 1] >= max_cells {
+                continue;
+            }
             let span = cluster_span(&self.cluster_start, k, clusters_end);
-            self.cluster_height[k + 1] = height_over_ground(
-                &self.queue[span],
-                &self.cell_xyzr,
-                &self.cell_ground_z,
-                mean,
-            );
+            // Second pass: a fragment already inside a large cluster has nothing to
+            // add (its small neighbours look at it themselves).
+            if !fragments_only && size[find(parent, k as u32 + 1) as usize] >= max_cells {
+                continue;
+            }
+            // First pass: both cells are fragments, both visited, so half the
+            // window tests each pair once.
+            for &cell in &self.queue[span] {
+                m.cell(cell as usize, fragments_only, parent, size);
+            }
         }
     }
 
-    /// Fragment merging over the labelled image (see `merge_distance_m`). With a size
-    /// limit, only the cells of fragments (clusters of the β test below
-    /// `merge_max_cells`) look around them, at `merge_rows` rows up and down and
-    /// `merge_cols` columns on each side (in the first pass, fragments with fragments,
-    /// only below and to the right), since two large clusters never merge; without
-    /// one, every cell looks at the rows below and to its right, so each pair is tested
-    /// once. `clusters_end`: the end of the last cluster in the queue.
-    fn merge_fragments(&mut self, fragments_only: bool, clusters_end: usize) {
+    /// What fragment merging reads (`fragments_only`: the first pass of the size-limited
+    /// merge).
+    fn merge_ctx(&self, fragments_only: bool) -> MergeCtx<'_> {
         let (rows, cols) = (self.rows, self.cols);
         let mr = self.cfg.merge_rows;
         let mc = self.cfg.merge_cols.min(cols / 2);
         let fixed2 = self.cfg.merge_distance_m * self.cfg.merge_distance_m;
         let sp2 = self.cfg.merge_spacings * self.cfg.merge_spacings;
-        let limited = self.cfg.merge_max_cells > 0;
-        let max_cells = if limited {
+        let max_cells = if self.cfg.merge_max_cells > 0 {
             self.cfg.merge_max_cells as u32
         } else {
             u32::MAX
         };
-        let m = MergeCtx {
+        MergeCtx {
             cols,
             rows,
             mr,
@@ -1358,33 +1480,49 @@ impl Segmenter {
                 min_mean_m: self.cfg.merge_min_mean_height_m.unwrap_or(f32::INFINITY),
             }),
             allowed: self.merge_allowed.as_ref(),
-        };
-        let parent = &mut self.parent[..];
-        let size = &mut self.root_cells[..];
-        if limited {
-            let nclusters = self.cluster_start.len();
-            for k in 0..nclusters {
-                if self.cluster_cells[k + 1] >= max_cells {
-                    continue;
-                }
-                let span = cluster_span(&self.cluster_start, k, clusters_end);
-                // Second pass: a fragment already inside a large cluster has nothing to
-                // add (its small neighbours look at it themselves).
-                if !fragments_only && size[find(parent, k as u32 + 1) as usize] >= max_cells {
-                    continue;
-                }
-                // First pass: both cells are fragments, both visited, so half the
-                // window tests each pair once.
-                for &cell in &self.queue[span] {
-                    m.cell(cell as usize, fragments_only, parent, size);
-                }
-            }
-        } else {
-            for cell in 0..rows * cols {
-                m.cell(cell, true, parent, size);
-            }
         }
     }
+}
+
+/// The runs of `labelled` (cells of clusters, row-major, with their final labels in
+/// `labels`): maximal sequences of consecutive cells of one cluster along a row, each as
+/// `[first | last << 16, label]` (columns) in `runs`, row by row; `row_runs[r]` is where
+/// row `r`'s runs start (`row_runs[rows]`: their end). Returns the number of runs.
+fn cluster_runs(
+    labelled: &[[u32; 2]],
+    labels: &[u32],
+    div_cols: DivU32,
+    cols: usize,
+    runs: &mut [[u32; 2]],
+    row_runs: &mut [u32],
+) -> usize {
+    let rows = row_runs.len() - 1;
+    let (mut n, mut row) = (0usize, 0usize);
+    row_runs[0] = 0;
+    // The current run's label and last cell (`u32::MAX`: none yet).
+    let (mut cur, mut last) = (LABEL_EMPTY, u32::MAX);
+    for &[cell, _] in labelled {
+        let l = labels[cell as usize];
+        let r = div_cols.div(cell) as usize;
+        if l == cur && cell == last.wrapping_add(1) && r == row {
+            runs[n - 1][0] += 1 << 16;
+            last = cell;
+            continue;
+        }
+        while row < r {
+            row += 1;
+            row_runs[row] = n as u32;
+        }
+        let col = cell - (r * cols) as u32;
+        runs[n] = [col | col << 16, l];
+        n += 1;
+        (cur, last) = (l, cell);
+    }
+    while row < rows {
+        row += 1;
+        row_runs[row] = n as u32;
+    }
+    n
 }
 
 /// The ground under each cell (`out`, row-major as the image): the height of the last
@@ -1421,26 +1559,35 @@ fn ground_under_cells(
     }
 }
 
-/// The lowest and mean height of `cells` over the ground under them ([`ground_under_cells`];
-/// `mean_ground` where a column has none). NaN when the frame has no ground at all (which
-/// fails every test of the height gate).
-fn height_over_ground(
-    cells: &[u32],
+/// Per cluster (`out`, index = label), the lowest and mean height of its cells over the
+/// ground under them ([`ground_under_cells`]; `mean_ground` where a column has none),
+/// summed over its cells in row-major order (`labelled`, with the clusters in `labels`;
+/// `cells`: each cluster's count). NaN when the frame has no ground at all (which fails
+/// every test of the height gate).
+fn heights_over_ground(
+    labelled: &[[u32; 2]],
+    labels: &[u32],
     xyzr: &[[f32; 4]],
     ground: &[f32],
     mean_ground: f32,
-) -> [f32; 2] {
-    let (mut low, mut total) = (f32::INFINITY, 0.0f32);
-    for &cell in cells {
+    cells: &[u32],
+    out: &mut [[f32; 2]],
+) {
+    out.fill([f32::INFINITY, 0.0]);
+    for &[cell, _] in labelled {
         let g = ground[cell as usize];
         let h = xyzr[cell as usize][2] - if g.is_nan() { mean_ground } else { g };
-        low = low.min(h);
-        total += h;
+        let [low, total] = &mut out[labels[cell as usize] as usize];
+        *low = low.min(h);
+        *total += h;
     }
-    if low.is_nan() || total.is_nan() {
-        [f32::NAN; 2]
-    } else {
-        [low, total / cells.len().max(1) as f32]
+    for (o, &n) in out.iter_mut().zip(cells).skip(1) {
+        let [low, total] = *o;
+        *o = if low.is_nan() || total.is_nan() {
+            [f32::NAN; 2]
+        } else {
+            [low, total / n.max(1) as f32]
+        };
     }
 }
 
@@ -1565,9 +1712,99 @@ impl MergeCtx<'_> {
         }
     }
 
+    /// Without a size limit: every pair of cells of two clusters within the window,
+    /// found from the runs of [`cluster_runs`] (`row_runs`: where each row's start;
+    /// `cursor`: scratch, one per row of the window). Each pair is owned by the cell
+    /// whose half window (see [`Self::cell`]) holds the other. The cells of a run whose
+    /// windows wrap around in azimuth (within `mc` columns of the image's edge) look
+    /// one by one ([`Self::cell`]); the rest of the run looks at the runs of the rows
+    /// below that overlap its window and at those that start within `mc` columns after
+    /// it in its own row. Two clusters already in one set are not tested, and two stop being
+    /// tested once they merge: neither changes the sets.
+    fn by_runs(
+        &self,
+        runs: &[[u32; 2]],
+        row_runs: &[u32],
+        cursor: &mut [u32],
+        parent: &mut [u32],
+        size: &mut [u32],
+    ) {
+        let (cols, mc) = (self.cols, self.mc);
+        let span = |run: [u32; 2]| ((run[0] & 0xffff) as usize, (run[0] >> 16) as usize);
+        for row in 0..self.rows {
+            let r_hi = (row + self.mr).min(self.rows - 1);
+            for (dr, c) in cursor[..r_hi - row + 1].iter_mut().enumerate() {
+                *c = row_runs[row + dr];
+            }
+            let own = row_runs[row] as usize..row_runs[row + 1] as usize;
+            for i in own.clone() {
+                let [_, l] = runs[i];
+                let (a0, a1) = span(runs[i]);
+                if let Some(g) = &self.height
+                    && !g.may_pass(l)
+                {
+                    continue;
+                }
+                // The cells whose windows wrap look one by one; the rest of the run
+                // (`a0..=a1` from here on) by runs.
+                let (a0, a1) = (a0.max(mc), a1.min(cols - 1 - mc));
+                for col in (span(runs[i]).0..a0).chain(a1 + 1..span(runs[i]).1 + 1) {
+                    self.cell(row * cols + col, true, parent, size);
+                }
+                if a0 > a1 {
+                    continue;
+                }
+                for r2 in row..r_hi + 1 {
+                    let dr = r2 - row;
+                    let sv = self.row_sin[row * (self.mr + 1) + dr];
+                    // The runs that can hold a cell within `mc` columns of this run's:
+                    // on its own row, those after it (the ones before own the pairs);
+                    // below, from the first that does not end before the window.
+                    let (mut j, end) = if dr == 0 {
+                        (i + 1, own.end)
+                    } else {
+                        let end = row_runs[r2 + 1] as usize;
+                        let mut j = cursor[dr] as usize;
+                        while j < end && span(runs[j]).1 + mc < a0 {
+                            j += 1;
+                        }
+                        cursor[dr] = j as u32;
+                        (j, end)
+                    };
+                    while j < end {
+                        let [_, ln] = runs[j];
+                        let (b0, b1) = span(runs[j]);
+                        j += 1;
+                        if b0 > a1 + mc {
+                            break;
+                        }
+                        if ln == l || find(parent, l) == find(parent, ln) {
+                            continue;
+                        }
+                        if let Some(g) = &self.height
+                            && !g.passes(l, ln)
+                        {
+                            continue;
+                        }
+                        'pairs: for col in a0.max(b0.saturating_sub(mc))..a1.min(b1 + mc) + 1 {
+                            let cell = row * cols + col;
+                            for c2 in b0.max(col.saturating_sub(mc))..b1.min(col + mc) + 1 {
+                                let dc = c2 as isize - col as isize;
+                                if self.pair([cell, r2 * cols + c2], [l, ln], dc, sv, parent, size)
+                                {
+                                    break 'pairs;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
     /// Cells `cell` and `nb` of two clusters `l` and `ln` (both labelled, different), `dc`
     /// columns apart, their rows' vertical angle `sv` (sine): merges the two clusters when
-    /// they pass the merge's tests.
+    /// they pass the merge's tests. Returns whether the two are in one set now.
     #[inline]
     fn pair(
         &self,
@@ -1577,7 +1814,7 @@ impl MergeCtx<'_> {
         sv: f32,
         parent: &mut [u32],
         size: &mut [u32],
-    ) {
+    ) -> bool {
         let a = &self.xyzr[cell];
         let da = a[3];
         // First pass: fragments with fragments. Second pass (with a limit):
@@ -1585,17 +1822,17 @@ impl MergeCtx<'_> {
         // in the first (the distance is the same; roots only grow).
         let fragment = self.own[ln as usize] < self.max_cells;
         if self.fragments_only != fragment && self.max_cells != u32::MAX {
-            return;
+            return false;
         }
         if let Some(g) = &self.height
             && !g.passes(l, ln)
         {
-            return;
+            return false;
         }
         if let Some(a) = self.allowed
             && !a.contains(&(l.min(ln), l.max(ln)))
         {
-            return;
+            return false;
         }
         let b = &self.xyzr[nb];
         let dist2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
@@ -1611,19 +1848,22 @@ impl MergeCtx<'_> {
                     && p[1] <= q[3] + g
                     && q[1] <= p[3] + g;
                 if !overlap {
-                    return;
+                    return false;
                 }
             }
         }
         let (ra, rb) = (find(parent, l), find(parent, ln));
-        if ra == rb || (size[ra as usize] >= self.max_cells && size[rb as usize] >= self.max_cells)
-        {
-            return;
+        if ra == rb {
+            return true;
+        }
+        if size[ra as usize] >= self.max_cells && size[rb as usize] >= self.max_cells {
+            return false;
         }
         // The smaller label becomes the root (deterministic).
         let (root, child) = if ra < rb { (ra, rb) } else { (rb, ra) };
         parent[child as usize] = root;
         size[root as usize] += size[child as usize];
+        true
     }
 }
 
@@ -1914,9 +2154,30 @@ fn gather_clusters(
         }
         counts[f as usize] += 1;
     });
+    queue_clusters(
+        labels,
+        &mut counts[..nclusters as usize + 1],
+        cluster_start,
+        queue,
+        labelled,
+    )
+}
+
+/// The queue of [`gather_clusters`] from the numbered clusters (`labels`) and their cell
+/// counts (`counts`, index = label; they become scratch): each cluster's start in
+/// `cluster_start` and its cells, row-major, in `queue`. Returns the number of cells in
+/// clusters.
+fn queue_clusters(
+    labels: &[u32],
+    counts: &mut [u32],
+    cluster_start: &mut Vec<u32>,
+    queue: &mut [u32],
+    labelled: &[[u32; 2]],
+) -> usize {
     // Starts, then the cells (counts become each cluster's write position).
+    cluster_start.clear();
     let mut at = 0u32;
-    for c in &mut counts[1..nclusters as usize + 1] {
+    for c in &mut counts[1..] {
         cluster_start.push(at);
         let n = *c;
         *c = at;

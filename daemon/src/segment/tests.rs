@@ -1034,3 +1034,219 @@ fn the_recovered_cells_as_a_driver_layout_give_the_same_segments() {
         assert_eq!(output_hashes(&mut seg, &pts, Some(&layout)).1, summaries);
     }
 }
+
+/// Fragment merging without a size limit scans by runs of one cluster's cells; it must
+/// find the sets that testing every cell's window finds. A size limit larger than any
+/// cluster (`1 << 30`) takes the cell-by-cell scan with the same sets: every cluster is
+/// a fragment, so every pair is tested in the first pass and none in the second.
+#[test]
+fn merging_by_runs_finds_the_sets_of_the_cell_by_cell_scan() {
+    let vlp = vlp16();
+    let configs = [
+        porous(),
+        SegmentationConfig::above_ground(),
+        SegmentationConfig {
+            merge_footprint_m: 0.3,
+            merge_max_cells: 0,
+            merge_cols: 4,
+            merge_rows: 2,
+            ..Default::default()
+        },
+        // A wide window: runs of many rows and columns, and windows that wrap.
+        SegmentationConfig {
+            merge_distance_m: 0.6,
+            merge_spacings: 2.0,
+            merge_max_cells: 0,
+            merge_cols: 9,
+            merge_rows: 3,
+            ..Default::default()
+        },
+    ];
+    let b = Aabb {
+        min: [10.0, -2.0, -1.0],
+        max: [12.0, 2.0, 2.0],
+    };
+    // Behind the sensor too, across the azimuth wrap (columns 0 and `cols - 1`).
+    let behind = Aabb {
+        min: [-12.0, -1.5, -1.0],
+        max: [-10.0, 1.5, 1.5],
+    };
+    let mut scenes = vec![city(&vlp), porous_boxes(&vlp, &[b, behind], 3, 1.0)];
+    scenes.push((scenes[1].0.clone(), Vec::new()));
+    scenes.push((scenes[0].0.clone(), Vec::new()));
+    // Whether merging by runs and cell by cell agree; then whether merging changed the
+    // output at all.
+    fn compare(
+        sensor: &SensorModel,
+        cfg: &SegmentationConfig,
+        pts: &[Point],
+        lay: &[RingColumn],
+    ) -> bool {
+        let lay = (!lay.is_empty()).then_some(lay);
+        let hashes = |cfg: SegmentationConfig| {
+            output_hashes(&mut Segmenter::new(sensor, cfg).expect("s"), pts, lay)
+        };
+        let runs = hashes(cfg.clone());
+        let by_cell = hashes(SegmentationConfig {
+            merge_max_cells: 1 << 30,
+            ..cfg.clone()
+        });
+        assert_eq!(runs, by_cell, "{cfg:?}");
+        let unmerged = hashes(SegmentationConfig {
+            merge_distance_m: 0.0,
+            merge_footprint_m: 0.0,
+            ..cfg.clone()
+        });
+        unmerged != runs
+    }
+    // Per configuration, the outputs compared and those merging changed.
+    let mut counts = [[0usize; 2]; 4];
+    for (k, cfg) in configs.iter().enumerate() {
+        for (pts, lay) in &scenes {
+            counts[k][0] += 1;
+            counts[k][1] += usize::from(compare(&vlp, cfg, pts, lay));
+        }
+    }
+    if let Some(dir) = crate::dataset::shared_data_dir()
+        && let Ok(s) = crate::dataset::Sequence::open(&dir.join("kitti/sequences/00"))
+    {
+        let h64 = SensorModel::by_name("hdl64").expect("hdl64");
+        for &f in s.frames().iter().take(3) {
+            let pts = s.read_scan(f).expect("scan");
+            for (k, cfg) in configs.iter().enumerate() {
+                let cfg = Segmenter::with_kitti_hdl64_rings(cfg.clone());
+                counts[k][0] += 1;
+                counts[k][1] += usize::from(compare(&h64, &cfg, &pts, &[]));
+            }
+        }
+    } else {
+        eprintln!("skipped the KITTI part: ../shared/data absent");
+    }
+    // Each configuration's merging changed outputs (the comparison is not of two
+    // unmerged outputs).
+    eprintln!("outputs compared and changed by merging, per configuration: {counts:?}");
+    assert!(counts.iter().all(|&[n, m]| n >= 4 && m >= 2), "{counts:?}");
+}
+
+/// [`MergeCtx::by_runs`] against every cell's half window ([`MergeCtx::cell`], as the
+/// merge without a size limit scanned before) on random label images: runs of random
+/// labels, ground and empty cells (runs across the azimuth wrap included), returns at
+/// random in a 3 m cube (so that a few pairs pass the 1 m test), windows of 0..2 rows
+/// and 1..5 columns, with and without a height gate. The same sets.
+#[test]
+fn merging_by_runs_matches_every_cells_window_on_random_images() {
+    let mut state = 0x2545_f491_u32;
+    let mut rnd = |n: u32| {
+        state ^= state << 13;
+        state ^= state >> 17;
+        state ^= state << 5;
+        state % n
+    };
+    let (mut nontrivial, mut wrapping) = (0, 0);
+    for case in 0..400 {
+        let rows = 2 + rnd(6) as usize;
+        let cols = 12 + rnd(30) as usize;
+        let (mr, mc) = (rnd(3) as usize, 1 + rnd(5) as usize);
+        let k = 12u32;
+        let mut labels = Vec::with_capacity(rows * cols);
+        while labels.len() < rows * cols {
+            let l = match rnd(8) {
+                0 => LABEL_EMPTY,
+                1 => LABEL_GROUND,
+                _ => 1 + rnd(k),
+            };
+            for _ in 0..1 + rnd(6) {
+                labels.push(l);
+            }
+        }
+        labels.truncate(rows * cols);
+        let xyzr: Vec<[f32; 4]> = (0..rows * cols)
+            .map(|_| {
+                let p = [0, 0, 0].map(|_| rnd(3000) as f32 / 1000.0 + 0.5);
+                [
+                    p[0],
+                    p[1],
+                    p[2],
+                    (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt(),
+                ]
+            })
+            .collect();
+        let mut own = vec![0u32; k as usize + 1];
+        for &l in &labels {
+            if l < LABEL_EMPTY {
+                own[l as usize] += 1;
+            }
+        }
+        let heights: Vec<[f32; 2]> = (0..=k).map(|_| [rnd(10) as f32 / 10.0, 0.0]).collect();
+        let (row_sin, col_sin) = (vec![0.0; rows * (mr + 1)], vec![0.0; mc + 1]);
+        let xy = vec![[0.0f32; 4]; k as usize + 1];
+        let m = MergeCtx {
+            cols,
+            rows,
+            mr,
+            mc,
+            fixed2: 1.0,
+            sp2: 0.0,
+            max_cells: u32::MAX,
+            fragments_only: false,
+            div_cols: DivU32::new(cols as u32),
+            labels: &labels,
+            xyzr: &xyzr,
+            row_sin: &row_sin,
+            col_sin: &col_sin,
+            own: &own,
+            footprint_m: 0.0,
+            xy: &xy,
+            height: (case % 3 == 0).then(|| HeightGate {
+                cluster: &heights,
+                min_m: 0.3,
+                min_mean_m: f32::INFINITY,
+            }),
+            allowed: None,
+        };
+        let fresh = || ((0..=k).collect::<Vec<u32>>(), own.clone());
+        let (mut p_cells, mut s_cells) = fresh();
+        for cell in 0..rows * cols {
+            m.cell(cell, true, &mut p_cells, &mut s_cells);
+        }
+        let labelled: Vec<[u32; 2]> = (0..rows * cols)
+            .filter(|&c| labels[c] < LABEL_EMPTY)
+            .map(|c| [c as u32, 0])
+            .collect();
+        let mut runs = vec![[0u32; 2]; rows * cols];
+        let mut row_runs = vec![0u32; rows + 1];
+        let n = cluster_runs(
+            &labelled,
+            &labels,
+            m.div_cols,
+            cols,
+            &mut runs,
+            &mut row_runs,
+        );
+        let (mut p_runs, mut s_runs) = fresh();
+        let mut cursor = vec![0u32; mr + 1];
+        m.by_runs(&runs[..n], &row_runs, &mut cursor, &mut p_runs, &mut s_runs);
+        let roots = |p: &mut Vec<u32>| (0..=k).map(|l| find(p, l)).collect::<Vec<u32>>();
+        let want = roots(&mut p_cells);
+        assert_eq!(roots(&mut p_runs), want, "case {case}");
+        for l in 0..=k as usize {
+            if want[l] as usize == l {
+                assert_eq!(s_runs[l], s_cells[l], "case {case}, size of {l}");
+            }
+        }
+        nontrivial += usize::from(want.iter().enumerate().any(|(l, &r)| r as usize != l));
+        // A set joined across the wrap: some merged label in the first and last `mc`
+        // columns of a row.
+        wrapping += usize::from((0..rows).any(|r| {
+            (0..mc).any(|c| {
+                let (a, b) = (labels[r * cols + c], labels[r * cols + cols - 1 - c]);
+                a < LABEL_EMPTY && b < LABEL_EMPTY && a != b && want[a as usize] == want[b as usize]
+            })
+        }));
+    }
+    eprintln!("random label images: {nontrivial} of 400 merged, {wrapping} across the wrap");
+    assert!(
+        nontrivial > 300 && wrapping > 50,
+        "{nontrivial}, {wrapping}"
+    );
+}
