@@ -294,6 +294,7 @@ fn bench_load(rng: &mut ChaCha8Rng) {
             scans: 1,
             trajectory_m: 1.0,
             voxel_m: 0.2,
+            segmentation: None,
         },
         segments,
         point_map: oneshot::pose::PointMap::from_parts(points, normals).expect("points"),

@@ -198,7 +198,7 @@ fn localizer(args: &Args) -> anyhow::Result<Localizer> {
     }
     let d = LocalizerConfig::default();
     let config = LocalizerConfig {
-        segmentation: seg_cfg,
+        segmentation: super::map::map_segmentation(&map, seg_cfg),
         k: args.k.unwrap_or(d.k),
         max_candidates: args.max_candidates.unwrap_or(d.max_candidates),
         min_clique: args.min_clique.unwrap_or(d.min_clique),

@@ -46,17 +46,32 @@ pub struct BuildArgs {
     /// Merge radius for repeated observations, metres.
     #[arg(long, default_value_t = MapBuildConfig::default().merge_radius_m)]
     pub merge_radius_m: f32,
+    /// Segmentation config (JSON, `SegmentationConfig`'s keys; missing keys take the
+    /// defaults), e.g. `daemon/assets/segmentation/merge-above-ground.json`. The map
+    /// records it, and `localize` and the daemon segment their scans with the map's.
+    #[arg(long, value_name = "FILE.json")]
+    pub segmentation: Option<PathBuf>,
     /// Output map file (written atomically).
     #[arg(long)]
     pub out: PathBuf,
 }
 
 /// The segmenter for a `--sensor` name: the table, the table the clouds were recorded
-/// with (`source_sensor`, else hdl64 for hdl64-16) and the config (KITTI's ring recovery
-/// for hdl64 clouds).
+/// with (`source_sensor`, else hdl64 for hdl64-16) and the default config (KITTI's ring
+/// recovery for hdl64 clouds).
 pub fn segmenter_for(
     sensor: &str,
     source_sensor: Option<&str>,
+) -> anyhow::Result<(SensorModel, Option<SensorModel>, SegmentationConfig)> {
+    segmenter_with(sensor, source_sensor, SegmentationConfig::default())
+}
+
+/// [`segmenter_for`] with the config `cfg` (KITTI's ring recovery added for hdl64 clouds
+/// where `cfg` sets no ring recovery of its own).
+pub fn segmenter_with(
+    sensor: &str,
+    source_sensor: Option<&str>,
+    cfg: SegmentationConfig,
 ) -> anyhow::Result<(SensorModel, Option<SensorModel>, SegmentationConfig)> {
     let table = SensorModel::by_name(sensor)?;
     let source = match (source_sensor, sensor) {
@@ -65,12 +80,32 @@ pub fn segmenter_for(
         _ => None,
     };
     let cloud_table = source.as_ref().unwrap_or(&table);
-    let cfg = if cloud_table.name == "hdl64" {
-        Segmenter::with_kitti_hdl64_rings(SegmentationConfig::default())
+    let cfg = if cloud_table.name == "hdl64"
+        && cfg.ring_recovery_elevations_deg.is_none()
+        && cfg.ring_origin_z_m == 0.0
+    {
+        Segmenter::with_kitti_hdl64_rings(cfg)
     } else {
-        SegmentationConfig::default()
+        cfg
     };
     Ok((table, source, cfg))
+}
+
+/// A segmentation config file (JSON; missing keys take the defaults).
+pub fn read_segmentation(path: &std::path::Path) -> anyhow::Result<SegmentationConfig> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read segmentation config '{}'", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("segmentation config '{}'", path.display()))
+}
+
+/// The segmentation to localize against `map` with: the one its scans were segmented
+/// with (`map build --segmentation`, recorded in the map), else `default` (maps of
+/// format versions 1 and 2 were segmented with the defaults).
+pub fn map_segmentation(
+    map: &oneshot::map::Map,
+    default: SegmentationConfig,
+) -> SegmentationConfig {
+    map.meta.segmentation.clone().unwrap_or(default)
 }
 
 /// A ready segmenter for `--sensor` / `--source-sensor` (see [`segmenter_for`]).
@@ -182,11 +217,18 @@ pub fn progress(len: usize, what: &str) -> ProgressBar {
 /// Runs `oneshot map ...`.
 pub fn run(cmd: MapCommand) -> anyhow::Result<()> {
     let MapCommand::Build(args) = cmd;
-    let (table, source, cfg) = segmenter_for(&args.sensor, None)?;
+    let base = match &args.segmentation {
+        Some(p) => read_segmentation(p)?,
+        None => SegmentationConfig::default(),
+    };
+    let (table, source, cfg) = segmenter_with(&args.sensor, None, base)?;
     let mut describer = oneshot::describe::by_name(&args.model)?;
     let seq = Sequence::open(&args.dataset)?;
     let frames = select_frames(&seq, args.frames.as_deref())?;
-    let mut seg = Segmenter::new(&table, cfg)?;
+    let mut seg = Segmenter::new(&table, cfg).with_context(|| match &args.segmentation {
+        Some(p) => format!("segmentation config '{}'", p.display()),
+        None => "the default segmentation".to_string(),
+    })?;
     seg.set_source_sensor(source.as_ref())?;
     let config = MapBuildConfig {
         merge_radius_m: args.merge_radius_m,
@@ -278,7 +320,8 @@ pub fn run(cmd: MapCommand) -> anyhow::Result<()> {
     let bytes = std::fs::metadata(&args.out).map(|m| m.len()).unwrap_or(0);
     println!(
         "map {}: {} scans, {} segment observations → {} segments ({:.1} observations each), \
-         trajectory {:.3} km, {} segments/km, point map {} points, {:.1} MB, model {}",
+         trajectory {:.3} km, {} segments/km, point map {} points, {:.1} MB, model {}, \
+         segmentation {}",
         args.out.display(),
         frames.len(),
         observed,
@@ -289,7 +332,10 @@ pub fn run(cmd: MapCommand) -> anyhow::Result<()> {
             .map_or("n/a".to_string(), |v| format!("{v:.0}")),
         map.point_map.len(),
         bytes as f64 / 1e6,
-        map.meta.model_id
+        map.meta.model_id,
+        args.segmentation
+            .as_ref()
+            .map_or("defaults".to_string(), |p| format!("'{}'", p.display()))
     );
     Ok(())
 }

@@ -1,10 +1,10 @@
-//! The map file, version 2 (version 1 is still read). All numbers little-endian; the
+//! The map file, version 3 (versions 1 and 2 are still read). All numbers little-endian; the
 //! file is read whole and validated before anything is used.
 //!
 //! ```text
 //! offset  size  field
 //! 0       8     magic  b"OSHOTMAP"
-//! 8       4     version u32 = 2
+//! 8       4     version u32 = 3
 //! 12      4     descriptor dim u32
 //! 16      8     segment count u64
 //! 24      8     point count u64 (point map)
@@ -18,6 +18,8 @@
 //! ..      8     fused row count u64 (segments with a fused descriptor)              [v2]
 //! ..      32    fused model SHA-256 (zeros without fused descriptors)               [v2]
 //! ..      2     fused model id length u16, then the id (UTF-8; empty without)       [v2]
+//! ..      4     segmentation length u32, then the segmenter's configuration         [v3]
+//!                 (`SegmentationConfig` as JSON, UTF-8; 0: not recorded)
 //! ..            segments section, one record per segment:
 //!                 centroid 3×f32 (map frame, m), extent 3×f32 (m), source frame u32,
 //!                 observations u32, points u32, descriptor dim×f32
@@ -29,8 +31,11 @@
 //! end−4   4     CRC-32 (IEEE, `crc32fast`) of every byte before it
 //! ```
 //!
-//! Version 1 is version 2 without the fields marked `[v2]` (no fused descriptors);
-//! [`load`] reads both, [`save`] writes version 2. The fused descriptors are those of
+//! Version 2 is version 3 without the field marked `[v3]` (the segmentation, so the
+//! defaults'), version 1 is version 2 without the fields marked `[v2]` (no fused
+//! descriptors); [`load`] reads all three, [`save`] writes version 3. The segmentation
+//! is the one the scans were segmented with ([`super::MapMeta::segmentation`]): the
+//! localizer segments the same way. The fused descriptors are those of
 //! the segments seen in the camera when the map was built with `--camera`
 //! ([`super::MapFused`]); the fused model's id and SHA-256 let the localizer refuse
 //! another fused model.
@@ -49,7 +54,9 @@ use std::path::{Path, PathBuf};
 /// The magic bytes.
 pub const MAGIC: [u8; 8] = *b"OSHOTMAP";
 /// The format version written (and the newest read).
-pub const VERSION: u32 = 2;
+pub const VERSION: u32 = 3;
+/// The version before the recorded segmentation.
+pub const VERSION_V2: u32 = 2;
 /// The oldest version read (no fused descriptors).
 pub const VERSION_V1: u32 = 1;
 const FIXED_HEADER: usize = 84;
@@ -180,6 +187,17 @@ fn encode_version(map: &Map, version: u32) -> Vec<u8> {
         let bytes = &id.as_bytes()[..id.len().min(u16::MAX as usize)];
         b.extend_from_slice(&(bytes.len() as u16).to_le_bytes());
         b.extend_from_slice(bytes);
+    }
+    if version >= 3 {
+        // A config serialises (its fields are numbers, booleans and lists of them).
+        let json = map
+            .meta
+            .segmentation
+            .as_ref()
+            .and_then(|c| serde_json::to_vec(c).ok())
+            .unwrap_or_default();
+        b.extend_from_slice(&(json.len() as u32).to_le_bytes());
+        b.extend_from_slice(&json);
     }
     let f3 = |b: &mut Vec<u8>, v: &[f32; 3]| {
         for x in v {
@@ -336,6 +354,14 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Map, MapFileError> {
     } else {
         (0, 0, [0; 32], String::new())
     };
+    // The segmentation's bytes; parsed once the checksum holds.
+    let (seg_at, seg_json) = if version >= 3 {
+        let n = r.u32("segmentation length")? as usize;
+        let at = r.at;
+        (at, r.take(n, "segmentation")?.to_vec())
+    } else {
+        (r.at, Vec::new())
+    };
     if fdim == 0 && n_fused > 0 {
         return Err(MapFileError::Invalid {
             path: p(),
@@ -371,6 +397,17 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Map, MapFileError> {
             computed,
         });
     }
+    let segmentation = if seg_json.is_empty() {
+        None
+    } else {
+        Some(
+            serde_json::from_slice(&seg_json).map_err(|e| MapFileError::Invalid {
+                path: p(),
+                offset: seg_at,
+                why: format!("segmentation: {e}"),
+            })?,
+        )
+    };
     let n_seg = n_seg as usize;
     let n_pts = n_pts as usize;
     let mut s = MapSegments {
@@ -449,6 +486,7 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Map, MapFileError> {
             scans,
             trajectory_m,
             voxel_m,
+            segmentation,
         },
         segments: s,
         point_map,
@@ -516,6 +554,7 @@ mod tests {
                 scans: 4,
                 trajectory_m: 12.5,
                 voxel_m: 0.2,
+                segmentation: None,
             },
             segments: MapSegments {
                 centroids: vec![[1.0, 2.0, 3.0], [-4.0, 5.5, 0.25]],
@@ -565,10 +604,10 @@ mod tests {
             Err(MapFileError::BadMagic { .. })
         ));
         let mut bad = bytes.clone();
-        bad[8] = 3;
+        bad[8] = 4;
         assert!(matches!(
             decode(&bad, path),
-            Err(MapFileError::BadVersion { found: 3, .. })
+            Err(MapFileError::BadVersion { found: 4, .. })
         ));
         // A flipped bit in a descriptor.
         let mut bad = bytes.clone();
@@ -607,25 +646,29 @@ mod tests {
         let path = Path::new("f.map");
         let map = with_fused(small_map("eigen-v1"));
         let bytes = encode(&map);
-        assert_eq!(bytes[8..12], 2u32.to_le_bytes());
-        let back = decode(&bytes, path).expect("v2");
+        assert_eq!(bytes[8..12], 3u32.to_le_bytes());
+        let back = decode(&bytes, path).expect("v3");
         assert_eq!(back.fused, map.fused);
         assert_eq!(
             (back.meta, back.segments),
             (map.meta.clone(), map.segments.clone())
         );
-        // Version 2 without fused descriptors: 4 + 8 + 32 + 2 bytes more than version 1.
+        // Version 2 without fused descriptors: 4 + 8 + 32 + 2 bytes more than version 1;
+        // version 3 without a segmentation 4 more than version 2.
         let plain = small_map("eigen-v1");
-        let v2 = encode(&plain);
+        let v3 = encode(&plain);
+        let v2 = encode_version(&plain, 2);
         let v1 = encode_version(&plain, 1);
         assert_eq!(v1[8..12], 1u32.to_le_bytes());
+        assert_eq!(v2[8..12], 2u32.to_le_bytes());
         assert_eq!(v2.len(), v1.len() + 46);
+        assert_eq!(v3.len(), v2.len() + 4);
         assert_eq!(
             encode_version(&map, 1),
             v1,
             "version 1 has no fused descriptors"
         );
-        for b in [&v1, &v2] {
+        for b in [&v1, &v2, &v3] {
             let m = decode(b, path).expect("load");
             assert_eq!(m.fused, None);
             assert_eq!(m.segments, plain.segments);
@@ -639,6 +682,49 @@ mod tests {
                 "cut {cut}: {e}"
             );
         }
+    }
+
+    /// `bytes` with its checksum made right again.
+    fn resealed(mut bytes: Vec<u8>) -> Vec<u8> {
+        let n = bytes.len() - 4;
+        let crc = crc32fast::hash(&bytes[..n]);
+        bytes[n..].copy_from_slice(&crc.to_le_bytes());
+        bytes
+    }
+
+    #[test]
+    fn the_segmentation_round_trips_and_older_versions_have_none() {
+        let path = Path::new("s.map");
+        let mut map = small_map("eigen-v1");
+        let preset = crate::segment::SegmentationConfig::above_ground();
+        map.meta.segmentation = Some(preset.clone());
+        let bytes = encode(&map);
+        let back = decode(&bytes, path).expect("v3");
+        assert_eq!(back.meta.segmentation, Some(preset));
+        assert_eq!(back.meta, map.meta);
+        assert_eq!(back.segments, map.segments);
+        // Version 2 drops it: such maps were segmented with the defaults.
+        let v2 = decode(&encode_version(&map, 2), path).expect("v2");
+        assert_eq!(v2.meta.segmentation, None);
+        assert_eq!(v2.segments, map.segments);
+        // A recorded segmentation that is not a configuration (checksum right).
+        let json = serde_json::to_vec(&map.meta.segmentation).expect("json");
+        let at = bytes
+            .windows(json.len())
+            .position(|w| w == json)
+            .expect("the JSON in the file");
+        let mut bad = bytes.clone();
+        assert_eq!(bad[at], b'{');
+        bad[at] = b'[';
+        let e = decode(&resealed(bad), path).expect_err("bad json");
+        assert!(
+            matches!(&e, MapFileError::Invalid { why, offset, .. }
+                if why.starts_with("segmentation:") && *offset == at),
+            "{e}"
+        );
+        // Cut inside it: truncated.
+        let e = decode(&bytes[..at + 10], path).expect_err("cut");
+        assert!(matches!(e, MapFileError::Truncated { .. }), "{e}");
     }
 
     #[test]

@@ -46,6 +46,11 @@ pub struct MapMeta {
     pub trajectory_m: f64,
     /// Voxel edge of the point map, metres.
     pub voxel_m: f32,
+    /// The segmentation the scans were segmented with ([`MapBuilder::add_points`] records
+    /// its segmenter's): the localizer segments its scans the same way. `None` for maps
+    /// built from segments made elsewhere ([`MapBuilder::add_scan`]) and for files of
+    /// format versions 1 and 2, which were segmented with the defaults.
+    pub segmentation: Option<crate::segment::SegmentationConfig>,
 }
 
 /// The fused model a map's fused descriptors were made with.
@@ -216,6 +221,7 @@ impl MapBuilder {
                 scans: 0,
                 trajectory_m: 0.0,
                 voxel_m: config.point_map.voxel_m,
+                segmentation: None,
             },
             config,
             segments: MapSegments::default(),
@@ -469,6 +475,35 @@ pub enum MapBuildError {
         /// What differs.
         why: String,
     },
+    /// A scan came with a segmenter configured otherwise than the map's earlier scans
+    /// (a map records one segmentation, [`MapMeta::segmentation`]).
+    #[error(
+        "frame {frame}: segmenter configured otherwise than for the map's earlier scans (one \
+         map, one segmentation)"
+    )]
+    SegmentationChanged {
+        /// The scan's frame.
+        frame: u32,
+    },
+}
+
+impl MapBuilder {
+    /// Records `segmenter`'s configuration as the map's segmentation (first scan) or
+    /// checks that it is the same (later scans).
+    fn record_segmentation(
+        &mut self,
+        segmenter: &crate::segment::Segmenter,
+        frame: u32,
+    ) -> Result<(), MapBuildError> {
+        match &self.meta.segmentation {
+            None => self.meta.segmentation = Some(segmenter.config().clone()),
+            Some(c) if c != segmenter.config() => {
+                return Err(MapBuildError::SegmentationChanged { frame });
+            }
+            Some(_) => {}
+        }
+        Ok(())
+    }
 }
 
 impl MapBuilder {
@@ -483,6 +518,7 @@ impl MapBuilder {
         t_world_lidar: &Isometry3<f64>,
         points: &[crate::cloud::Point],
     ) -> Result<usize, MapBuildError> {
+        self.record_segmentation(segmenter, frame)?;
         let view = segmenter.segment(points, None)?;
         let n = view.len();
         let dim = describer.dim();
@@ -551,6 +587,7 @@ impl MapBuilder {
                 why: format!("the builder stores '{}' (dim {})", meta.model_id, meta.dim),
             });
         }
+        self.record_segmentation(segmenter, frame)?;
         let view = segmenter.segment(points, None)?;
         let n = view.len();
         let dim = describer.dim();
@@ -599,6 +636,46 @@ impl MapBuilder {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_builder_records_one_segmentation() {
+        use crate::describe::SegmentDescriber;
+        use crate::segment::{SegmentationConfig, Segmenter};
+        let s = crate::sensor::SensorModel::by_name("vlp16").expect("vlp16");
+        let (pts, _) = crate::segment::synth::street(&s);
+        let mut d = crate::describe::EigenDescriber::new();
+        let mut b = MapBuilder::new(
+            d.model_id(),
+            d.model_sha256(),
+            d.dim(),
+            "vlp16",
+            MapBuildConfig::default(),
+        );
+        assert_eq!(b.meta.segmentation, None);
+        let preset = SegmentationConfig::above_ground();
+        let mut seg = Segmenter::new(&s, preset.clone()).expect("segmenter");
+        let mut other = Segmenter::new(&s, SegmentationConfig::default()).expect("segmenter");
+        let (mut scratch, pose) = (Vec::new(), Isometry3::identity());
+        let n = b
+            .add_points(&mut seg, &mut d, &mut scratch, 0, &pose, &pts)
+            .expect("first scan");
+        assert!(n > 0);
+        assert_eq!(b.meta.segmentation.as_ref(), Some(&preset));
+        let observed = b.segments.observations.iter().sum::<u32>();
+        let e = b
+            .add_points(&mut other, &mut d, &mut scratch, 1, &pose, &pts)
+            .expect_err("another segmentation");
+        assert!(
+            matches!(e, MapBuildError::SegmentationChanged { frame: 1 }),
+            "{e}"
+        );
+        // Nothing of the refused scan was added.
+        assert_eq!(b.segments.observations.iter().sum::<u32>(), observed);
+        b.add_points(&mut seg, &mut d, &mut scratch, 2, &pose, &pts)
+            .expect("the map's segmentation again");
+        let map = b.finish().expect("map");
+        assert_eq!(map.meta.segmentation, Some(preset));
+    }
 
     fn add(
         b: &mut MapBuilder,

@@ -47,13 +47,15 @@ fn notify(state: &[NotifyState]) {
 
 /// The localizer of a configuration: map, descriptor model and parameters.
 pub fn build_localizer(cfg: &DaemonConfig) -> anyhow::Result<Localizer> {
-    let (table, source, mut seg_cfg) = crate::cli::map::segmenter_for(&cfg.sensor.model, None)?;
-    seg_cfg.max_segments = cfg.localizer.max_segments;
-    seg_cfg.max_points_per_frame = seg_cfg.max_points_per_frame.max(cfg.buffers.max_points);
+    let (table, source, seg_cfg) = crate::cli::map::segmenter_for(&cfg.sensor.model, None)?;
     let describer = oneshot::describe::by_name(&cfg.map.model)
         .with_context(|| format!("config key map.model = {:?}", cfg.map.model))?;
     let map = oneshot::map::load(&cfg.map.path)
         .with_context(|| format!("config key map.path = '{}'", cfg.map.path.display()))?;
+    // The map's segmentation, with this daemon's buffer sizes.
+    let mut seg_cfg = crate::cli::map::map_segmentation(&map, seg_cfg);
+    seg_cfg.max_segments = cfg.localizer.max_segments;
+    seg_cfg.max_points_per_frame = seg_cfg.max_points_per_frame.max(cfg.buffers.max_points);
     oneshot::map::format::check_model(
         &map,
         &cfg.map.path,
