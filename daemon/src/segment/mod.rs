@@ -1539,17 +1539,25 @@ fn ground_under_cells(
     let cols = column.len();
     column.fill(f32::NAN);
     let (mut sum, mut n) = (0.0f64, 0usize);
-    // Bottom-up, row by row through memory.
+    // Bottom-up, row by row through memory: first the ground under each cell (a select,
+    // no branch), then the row's ground returns into the sum (in the same order as one
+    // loop would add them).
     for row in (0..rows).rev() {
-        let base = row * cols;
-        for (col, g) in column.iter_mut().enumerate() {
-            let cell = base + col;
-            if labels[cell] == LABEL_GROUND {
-                *g = xyzr[cell][2];
-                sum += f64::from(*g);
+        let cells = row * cols..(row + 1) * cols;
+        let (labels, xyzr) = (&labels[cells.clone()], &xyzr[cells.clone()]);
+        for ((g, o), (&l, p)) in column
+            .iter_mut()
+            .zip(&mut out[cells])
+            .zip(labels.iter().zip(xyzr))
+        {
+            *g = if l == LABEL_GROUND { p[2] } else { *g };
+            *o = *g;
+        }
+        for (&l, p) in labels.iter().zip(xyzr) {
+            if l == LABEL_GROUND {
+                sum += f64::from(p[2]);
                 n += 1;
             }
-            out[cell] = *g;
         }
     }
     if n > 0 {
@@ -1574,12 +1582,24 @@ fn heights_over_ground(
     out: &mut [[f32; 2]],
 ) {
     out.fill([f32::INFINITY, 0.0]);
+    // The current run's cluster (consecutive cells mostly share one) is summed in
+    // registers and written back when the run ends (each cluster's sum in the same order).
+    let (mut cur, mut acc) = (0usize, [f32::INFINITY, 0.0]);
     for &[cell, _] in labelled {
+        let l = labels[cell as usize] as usize;
+        if l != cur {
+            if let Some(o) = out.get_mut(cur) {
+                *o = acc;
+            }
+            acc = out[l];
+            cur = l;
+        }
         let g = ground[cell as usize];
         let h = xyzr[cell as usize][2] - if g.is_nan() { mean_ground } else { g };
-        let [low, total] = &mut out[labels[cell as usize] as usize];
-        *low = low.min(h);
-        *total += h;
+        acc = [acc[0].min(h), acc[1] + h];
+    }
+    if let Some(o) = out.get_mut(cur) {
+        *o = acc;
     }
     for (o, &n) in out.iter_mut().zip(cells).skip(1) {
         let [low, total] = *o;
