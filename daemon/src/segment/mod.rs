@@ -33,7 +33,10 @@
 //! A third addition: **fragment merging** (`merge_*` keys), after the labelling and
 //! before the size filters, joins clusters whose cells are near in the image and in 3D
 //! (union-find over cluster labels), in two passes limited by `merge_max_cells` so that
-//! only fragments gather. It is off by default (`merge_distance_m` 0): at 0.5 m it
+//! only fragments gather; without the limit, in one pass over the runs of one cluster's
+//! cells along the rows (`MergeCtx::by_runs`: the merged sets do not depend on the order
+//! the pairs are tested in, so only where two clusters meet is looked at). It is off by
+//! default (`merge_distance_m` 0): at 0.5 m it
 //! raised completeness on real KITTI at 16 beams only a little (0.551 → 0.568 on 00)
 //! and cost the localizer the KITTI 05 revisit. Porous
 //! objects (the simulator's tree crowns) need more: `daemon/assets/segmentation/
