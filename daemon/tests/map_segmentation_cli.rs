@@ -110,46 +110,44 @@ fn a_bad_segmentation_file_is_refused_naming_it() {
     let dir = tempfile::tempdir().expect("tmp");
     let world = dir.path().join("world");
     run_ok(&mut sim("urban-loop", 3, "0.003", &world));
-    let bad = dir.path().join("seg.json");
+    // `None`: no file at all.
     for (text, says) in [
-        ("{\"theta_deg\": 10, \"no_such_key\": 1}", "no_such_key"),
-        ("{\"theta_deg\": 95}", "theta_deg"),
-        ("not json", "expected"),
+        (
+            Some("{\"theta_deg\": 10, \"no_such_key\": 1}"),
+            "no_such_key",
+        ),
+        (Some("{\"theta_deg\": 95}"), "theta_deg"),
+        (Some("not json"), "expected"),
+        (None, "cannot read"),
     ] {
-        std::fs::write(&bad, text).expect("write");
+        let file = dir.path().join(if text.is_some() {
+            "seg.json"
+        } else {
+            "missing.json"
+        });
+        if let Some(t) = text {
+            std::fs::write(&file, t).expect("write");
+        }
         let out = oneshot()
             .args(["map", "build", "--sensor", "vlp16", "--model", "eigen"])
             .arg("--dataset")
             .arg(world.join("sequences/00"))
             .arg("--segmentation")
-            .arg(&bad)
+            .arg(&file)
             .arg("--out")
             .arg(dir.path().join("m.map"))
             .output()
             .expect("run");
         let stderr = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success(), "{text}: {stderr}");
-        assert!(stderr.contains(says), "{text}: {stderr}");
+        assert!(!out.status.success(), "{text:?}: {stderr}");
+        assert!(stderr.contains(says), "{text:?}: {stderr}");
         assert!(
-            stderr.contains(&bad.display().to_string()),
-            "{text}: {stderr}"
+            stderr.contains(&file.display().to_string()),
+            "{text:?}: {stderr}"
         );
-        assert!(!dir.path().join("m.map").exists(), "{text}: no map written");
+        assert!(
+            !dir.path().join("m.map").exists(),
+            "{text:?}: no map written"
+        );
     }
-    let missing = dir.path().join("missing.json");
-    let out = oneshot()
-        .args(["map", "build", "--sensor", "vlp16", "--model", "eigen"])
-        .arg("--dataset")
-        .arg(world.join("sequences/00"))
-        .arg("--segmentation")
-        .arg(&missing)
-        .arg("--out")
-        .arg(dir.path().join("m.map"))
-        .output()
-        .expect("run");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !out.status.success() && stderr.contains("missing.json"),
-        "{stderr}"
-    );
 }

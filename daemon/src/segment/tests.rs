@@ -857,6 +857,14 @@ fn city(sensor: &SensorModel) -> (Vec<Point>, Vec<RingColumn>) {
 /// real KITTI frames, against the hashes of the reference implementation (commit
 /// 5fa43d6, before the speed work of issue #3; the KITTI ones updated where stated):
 /// optimisations must not change which point goes to which segment, nor any summary.
+/// Folds a frame's [`output_hashes`] into a sequence's two hashes.
+fn fold_hashes(h: &mut Fnv, hs: &mut Fnv, (a, b): (u64, u64)) {
+    h.word(a as u32);
+    h.word((a >> 32) as u32);
+    hs.word(b as u32);
+    hs.word((b >> 32) as u32);
+}
+
 #[test]
 fn output_is_unchanged_bit_for_bit() {
     let mut got = Vec::new();
@@ -906,11 +914,7 @@ fn output_is_unchanged_bit_for_bit() {
         for &f in s.frames() {
             let pts = s.read_scan(f).expect("scan");
             for seg in [&mut s64, &mut s16, &mut p16] {
-                let (a, b) = output_hashes(seg, &pts, None);
-                h.word(a as u32);
-                h.word((a >> 32) as u32);
-                hs.word(b as u32);
-                hs.word((b >> 32) as u32);
+                fold_hashes(&mut h, &mut hs, output_hashes(seg, &pts, None));
             }
         }
         got.push((h.0, hs.0));
@@ -940,11 +944,7 @@ fn output_is_unchanged_bit_for_bit() {
         let (mut h, mut hs) = (Fnv(0xcbf2_9ce4_8422_2325), Fnv(0xcbf2_9ce4_8422_2325));
         for &f in s.frames() {
             let pts = s.read_scan(f).expect("scan");
-            let (a, b) = output_hashes(&mut a16, &pts, None);
-            h.word(a as u32);
-            h.word((a >> 32) as u32);
-            hs.word(b as u32);
-            hs.word((b >> 32) as u32);
+            fold_hashes(&mut h, &mut hs, output_hashes(&mut a16, &pts, None));
         }
         got.push((h.0, hs.0));
     }
