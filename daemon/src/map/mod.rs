@@ -485,6 +485,17 @@ pub enum MapBuildError {
         /// The scan's frame.
         frame: u32,
     },
+    /// The segmenter's configuration does not survive the map file's JSON (a
+    /// non-finite number, which JSON cannot hold): the map could not say how its scans
+    /// were segmented.
+    #[error(
+        "the segmenter's configuration cannot be recorded in the map (a number that is not \
+         finite?): {why}"
+    )]
+    SegmentationNotRecordable {
+        /// What differs after the JSON round trip.
+        why: String,
+    },
 }
 
 impl MapBuilder {
@@ -496,7 +507,25 @@ impl MapBuilder {
         frame: u32,
     ) -> Result<(), MapBuildError> {
         match &self.meta.segmentation {
-            None => self.meta.segmentation = Some(segmenter.config().clone()),
+            None => {
+                // The file holds it as JSON ([`format`]): check it comes back the same.
+                let c = segmenter.config();
+                let back: Result<crate::segment::SegmentationConfig, _> =
+                    serde_json::to_string(c).and_then(|j| serde_json::from_str(&j));
+                match back {
+                    Ok(b) if &b == c => self.meta.segmentation = Some(b),
+                    Ok(b) => {
+                        return Err(MapBuildError::SegmentationNotRecordable {
+                            why: format!("{c:?} came back as {b:?}"),
+                        });
+                    }
+                    Err(e) => {
+                        return Err(MapBuildError::SegmentationNotRecordable {
+                            why: e.to_string(),
+                        });
+                    }
+                }
+            }
             Some(c) if c != segmenter.config() => {
                 return Err(MapBuildError::SegmentationChanged { frame });
             }
@@ -675,6 +704,27 @@ mod tests {
             .expect("the map's segmentation again");
         let map = b.finish().expect("map");
         assert_eq!(map.meta.segmentation, Some(preset));
+        // A configuration JSON cannot hold is refused, not recorded as something else.
+        let mut b = MapBuilder::new(
+            d.model_id(),
+            d.model_sha256(),
+            d.dim(),
+            "vlp16",
+            MapBuildConfig::default(),
+        );
+        let inf = SegmentationConfig {
+            max_extent_m: f32::INFINITY,
+            ..SegmentationConfig::default()
+        };
+        let mut seg = Segmenter::new(&s, inf).expect("segmenter");
+        let e = b
+            .add_points(&mut seg, &mut d, &mut scratch, 0, &pose, &pts)
+            .expect_err("not recordable");
+        assert!(
+            matches!(e, MapBuildError::SegmentationNotRecordable { .. }),
+            "{e}"
+        );
+        assert_eq!(b.meta.segmentation, None);
     }
 
     fn add(
