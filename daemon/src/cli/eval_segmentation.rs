@@ -5,7 +5,6 @@ use anyhow::{Context, bail};
 use oneshot::dataset::Sequence;
 use oneshot::eval::segmentation::{GROUND_SEGMENT, NO_SEGMENT, Scores, score_scan, view_ids};
 use oneshot::segment::{POINT_GROUND, SegmentationConfig, Segmenter, euclidean};
-use oneshot::sensor::SensorModel;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -47,30 +46,15 @@ pub struct Args {
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let sensor = SensorModel::by_name(&args.sensor)?;
-    let source = match (&args.source_sensor, args.sensor.as_str()) {
-        (Some(s), _) => Some(SensorModel::by_name(s)?),
-        (None, "hdl64-16") => Some(SensorModel::by_name("hdl64")?),
-        _ => None,
-    };
-    let cfg: SegmentationConfig = match &args.config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("cannot read config '{}'", p.display()))?;
-            serde_json::from_str(&text).with_context(|| format!("config '{}'", p.display()))?
-        }
+    let (sensor, source) = super::map::sensor_tables(&args.sensor, args.source_sensor.as_deref())?;
+    let cfg = match &args.config {
+        Some(p) => super::map::read_segmentation(p)?,
         None => SegmentationConfig::default(),
     };
     let cloud_table = source.as_ref().unwrap_or(&sensor);
     let cfg = match args.ring_model.as_str() {
         "kitti-hdl64" => Segmenter::with_kitti_hdl64_rings(cfg),
-        "auto"
-            if cloud_table.name == "hdl64"
-                && cfg.ring_recovery_elevations_deg.is_none()
-                && cfg.ring_origin_z_m == 0.0 =>
-        {
-            Segmenter::with_kitti_hdl64_rings(cfg)
-        }
+        "auto" => super::map::auto_rings(cloud_table, cfg),
         _ => cfg,
     };
     let seq = Sequence::open(&args.dataset)?;

@@ -67,28 +67,43 @@ pub fn segmenter_for(
 }
 
 /// [`segmenter_for`] with the config `cfg` (KITTI's ring recovery added for hdl64 clouds
-/// where `cfg` sets no ring recovery of its own).
+/// where `cfg` sets no ring recovery of its own, [`auto_rings`]).
 pub fn segmenter_with(
     sensor: &str,
     source_sensor: Option<&str>,
     cfg: SegmentationConfig,
 ) -> anyhow::Result<(SensorModel, Option<SensorModel>, SegmentationConfig)> {
+    let (table, source) = sensor_tables(sensor, source_sensor)?;
+    let cfg = auto_rings(source.as_ref().unwrap_or(&table), cfg);
+    Ok((table, source, cfg))
+}
+
+/// The segmenter's table for `--sensor` and the table the clouds were recorded with when
+/// it differs (`source_sensor`, else hdl64 for hdl64-16).
+pub fn sensor_tables(
+    sensor: &str,
+    source_sensor: Option<&str>,
+) -> anyhow::Result<(SensorModel, Option<SensorModel>)> {
     let table = SensorModel::by_name(sensor)?;
     let source = match (source_sensor, sensor) {
         (Some(s), _) => Some(SensorModel::by_name(s)?),
         (None, "hdl64-16") => Some(SensorModel::by_name("hdl64")?),
         _ => None,
     };
-    let cloud_table = source.as_ref().unwrap_or(&table);
-    let cfg = if cloud_table.name == "hdl64"
+    Ok((table, source))
+}
+
+/// `cfg` with KITTI's ring recovery when the clouds' table is hdl64 and `cfg` sets no ring
+/// recovery of its own.
+pub fn auto_rings(cloud_table: &SensorModel, cfg: SegmentationConfig) -> SegmentationConfig {
+    if cloud_table.name == "hdl64"
         && cfg.ring_recovery_elevations_deg.is_none()
         && cfg.ring_origin_z_m == 0.0
     {
         Segmenter::with_kitti_hdl64_rings(cfg)
     } else {
         cfg
-    };
-    Ok((table, source, cfg))
+    }
 }
 
 /// A segmentation config file (JSON; missing keys take the defaults).

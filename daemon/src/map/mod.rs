@@ -673,13 +673,16 @@ mod tests {
         let s = crate::sensor::SensorModel::by_name("vlp16").expect("vlp16");
         let (pts, _) = crate::segment::synth::street(&s);
         let mut d = crate::describe::EigenDescriber::new();
-        let mut b = MapBuilder::new(
-            d.model_id(),
-            d.model_sha256(),
-            d.dim(),
-            "vlp16",
-            MapBuildConfig::default(),
-        );
+        let builder = |d: &crate::describe::EigenDescriber| {
+            MapBuilder::new(
+                d.model_id(),
+                d.model_sha256(),
+                d.dim(),
+                "vlp16",
+                MapBuildConfig::default(),
+            )
+        };
+        let mut b = builder(&d);
         assert_eq!(b.meta.segmentation, None);
         let preset = SegmentationConfig::above_ground();
         let mut seg = Segmenter::new(&s, preset.clone()).expect("segmenter");
@@ -705,13 +708,7 @@ mod tests {
         let map = b.finish().expect("map");
         assert_eq!(map.meta.segmentation, Some(preset));
         // A configuration JSON cannot hold is refused, not recorded as something else.
-        let mut b = MapBuilder::new(
-            d.model_id(),
-            d.model_sha256(),
-            d.dim(),
-            "vlp16",
-            MapBuildConfig::default(),
-        );
+        let mut b = builder(&d);
         let inf = SegmentationConfig {
             max_extent_m: f32::INFINITY,
             ..SegmentationConfig::default()
