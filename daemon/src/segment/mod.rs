@@ -880,7 +880,12 @@ impl Segmenter {
         let cell_label = &mut self.cell_label[..rows * cols];
         let cell_xyzr = &mut self.cell_xyzr[..rows * cols];
         let cell_points = &mut self.cell_points[..rows * cols];
-        for (i, p) in points.iter().enumerate() {
+        for (i, ((p, out_cell), out_range)) in points
+            .iter()
+            .zip(point_cell.iter_mut())
+            .zip(point_range.iter_mut())
+            .enumerate()
+        {
             let r = p.range_m();
             // A finite range above 1 mm implies finite coordinates (a NaN or infinite
             // one makes the range NaN or infinite), so valid points take one test.
@@ -933,8 +938,8 @@ impl Segmenter {
                 continue;
             }
             let cell = row * cols + col;
-            point_cell[i] = cell as u32;
-            point_range[i] = r;
+            *out_cell = cell as u32;
+            *out_range = r;
             let empty = cell_label[cell] == LABEL_EMPTY;
             if !empty {
                 c.cell_collisions += 1;
@@ -2339,6 +2344,41 @@ fn walk_to_interval(
     None
 }
 
+/// [`walk_to_interval`] testing one edge per step: the interval `k` is tested against
+/// both its edges, then the walk goes the way `a` lies, each step testing only the edge
+/// it has not crossed (the one it crossed is the previous interval's other edge, the
+/// same value). The same interval, or `None` where that walk gives none.
+#[inline(always)]
+fn walk_one_way(
+    intervals: &[([f32; 2], u16)],
+    a: f32,
+    b: f32,
+    mut k: usize,
+) -> Option<(usize, usize)> {
+    let (e, col) = intervals.get(k)?;
+    if a < e[0] * b {
+        for _ in 0..MAX_WALK {
+            k = k.checked_sub(1)?;
+            let (e, col) = intervals.get(k)?;
+            if a >= e[0] * b {
+                return Some((*col as usize, k));
+            }
+        }
+        None
+    } else if a >= e[1] * b {
+        for _ in 0..MAX_WALK {
+            k += 1;
+            let (e, col) = intervals.get(k)?;
+            if a < e[1] * b {
+                return Some((*col as usize, k));
+            }
+        }
+        None
+    } else {
+        Some((*col as usize, k))
+    }
+}
+
 /// `SensorModel::nearest_ring` tabulated over `sin(elevation) = z / range`: 16,384 bins
 /// between the table's accepted limits (for `hdl64`, 0.002° per bin), merged into
 /// *regions*, runs of bins with the same row. A point's region is found without a square
@@ -2605,7 +2645,7 @@ impl ColumnEdges {
         let intervals = &self.octants[o];
         if b > 0.0
             && o == state.0
-            && let Some((col, k)) = walk_to_interval(intervals, a, b, state.1)
+            && let Some((col, k)) = walk_one_way(intervals, a, b, state.1)
         {
             return (col, (o, k));
         }
