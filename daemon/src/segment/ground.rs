@@ -127,26 +127,14 @@ pub(crate) fn mark_ground(
     for c0 in (0..cols).step_by(BLOCK) {
         let width = BLOCK.min(cols - c0);
         // Gather the block's returns, per column lowest beam first.
-        counts[..width].fill(0);
-        for row in (0..rows).rev() {
-            let base = row * cols + c0;
-            for (j, (&l, p)) in label[base..base + width]
-                .iter()
-                .zip(&cell_xyzr[base..base + width])
-                .enumerate()
-            {
-                // Written whether or not the cell has a return (no branch on a pattern
-                // that is close to random); an empty cell's entry is overwritten by the
-                // next return of its column or lies beyond its count. `counts[j]` is
-                // below `rows` here, so the entry is inside the column's stride.
-                let at = j * stride + counts[j];
-                block_cells[at] = (base + j) as u32;
-                block_z[at] = p[2];
-                // Squared: the root is taken per column, for its returns only.
-                block_h[at] = p[0] * p[0] + p[1] * p[1];
-                counts[j] += usize::from(l != empty_label);
-            }
-        }
+        gather_block(
+            &label[..rows * cols],
+            &cell_xyzr[..rows * cols],
+            (rows, cols, c0, width, stride),
+            empty_label,
+            (block_cells, block_z, block_h),
+            &mut counts,
+        );
         for (j, &m) in counts[..width].iter().enumerate() {
             if m == 0 {
                 continue;
@@ -262,6 +250,41 @@ pub(crate) fn mark_ground(
         }
     }
     count
+}
+
+/// The returns of columns `c0..c0 + width` (at most [`BLOCK`]), per column lowest beam
+/// first: column `j`'s `counts[j]` returns at `j * stride ..` of the block arrays (cell,
+/// z, horizontal distance squared). Not inlined into [`mark_ground`]: on its own, fewer
+/// of its pointers and lengths go to the stack (HDL-64 ground stage 4 % faster).
+#[inline(never)]
+fn gather_block(
+    label: &[u32],
+    cell_xyzr: &[[f32; 4]],
+    (rows, cols, c0, width, stride): (usize, usize, usize, usize, usize),
+    empty_label: u32,
+    (block_cells, block_z, block_h): (&mut [u32], &mut [f32], &mut [f32]),
+    counts: &mut [usize; BLOCK],
+) {
+    counts[..width].fill(0);
+    for row in (0..rows).rev() {
+        let base = row * cols + c0;
+        for (j, (&l, p)) in label[base..base + width]
+            .iter()
+            .zip(&cell_xyzr[base..base + width])
+            .enumerate()
+        {
+            // Written whether or not the cell has a return (no branch on a pattern that
+            // is close to random); an empty cell's entry is overwritten by the next
+            // return of its column or lies beyond its count. `counts[j]` is below `rows`
+            // here, so the entry is inside the column's stride.
+            let at = j * stride + counts[j];
+            block_cells[at] = (base + j) as u32;
+            block_z[at] = p[2];
+            // Squared: the root is taken per column, for its returns only.
+            block_h[at] = p[0] * p[0] + p[1] * p[1];
+            counts[j] += usize::from(l != empty_label);
+        }
+    }
 }
 
 /// atan2(y, x) over all quadrants within 3e-5 rad (columns are ≥ 1.7e-3 rad wide).
