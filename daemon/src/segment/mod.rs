@@ -2324,32 +2324,11 @@ const MAX_WALK: usize = 3;
 /// From interval `k` of an octant's `([lower, upper) edge of a / b, column)` list, at most
 /// [`MAX_WALK`] steps to the interval holding `a / b` (compared as `a` against
 /// `edge · b`): its column and index, or `None` when the walk leaves the list or runs out.
-#[inline]
-fn walk_to_interval(
-    intervals: &[([f32; 2], u16)],
-    a: f32,
-    b: f32,
-    mut k: usize,
-) -> Option<(usize, usize)> {
-    for _ in 0..MAX_WALK + 1 {
-        let (e, col) = intervals.get(k)?;
-        if a < e[0] * b {
-            k = k.wrapping_sub(1);
-        } else if a >= e[1] * b {
-            k += 1;
-        } else {
-            return Some((*col as usize, k));
-        }
-    }
-    None
-}
-
-/// [`walk_to_interval`] testing one edge per step: the interval `k` is tested against
-/// both its edges, then the walk goes the way `a` lies, each step testing only the edge
-/// it has not crossed (the one it crossed is the previous interval's other edge, the
-/// same value). The same interval, or `None` where that walk gives none.
+/// Interval `k` is tested against both its edges, then the walk goes the way `a` lies,
+/// each step testing only the edge it has not crossed (the one it crossed is the
+/// previous interval's other edge, the same value).
 #[inline(always)]
-fn walk_one_way(
+fn walk_to_interval(
     intervals: &[([f32; 2], u16)],
     a: f32,
     b: f32,
@@ -2645,7 +2624,7 @@ impl ColumnEdges {
         let intervals = &self.octants[o];
         if b > 0.0
             && o == state.0
-            && let Some((col, k)) = walk_one_way(intervals, a, b, state.1)
+            && let Some((col, k)) = walk_to_interval(intervals, a, b, state.1)
         {
             return (col, (o, k));
         }
