@@ -853,10 +853,6 @@ fn city(sensor: &SensorModel) -> (Vec<Point>, Vec<RingColumn>) {
     (pts, lay)
 }
 
-/// The output of the segmenter, bit for bit, on simulated scans and (when present) the
-/// real KITTI frames, against the hashes of the reference implementation (commit
-/// 5fa43d6, before the speed work of issue #3; the KITTI ones updated where stated):
-/// optimisations must not change which point goes to which segment, nor any summary.
 /// Folds a frame's [`output_hashes`] into a sequence's two hashes.
 fn fold_hashes(h: &mut Fnv, hs: &mut Fnv, (a, b): (u64, u64)) {
     h.word(a as u32);
@@ -865,6 +861,10 @@ fn fold_hashes(h: &mut Fnv, hs: &mut Fnv, (a, b): (u64, u64)) {
     hs.word((b >> 32) as u32);
 }
 
+/// The output of the segmenter, bit for bit, on simulated scans and (when present) the
+/// real KITTI frames, against the hashes of the reference implementation (commit
+/// 5fa43d6, before the speed work of issue #3; the KITTI ones updated where stated):
+/// optimisations must not change which point goes to which segment, nor any summary.
 #[test]
 fn output_is_unchanged_bit_for_bit() {
     let mut got = Vec::new();
