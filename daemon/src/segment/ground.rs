@@ -110,6 +110,47 @@ pub(crate) fn mark_ground(
         return 0;
     }
     let (weights, norm) = savgol_weights(cfg.savgol_window).unwrap_or((&[1.0], 1.0));
+    #[cfg(target_arch = "x86_64")]
+    if let Ok(w5) = <&[f32; 5]>::try_from(weights)
+        && std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("popcnt")
+    {
+        // SAFETY: the CPU has AVX2 and POPCNT.
+        return unsafe {
+            mark_ground_avx2(
+                cfg,
+                (rows, cols),
+                cell_xyzr,
+                scratch,
+                (w5, norm),
+                label,
+                (empty_label, ground_label),
+            )
+        };
+    }
+    mark_ground_compacted(
+        cfg,
+        (rows, cols),
+        cell_xyzr,
+        scratch,
+        (weights, norm),
+        label,
+        (empty_label, ground_label),
+    )
+}
+
+/// [`mark_ground`] for any window: each column's returns gathered (compacted) first, then
+/// angles, smoothing and chains column by column. The reference for
+/// [`mark_ground_avx2`], which gives the same labels for a window of 5.
+pub(crate) fn mark_ground_compacted(
+    cfg: &GroundConfig,
+    (rows, cols): (usize, usize),
+    cell_xyzr: &[[f32; 4]],
+    scratch: &mut GroundScratch,
+    (weights, norm): (&[f32], f32),
+    label: &mut [u32],
+    (empty_label, ground_label): (u32, u32),
+) -> usize {
     let half = weights.len() / 2;
     let max_angle = cfg.max_angle_deg.to_radians();
     let mut count = 0;
@@ -252,6 +293,381 @@ pub(crate) fn mark_ground(
     count
 }
 
+/// The thresholds of the ground chain (see [`GroundConfig`]), for the streaming form.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+struct Chain {
+    max_angle: f32,
+    /// `raw_rescue_m`, or −∞ when off (no height difference is at most that).
+    rescue_m: f32,
+    max_step_m: f32,
+    max_start_z_m: f32,
+    /// `trim_m`, or −∞ when off (`z − g` is finite or NaN, never below it).
+    trim_m: f32,
+}
+
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+impl Chain {
+    fn new(cfg: &GroundConfig) -> Self {
+        let off = f32::NEG_INFINITY;
+        Self {
+            max_angle: cfg.max_angle_deg.to_radians(),
+            rescue_m: if cfg.raw_rescue_m > 0.0 {
+                cfg.raw_rescue_m
+            } else {
+                off
+            },
+            max_step_m: cfg.max_step_m,
+            max_start_z_m: cfg.max_start_z_m,
+            trim_m: if cfg.trim_m > 0.0 { cfg.trim_m } else { off },
+        }
+    }
+
+    /// A column's return with smoothed angle `s`, own angle `a` and height `z`, `first`
+    /// when it is the column's lowest, after a last ground return at height `g`: whether
+    /// it is ground, and the chain's height after it (the tests of
+    /// [`mark_ground_compacted`]).
+    fn step(&self, s: f32, a: f32, z: f32, first: bool, g: f32) -> (bool, f32) {
+        let dz = (z - g).abs();
+        let flat = (s < self.max_angle) | ((a < self.max_angle) & (dz <= self.rescue_m));
+        let joins = (dz <= self.max_step_m) | (first & (z <= self.max_start_z_m));
+        let chain = flat & joins;
+        let trimmed = z - g < self.trim_m;
+        (chain | trimmed, if chain { z } else { g })
+    }
+}
+
+/// Columns per AVX2 register.
+#[cfg(target_arch = "x86_64")]
+const LANES: usize = 8;
+/// For each mask of eight lanes, the indices of its set lanes in order, then zeros: a
+/// permutation that moves the set lanes to the front.
+#[cfg(target_arch = "x86_64")]
+static LEFT_PACK: [[u32; LANES]; 256] = {
+    let mut table = [[0u32; LANES]; 256];
+    let mut mask = 0;
+    while mask < 256 {
+        let (mut lane, mut at) = (0, 0);
+        while lane < LANES {
+            if mask & (1 << lane) != 0 {
+                table[mask][at] = lane as u32;
+                at += 1;
+            }
+            lane += 1;
+        }
+        mask += 1;
+    }
+    table
+};
+
+/// [`mark_ground`] for the window of 5 with AVX2, without gathering each column's
+/// returns first: the image is read row by row (lowest beam first) over eight adjacent
+/// columns at once, one register lane per column, in two passes per block of columns:
+///
+/// 1. each return's angle to the last return below it in its column (the square roots,
+///    division and polynomial, which take most of the time and, in a pass of their own,
+///    overlap from row to row);
+/// 2. each lane keeps the last five angles, the last three returns and its chain's
+///    height. A return's smoothed angle needs the two returns above it, so it is judged
+///    when the second of them arrives, and a column's top two returns after its last
+///    row.
+///
+/// The arithmetic is that of [`mark_ground_compacted`] in the same order, with no fused
+/// multiply-adds, so the labels are the same bit for bit (`ground::tests`).
+///
+/// # Safety
+/// The CPU must support AVX2 and POPCNT.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+unsafe fn mark_ground_avx2(
+    cfg: &GroundConfig,
+    (rows, cols): (usize, usize),
+    cell_xyzr: &[[f32; 4]],
+    scratch: &mut GroundScratch,
+    (w, norm): (&[f32; 5], f32),
+    label: &mut [u32],
+    (empty_label, ground_label): (u32, u32),
+) -> usize {
+    use std::arch::x86_64::*;
+    let chain = Chain::new(cfg);
+    let inv_norm = 1.0 / norm;
+    let label = &mut label[..rows * cols];
+    let cell_xyzr = &cell_xyzr[..rows * cols];
+    // Per row of a block, bottom-up: the angles, heights and returns (all bits set) of
+    // the eight lanes.
+    let angle_rows = &mut scratch.h[..rows * LANES];
+    let z_rows = &mut scratch.z[..rows * LANES];
+    let valid_rows = &mut scratch.cell[..rows * LANES];
+    let mut count = 0;
+    // The last block's missing columns: empty lanes.
+    let (mut pad_xyzr, mut pad_label) = ([[0.0f32; 4]; LANES], [empty_label; LANES]);
+    // Cells judged ground and not yet labelled.
+    let (mut pending, mut pending_len) = ([0u32; 16 * LANES], 0usize);
+    let ps = _mm256_set1_ps;
+    let sign = ps(-0.0);
+    let zero = _mm256_setzero_ps();
+    let (max_angle, rescue_m, max_step_m, max_start_z_m, trim_m) = (
+        ps(chain.max_angle),
+        ps(chain.rescue_m),
+        ps(chain.max_step_m),
+        ps(chain.max_start_z_m),
+        ps(chain.trim_m),
+    );
+    let wv = [ps(w[0]), ps(w[1]), ps(w[2]), ps(w[3]), ps(w[4])];
+    let inv_norm_v = ps(inv_norm);
+    let poly = [
+        ps(0.999_866),
+        ps(-0.330_299_5),
+        ps(0.180_141),
+        ps(-0.085_133),
+        ps(0.020_835_1),
+    ];
+    let half_pi = ps(std::f32::consts::FRAC_PI_2);
+    let empty_v = _mm256_set1_epi32(empty_label as i32);
+    let all = _mm256_set1_epi32(-1);
+    let iota = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let (k0, k1, k2, k3) = (
+        _mm256_set1_epi32(0),
+        _mm256_set1_epi32(1),
+        _mm256_set1_epi32(2),
+        _mm256_set1_epi32(3),
+    );
+    for c0 in (0..cols).step_by(LANES) {
+        let width = LANES.min(cols - c0);
+        // (1) Angles. Per lane: whether a return was seen, and the last one's height and
+        // horizontal distance.
+        let (mut seen, mut z_last, mut h_last) = (zero, zero, zero);
+        for (k, row) in (0..rows).rev().enumerate() {
+            let base = row * cols + c0;
+            let (p, l) = if width == LANES {
+                (&cell_xyzr[base..base + LANES], &label[base..base + LANES])
+            } else {
+                pad_xyzr[..width].copy_from_slice(&cell_xyzr[base..base + width]);
+                pad_label[..width].copy_from_slice(&label[base..base + width]);
+                (&pad_xyzr[..], &pad_label[..])
+            };
+            // SAFETY: `p` holds eight cells of four floats and `l` eight labels.
+            let (v0, v1, v2, v3, lv) = unsafe {
+                let q = |i: usize| _mm_loadu_ps(p[i].as_ptr());
+                (
+                    _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(q(0)), q(4)),
+                    _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(q(1)), q(5)),
+                    _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(q(2)), q(6)),
+                    _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(q(3)), q(7)),
+                    _mm256_loadu_si256(l.as_ptr().cast()),
+                )
+            };
+            // Lanes of x, y and z (cells 0–3 in the low half, 4–7 in the high half).
+            let (t0, t1) = (_mm256_unpacklo_ps(v0, v1), _mm256_unpacklo_ps(v2, v3));
+            let t2 = _mm256_unpackhi_ps(v0, v1);
+            let t3 = _mm256_unpackhi_ps(v2, v3);
+            let x = _mm256_shuffle_ps::<0x44>(t0, t1);
+            let y = _mm256_shuffle_ps::<0xEE>(t0, t1);
+            let zn = _mm256_shuffle_ps::<0x44>(t2, t3);
+            let valid = _mm256_castsi256_ps(_mm256_xor_si256(_mm256_cmpeq_epi32(lv, empty_v), all));
+            let h = _mm256_sqrt_ps(_mm256_add_ps(_mm256_mul_ps(x, x), _mm256_mul_ps(y, y)));
+            // `atan2_positive(|Δz|, |Δh|)`; the lowest return has no angle.
+            let dy = _mm256_andnot_ps(sign, _mm256_sub_ps(zn, z_last));
+            let dx = _mm256_andnot_ps(sign, _mm256_sub_ps(h, h_last));
+            let swap = _mm256_cmp_ps::<_CMP_GT_OQ>(dy, dx);
+            let (num, den) = (
+                _mm256_blendv_ps(dy, dx, swap),
+                _mm256_blendv_ps(dx, dy, swap),
+            );
+            let t = _mm256_and_ps(
+                _mm256_div_ps(num, den),
+                _mm256_cmp_ps::<_CMP_GT_OQ>(den, zero),
+            );
+            let t2 = _mm256_mul_ps(t, t);
+            let mut r = _mm256_add_ps(poly[3], _mm256_mul_ps(t2, poly[4]));
+            r = _mm256_add_ps(poly[2], _mm256_mul_ps(t2, r));
+            r = _mm256_add_ps(poly[1], _mm256_mul_ps(t2, r));
+            r = _mm256_mul_ps(t, _mm256_add_ps(poly[0], _mm256_mul_ps(t2, r)));
+            let angle = _mm256_and_ps(seen, _mm256_blendv_ps(r, _mm256_sub_ps(half_pi, r), swap));
+            // SAFETY: row `k` of each buffer holds eight lanes.
+            unsafe {
+                _mm256_storeu_ps(angle_rows[k * LANES..].as_mut_ptr(), angle);
+                _mm256_storeu_ps(z_rows[k * LANES..].as_mut_ptr(), zn);
+                _mm256_storeu_ps(valid_rows[k * LANES..].as_mut_ptr().cast(), valid);
+            }
+            seen = _mm256_or_ps(seen, valid);
+            z_last = _mm256_blendv_ps(z_last, zn, valid);
+            h_last = _mm256_blendv_ps(h_last, h, valid);
+        }
+        // (2) Smoothing and chains. Per lane: returns so far, the last five angles
+        // (oldest first), the last three returns' heights and cells, and the chain's
+        // last ground height (NaN before the first).
+        let mut n = k0;
+        let mut a = [zero; 5];
+        let mut z = [zero; 3];
+        let mut cell = [k0; 3];
+        let mut g = ps(f32::NAN);
+        for (k, row) in (0..rows).rev().enumerate() {
+            // SAFETY: row `k` of each buffer holds eight lanes.
+            let (a_new, zn, valid) = unsafe {
+                (
+                    _mm256_loadu_ps(angle_rows[k * LANES..].as_ptr()),
+                    _mm256_loadu_ps(z_rows[k * LANES..].as_ptr()),
+                    _mm256_loadu_ps(valid_rows[k * LANES..].as_ptr().cast()),
+                )
+            };
+            let is = |k: __m256i| _mm256_castsi256_ps(_mm256_cmpeq_epi32(n, k));
+            let (is0, is1, first, second) = (is(k0), is(k1), is(k2), is(k3));
+            // The second return's angle is the lowest's too (`alpha[0] = alpha[1]`).
+            let na = [a[1], a[2], a[3], _mm256_blendv_ps(a[4], a_new, is1), a_new];
+            // The return two below the new one (return `n − 2`), with its window:
+            // mirrored at the bottom for returns 0 and 1.
+            let r0 = _mm256_blendv_ps(_mm256_blendv_ps(na[0], na[2], second), na[4], first);
+            let r1 = _mm256_blendv_ps(na[1], na[3], first);
+            let mut sm = _mm256_mul_ps(wv[0], r0);
+            sm = _mm256_add_ps(sm, _mm256_mul_ps(wv[1], r1));
+            sm = _mm256_add_ps(sm, _mm256_mul_ps(wv[2], na[2]));
+            sm = _mm256_add_ps(sm, _mm256_mul_ps(wv[3], na[3]));
+            sm = _mm256_add_ps(sm, _mm256_mul_ps(wv[4], na[4]));
+            sm = _mm256_mul_ps(sm, inv_norm_v);
+            // `Chain::step` on the lanes.
+            let zc = z[1];
+            let d = _mm256_sub_ps(zc, g);
+            let dz = _mm256_andnot_ps(sign, d);
+            let flat = _mm256_or_ps(
+                _mm256_cmp_ps::<_CMP_LT_OQ>(sm, max_angle),
+                _mm256_and_ps(
+                    _mm256_cmp_ps::<_CMP_LT_OQ>(na[2], max_angle),
+                    _mm256_cmp_ps::<_CMP_LE_OQ>(dz, rescue_m),
+                ),
+            );
+            let joins = _mm256_or_ps(
+                _mm256_cmp_ps::<_CMP_LE_OQ>(dz, max_step_m),
+                _mm256_and_ps(first, _mm256_cmp_ps::<_CMP_LE_OQ>(zc, max_start_z_m)),
+            );
+            let on_chain = _mm256_and_ps(flat, joins);
+            let ground = _mm256_or_ps(on_chain, _mm256_cmp_ps::<_CMP_LT_OQ>(d, trim_m));
+            let judged = _mm256_andnot_ps(_mm256_or_ps(is0, is1), valid);
+            // The cells judged ground join a list without a branch (a branch on the
+            // lanes' verdicts mispredicts often); the list is written out every few rows.
+            let mark = _mm256_movemask_ps(_mm256_and_ps(judged, ground)) as usize;
+            if pending_len + LANES > pending.len() {
+                count += pending_len;
+                for &c in &pending[..pending_len] {
+                    label[c as usize] = ground_label;
+                }
+                pending_len = 0;
+            }
+            // The marked lanes' cells moved to the front (`LEFT_PACK`) and stored at the
+            // list's end; the list grows by their number.
+            // SAFETY: `LEFT_PACK[mark]` holds eight u32, and `pending` has room for
+            // eight more after `pending_len`.
+            unsafe {
+                let order = _mm256_loadu_si256(LEFT_PACK[mark & 0xff].as_ptr().cast());
+                _mm256_storeu_si256(
+                    pending[pending_len..pending_len + LANES]
+                        .as_mut_ptr()
+                        .cast(),
+                    _mm256_permutevar8x32_epi32(cell[1], order),
+                );
+            }
+            pending_len += mark.count_ones() as usize;
+            g = _mm256_blendv_ps(g, zc, _mm256_and_ps(on_chain, judged));
+            // A lane's state moves on only with a return.
+            for (reg, new) in a.iter_mut().zip(na) {
+                *reg = _mm256_blendv_ps(*reg, new, valid);
+            }
+            let z_next = [z[1], z[2], zn];
+            for (reg, new) in z.iter_mut().zip(z_next) {
+                *reg = _mm256_blendv_ps(*reg, new, valid);
+            }
+            let here = _mm256_add_epi32(_mm256_set1_epi32((row * cols + c0) as i32), iota);
+            let cell_next = [cell[1], cell[2], here];
+            for (reg, new) in cell.iter_mut().zip(cell_next) {
+                *reg = _mm256_castps_si256(_mm256_blendv_ps(
+                    _mm256_castsi256_ps(*reg),
+                    _mm256_castsi256_ps(new),
+                    valid,
+                ));
+            }
+            n = _mm256_sub_epi32(n, _mm256_castps_si256(valid));
+        }
+        count += pending_len;
+        for &c in &pending[..pending_len] {
+            label[c as usize] = ground_label;
+        }
+        pending_len = 0;
+        // Each column's top two returns (or fewer): their windows mirrored at the top.
+        let lanes = |v: __m256| {
+            let mut out = [0.0f32; LANES];
+            // SAFETY: `out` holds eight floats.
+            unsafe { _mm256_storeu_ps(out.as_mut_ptr(), v) };
+            out
+        };
+        let lanes_u = |v: __m256i| {
+            let mut out = [0u32; LANES];
+            // SAFETY: `out` holds eight u32.
+            unsafe { _mm256_storeu_si256(out.as_mut_ptr().cast(), v) };
+            out
+        };
+        let (n_l, g_l) = (lanes_u(n), lanes(g));
+        let a_l = a.map(lanes);
+        let z_l = z.map(lanes);
+        let cell_l = cell.map(lanes_u);
+        for j in 0..width {
+            count += flush_column(
+                &chain,
+                (w, inv_norm),
+                n_l[j] as usize,
+                a_l.map(|r| r[j]),
+                (z_l.map(|r| r[j]), cell_l.map(|r| r[j])),
+                g_l[j],
+                label,
+                ground_label,
+            );
+        }
+    }
+    count
+}
+
+/// The top two returns of a column of `m` (or fewer) for the streaming form: their
+/// windows mirrored at the top as in [`mark_ground_compacted`]. `last_alpha` holds the
+/// column's last five angles and `last_z`, `last_cell` its last three returns, oldest
+/// first; `g` is the chain's height before them. Returns how many were marked ground.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+#[allow(clippy::too_many_arguments)]
+fn flush_column(
+    chain: &Chain,
+    (w, inv_norm): (&[f32; 5], f32),
+    m: usize,
+    last_alpha: [f32; 5],
+    (last_z, last_cell): ([f32; 3], [u32; 3]),
+    mut g: f32,
+    label: &mut [u32],
+    ground_label: u32,
+) -> usize {
+    // Return `r` of the column (one of its last five, or three).
+    let alpha = |r: usize| last_alpha[4 - (m - 1 - r)];
+    let return_at = |r: usize| (last_z[2 - (m - 1 - r)], last_cell[2 - (m - 1 - r)]);
+    let mut count = 0;
+    for c in m.saturating_sub(2)..m {
+        let mut acc = 0.0;
+        for (i, wi) in w.iter().enumerate() {
+            let off = c as isize + i as isize - 2;
+            let r = if off < 0 {
+                (-off) as usize
+            } else if off as usize >= m {
+                (2 * (m as isize - 1) - off).max(0) as usize
+            } else {
+                off as usize
+            };
+            acc += wi * alpha(r.min(m - 1));
+        }
+        let (zc, cell) = return_at(c);
+        let ground;
+        (ground, g) = chain.step(acc * inv_norm, alpha(c), zc, c == 0, g);
+        if ground {
+            label[cell as usize] = ground_label;
+            count += 1;
+        }
+    }
+    count
+}
+
 /// The returns of columns `c0..c0 + width` (at most [`BLOCK`]), per column lowest beam
 /// first: column `j`'s `counts[j]` returns at `j * stride ..` of the block arrays (cell,
 /// z, horizontal distance squared). Not inlined into [`mark_ground`]: on its own, fewer
@@ -329,6 +745,153 @@ mod tests {
             let d = d.min((d - std::f32::consts::TAU).abs());
             assert!(d < 3e-5, "{t}: {d}");
         }
+    }
+
+    /// Random range images: a ground plane with kerbs and slopes, objects standing on
+    /// it and clutter, holes of every density (columns with no, one, two... returns).
+    #[cfg(target_arch = "x86_64")]
+    fn random_image(
+        rows: usize,
+        cols: usize,
+        seed: u64,
+        hole_share: f32,
+    ) -> (Vec<[f32; 4]>, Vec<u32>) {
+        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        let mut u = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let mut xyzr = vec![[0.0f32; 4]; rows * cols];
+        let mut label = vec![0u32; rows * cols];
+        for c in 0..cols {
+            let az = c as f32 * 0.01;
+            let object_from = (u() * rows as f32) as usize;
+            let object_m = 2.0 + 20.0 * u();
+            let kerb_m = if u() < 0.3 { 0.15 } else { 0.0 };
+            let column_holes = if u() < 0.2 { 0.9 } else { hole_share };
+            for r in 0..rows {
+                let i = r * cols + c;
+                // Elevations from +2° (row 0) to −25° (the last row).
+                let el = (2.0 - 27.0 * r as f32 / (rows - 1).max(1) as f32).to_radians();
+                let (mut d, mut z);
+                if el < -0.02 {
+                    d = (1.73 / -el.tan()).min(80.0);
+                    z = -1.73 + if d > 8.0 { kerb_m } else { 0.0 } + 0.02 * (u() - 0.5);
+                } else {
+                    d = 30.0;
+                    z = d * el.tan();
+                }
+                if r <= object_from && d > object_m {
+                    // An object's face: the same distance, rising.
+                    d = object_m;
+                    z = d * el.tan();
+                }
+                if u() < 0.05 {
+                    d *= 0.3 + 0.7 * u();
+                    z = d * el.tan() + 0.3 * (u() - 0.5);
+                }
+                xyzr[i] = [d * az.cos(), d * az.sin(), z, (d * d + z * z).sqrt()];
+                label[i] = if u() < column_holes {
+                    // Empty: what an old frame left in the cell, or nothing.
+                    xyzr[i] = if u() < 0.5 {
+                        [0.0; 4]
+                    } else {
+                        [40.0 * u(), -3.0 * u(), 9.0 * u(), 1.0]
+                    };
+                    u32::MAX
+                } else {
+                    u32::MAX - 1
+                };
+            }
+        }
+        (xyzr, label)
+    }
+
+    /// The streaming AVX2 stage labels exactly the cells the compacted one does, for every
+    /// chain setting, on images of several shapes (blocks of eight columns and a partial
+    /// one; columns of 0 to 64 returns).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn streaming_ground_gives_the_compacted_labels() {
+        if !(std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("popcnt"))
+        {
+            eprintln!("skipped: this CPU has no AVX2, so the streaming stage is not used");
+            return;
+        }
+        let configs = [
+            GroundConfig::default(),
+            GroundConfig {
+                trim_m: 0.25,
+                ..GroundConfig::default()
+            },
+            GroundConfig {
+                raw_rescue_m: 0.0,
+                max_step_m: 0.1,
+                ..GroundConfig::default()
+            },
+            GroundConfig {
+                max_angle_deg: 4.0,
+                max_start_z_m: 0.5,
+                trim_m: 0.05,
+                ..GroundConfig::default()
+            },
+        ];
+        let (w, norm) = savgol_weights(5).expect("window of 5");
+        let w5 = <&[f32; 5]>::try_from(w).expect("five weights");
+        let (mut compared, mut ground_seen, mut differ_between_configs) = (0, 0, 0);
+        for (rows, cols) in [(2, 9), (3, 8), (5, 17), (16, 37), (64, 203), (64, 8)] {
+            for (seed, holes) in [(1, 0.0), (2, 0.08), (3, 0.5), (4, 0.85)] {
+                let (xyzr, label) = random_image(rows, cols, seed * 1000 + rows as u64, holes);
+                let mut previous: Option<Vec<u32>> = None;
+                for cfg in &configs {
+                    let mut scratch = GroundScratch::new(rows);
+                    let mut want = label.clone();
+                    let n_want = mark_ground_compacted(
+                        cfg,
+                        (rows, cols),
+                        &xyzr,
+                        &mut scratch,
+                        (w, norm),
+                        &mut want,
+                        (u32::MAX, 7),
+                    );
+                    let mut got = label.clone();
+                    // SAFETY: the CPU has AVX2 and POPCNT (checked above).
+                    let n_got = unsafe {
+                        mark_ground_avx2(
+                            cfg,
+                            (rows, cols),
+                            &xyzr,
+                            &mut scratch,
+                            (w5, norm),
+                            &mut got,
+                            (u32::MAX, 7),
+                        )
+                    };
+                    assert_eq!(got, want, "{rows}x{cols} seed {seed} {cfg:?}");
+                    assert_eq!(n_got, n_want, "{rows}x{cols} seed {seed} {cfg:?}");
+                    assert_eq!(n_got, got.iter().filter(|&&l| l == 7).count());
+                    // `mark_ground` takes the streaming stage for the window of 5.
+                    let mut via = label.clone();
+                    let n_via =
+                        mark_ground(cfg, rows, cols, &xyzr, &mut scratch, &mut via, u32::MAX, 7);
+                    assert_eq!((via, n_via), (got.clone(), n_got));
+                    compared += 1;
+                    ground_seen += n_got;
+                    if previous.as_ref().is_some_and(|p| *p != got) {
+                        differ_between_configs += 1;
+                    }
+                    previous = Some(got);
+                }
+            }
+        }
+        assert_eq!(compared, 6 * 4 * configs.len());
+        // The images have ground, and the settings change the verdicts.
+        assert!(ground_seen > 10_000, "{ground_seen}");
+        assert!(differ_between_configs > 30, "{differ_between_configs}");
     }
 
     #[test]
