@@ -75,6 +75,8 @@ pub(crate) struct GroundScratch {
     h: Vec<f32>,
     alpha: Vec<f32>,
     smooth: Vec<f32>,
+    /// Per row, the streaming form's eight lanes of angles, heights and returns.
+    lanes: Vec<[[f32; 8]; 3]>,
 }
 
 impl GroundScratch {
@@ -86,6 +88,7 @@ impl GroundScratch {
             h: vec![0.0; rows * BLOCK],
             alpha: vec![0.0; rows],
             smooth: vec![0.0; rows],
+            lanes: vec![[[0.0; 8]; 3]; rows],
         }
     }
 }
@@ -161,6 +164,7 @@ pub(crate) fn mark_ground_compacted(
         h: block_h,
         alpha,
         smooth,
+        ..
     } = scratch;
     let stride = *scratch_rows;
     debug_assert_eq!(stride, rows);
@@ -394,9 +398,7 @@ unsafe fn mark_ground_avx2(
     let cell_xyzr = &cell_xyzr[..rows * cols];
     // Per row of a block, bottom-up: the angles, heights and returns (all bits set) of
     // the eight lanes.
-    let angle_rows = &mut scratch.h[..rows * LANES];
-    let z_rows = &mut scratch.z[..rows * LANES];
-    let valid_rows = &mut scratch.cell[..rows * LANES];
+    let row_lanes = &mut scratch.lanes[..rows];
     let mut count = 0;
     // The last block's missing columns: empty lanes.
     let (mut pad_xyzr, mut pad_label) = ([[0.0f32; 4]; LANES], [empty_label; LANES]);
@@ -436,7 +438,7 @@ unsafe fn mark_ground_avx2(
         // (1) Angles. Per lane: whether a return was seen, and the last one's height and
         // horizontal distance.
         let (mut seen, mut z_last, mut h_last) = (zero, zero, zero);
-        for (k, row) in (0..rows).rev().enumerate() {
+        for (row, out) in (0..rows).rev().zip(row_lanes.iter_mut()) {
             let base = row * cols + c0;
             let (p, l) = if width == LANES {
                 (&cell_xyzr[base..base + LANES], &label[base..base + LANES])
@@ -483,11 +485,11 @@ unsafe fn mark_ground_avx2(
             r = _mm256_add_ps(poly[1], _mm256_mul_ps(t2, r));
             r = _mm256_mul_ps(t, _mm256_add_ps(poly[0], _mm256_mul_ps(t2, r)));
             let angle = _mm256_and_ps(seen, _mm256_blendv_ps(r, _mm256_sub_ps(half_pi, r), swap));
-            // SAFETY: row `k` of each buffer holds eight lanes.
+            // SAFETY: each of the row's arrays holds eight floats.
             unsafe {
-                _mm256_storeu_ps(angle_rows[k * LANES..].as_mut_ptr(), angle);
-                _mm256_storeu_ps(z_rows[k * LANES..].as_mut_ptr(), zn);
-                _mm256_storeu_ps(valid_rows[k * LANES..].as_mut_ptr().cast(), valid);
+                _mm256_storeu_ps(out[0].as_mut_ptr(), angle);
+                _mm256_storeu_ps(out[1].as_mut_ptr(), zn);
+                _mm256_storeu_ps(out[2].as_mut_ptr(), valid);
             }
             seen = _mm256_or_ps(seen, valid);
             z_last = _mm256_blendv_ps(z_last, zn, valid);
@@ -501,13 +503,13 @@ unsafe fn mark_ground_avx2(
         let mut z = [zero; 3];
         let mut cell = [k0; 3];
         let mut g = ps(f32::NAN);
-        for (k, row) in (0..rows).rev().enumerate() {
-            // SAFETY: row `k` of each buffer holds eight lanes.
+        for (row, lanes_in) in (0..rows).rev().zip(row_lanes.iter()) {
+            // SAFETY: each of the row's arrays holds eight floats.
             let (a_new, zn, valid) = unsafe {
                 (
-                    _mm256_loadu_ps(angle_rows[k * LANES..].as_ptr()),
-                    _mm256_loadu_ps(z_rows[k * LANES..].as_ptr()),
-                    _mm256_loadu_ps(valid_rows[k * LANES..].as_ptr().cast()),
+                    _mm256_loadu_ps(lanes_in[0].as_ptr()),
+                    _mm256_loadu_ps(lanes_in[1].as_ptr()),
+                    _mm256_loadu_ps(lanes_in[2].as_ptr()),
                 )
             };
             let is = |k: __m256i| _mm256_castsi256_ps(_mm256_cmpeq_epi32(n, k));
