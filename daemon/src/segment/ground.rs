@@ -248,14 +248,7 @@ pub(crate) fn mark_ground_compacted(
                     let mut acc = 0.0;
                     for (j, w) in weights.iter().enumerate() {
                         let off = k as isize + j as isize - half as isize;
-                        let r = if off < 0 {
-                            (-off) as usize
-                        } else if off as usize >= m {
-                            (2 * (m as isize - 1) - off).max(0) as usize
-                        } else {
-                            off as usize
-                        };
-                        acc += w * alpha[r.min(m - 1)];
+                        acc += w * alpha[mirrored(off, m)];
                     }
                     acc
                 };
@@ -295,6 +288,20 @@ pub(crate) fn mark_ground_compacted(
         }
     }
     count
+}
+
+/// Index `off` of a column of `m` ≥ 1 angles, mirrored at both ends (the smoothing
+/// window's borders), within the column.
+#[inline]
+fn mirrored(off: isize, m: usize) -> usize {
+    let r = if off < 0 {
+        (-off) as usize
+    } else if off as usize >= m {
+        (2 * (m as isize - 1) - off).max(0) as usize
+    } else {
+        off as usize
+    };
+    r.min(m - 1)
 }
 
 /// The thresholds of the ground chain (see [`GroundConfig`]), for the streaming form.
@@ -649,15 +656,7 @@ fn flush_column(
     for c in m.saturating_sub(2)..m {
         let mut acc = 0.0;
         for (i, wi) in w.iter().enumerate() {
-            let off = c as isize + i as isize - 2;
-            let r = if off < 0 {
-                (-off) as usize
-            } else if off as usize >= m {
-                (2 * (m as isize - 1) - off).max(0) as usize
-            } else {
-                off as usize
-            };
-            acc += wi * alpha(r.min(m - 1));
+            acc += wi * alpha(mirrored(c as isize + i as isize - 2, m));
         }
         let (zc, cell) = return_at(c);
         let ground;
