@@ -843,7 +843,16 @@ mod tests {
         let (w, norm) = savgol_weights(5).expect("window of 5");
         let w5 = <&[f32; 5]>::try_from(w).expect("five weights");
         let (mut compared, mut ground_seen, mut differ_between_configs) = (0, 0, 0);
-        for (rows, cols) in [(2, 9), (3, 8), (5, 17), (16, 37), (64, 203), (64, 8)] {
+        for (rows, cols) in [
+            (2, 9),
+            (3, 8),
+            (5, 17),
+            (16, 37),
+            (64, 203),
+            (64, 8),
+            (4, 3),
+            (3, 1),
+        ] {
             for (seed, holes) in [(1, 0.0), (2, 0.08), (3, 0.5), (4, 0.85)] {
                 let (xyzr, label) = random_image(rows, cols, seed * 1000 + rows as u64, holes);
                 let mut previous: Option<Vec<u32>> = None;
@@ -889,7 +898,7 @@ mod tests {
                 }
             }
         }
-        assert_eq!(compared, 6 * 4 * configs.len());
+        assert_eq!(compared, 8 * 4 * configs.len());
         // The images have ground, and the settings change the verdicts.
         assert!(ground_seen > 10_000, "{ground_seen}");
         assert!(differ_between_configs > 30, "{differ_between_configs}");
