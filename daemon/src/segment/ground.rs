@@ -76,7 +76,8 @@ pub(crate) struct GroundScratch {
     alpha: Vec<f32>,
     smooth: Vec<f32>,
     /// Per row, the streaming form's eight lanes of angles, heights and returns.
-    lanes: Vec<[[f32; 8]; 3]>,
+    #[cfg(target_arch = "x86_64")]
+    lanes: Vec<[[f32; LANES]; 3]>,
 }
 
 impl GroundScratch {
@@ -88,7 +89,8 @@ impl GroundScratch {
             h: vec![0.0; rows * BLOCK],
             alpha: vec![0.0; rows],
             smooth: vec![0.0; rows],
-            lanes: vec![[[0.0; 8]; 3]; rows],
+            #[cfg(target_arch = "x86_64")]
+            lanes: vec![[[0.0; LANES]; 3]; rows],
         }
     }
 }
