@@ -157,7 +157,7 @@ pub(crate) fn mark_ground_compacted(
     (empty_label, ground_label): (u32, u32),
 ) -> usize {
     let half = weights.len() / 2;
-    let max_angle = cfg.max_angle_deg.to_radians();
+    let chain = Chain::new(cfg);
     let mut count = 0;
     let GroundScratch {
         rows: scratch_rows,
@@ -257,11 +257,8 @@ pub(crate) fn mark_ground_compacted(
                 smooth[k] = acc * inv_norm;
             }
             // Chains from the bottom. `g`: the height of the last ground return, NaN
-            // before the first (every comparison with it is then false, as with none);
-            // the tests are combined without branches.
+            // before the first (every comparison with it is then false, as with none).
             let mut g = f32::NAN;
-            let rescue = cfg.raw_rescue_m > 0.0;
-            let trim = cfg.trim_m > 0.0;
             for (k, (((&sk, &ak), &zk), &cell)) in smooth[..m]
                 .iter()
                 .zip(&alpha[..m])
@@ -269,20 +266,9 @@ pub(crate) fn mark_ground_compacted(
                 .zip(&cells[..m])
                 .enumerate()
             {
-                let dz = (zk - g).abs();
-                // The smoothed angle of a ground return next to an object's foot is raised by
-                // the object's steep angles above it; its own (raw) angle to the return below
-                // still says flat. Accept that when it stays close in height.
-                let flat =
-                    (sk < max_angle) | (rescue & (ak < max_angle) & (dz <= cfg.raw_rescue_m));
-                // A chain starts at the lowest return only.
-                let joins = (dz <= cfg.max_step_m) | ((k == 0) & (zk <= cfg.max_start_z_m));
-                if flat & joins {
-                    label[cell as usize] = ground_label;
-                    count += 1;
-                    g = zk;
-                } else if trim & (zk - g < cfg.trim_m) {
-                    // Foot trim: ground, but not a new chain height.
+                let ground;
+                (ground, g) = chain.step(sk, ak, zk, k == 0, g);
+                if ground {
                     label[cell as usize] = ground_label;
                     count += 1;
                 }
@@ -306,8 +292,7 @@ fn mirrored(off: isize, m: usize) -> usize {
     r.min(m - 1)
 }
 
-/// The thresholds of the ground chain (see [`GroundConfig`]), for the streaming form.
-#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+/// The thresholds of the ground chain (see [`GroundConfig`]).
 struct Chain {
     max_angle: f32,
     /// `raw_rescue_m`, or −∞ when off (no height difference is at most that).
@@ -318,7 +303,6 @@ struct Chain {
     trim_m: f32,
 }
 
-#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 impl Chain {
     fn new(cfg: &GroundConfig) -> Self {
         let off = f32::NEG_INFINITY;
@@ -337,8 +321,12 @@ impl Chain {
 
     /// A column's return with smoothed angle `s`, own angle `a` and height `z`, `first`
     /// when it is the column's lowest, after a last ground return at height `g`: whether
-    /// it is ground, and the chain's height after it (the tests of
-    /// [`mark_ground_compacted`]).
+    /// it is ground, and the chain's height after it. It is flat when its smoothed angle
+    /// is below the threshold, or (the rescue) its own angle is and it stays within
+    /// `rescue_m` of the chain: the smoothed angle of a ground return next to an object's
+    /// foot is raised by the object's steep angles above it. It joins the chain within
+    /// `max_step_m` of it, or, the column's lowest, below `max_start_z_m`. Otherwise the
+    /// foot trim makes it ground without moving the chain. Without branches.
     fn step(&self, s: f32, a: f32, z: f32, first: bool, g: f32) -> (bool, f32) {
         let dz = (z - g).abs();
         let flat = (s < self.max_angle) | ((a < self.max_angle) & (dz <= self.rescue_m));
