@@ -14,6 +14,11 @@
 
 use super::GroundConfig;
 
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+mod lanes;
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+use lanes::{Lanes, MAX_LANES};
+
 /// atan2(y, x) for y, x ≥ 0, within 2e-5 rad (a minimax polynomial; the angles only
 /// feed a smoothing filter and a threshold of several degrees).
 #[inline]
@@ -75,9 +80,9 @@ pub(crate) struct GroundScratch {
     h: Vec<f32>,
     alpha: Vec<f32>,
     smooth: Vec<f32>,
-    /// Per row, the streaming form's eight lanes of angles, heights and returns.
-    #[cfg(target_arch = "x86_64")]
-    lanes: Vec<[[f32; LANES]; 3]>,
+    /// Per row, the streaming form's lanes of angles, heights and returns.
+    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+    lanes: Vec<[[f32; MAX_LANES]; 3]>,
 }
 
 impl GroundScratch {
@@ -89,8 +94,8 @@ impl GroundScratch {
             h: vec![0.0; rows * BLOCK],
             alpha: vec![0.0; rows],
             smooth: vec![0.0; rows],
-            #[cfg(target_arch = "x86_64")]
-            lanes: vec![[[0.0; LANES]; 3]; rows],
+            #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+            lanes: vec![[[0.0; MAX_LANES]; 3]; rows],
         }
     }
 }
@@ -133,6 +138,18 @@ pub(crate) fn mark_ground(
             )
         };
     }
+    #[cfg(target_arch = "aarch64")]
+    if let Ok(w5) = <&[f32; 5]>::try_from(weights) {
+        return mark_ground_neon(
+            cfg,
+            (rows, cols),
+            cell_xyzr,
+            scratch,
+            (w5, norm),
+            label,
+            (empty_label, ground_label),
+        );
+    }
     mark_ground_compacted(
         cfg,
         (rows, cols),
@@ -146,7 +163,7 @@ pub(crate) fn mark_ground(
 
 /// [`mark_ground`] for any window: each column's returns gathered (compacted) first, then
 /// angles, smoothing and chains column by column. The reference for
-/// [`mark_ground_avx2`], which gives the same labels for a window of 5.
+/// [`mark_ground_streaming`], which gives the same labels for a window of 5.
 pub(crate) fn mark_ground_compacted(
     cfg: &GroundConfig,
     (rows, cols): (usize, usize),
@@ -337,32 +354,10 @@ impl Chain {
     }
 }
 
-/// Columns per AVX2 register.
-#[cfg(target_arch = "x86_64")]
-const LANES: usize = 8;
-/// For each mask of eight lanes, the indices of its set lanes in order, then zeros: a
-/// permutation that moves the set lanes to the front.
-#[cfg(target_arch = "x86_64")]
-static LEFT_PACK: [[u32; LANES]; 256] = {
-    let mut table = [[0u32; LANES]; 256];
-    let mut mask = 0;
-    while mask < 256 {
-        let (mut lane, mut at) = (0, 0);
-        while lane < LANES {
-            if mask & (1 << lane) != 0 {
-                table[mask][at] = lane as u32;
-                at += 1;
-            }
-            lane += 1;
-        }
-        mask += 1;
-    }
-    table
-};
-
-/// [`mark_ground`] for the window of 5 with AVX2, without gathering each column's
-/// returns first: the image is read row by row (lowest beam first) over eight adjacent
-/// columns at once, one register lane per column, in two passes per block of columns:
+/// [`mark_ground`] for the window of 5, streamed over the columns of one register
+/// ([`Lanes`]: eight with AVX2, four with NEON), without gathering each column's returns
+/// first: the image is read row by row (lowest beam first) over adjacent columns at
+/// once, one lane per column, in two passes per block of columns:
 ///
 /// 1. each return's angle to the last return below it in its column (the square roots,
 ///    division and polynomial, which take most of the time and, in a pass of their own,
@@ -376,10 +371,10 @@ static LEFT_PACK: [[u32; LANES]; 256] = {
 /// multiply-adds, so the labels are the same bit for bit (`ground::tests`).
 ///
 /// # Safety
-/// The CPU must support AVX2 and POPCNT.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,popcnt")]
-unsafe fn mark_ground_avx2(
+/// The CPU must have `L`'s features.
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+#[inline(always)]
+unsafe fn mark_ground_streaming<L: Lanes>(
     cfg: &GroundConfig,
     (rows, cols): (usize, usize),
     cell_xyzr: &[[f32; 4]],
@@ -388,246 +383,226 @@ unsafe fn mark_ground_avx2(
     label: &mut [u32],
     (empty_label, ground_label): (u32, u32),
 ) -> usize {
-    use std::arch::x86_64::*;
     let chain = Chain::new(cfg);
     let inv_norm = 1.0 / norm;
     let label = &mut label[..rows * cols];
     let cell_xyzr = &cell_xyzr[..rows * cols];
     // Per row of a block, bottom-up: the angles, heights and returns (all bits set) of
-    // the eight lanes.
+    // the lanes.
     let row_lanes = &mut scratch.lanes[..rows];
     let mut count = 0;
     // The last block's missing columns: empty lanes.
-    let (mut pad_xyzr, mut pad_label) = ([[0.0f32; 4]; LANES], [empty_label; LANES]);
+    let (mut pad_xyzr, mut pad_label) = ([[0.0f32; 4]; MAX_LANES], [empty_label; MAX_LANES]);
     // Cells judged ground and not yet labelled.
-    let (mut pending, mut pending_len) = ([0u32; 16 * LANES], 0usize);
-    let ps = _mm256_set1_ps;
-    let sign = ps(-0.0);
-    let zero = _mm256_setzero_ps();
-    let (max_angle, rescue_m, max_step_m, max_start_z_m, trim_m) = (
-        ps(chain.max_angle),
-        ps(chain.rescue_m),
-        ps(chain.max_step_m),
-        ps(chain.max_start_z_m),
-        ps(chain.trim_m),
-    );
-    let wv = [ps(w[0]), ps(w[1]), ps(w[2]), ps(w[3]), ps(w[4])];
-    let inv_norm_v = ps(inv_norm);
-    let poly = [
-        ps(0.999_866),
-        ps(-0.330_299_5),
-        ps(0.180_141),
-        ps(-0.085_133),
-        ps(0.020_835_1),
-    ];
-    let half_pi = ps(std::f32::consts::FRAC_PI_2);
-    let empty_v = _mm256_set1_epi32(empty_label as i32);
-    let all = _mm256_set1_epi32(-1);
-    let iota = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-    let (k0, k1, k2, k3) = (
-        _mm256_set1_epi32(0),
-        _mm256_set1_epi32(1),
-        _mm256_set1_epi32(2),
-        _mm256_set1_epi32(3),
-    );
-    for c0 in (0..cols).step_by(LANES) {
-        let width = LANES.min(cols - c0);
-        // (1) Angles. Per lane: whether a return was seen, and the last one's height and
-        // horizontal distance.
-        let (mut seen, mut z_last, mut h_last) = (zero, zero, zero);
-        for (row, out) in (0..rows).rev().zip(row_lanes.iter_mut()) {
-            let base = row * cols + c0;
-            let (p, l) = if width == LANES {
-                (&cell_xyzr[base..base + LANES], &label[base..base + LANES])
-            } else {
-                pad_xyzr[..width].copy_from_slice(&cell_xyzr[base..base + width]);
-                pad_label[..width].copy_from_slice(&label[base..base + width]);
-                (&pad_xyzr[..], &pad_label[..])
-            };
-            // SAFETY: `p` holds eight cells of four floats and `l` eight labels.
-            let (v0, v1, v2, v3, lv) = unsafe {
-                let q = |i: usize| _mm_loadu_ps(p[i].as_ptr());
-                (
-                    _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(q(0)), q(4)),
-                    _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(q(1)), q(5)),
-                    _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(q(2)), q(6)),
-                    _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(q(3)), q(7)),
-                    _mm256_loadu_si256(l.as_ptr().cast()),
-                )
-            };
-            // Lanes of x, y and z (cells 0–3 in the low half, 4–7 in the high half).
-            let (t0, t1) = (_mm256_unpacklo_ps(v0, v1), _mm256_unpacklo_ps(v2, v3));
-            let t2 = _mm256_unpackhi_ps(v0, v1);
-            let t3 = _mm256_unpackhi_ps(v2, v3);
-            let x = _mm256_shuffle_ps::<0x44>(t0, t1);
-            let y = _mm256_shuffle_ps::<0xEE>(t0, t1);
-            let zn = _mm256_shuffle_ps::<0x44>(t2, t3);
-            let valid = _mm256_castsi256_ps(_mm256_xor_si256(_mm256_cmpeq_epi32(lv, empty_v), all));
-            let h = _mm256_sqrt_ps(_mm256_add_ps(_mm256_mul_ps(x, x), _mm256_mul_ps(y, y)));
-            // `atan2_positive(|Δz|, |Δh|)`; the lowest return has no angle.
-            let dy = _mm256_andnot_ps(sign, _mm256_sub_ps(zn, z_last));
-            let dx = _mm256_andnot_ps(sign, _mm256_sub_ps(h, h_last));
-            let swap = _mm256_cmp_ps::<_CMP_GT_OQ>(dy, dx);
-            let (num, den) = (
-                _mm256_blendv_ps(dy, dx, swap),
-                _mm256_blendv_ps(dx, dy, swap),
-            );
-            let t = _mm256_and_ps(
-                _mm256_div_ps(num, den),
-                _mm256_cmp_ps::<_CMP_GT_OQ>(den, zero),
-            );
-            let t2 = _mm256_mul_ps(t, t);
-            let mut r = _mm256_add_ps(poly[3], _mm256_mul_ps(t2, poly[4]));
-            r = _mm256_add_ps(poly[2], _mm256_mul_ps(t2, r));
-            r = _mm256_add_ps(poly[1], _mm256_mul_ps(t2, r));
-            r = _mm256_mul_ps(t, _mm256_add_ps(poly[0], _mm256_mul_ps(t2, r)));
-            let angle = _mm256_and_ps(seen, _mm256_blendv_ps(r, _mm256_sub_ps(half_pi, r), swap));
-            // SAFETY: each of the row's arrays holds eight floats.
-            unsafe {
-                _mm256_storeu_ps(out[0].as_mut_ptr(), angle);
-                _mm256_storeu_ps(out[1].as_mut_ptr(), zn);
-                _mm256_storeu_ps(out[2].as_mut_ptr(), valid);
+    let (mut pending, mut pending_len) = ([0u32; 16 * MAX_LANES], 0usize);
+    // SAFETY: every `L::` call below needs `L`'s features, which the caller guarantees.
+    unsafe {
+        let ps = |v: f32| L::splat(v);
+        let zero = ps(0.0);
+        let (max_angle, rescue_m, max_step_m, max_start_z_m, trim_m) = (
+            ps(chain.max_angle),
+            ps(chain.rescue_m),
+            ps(chain.max_step_m),
+            ps(chain.max_start_z_m),
+            ps(chain.trim_m),
+        );
+        let wv = [ps(w[0]), ps(w[1]), ps(w[2]), ps(w[3]), ps(w[4])];
+        let inv_norm_v = ps(inv_norm);
+        let poly = [
+            ps(0.999_866),
+            ps(-0.330_299_5),
+            ps(0.180_141),
+            ps(-0.085_133),
+            ps(0.020_835_1),
+        ];
+        let half_pi = ps(std::f32::consts::FRAC_PI_2);
+        let empty_v = L::splat_u(empty_label);
+        let iota = L::iota();
+        let k = [L::splat_u(0), L::splat_u(1), L::splat_u(2), L::splat_u(3)];
+        for c0 in (0..cols).step_by(L::N) {
+            let width = L::N.min(cols - c0);
+            // (1) Angles. Per lane: whether a return was seen, and the last one's height
+            // and horizontal distance.
+            let no = L::lt(zero, zero);
+            let (mut seen, mut z_last, mut h_last) = (no, zero, zero);
+            for (row, out) in (0..rows).rev().zip(row_lanes.iter_mut()) {
+                let base = row * cols + c0;
+                let (p, l) = if width == L::N {
+                    (&cell_xyzr[base..base + L::N], &label[base..base + L::N])
+                } else {
+                    pad_xyzr[..width].copy_from_slice(&cell_xyzr[base..base + width]);
+                    pad_label[..width].copy_from_slice(&label[base..base + width]);
+                    (&pad_xyzr[..], &pad_label[..])
+                };
+                let (x, y, zn, valid) = L::load_cells(p, l, empty_v);
+                let h = L::sqrt(L::add(L::mul(x, x), L::mul(y, y)));
+                // `atan2_positive(|Δz|, |Δh|)`; the lowest return has no angle.
+                let dy = L::abs(L::sub(zn, z_last));
+                let dx = L::abs(L::sub(h, h_last));
+                let swap = L::gt(dy, dx);
+                let (num, den) = (L::select(swap, dx, dy), L::select(swap, dy, dx));
+                let t = L::keep(L::gt(den, zero), L::div(num, den));
+                let t2 = L::mul(t, t);
+                let mut r = L::add(poly[3], L::mul(t2, poly[4]));
+                r = L::add(poly[2], L::mul(t2, r));
+                r = L::add(poly[1], L::mul(t2, r));
+                r = L::mul(t, L::add(poly[0], L::mul(t2, r)));
+                let angle = L::keep(seen, L::select(swap, L::sub(half_pi, r), r));
+                L::store(angle, &mut out[0]);
+                L::store(zn, &mut out[1]);
+                L::store_m(valid, &mut out[2]);
+                seen = L::or(seen, valid);
+                z_last = L::select(valid, zn, z_last);
+                h_last = L::select(valid, h, h_last);
             }
-            seen = _mm256_or_ps(seen, valid);
-            z_last = _mm256_blendv_ps(z_last, zn, valid);
-            h_last = _mm256_blendv_ps(h_last, h, valid);
-        }
-        // (2) Smoothing and chains. Per lane: returns so far, the last five angles
-        // (oldest first), the last three returns' heights and cells, and the chain's
-        // last ground height (NaN before the first).
-        let mut n = k0;
-        let mut a = [zero; 5];
-        let mut z = [zero; 3];
-        let mut cell = [k0; 3];
-        let mut g = ps(f32::NAN);
-        for (row, lanes_in) in (0..rows).rev().zip(row_lanes.iter()) {
-            // SAFETY: each of the row's arrays holds eight floats.
-            let (a_new, zn, valid) = unsafe {
-                (
-                    _mm256_loadu_ps(lanes_in[0].as_ptr()),
-                    _mm256_loadu_ps(lanes_in[1].as_ptr()),
-                    _mm256_loadu_ps(lanes_in[2].as_ptr()),
-                )
-            };
-            let is = |k: __m256i| _mm256_castsi256_ps(_mm256_cmpeq_epi32(n, k));
-            let (is0, is1, first, second) = (is(k0), is(k1), is(k2), is(k3));
-            // The second return's angle is the lowest's too (`alpha[0] = alpha[1]`).
-            let na = [a[1], a[2], a[3], _mm256_blendv_ps(a[4], a_new, is1), a_new];
-            // The return two below the new one (return `n − 2`), with its window:
-            // mirrored at the bottom for returns 0 and 1.
-            let r0 = _mm256_blendv_ps(_mm256_blendv_ps(na[0], na[2], second), na[4], first);
-            let r1 = _mm256_blendv_ps(na[1], na[3], first);
-            let mut sm = _mm256_mul_ps(wv[0], r0);
-            sm = _mm256_add_ps(sm, _mm256_mul_ps(wv[1], r1));
-            sm = _mm256_add_ps(sm, _mm256_mul_ps(wv[2], na[2]));
-            sm = _mm256_add_ps(sm, _mm256_mul_ps(wv[3], na[3]));
-            sm = _mm256_add_ps(sm, _mm256_mul_ps(wv[4], na[4]));
-            sm = _mm256_mul_ps(sm, inv_norm_v);
-            // `Chain::step` on the lanes.
-            let zc = z[1];
-            let d = _mm256_sub_ps(zc, g);
-            let dz = _mm256_andnot_ps(sign, d);
-            let flat = _mm256_or_ps(
-                _mm256_cmp_ps::<_CMP_LT_OQ>(sm, max_angle),
-                _mm256_and_ps(
-                    _mm256_cmp_ps::<_CMP_LT_OQ>(na[2], max_angle),
-                    _mm256_cmp_ps::<_CMP_LE_OQ>(dz, rescue_m),
-                ),
-            );
-            let joins = _mm256_or_ps(
-                _mm256_cmp_ps::<_CMP_LE_OQ>(dz, max_step_m),
-                _mm256_and_ps(first, _mm256_cmp_ps::<_CMP_LE_OQ>(zc, max_start_z_m)),
-            );
-            let on_chain = _mm256_and_ps(flat, joins);
-            let ground = _mm256_or_ps(on_chain, _mm256_cmp_ps::<_CMP_LT_OQ>(d, trim_m));
-            let judged = _mm256_andnot_ps(_mm256_or_ps(is0, is1), valid);
-            // The cells judged ground join a list without a branch (a branch on the
-            // lanes' verdicts mispredicts often); the list is written out every few rows.
-            let mark = _mm256_movemask_ps(_mm256_and_ps(judged, ground)) as usize;
-            if pending_len + LANES > pending.len() {
-                count += pending_len;
-                for &c in &pending[..pending_len] {
-                    label[c as usize] = ground_label;
+            // (2) Smoothing and chains. Per lane: returns so far, the last five angles
+            // (oldest first), the last three returns' heights and cells, and the chain's
+            // last ground height (NaN before the first).
+            let mut n = k[0];
+            let mut a = [zero; 5];
+            let mut z = [zero; 3];
+            let mut cell = [k[0]; 3];
+            let mut g = ps(f32::NAN);
+            for (row, lanes_in) in (0..rows).rev().zip(row_lanes.iter()) {
+                let (a_new, zn, valid) = (
+                    L::load(&lanes_in[0]),
+                    L::load(&lanes_in[1]),
+                    L::load_m(&lanes_in[2]),
+                );
+                let is = |kk| L::eq_u(n, kk);
+                let (is0, is1, first, second) = (is(k[0]), is(k[1]), is(k[2]), is(k[3]));
+                // The second return's angle is the lowest's too (`alpha[0] = alpha[1]`).
+                let na = [a[1], a[2], a[3], L::select(is1, a_new, a[4]), a_new];
+                // The return two below the new one (return `n − 2`), with its window:
+                // mirrored at the bottom for returns 0 and 1.
+                let r0 = L::select(first, na[4], L::select(second, na[2], na[0]));
+                let r1 = L::select(first, na[3], na[1]);
+                let mut sm = L::mul(wv[0], r0);
+                sm = L::add(sm, L::mul(wv[1], r1));
+                sm = L::add(sm, L::mul(wv[2], na[2]));
+                sm = L::add(sm, L::mul(wv[3], na[3]));
+                sm = L::add(sm, L::mul(wv[4], na[4]));
+                sm = L::mul(sm, inv_norm_v);
+                // `Chain::step` on the lanes.
+                let zc = z[1];
+                let d = L::sub(zc, g);
+                let dz = L::abs(d);
+                let flat = L::or(
+                    L::lt(sm, max_angle),
+                    L::and(L::lt(na[2], max_angle), L::le(dz, rescue_m)),
+                );
+                let joins = L::or(
+                    L::le(dz, max_step_m),
+                    L::and(first, L::le(zc, max_start_z_m)),
+                );
+                let on_chain = L::and(flat, joins);
+                let ground = L::or(on_chain, L::lt(d, trim_m));
+                let judged = L::and_not(valid, L::or(is0, is1));
+                // The cells judged ground join a list without a branch (a branch on the
+                // lanes' verdicts mispredicts often); the list is written out every few
+                // rows.
+                let mark = L::bits(L::and(judged, ground));
+                if pending_len + L::N > pending.len() {
+                    count += pending_len;
+                    for &c in &pending[..pending_len] {
+                        label[c as usize] = ground_label;
+                    }
+                    pending_len = 0;
                 }
-                pending_len = 0;
+                // The marked lanes' cells moved to the front and stored at the list's
+                // end; the list grows by their number.
+                L::pack(mark, cell[1], &mut pending[pending_len..pending_len + L::N]);
+                pending_len += mark.count_ones() as usize;
+                g = L::select(L::and(on_chain, judged), zc, g);
+                // A lane's state moves on only with a return.
+                for (reg, new) in a.iter_mut().zip(na) {
+                    *reg = L::select(valid, new, *reg);
+                }
+                let z_next = [z[1], z[2], zn];
+                for (reg, new) in z.iter_mut().zip(z_next) {
+                    *reg = L::select(valid, new, *reg);
+                }
+                let here = L::add_u(L::splat_u((row * cols + c0) as u32), iota);
+                let cell_next = [cell[1], cell[2], here];
+                for (reg, new) in cell.iter_mut().zip(cell_next) {
+                    *reg = L::select_u(valid, new, *reg);
+                }
+                n = L::inc_where(n, valid);
             }
-            // The marked lanes' cells moved to the front (`LEFT_PACK`) and stored at the
-            // list's end; the list grows by their number.
-            // SAFETY: `LEFT_PACK[mark]` holds eight u32, and `pending` has room for
-            // eight more after `pending_len`.
-            unsafe {
-                let order = _mm256_loadu_si256(LEFT_PACK[mark & 0xff].as_ptr().cast());
-                _mm256_storeu_si256(
-                    pending[pending_len..pending_len + LANES]
-                        .as_mut_ptr()
-                        .cast(),
-                    _mm256_permutevar8x32_epi32(cell[1], order),
+            count += pending_len;
+            for &c in &pending[..pending_len] {
+                label[c as usize] = ground_label;
+            }
+            pending_len = 0;
+            // Each column's top two returns (or fewer): their windows mirrored at the top.
+            let (n_l, g_l) = (L::u32s(n), L::f32s(g));
+            let a_l = a.map(|v| L::f32s(v));
+            let z_l = z.map(|v| L::f32s(v));
+            let cell_l = cell.map(|v| L::u32s(v));
+            for j in 0..width {
+                count += flush_column(
+                    &chain,
+                    (w, inv_norm),
+                    n_l[j] as usize,
+                    a_l.map(|r| r[j]),
+                    (z_l.map(|r| r[j]), cell_l.map(|r| r[j])),
+                    g_l[j],
+                    label,
+                    ground_label,
                 );
             }
-            pending_len += mark.count_ones() as usize;
-            g = _mm256_blendv_ps(g, zc, _mm256_and_ps(on_chain, judged));
-            // A lane's state moves on only with a return.
-            for (reg, new) in a.iter_mut().zip(na) {
-                *reg = _mm256_blendv_ps(*reg, new, valid);
-            }
-            let z_next = [z[1], z[2], zn];
-            for (reg, new) in z.iter_mut().zip(z_next) {
-                *reg = _mm256_blendv_ps(*reg, new, valid);
-            }
-            let here = _mm256_add_epi32(_mm256_set1_epi32((row * cols + c0) as i32), iota);
-            let cell_next = [cell[1], cell[2], here];
-            for (reg, new) in cell.iter_mut().zip(cell_next) {
-                *reg = _mm256_castps_si256(_mm256_blendv_ps(
-                    _mm256_castsi256_ps(*reg),
-                    _mm256_castsi256_ps(new),
-                    valid,
-                ));
-            }
-            n = _mm256_sub_epi32(n, _mm256_castps_si256(valid));
-        }
-        count += pending_len;
-        for &c in &pending[..pending_len] {
-            label[c as usize] = ground_label;
-        }
-        pending_len = 0;
-        // Each column's top two returns (or fewer): their windows mirrored at the top.
-        let lanes = |v: __m256| {
-            let mut out = [0.0f32; LANES];
-            // SAFETY: `out` holds eight floats.
-            unsafe { _mm256_storeu_ps(out.as_mut_ptr(), v) };
-            out
-        };
-        let lanes_u = |v: __m256i| {
-            let mut out = [0u32; LANES];
-            // SAFETY: `out` holds eight u32.
-            unsafe { _mm256_storeu_si256(out.as_mut_ptr().cast(), v) };
-            out
-        };
-        let (n_l, g_l) = (lanes_u(n), lanes(g));
-        let a_l = a.map(lanes);
-        let z_l = z.map(lanes);
-        let cell_l = cell.map(lanes_u);
-        for j in 0..width {
-            count += flush_column(
-                &chain,
-                (w, inv_norm),
-                n_l[j] as usize,
-                a_l.map(|r| r[j]),
-                (z_l.map(|r| r[j]), cell_l.map(|r| r[j])),
-                g_l[j],
-                label,
-                ground_label,
-            );
         }
     }
     count
+}
+
+/// [`mark_ground_streaming`] with AVX2 (eight lanes).
+///
+/// # Safety
+/// The CPU must support AVX2 and POPCNT.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+unsafe fn mark_ground_avx2(
+    cfg: &GroundConfig,
+    dims: (usize, usize),
+    cell_xyzr: &[[f32; 4]],
+    scratch: &mut GroundScratch,
+    weights: (&[f32; 5], f32),
+    label: &mut [u32],
+    labels: (u32, u32),
+) -> usize {
+    // SAFETY: this function enables AVX2 and POPCNT, and its caller guarantees them.
+    unsafe {
+        mark_ground_streaming::<lanes::Avx2>(cfg, dims, cell_xyzr, scratch, weights, label, labels)
+    }
+}
+
+/// [`mark_ground_streaming`] with NEON (four lanes), which every aarch64 CPU has.
+#[cfg(target_arch = "aarch64")]
+fn mark_ground_neon(
+    cfg: &GroundConfig,
+    dims: (usize, usize),
+    cell_xyzr: &[[f32; 4]],
+    scratch: &mut GroundScratch,
+    weights: (&[f32; 5], f32),
+    label: &mut [u32],
+    labels: (u32, u32),
+) -> usize {
+    // SAFETY: NEON is part of the aarch64 baseline (the `neon` target feature is on for
+    // every aarch64 target Rust builds for Linux).
+    unsafe {
+        mark_ground_streaming::<lanes::Neon>(cfg, dims, cell_xyzr, scratch, weights, label, labels)
+    }
 }
 
 /// The top two returns of a column of `m` (or fewer) for the streaming form: their
 /// windows mirrored at the top as in [`mark_ground_compacted`]. `last_alpha` holds the
 /// column's last five angles and `last_z`, `last_cell` its last three returns, oldest
 /// first; `g` is the chain's height before them. Returns how many were marked ground.
-#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+#[cfg_attr(
+    not(any(target_arch = "x86_64", target_arch = "aarch64")),
+    allow(dead_code)
+)]
 #[allow(clippy::too_many_arguments)]
 fn flush_column(
     chain: &Chain,
@@ -740,7 +715,7 @@ mod tests {
 
     /// Random range images: a ground plane with kerbs and slopes, objects standing on
     /// it and clutter, holes of every density (columns with no, one, two... returns).
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
     fn random_image(
         rows: usize,
         cols: usize,
@@ -800,15 +775,44 @@ mod tests {
         (xyzr, label)
     }
 
-    /// The streaming AVX2 stage labels exactly the cells the compacted one does, for every
-    /// chain setting, on images of several shapes (blocks of eight columns and a partial
-    /// one; columns of 0 to 64 returns).
-    #[cfg(target_arch = "x86_64")]
+    /// Whether this CPU has a streaming form: AVX2 and POPCNT on x86_64; NEON, on every
+    /// aarch64 CPU.
+    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+    fn streaming_available() -> bool {
+        #[cfg(target_arch = "x86_64")]
+        return std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("popcnt");
+        #[cfg(target_arch = "aarch64")]
+        return true;
+    }
+
+    /// The streaming form on this CPU (where [`streaming_available`]).
+    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+    fn streaming(
+        cfg: &GroundConfig,
+        dims: (usize, usize),
+        xyzr: &[[f32; 4]],
+        scratch: &mut GroundScratch,
+        weights: (&[f32; 5], f32),
+        label: &mut [u32],
+    ) -> usize {
+        assert!(streaming_available());
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU has AVX2 and POPCNT (asserted above).
+        return unsafe {
+            mark_ground_avx2(cfg, dims, xyzr, scratch, weights, label, (u32::MAX, 7))
+        };
+        #[cfg(target_arch = "aarch64")]
+        return mark_ground_neon(cfg, dims, xyzr, scratch, weights, label, (u32::MAX, 7));
+    }
+
+    /// The streaming stage (AVX2's eight lanes or NEON's four) labels exactly the cells
+    /// the compacted one does, for every chain setting, on images of several shapes
+    /// (blocks of lanes and a partial one; columns of 0 to 64 returns).
+    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
     #[test]
     fn streaming_ground_gives_the_compacted_labels() {
-        if !(std::arch::is_x86_feature_detected!("avx2")
-            && std::arch::is_x86_feature_detected!("popcnt"))
-        {
+        if !streaming_available() {
             eprintln!("skipped: this CPU has no AVX2, so the streaming stage is not used");
             return;
         }
@@ -859,18 +863,8 @@ mod tests {
                         (u32::MAX, 7),
                     );
                     let mut got = label.clone();
-                    // SAFETY: the CPU has AVX2 and POPCNT (checked above).
-                    let n_got = unsafe {
-                        mark_ground_avx2(
-                            cfg,
-                            (rows, cols),
-                            &xyzr,
-                            &mut scratch,
-                            (w5, norm),
-                            &mut got,
-                            (u32::MAX, 7),
-                        )
-                    };
+                    let n_got =
+                        streaming(cfg, (rows, cols), &xyzr, &mut scratch, (w5, norm), &mut got);
                     assert_eq!(got, want, "{rows}x{cols} seed {seed} {cfg:?}");
                     assert_eq!(n_got, n_want, "{rows}x{cols} seed {seed} {cfg:?}");
                     assert_eq!(n_got, got.iter().filter(|&&l| l == 7).count());
