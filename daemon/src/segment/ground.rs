@@ -120,27 +120,8 @@ pub(crate) fn mark_ground(
         return 0;
     }
     let (weights, norm) = savgol_weights(cfg.savgol_window).unwrap_or((&[1.0], 1.0));
-    #[cfg(target_arch = "x86_64")]
     if let Ok(w5) = <&[f32; 5]>::try_from(weights)
-        && std::arch::is_x86_feature_detected!("avx2")
-        && std::arch::is_x86_feature_detected!("popcnt")
-    {
-        // SAFETY: the CPU has AVX2 and POPCNT.
-        return unsafe {
-            mark_ground_avx2(
-                cfg,
-                (rows, cols),
-                cell_xyzr,
-                scratch,
-                (w5, norm),
-                label,
-                (empty_label, ground_label),
-            )
-        };
-    }
-    #[cfg(target_arch = "aarch64")]
-    if let Ok(w5) = <&[f32; 5]>::try_from(weights) {
-        return mark_ground_neon(
+        && let Some(count) = mark_ground_lanes(
             cfg,
             (rows, cols),
             cell_xyzr,
@@ -148,7 +129,9 @@ pub(crate) fn mark_ground(
             (w5, norm),
             label,
             (empty_label, ground_label),
-        );
+        )
+    {
+        return count;
     }
     mark_ground_compacted(
         cfg,
@@ -577,9 +560,22 @@ unsafe fn mark_ground_avx2(
     }
 }
 
-/// [`mark_ground_streaming`] with NEON (four lanes), which every aarch64 CPU has.
-#[cfg(target_arch = "aarch64")]
-fn mark_ground_neon(
+/// Whether this CPU has [`mark_ground_streaming`]'s lanes: AVX2 and POPCNT on x86-64
+/// (detected), NEON on aarch64 (every aarch64 CPU has it).
+fn has_lanes() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    let has = std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("popcnt");
+    #[cfg(target_arch = "aarch64")]
+    let has = true;
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+    let has = false;
+    has
+}
+
+/// [`mark_ground_streaming`] with this CPU's lanes (AVX2's eight, NEON's four), or `None`
+/// where it has none ([`has_lanes`]; then the compacted form serves).
+fn mark_ground_lanes(
     cfg: &GroundConfig,
     dims: (usize, usize),
     cell_xyzr: &[[f32; 4]],
@@ -587,12 +583,25 @@ fn mark_ground_neon(
     weights: (&[f32; 5], f32),
     label: &mut [u32],
     labels: (u32, u32),
-) -> usize {
+) -> Option<usize> {
+    if !has_lanes() {
+        return None;
+    }
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: the CPU has AVX2 and POPCNT (`has_lanes`).
+    let count = unsafe { mark_ground_avx2(cfg, dims, cell_xyzr, scratch, weights, label, labels) };
+    #[cfg(target_arch = "aarch64")]
     // SAFETY: NEON is part of the aarch64 baseline (the `neon` target feature is on for
     // every aarch64 target Rust builds for Linux).
-    unsafe {
+    let count = unsafe {
         mark_ground_streaming::<lanes::Neon>(cfg, dims, cell_xyzr, scratch, weights, label, labels)
-    }
+    };
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+    let count = {
+        let _ = (cfg, dims, cell_xyzr, scratch, weights, label, labels);
+        0
+    };
+    Some(count)
 }
 
 /// The top two returns of a column of `m` (or fewer) for the streaming form: their
@@ -775,47 +784,18 @@ mod tests {
         (xyzr, label)
     }
 
-    /// Whether this CPU has a streaming form: AVX2 and POPCNT on x86_64; NEON, on every
-    /// aarch64 CPU.
-    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
-    fn streaming_available() -> bool {
-        #[cfg(target_arch = "x86_64")]
-        return std::arch::is_x86_feature_detected!("avx2")
-            && std::arch::is_x86_feature_detected!("popcnt");
-        #[cfg(target_arch = "aarch64")]
-        return true;
-    }
-
-    /// The streaming form on this CPU (where [`streaming_available`]).
-    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
-    fn streaming(
-        cfg: &GroundConfig,
-        dims: (usize, usize),
-        xyzr: &[[f32; 4]],
-        scratch: &mut GroundScratch,
-        weights: (&[f32; 5], f32),
-        label: &mut [u32],
-    ) -> usize {
-        assert!(streaming_available());
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: the CPU has AVX2 and POPCNT (asserted above).
-        return unsafe {
-            mark_ground_avx2(cfg, dims, xyzr, scratch, weights, label, (u32::MAX, 7))
-        };
-        #[cfg(target_arch = "aarch64")]
-        return mark_ground_neon(cfg, dims, xyzr, scratch, weights, label, (u32::MAX, 7));
-    }
-
     /// The streaming stage (AVX2's eight lanes or NEON's four) labels exactly the cells
     /// the compacted one does, for every chain setting, on images of several shapes
     /// (blocks of lanes and a partial one; columns of 0 to 64 returns).
     #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
     #[test]
     fn streaming_ground_gives_the_compacted_labels() {
-        if !streaming_available() {
+        if !has_lanes() {
             eprintln!("skipped: this CPU has no AVX2, so the streaming stage is not used");
             return;
         }
+        let (w, norm) = savgol_weights(5).expect("window of 5");
+        let w5 = <&[f32; 5]>::try_from(w).expect("five weights");
         let configs = [
             GroundConfig::default(),
             GroundConfig {
@@ -834,8 +814,6 @@ mod tests {
                 ..GroundConfig::default()
             },
         ];
-        let (w, norm) = savgol_weights(5).expect("window of 5");
-        let w5 = <&[f32; 5]>::try_from(w).expect("five weights");
         let (mut compared, mut ground_seen, mut differ_between_configs) = (0, 0, 0);
         for (rows, cols) in [
             (2, 9),
@@ -863,8 +841,16 @@ mod tests {
                         (u32::MAX, 7),
                     );
                     let mut got = label.clone();
-                    let n_got =
-                        streaming(cfg, (rows, cols), &xyzr, &mut scratch, (w5, norm), &mut got);
+                    let n_got = mark_ground_lanes(
+                        cfg,
+                        (rows, cols),
+                        &xyzr,
+                        &mut scratch,
+                        (w5, norm),
+                        &mut got,
+                        (u32::MAX, 7),
+                    )
+                    .expect("this CPU has the lanes");
                     assert_eq!(got, want, "{rows}x{cols} seed {seed} {cfg:?}");
                     assert_eq!(n_got, n_want, "{rows}x{cols} seed {seed} {cfg:?}");
                     assert_eq!(n_got, got.iter().filter(|&&l| l == 7).count());
