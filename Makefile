@@ -49,8 +49,8 @@ test: ort lint
 test-rerun: ort
 	$(CARGO) test -p oneshot --features rerun --test localize_rerun
 
-## test-aarch64: the library tests (oneshot, oneshot-frames) built for aarch64 and run under qemu-user: the
-## NEON code paths and the segmenter's output bit for bit as on x86-64. Needs Debian's qemu-user,
+## test-aarch64: the library tests (oneshot, oneshot-frames) and the segmenter's allocation test built for aarch64
+## and run under qemu-user: the NEON code paths and the segmenter's output bit for bit as on x86-64. Needs Debian's qemu-user,
 ## gcc-aarch64-linux-gnu and libc6-dev-arm64-cross, and `rustup target add aarch64-unknown-linux-gnu`; not part
 ## of `test` (CI has no emulator). The ONNX Runtime tests are skipped: the aarch64 wheel's library crashes
 ## under qemu-user 7.2 (signal 11 in its first session).
@@ -61,6 +61,8 @@ test-aarch64:
 	    || { echo "error: test-aarch64 needs qemu-aarch64 (apt install qemu-user), aarch64-linux-gnu-gcc (apt install gcc-aarch64-linux-gnu libc6-dev-arm64-cross) and the Rust target (rustup target add $(AARCH64))" >&2; exit 2; }
 	CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER="qemu-aarch64 -L /usr/aarch64-linux-gnu" \
 	    $(CARGO) test --release --target $(AARCH64) -p oneshot -p oneshot-frames --lib -- --skip describe::onnx:: --skip describe::fused::
+	CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER="qemu-aarch64 -L /usr/aarch64-linux-gnu" \
+	    $(CARGO) test --release --target $(AARCH64) -p oneshot --test segment_alloc
 
 ## lint-rerun: clippy on the `rerun` feature's code
 lint-rerun:
