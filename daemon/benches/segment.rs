@@ -202,5 +202,18 @@ fn main() {
             Some(&layouts),
             20,
         );
+        // A longer smoothing window (9 angles; the ground stage's streaming form serves the
+        // windows of 5 to 11).
+        let mut window9 = Segmenter::with_kitti_hdl64_rings(cfg.clone());
+        window9.ground.savgol_window = 9;
+        let mut seg64_w9 = Segmenter::new(&h64, window9).expect("segmenter");
+        bench(
+            "kitti_hdl64_window9",
+            "real KITTI 00 scans, 64 beams, ground.savgol_window 9",
+            &mut seg64_w9,
+            &real,
+            None,
+            20,
+        );
     }
 }

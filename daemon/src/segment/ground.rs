@@ -120,17 +120,15 @@ pub(crate) fn mark_ground(
         return 0;
     }
     let (weights, norm) = savgol_weights(cfg.savgol_window).unwrap_or((&[1.0], 1.0));
-    if let Ok(w5) = <&[f32; 5]>::try_from(weights)
-        && let Some(count) = mark_ground_lanes(
-            cfg,
-            (rows, cols),
-            cell_xyzr,
-            scratch,
-            (w5, norm),
-            label,
-            (empty_label, ground_label),
-        )
-    {
+    if let Some(count) = mark_ground_lanes(
+        cfg,
+        (rows, cols),
+        cell_xyzr,
+        scratch,
+        (weights, norm),
+        label,
+        (empty_label, ground_label),
+    ) {
         return count;
     }
     mark_ground_compacted(
@@ -337,7 +335,8 @@ impl Chain {
     }
 }
 
-/// [`mark_ground`] for the window of 5, streamed over the columns of one register
+/// [`mark_ground`] for a window of `W` (5, 7, 9 or 11) angles, streamed over the columns
+/// of one register
 /// ([`Lanes`]: eight with AVX2, four with NEON), without gathering each column's returns
 /// first: the image is read row by row (lowest beam first) over adjacent columns at
 /// once, one lane per column, in two passes per block of columns:
@@ -345,10 +344,10 @@ impl Chain {
 /// 1. each return's angle to the last return below it in its column (the square roots,
 ///    division and polynomial, which take most of the time and, in a pass of their own,
 ///    overlap from row to row);
-/// 2. each lane keeps the last five angles, the last three returns and its chain's
-///    height. A return's smoothed angle needs the two returns above it, so it is judged
-///    when the second of them arrives, and a column's top two returns after its last
-///    row.
+/// 2. each lane keeps the last `W` angles, the last `H = W / 2` returns' heights and
+///    cells, and its chain's height. A return's smoothed angle needs the `W / 2` returns above it, so it is
+///    judged when the last of them arrives, and a column's top `W / 2` returns after its
+///    last row.
 ///
 /// The arithmetic is that of [`mark_ground_compacted`] in the same order, with no fused
 /// multiply-adds, so the labels are the same bit for bit (`ground::tests`).
@@ -357,15 +356,18 @@ impl Chain {
 /// The CPU must have `L`'s features.
 #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 #[inline(always)]
-unsafe fn mark_ground_streaming<L: Lanes>(
+unsafe fn mark_ground_streaming<L: Lanes, const W: usize, const H: usize>(
     cfg: &GroundConfig,
     (rows, cols): (usize, usize),
     cell_xyzr: &[[f32; 4]],
     scratch: &mut GroundScratch,
-    (w, norm): (&[f32; 5], f32),
+    (w, norm): (&[f32; W], f32),
     label: &mut [u32],
     (empty_label, ground_label): (u32, u32),
 ) -> usize {
+    // The window's half: a return is judged when the `h`-th return above it arrives.
+    const { assert!(W % 2 == 1 && H == W / 2 && H >= 1) };
+    let h = H;
     let chain = Chain::new(cfg);
     let inv_norm = 1.0 / norm;
     let label = &mut label[..rows * cols];
@@ -389,7 +391,7 @@ unsafe fn mark_ground_streaming<L: Lanes>(
             ps(chain.max_start_z_m),
             ps(chain.trim_m),
         );
-        let wv = [ps(w[0]), ps(w[1]), ps(w[2]), ps(w[3]), ps(w[4])];
+        let wv = w.map(|v| L::splat(v));
         let inv_norm_v = ps(inv_norm);
         let poly = [
             ps(0.999_866),
@@ -401,7 +403,6 @@ unsafe fn mark_ground_streaming<L: Lanes>(
         let half_pi = ps(std::f32::consts::FRAC_PI_2);
         let empty_v = L::splat_u(empty_label);
         let iota = L::iota();
-        let k = [L::splat_u(0), L::splat_u(1), L::splat_u(2), L::splat_u(3)];
         for c0 in (0..cols).step_by(L::N) {
             let width = L::N.min(cols - c0);
             // (1) Angles. Per lane: whether a return was seen, and the last one's height
@@ -438,13 +439,16 @@ unsafe fn mark_ground_streaming<L: Lanes>(
                 z_last = L::select(valid, zn, z_last);
                 h_last = L::select(valid, h, h_last);
             }
-            // (2) Smoothing and chains. Per lane: returns so far, the last five angles
-            // (oldest first), the last three returns' heights and cells, and the chain's
-            // last ground height (NaN before the first).
-            let mut n = k[0];
-            let mut a = [zero; 5];
-            let mut z = [zero; 3];
-            let mut cell = [k[0]; 3];
+            // (2) Smoothing and chains. Per lane: returns so far, the last `W` returns'
+            // angles and the last `h` returns' heights and cells (oldest first: entry `i`
+            // of `a` is return `n − W + i`, of `z` and `cell` return `n − h + i`), and the
+            // chain's last ground height (NaN before the first). Only what is read is
+            // carried: with `W` heights and cells (some never read) the window of 5's
+            // ground stage measured 10–18 % slower, the chain's height kept on the stack.
+            let mut n = L::splat_u(0);
+            let mut a = [zero; W];
+            let mut z = [zero; H];
+            let mut cell = [n; H];
             let mut g = ps(f32::NAN);
             for (row, lanes_in) in (0..rows).rev().zip(row_lanes.iter()) {
                 let (a_new, zn, valid) = (
@@ -452,27 +456,36 @@ unsafe fn mark_ground_streaming<L: Lanes>(
                     L::load(&lanes_in[1]),
                     L::load_m(&lanes_in[2]),
                 );
-                let is = |kk| L::eq_u(n, kk);
-                let (is0, is1, first, second) = (is(k[0]), is(k[1]), is(k[2]), is(k[3]));
-                // The second return's angle is the lowest's too (`alpha[0] = alpha[1]`).
-                let na = [a[1], a[2], a[3], L::select(is1, a_new, a[4]), a_new];
-                // The return two below the new one (return `n − 2`), with its window:
-                // mirrored at the bottom for returns 0 and 1.
-                let r0 = L::select(first, na[4], L::select(second, na[2], na[0]));
-                let r1 = L::select(first, na[3], na[1]);
-                let mut sm = L::mul(wv[0], r0);
-                sm = L::add(sm, L::mul(wv[1], r1));
-                sm = L::add(sm, L::mul(wv[2], na[2]));
-                sm = L::add(sm, L::mul(wv[3], na[3]));
-                sm = L::add(sm, L::mul(wv[4], na[4]));
+                let is = |k: usize| L::eq_u(n, L::splat_u(k as u32));
+                // The angles shifted by the new one; the second return's angle is the
+                // lowest's too (`alpha[0] = alpha[1]`).
+                let mut na = [zero; W];
+                na[..W - 1].copy_from_slice(&a[1..]);
+                na[W - 1] = a_new;
+                na[W - 2] = L::select(is(1), a_new, a[W - 1]);
+                // Return `c = n − h` is judged, with its window (slot `j` holds return
+                // `c + j − h`): mirrored at the bottom for returns 0 to h − 1, where slot `j`
+                // of a return below 0 takes slot `2h − 2c − j`.
+                let mut win = na;
+                for c in (0..h).rev() {
+                    let at = is(c + h);
+                    for j in 0..h - c {
+                        win[j] = L::select(at, na[2 * h - 2 * c - j], win[j]);
+                    }
+                }
+                let mut sm = L::mul(wv[0], win[0]);
+                for j in 1..W {
+                    sm = L::add(sm, L::mul(wv[j], win[j]));
+                }
                 sm = L::mul(sm, inv_norm_v);
+                let first = is(h);
                 // `Chain::step` on the lanes.
-                let zc = z[1];
+                let zc = z[0];
                 let d = L::sub(zc, g);
                 let dz = L::abs(d);
                 let flat = L::or(
                     L::lt(sm, max_angle),
-                    L::and(L::lt(na[2], max_angle), L::le(dz, rescue_m)),
+                    L::and(L::lt(na[h], max_angle), L::le(dz, rescue_m)),
                 );
                 let joins = L::or(
                     L::le(dz, max_step_m),
@@ -480,7 +493,7 @@ unsafe fn mark_ground_streaming<L: Lanes>(
                 );
                 let on_chain = L::and(flat, joins);
                 let ground = L::or(on_chain, L::lt(d, trim_m));
-                let judged = L::and_not(valid, L::or(is0, is1));
+                let judged = L::and_not(valid, L::lt_u(n, L::splat_u(h as u32)));
                 // The cells judged ground join a list without a branch (a branch on the
                 // lanes' verdicts mispredicts often); the list is written out every few
                 // rows.
@@ -494,22 +507,20 @@ unsafe fn mark_ground_streaming<L: Lanes>(
                 }
                 // The marked lanes' cells moved to the front and stored at the list's
                 // end; the list grows by their number.
-                L::pack(mark, cell[1], &mut pending[pending_len..pending_len + L::N]);
+                L::pack(mark, cell[0], &mut pending[pending_len..pending_len + L::N]);
                 pending_len += mark.count_ones() as usize;
                 g = L::select(L::and(on_chain, judged), zc, g);
                 // A lane's state moves on only with a return.
                 for (reg, new) in a.iter_mut().zip(na) {
                     *reg = L::select(valid, new, *reg);
                 }
-                let z_next = [z[1], z[2], zn];
-                for (reg, new) in z.iter_mut().zip(z_next) {
-                    *reg = L::select(valid, new, *reg);
-                }
                 let here = L::add_u(L::splat_u((row * cols + c0) as u32), iota);
-                let cell_next = [cell[1], cell[2], here];
-                for (reg, new) in cell.iter_mut().zip(cell_next) {
-                    *reg = L::select_u(valid, new, *reg);
+                for i in 0..H - 1 {
+                    z[i] = L::select(valid, z[i + 1], z[i]);
+                    cell[i] = L::select_u(valid, cell[i + 1], cell[i]);
                 }
+                z[H - 1] = L::select(valid, zn, z[H - 1]);
+                cell[H - 1] = L::select_u(valid, here, cell[H - 1]);
                 n = L::inc_where(n, valid);
             }
             count += pending_len;
@@ -517,7 +528,7 @@ unsafe fn mark_ground_streaming<L: Lanes>(
                 label[c as usize] = ground_label;
             }
             pending_len = 0;
-            // Each column's top two returns (or fewer): their windows mirrored at the top.
+            // Each column's top `h` returns (or fewer): their windows mirrored at the top.
             let (n_l, g_l) = (L::u32s(n), L::f32s(g));
             let a_l = a.map(|v| L::f32s(v));
             let z_l = z.map(|v| L::f32s(v));
@@ -545,18 +556,20 @@ unsafe fn mark_ground_streaming<L: Lanes>(
 /// The CPU must support AVX2 and POPCNT.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,popcnt")]
-unsafe fn mark_ground_avx2(
+unsafe fn mark_ground_avx2<const W: usize, const H: usize>(
     cfg: &GroundConfig,
     dims: (usize, usize),
     cell_xyzr: &[[f32; 4]],
     scratch: &mut GroundScratch,
-    weights: (&[f32; 5], f32),
+    weights: (&[f32; W], f32),
     label: &mut [u32],
     labels: (u32, u32),
 ) -> usize {
     // SAFETY: this function enables AVX2 and POPCNT, and its caller guarantees them.
     unsafe {
-        mark_ground_streaming::<lanes::Avx2>(cfg, dims, cell_xyzr, scratch, weights, label, labels)
+        mark_ground_streaming::<lanes::Avx2, W, H>(
+            cfg, dims, cell_xyzr, scratch, weights, label, labels,
+        )
     }
 }
 
@@ -573,66 +586,108 @@ fn has_lanes() -> bool {
     has
 }
 
-/// [`mark_ground_streaming`] with this CPU's lanes (AVX2's eight, NEON's four), or `None`
-/// where it has none ([`has_lanes`]; then the compacted form serves).
+/// [`mark_ground_streaming`] with this CPU's lanes (AVX2's eight, NEON's four) for the
+/// windows of 5, 7, 9 and 11, or `None` where the CPU has none ([`has_lanes`]) or for
+/// another window (then the compacted form serves).
 fn mark_ground_lanes(
     cfg: &GroundConfig,
     dims: (usize, usize),
     cell_xyzr: &[[f32; 4]],
     scratch: &mut GroundScratch,
-    weights: (&[f32; 5], f32),
+    weights: (&[f32], f32),
     label: &mut [u32],
     labels: (u32, u32),
 ) -> Option<usize> {
     if !has_lanes() {
         return None;
     }
+    let job = (cfg, dims, cell_xyzr, scratch, weights, label, labels);
+    match weights.0.len() {
+        5 => lanes_of_window::<5, 2>(job),
+        7 => lanes_of_window::<7, 3>(job),
+        9 => lanes_of_window::<9, 4>(job),
+        11 => lanes_of_window::<11, 5>(job),
+        _ => None,
+    }
+}
+
+/// The arguments of [`mark_ground_lanes`].
+type GroundJob<'a> = (
+    &'a GroundConfig,
+    (usize, usize),
+    &'a [[f32; 4]],
+    &'a mut GroundScratch,
+    (&'a [f32], f32),
+    &'a mut [u32],
+    (u32, u32),
+);
+
+/// [`mark_ground_lanes`] for `W` weights (`None` for another number). The CPU has the
+/// lanes ([`has_lanes`]).
+fn lanes_of_window<const W: usize, const H: usize>(
+    (cfg, dims, cell_xyzr, scratch, (weights, norm), label, labels): GroundJob<'_>,
+) -> Option<usize> {
+    let w = <&[f32; W]>::try_from(weights).ok()?;
+    assert!(has_lanes());
     #[cfg(target_arch = "x86_64")]
     // SAFETY: the CPU has AVX2 and POPCNT (`has_lanes`).
-    let count = unsafe { mark_ground_avx2(cfg, dims, cell_xyzr, scratch, weights, label, labels) };
+    let count = unsafe {
+        mark_ground_avx2::<W, H>(cfg, dims, cell_xyzr, scratch, (w, norm), label, labels)
+    };
     #[cfg(target_arch = "aarch64")]
     // SAFETY: NEON is part of the aarch64 baseline (the `neon` target feature is on for
     // every aarch64 target Rust builds for Linux).
     let count = unsafe {
-        mark_ground_streaming::<lanes::Neon>(cfg, dims, cell_xyzr, scratch, weights, label, labels)
+        mark_ground_streaming::<lanes::Neon, W, H>(
+            cfg,
+            dims,
+            cell_xyzr,
+            scratch,
+            (w, norm),
+            label,
+            labels,
+        )
     };
     #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
     let count = {
-        let _ = (cfg, dims, cell_xyzr, scratch, weights, label, labels);
+        let _ = (cfg, dims, cell_xyzr, scratch, w, norm, label, labels);
         0
     };
     Some(count)
 }
 
-/// The top two returns of a column of `m` (or fewer) for the streaming form: their
+/// The top `H = W / 2` returns of a column of `m` (or fewer) for the streaming form: their
 /// windows mirrored at the top as in [`mark_ground_compacted`]. `last_alpha` holds the
-/// column's last five angles and `last_z`, `last_cell` its last three returns, oldest
-/// first; `g` is the chain's height before them. Returns how many were marked ground.
+/// column's last `W` returns' angles and `last_z`, `last_cell` its last `H` returns'
+/// heights and cells, oldest first; `g` is the chain's height before them. Returns how
+/// many were marked ground.
 #[cfg_attr(
     not(any(target_arch = "x86_64", target_arch = "aarch64")),
     allow(dead_code)
 )]
 #[allow(clippy::too_many_arguments)]
-fn flush_column(
+fn flush_column<const W: usize, const H: usize>(
     chain: &Chain,
-    (w, inv_norm): (&[f32; 5], f32),
+    (w, inv_norm): (&[f32; W], f32),
     m: usize,
-    last_alpha: [f32; 5],
-    (last_z, last_cell): ([f32; 3], [u32; 3]),
+    last_alpha: [f32; W],
+    (last_z, last_cell): ([f32; H], [u32; H]),
     mut g: f32,
     label: &mut [u32],
     ground_label: u32,
 ) -> usize {
-    // Return `r` of the column (one of its last five, or three).
-    let alpha = |r: usize| last_alpha[4 - (m - 1 - r)];
-    let return_at = |r: usize| (last_z[2 - (m - 1 - r)], last_cell[2 - (m - 1 - r)]);
+    let h = H;
+    // Return `r` of the column (one of its last `W`; every index the windows of the top
+    // `h` take is).
+    let alpha = |r: usize| last_alpha[W - 1 - (m - 1 - r)];
     let mut count = 0;
-    for c in m.saturating_sub(2)..m {
+    for c in m.saturating_sub(h)..m {
         let mut acc = 0.0;
         for (i, wi) in w.iter().enumerate() {
-            acc += wi * alpha(mirrored(c as isize + i as isize - 2, m));
+            acc += wi * alpha(mirrored(c as isize + i as isize - h as isize, m));
         }
-        let (zc, cell) = return_at(c);
+        let at_z = H - 1 - (m - 1 - c);
+        let (zc, cell) = (last_z[at_z], last_cell[at_z]);
         let ground;
         (ground, g) = chain.step(acc * inv_norm, alpha(c), zc, c == 0, g);
         if ground {
@@ -794,8 +849,6 @@ mod tests {
             eprintln!("skipped: this CPU has no AVX2, so the streaming stage is not used");
             return;
         }
-        let (w, norm) = savgol_weights(5).expect("window of 5");
-        let w5 = <&[f32; 5]>::try_from(w).expect("five weights");
         let configs = [
             GroundConfig::default(),
             GroundConfig {
@@ -814,21 +867,30 @@ mod tests {
                 ..GroundConfig::default()
             },
         ];
+        let windows = [5, 7, 9, 11];
         let (mut compared, mut ground_seen, mut differ_between_configs) = (0, 0, 0);
-        for (rows, cols) in [
-            (2, 9),
-            (3, 8),
-            (5, 17),
-            (16, 37),
-            (64, 203),
-            (64, 8),
-            (4, 3),
-            (3, 1),
-        ] {
+        for (window, (rows, cols)) in windows.into_iter().flat_map(|w| {
+            [
+                (2, 9),
+                (3, 8),
+                (5, 17),
+                (16, 37),
+                (64, 203),
+                (64, 8),
+                (4, 3),
+                (3, 1),
+            ]
+            .map(|shape| (w, shape))
+        }) {
+            let (w, norm) = savgol_weights(window).expect("a window the config accepts");
             for (seed, holes) in [(1, 0.0), (2, 0.08), (3, 0.5), (4, 0.85)] {
                 let (xyzr, label) = random_image(rows, cols, seed * 1000 + rows as u64, holes);
                 let mut previous: Option<Vec<u32>> = None;
                 for cfg in &configs {
+                    let cfg = &GroundConfig {
+                        savgol_window: window,
+                        ..cfg.clone()
+                    };
                     let mut scratch = GroundScratch::new(rows);
                     let mut want = label.clone();
                     let n_want = mark_ground_compacted(
@@ -846,7 +908,7 @@ mod tests {
                         (rows, cols),
                         &xyzr,
                         &mut scratch,
-                        (w5, norm),
+                        (w, norm),
                         &mut got,
                         (u32::MAX, 7),
                     )
@@ -854,7 +916,7 @@ mod tests {
                     assert_eq!(got, want, "{rows}x{cols} seed {seed} {cfg:?}");
                     assert_eq!(n_got, n_want, "{rows}x{cols} seed {seed} {cfg:?}");
                     assert_eq!(n_got, got.iter().filter(|&&l| l == 7).count());
-                    // `mark_ground` takes the streaming stage for the window of 5.
+                    // `mark_ground` takes the streaming stage for these windows.
                     let mut via = label.clone();
                     let n_via =
                         mark_ground(cfg, rows, cols, &xyzr, &mut scratch, &mut via, u32::MAX, 7);
@@ -868,10 +930,10 @@ mod tests {
                 }
             }
         }
-        assert_eq!(compared, 8 * 4 * configs.len());
+        assert_eq!(compared, windows.len() * 8 * 4 * configs.len());
         // The images have ground, and the settings change the verdicts.
-        assert!(ground_seen > 10_000, "{ground_seen}");
-        assert!(differ_between_configs > 30, "{differ_between_configs}");
+        assert!(ground_seen > 40_000, "{ground_seen}");
+        assert!(differ_between_configs > 120, "{differ_between_configs}");
     }
 
     #[test]

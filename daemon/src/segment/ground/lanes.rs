@@ -54,6 +54,8 @@ pub(super) trait Lanes {
     /// `t` in the lanes of `m`, `f` elsewhere.
     unsafe fn select_u(m: Self::M, t: Self::U, f: Self::U) -> Self::U;
     unsafe fn eq_u(a: Self::U, b: Self::U) -> Self::M;
+    /// `a < b`, for values below 2³¹.
+    unsafe fn lt_u(a: Self::U, b: Self::U) -> Self::M;
     unsafe fn add_u(a: Self::U, b: Self::U) -> Self::U;
     /// `n + 1` in the lanes of `m`, `n` elsewhere.
     unsafe fn inc_where(n: Self::U, m: Self::M) -> Self::U;
@@ -226,6 +228,12 @@ impl Lanes for Avx2 {
     unsafe fn eq_u(a: Self::U, b: Self::U) -> Self::M {
         use std::arch::x86_64::*;
         unsafe { _mm256_castsi256_ps(_mm256_cmpeq_epi32(a, b)) }
+    }
+    #[inline(always)]
+    unsafe fn lt_u(a: Self::U, b: Self::U) -> Self::M {
+        use std::arch::x86_64::*;
+        // Signed, as AVX2 compares: the same for values below 2³¹.
+        unsafe { _mm256_castsi256_ps(_mm256_cmpgt_epi32(b, a)) }
     }
     #[inline(always)]
     unsafe fn add_u(a: Self::U, b: Self::U) -> Self::U {
@@ -406,6 +414,10 @@ impl Lanes for Neon {
     #[inline(always)]
     unsafe fn eq_u(a: Self::U, b: Self::U) -> Self::M {
         unsafe { std::arch::aarch64::vceqq_u32(a, b) }
+    }
+    #[inline(always)]
+    unsafe fn lt_u(a: Self::U, b: Self::U) -> Self::M {
+        unsafe { std::arch::aarch64::vcltq_u32(a, b) }
     }
     #[inline(always)]
     unsafe fn add_u(a: Self::U, b: Self::U) -> Self::U {
