@@ -602,12 +602,15 @@ fn mark_ground_lanes(
         return None;
     }
     let job = (cfg, dims, cell_xyzr, scratch, weights, label, labels);
-    match weights.0.len() {
-        5 => lanes_of_window::<5, 2>(job),
-        7 => lanes_of_window::<7, 3>(job),
-        9 => lanes_of_window::<9, 4>(job),
-        11 => lanes_of_window::<11, 5>(job),
-        _ => None,
+    // SAFETY: the CPU has the lanes (checked above).
+    unsafe {
+        match weights.0.len() {
+            5 => lanes_of_window::<5, 2>(job),
+            7 => lanes_of_window::<7, 3>(job),
+            9 => lanes_of_window::<9, 4>(job),
+            11 => lanes_of_window::<11, 5>(job),
+            _ => None,
+        }
     }
 }
 
@@ -622,15 +625,16 @@ type GroundJob<'a> = (
     (u32, u32),
 );
 
-/// [`mark_ground_lanes`] for `W` weights (`None` for another number). The CPU has the
-/// lanes ([`has_lanes`]).
-fn lanes_of_window<const W: usize, const H: usize>(
+/// [`mark_ground_lanes`] for `W` weights (`None` for another number).
+///
+/// # Safety
+/// The CPU has the lanes ([`has_lanes`]).
+unsafe fn lanes_of_window<const W: usize, const H: usize>(
     (cfg, dims, cell_xyzr, scratch, (weights, norm), label, labels): GroundJob<'_>,
 ) -> Option<usize> {
     let w = <&[f32; W]>::try_from(weights).ok()?;
-    assert!(has_lanes());
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: the CPU has AVX2 and POPCNT (`has_lanes`).
+    // SAFETY: the CPU has AVX2 and POPCNT (the caller's `has_lanes`).
     let count = unsafe {
         mark_ground_avx2::<W, H>(cfg, dims, cell_xyzr, scratch, (w, norm), label, labels)
     };
