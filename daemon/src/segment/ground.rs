@@ -144,7 +144,7 @@ pub(crate) fn mark_ground(
 
 /// [`mark_ground`] for any window: each column's returns gathered (compacted) first, then
 /// angles, smoothing and chains column by column. The reference for
-/// [`mark_ground_streaming`], which gives the same labels for a window of 5.
+/// [`mark_ground_streaming`], which gives the same labels for the windows of 5 to 11.
 pub(crate) fn mark_ground_compacted(
     cfg: &GroundConfig,
     (rows, cols): (usize, usize),
@@ -365,9 +365,8 @@ unsafe fn mark_ground_streaming<L: Lanes, const W: usize, const H: usize>(
     label: &mut [u32],
     (empty_label, ground_label): (u32, u32),
 ) -> usize {
-    // The window's half: a return is judged when the `h`-th return above it arrives.
+    // The window's half: a return is judged when the `H`-th return above it arrives.
     const { assert!(W % 2 == 1 && H == W / 2 && H >= 1) };
-    let h = H;
     let chain = Chain::new(cfg);
     let inv_norm = 1.0 / norm;
     let label = &mut label[..rows * cols];
@@ -440,8 +439,8 @@ unsafe fn mark_ground_streaming<L: Lanes, const W: usize, const H: usize>(
                 h_last = L::select(valid, h, h_last);
             }
             // (2) Smoothing and chains. Per lane: returns so far, the last `W` returns'
-            // angles and the last `h` returns' heights and cells (oldest first: entry `i`
-            // of `a` is return `n − W + i`, of `z` and `cell` return `n − h + i`), and the
+            // angles and the last `H` returns' heights and cells (oldest first: entry `i`
+            // of `a` is return `n − W + i`, of `z` and `cell` return `n − H + i`), and the
             // chain's last ground height (NaN before the first). Only what is read is
             // carried: with `W` heights and cells (some never read) the window of 5's
             // ground stage measured 10–18 % slower, the chain's height kept on the stack.
@@ -463,14 +462,14 @@ unsafe fn mark_ground_streaming<L: Lanes, const W: usize, const H: usize>(
                 na[..W - 1].copy_from_slice(&a[1..]);
                 na[W - 1] = a_new;
                 na[W - 2] = L::select(is(1), a_new, a[W - 1]);
-                // Return `c = n − h` is judged, with its window (slot `j` holds return
-                // `c + j − h`): mirrored at the bottom for returns 0 to h − 1, where slot `j`
-                // of a return below 0 takes slot `2h − 2c − j`.
+                // Return `c = n − H` is judged, with its window (slot `j` holds return
+                // `c + j − H`): mirrored at the bottom for returns 0 to H − 1, where slot `j`
+                // of a return below 0 takes slot `2H − 2c − j`.
                 let mut win = na;
-                for c in (0..h).rev() {
-                    let at = is(c + h);
-                    for j in 0..h - c {
-                        win[j] = L::select(at, na[2 * h - 2 * c - j], win[j]);
+                for c in (0..H).rev() {
+                    let at = is(c + H);
+                    for j in 0..H - c {
+                        win[j] = L::select(at, na[2 * H - 2 * c - j], win[j]);
                     }
                 }
                 let mut sm = L::mul(wv[0], win[0]);
@@ -478,14 +477,14 @@ unsafe fn mark_ground_streaming<L: Lanes, const W: usize, const H: usize>(
                     sm = L::add(sm, L::mul(wv[j], win[j]));
                 }
                 sm = L::mul(sm, inv_norm_v);
-                let first = is(h);
+                let first = is(H);
                 // `Chain::step` on the lanes.
                 let zc = z[0];
                 let d = L::sub(zc, g);
                 let dz = L::abs(d);
                 let flat = L::or(
                     L::lt(sm, max_angle),
-                    L::and(L::lt(na[h], max_angle), L::le(dz, rescue_m)),
+                    L::and(L::lt(na[H], max_angle), L::le(dz, rescue_m)),
                 );
                 let joins = L::or(
                     L::le(dz, max_step_m),
@@ -493,7 +492,7 @@ unsafe fn mark_ground_streaming<L: Lanes, const W: usize, const H: usize>(
                 );
                 let on_chain = L::and(flat, joins);
                 let ground = L::or(on_chain, L::lt(d, trim_m));
-                let judged = L::and_not(valid, L::lt_u(n, L::splat_u(h as u32)));
+                let judged = L::and_not(valid, L::lt_u(n, L::splat_u(H as u32)));
                 // The cells judged ground join a list without a branch (a branch on the
                 // lanes' verdicts mispredicts often); the list is written out every few
                 // rows.
@@ -528,7 +527,7 @@ unsafe fn mark_ground_streaming<L: Lanes, const W: usize, const H: usize>(
                 label[c as usize] = ground_label;
             }
             pending_len = 0;
-            // Each column's top `h` returns (or fewer): their windows mirrored at the top.
+            // Each column's top `H` returns (or fewer): their windows mirrored at the top.
             let (n_l, g_l) = (L::u32s(n), L::f32s(g));
             let a_l = a.map(|v| L::f32s(v));
             let z_l = z.map(|v| L::f32s(v));
@@ -680,15 +679,14 @@ fn flush_column<const W: usize, const H: usize>(
     label: &mut [u32],
     ground_label: u32,
 ) -> usize {
-    let h = H;
     // Return `r` of the column (one of its last `W`; every index the windows of the top
-    // `h` take is).
+    // `H` take is).
     let alpha = |r: usize| last_alpha[W - 1 - (m - 1 - r)];
     let mut count = 0;
-    for c in m.saturating_sub(h)..m {
+    for c in m.saturating_sub(H)..m {
         let mut acc = 0.0;
         for (i, wi) in w.iter().enumerate() {
-            acc += wi * alpha(mirrored(c as isize + i as isize - h as isize, m));
+            acc += wi * alpha(mirrored(c as isize + i as isize - H as isize, m));
         }
         let at_z = H - 1 - (m - 1 - c);
         let (zc, cell) = (last_z[at_z], last_cell[at_z]);
