@@ -14,10 +14,9 @@
 
 use super::GroundConfig;
 
+use super::lanes::has_lanes;
 #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
-mod lanes;
-#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
-use lanes::{Lanes, MAX_LANES};
+use super::lanes::{self, Lanes, MAX_LANES};
 
 /// atan2(y, x) for y, x ≥ 0, within 2e-5 rad (a minimax polynomial; the angles only
 /// feed a smoothing filter and a threshold of several degrees).
@@ -31,13 +30,17 @@ pub(crate) fn atan2_positive(y: f32, x: f32) -> f32 {
     atan_reduced(t, swap)
 }
 
+/// The odd polynomial of [`atan_reduced`], lowest power first: atan(t) ≈ t·Σ cₖ·t²ᵏ on
+/// [0, 1].
+pub(crate) const ATAN_COEFFICIENTS: [f32; 5] =
+    [0.999_866, -0.330_299_5, 0.180_141, -0.085_133, 0.020_835_1];
+
 /// [`atan2_positive`] from `t = min / max` of its arguments (`swap`: y was the larger).
 #[inline(always)]
 pub(crate) fn atan_reduced(t: f32, swap: bool) -> f32 {
+    let [c0, c1, c2, c3, c4] = ATAN_COEFFICIENTS;
     let t2 = t * t;
-    let r = t
-        * (0.999_866
-            + t2 * (-0.330_299_5 + t2 * (0.180_141 + t2 * (-0.085_133 + t2 * 0.020_835_1))));
+    let r = t * (c0 + t2 * (c1 + t2 * (c2 + t2 * (c3 + t2 * c4))));
     if swap {
         std::f32::consts::FRAC_PI_2 - r
     } else {
@@ -570,19 +573,6 @@ unsafe fn mark_ground_avx2<const W: usize, const H: usize>(
             cfg, dims, cell_xyzr, scratch, weights, label, labels,
         )
     }
-}
-
-/// Whether this CPU has [`mark_ground_streaming`]'s lanes: AVX2 and POPCNT on x86-64
-/// (detected), NEON on aarch64 (every aarch64 CPU has it).
-fn has_lanes() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    let has = std::arch::is_x86_feature_detected!("avx2")
-        && std::arch::is_x86_feature_detected!("popcnt");
-    #[cfg(target_arch = "aarch64")]
-    let has = true;
-    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
-    let has = false;
-    has
 }
 
 /// [`mark_ground_streaming`] with this CPU's lanes (AVX2's eight, NEON's four) for the

@@ -62,11 +62,13 @@
 pub mod euclidean;
 pub mod features;
 pub(crate) mod ground;
+mod lanes;
 pub mod synth;
 
 use crate::cloud::Point;
 use crate::sensor::SensorModel;
 pub use features::EigenFeatures;
+use lanes::Lanes;
 use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};
 
@@ -880,74 +882,101 @@ impl Segmenter {
         let cell_label = &mut self.cell_label[..rows * cols];
         let cell_xyzr = &mut self.cell_xyzr[..rows * cols];
         let cell_points = &mut self.cell_points[..rows * cols];
-        for (i, ((p, out_cell), out_range)) in points
-            .iter()
-            .zip(point_cell.iter_mut())
-            .zip(point_range.iter_mut())
-            .enumerate()
-        {
-            let r = p.range_m();
-            // A finite range above 1 mm implies finite coordinates (a NaN or infinite
-            // one makes the range NaN or infinite), so valid points take one test.
-            if !(r > 1e-3 && r < f32::INFINITY) {
-                if !p.is_finite() {
-                    c.skipped_non_finite += 1;
-                } else {
-                    c.skipped_zero_range += 1;
-                }
-                continue;
+        // Unordered clouds: most points' cells are found in lanes, a block at a time
+        // (`cells_by_lanes`); the searches below place the rest, as they place every
+        // point where the CPU has no lanes.
+        let lanes_on = layout.is_none() && lanes::has_lanes();
+        let lane_ctx = LaneProjection {
+            lut,
+            columns: col_edges,
+            origin_z,
+            rows,
+        };
+        let mut lane_region = 0usize;
+        for start in (0..n).step_by(PROJECTION_BLOCK) {
+            let end = (start + PROJECTION_BLOCK).min(n);
+            if lanes_on {
+                // SAFETY: the CPU has the lanes (checked above).
+                unsafe {
+                    cells_with_lanes(
+                        &lane_ctx,
+                        &points[start..end],
+                        &mut lane_region,
+                        &mut point_cell[start..end],
+                        &mut point_range[start..end],
+                    )
+                };
             }
-            let (row, col) = match layout {
-                Some(l) => {
-                    let src_ring = l[i].ring as usize;
-                    let row = match &self.source {
-                        Some((_, map)) => match map.get(src_ring) {
-                            Some(Some(r)) => *r as usize,
-                            Some(None) => {
-                                c.skipped_dropped_ring += 1;
-                                continue;
-                            }
-                            None => usize::MAX,
-                        },
-                        None => src_ring,
-                    };
-                    (row, l[i].column as usize)
-                }
-                None => match lut.row_searched(p, origin_z, &mut region) {
-                    LUT_OUTSIDE => {
-                        c.skipped_outside_table += 1;
-                        if first_outside.is_none() {
-                            first_outside =
-                                Some((i, (p.z / r).clamp(-1.0, 1.0).asin().to_degrees()));
+            for i in start..end {
+                let p = &points[i];
+                let (cell, r) = if point_cell[i] != EMPTY {
+                    (point_cell[i] as usize, point_range[i])
+                } else {
+                    let r = p.range_m();
+                    // A finite range above 1 mm implies finite coordinates (a NaN or infinite
+                    // one makes the range NaN or infinite), so valid points take one test.
+                    if !(r > 1e-3 && r < f32::INFINITY) {
+                        if !p.is_finite() {
+                            c.skipped_non_finite += 1;
+                        } else {
+                            c.skipped_zero_range += 1;
                         }
                         continue;
                     }
-                    LUT_DROPPED => {
-                        c.skipped_dropped_ring += 1;
+                    let (row, col) = match layout {
+                        Some(l) => {
+                            let src_ring = l[i].ring as usize;
+                            let row = match &self.source {
+                                Some((_, map)) => match map.get(src_ring) {
+                                    Some(Some(r)) => *r as usize,
+                                    Some(None) => {
+                                        c.skipped_dropped_ring += 1;
+                                        continue;
+                                    }
+                                    None => usize::MAX,
+                                },
+                                None => src_ring,
+                            };
+                            (row, l[i].column as usize)
+                        }
+                        None => match lut.row_searched(p, origin_z, &mut region) {
+                            LUT_OUTSIDE => {
+                                c.skipped_outside_table += 1;
+                                if first_outside.is_none() {
+                                    first_outside =
+                                        Some((i, (p.z / r).clamp(-1.0, 1.0).asin().to_degrees()));
+                                }
+                                continue;
+                            }
+                            LUT_DROPPED => {
+                                c.skipped_dropped_ring += 1;
+                                continue;
+                            }
+                            row => {
+                                let (col, state) = col_edges.column(p.x, p.y, col_state);
+                                col_state = state;
+                                (row as usize, col)
+                            }
+                        },
+                    };
+                    if row >= rows || col >= cols {
+                        c.skipped_outside_table += 1;
                         continue;
                     }
-                    row => {
-                        let (col, state) = col_edges.column(p.x, p.y, col_state);
-                        col_state = state;
-                        (row as usize, col)
-                    }
-                },
-            };
-            if row >= rows || col >= cols {
-                c.skipped_outside_table += 1;
-                continue;
-            }
-            let cell = row * cols + col;
-            *out_cell = cell as u32;
-            *out_range = r;
-            let empty = cell_label[cell] == LABEL_EMPTY;
-            if !empty {
-                c.cell_collisions += 1;
-            }
-            cell_points[cell] = if empty { 1 } else { cell_points[cell] + 1 };
-            if empty || r < cell_xyzr[cell][3] {
-                cell_label[cell] = LABEL_NONE;
-                cell_xyzr[cell] = [p.x, p.y, p.z, r];
+                    let cell = row * cols + col;
+                    point_cell[i] = cell as u32;
+                    point_range[i] = r;
+                    (cell, r)
+                };
+                let empty = cell_label[cell] == LABEL_EMPTY;
+                if !empty {
+                    c.cell_collisions += 1;
+                }
+                cell_points[cell] = if empty { 1 } else { cell_points[cell] + 1 };
+                if empty || r < cell_xyzr[cell][3] {
+                    cell_label[cell] = LABEL_NONE;
+                    cell_xyzr[cell] = [p.x, p.y, p.z, r];
+                }
             }
         }
         let valid = n - c.skipped_non_finite - c.skipped_zero_range;
@@ -2313,10 +2342,13 @@ fn number_clusters(
 }
 
 /// Lookup value: the elevation is outside the table.
-const LUT_OUTSIDE: u16 = u16::MAX;
+const LUT_OUTSIDE: u32 = u16::MAX as u32;
 /// Lookup value: the nearest beam is one our table drops.
-const LUT_DROPPED: u16 = u16::MAX - 1;
+const LUT_DROPPED: u32 = u16::MAX as u32 - 1;
 const LUT_BINS: usize = 16_384;
+/// Points per block of the projection: their cells found in lanes, then placed (the
+/// block's cells and ranges still in the first-level cache).
+const PROJECTION_BLOCK: usize = 512;
 /// Steps a ring or column search takes from its starting guess before it falls back to
 /// the lookup (ring) or the polynomial azimuth (column).
 const MAX_WALK: usize = 3;
@@ -2369,13 +2401,13 @@ struct RingLut {
     lo: f32,
     inv_step: f32,
     /// Per bin, its region.
-    bin_region: Vec<u16>,
+    bin_region: Vec<u32>,
     /// Per region, its lower and upper edge `e` as `e·|e|` (`sin` of the elevation,
     /// squared with its sign). The first region's lower and the last one's upper edge
     /// are ±4 (beyond any `z·|z| / r²`), so every point is inside one.
     edges: Vec<[f32; 2]>,
     /// Per region: our row, [`LUT_DROPPED`] or [`LUT_OUTSIDE`].
-    region_row: Vec<u16>,
+    region_row: Vec<u32>,
 }
 
 impl RingLut {
@@ -2427,8 +2459,8 @@ impl RingLut {
             match table.nearest_ring(elev, tolerance_deg) {
                 None => LUT_OUTSIDE,
                 Some(r) => match map {
-                    None => r as u16,
-                    Some(m) => m.get(r).copied().flatten().unwrap_or(LUT_DROPPED),
+                    None => r as u32,
+                    Some(m) => m.get(r).copied().flatten().map_or(LUT_DROPPED, u32::from),
                 },
             }
         };
@@ -2436,7 +2468,7 @@ impl RingLut {
         let mut edge2 = vec![-4.0f32];
         let mut region_row = vec![LUT_OUTSIDE];
         let mut bin_region = Vec::with_capacity(LUT_BINS);
-        let push_edge = |at: f32, row: u16, edge2: &mut Vec<f32>, region_row: &mut Vec<u16>| {
+        let push_edge = |at: f32, row: u32, edge2: &mut Vec<f32>, region_row: &mut Vec<u32>| {
             if region_row.last() != Some(&row) {
                 edge2.push(at * at.abs());
                 region_row.push(row);
@@ -2449,7 +2481,7 @@ impl RingLut {
                 &mut edge2,
                 &mut region_row,
             );
-            bin_region.push((region_row.len() - 1) as u16);
+            bin_region.push((region_row.len() - 1) as u32);
         }
         push_edge(
             lo + LUT_BINS as f32 * step,
@@ -2485,7 +2517,7 @@ impl RingLut {
     /// The row (or [`LUT_OUTSIDE`], [`LUT_DROPPED`]) of a point, seen from
     /// `(0, 0, origin_z)`, searched from `region` (the previous point's; updated).
     #[inline(always)]
-    fn row_searched(&self, p: &Point, origin_z: f32, region: &mut usize) -> u16 {
+    fn row_searched(&self, p: &Point, origin_z: f32, region: &mut usize) -> u32 {
         let z = p.z - origin_z;
         let w = p.x * p.x + p.y * p.y + z * z;
         // `w` is 0 only at the origin itself (NaN is excluded by the caller).
@@ -2559,6 +2591,10 @@ struct ColumnEdges {
     /// Per octant (x < 0, y < 0, |y| > |x| as bits 2, 1, 0), its intervals: the lower
     /// and upper `t`, and the column.
     octants: [Vec<([f32; 2], u16)>; 8],
+    /// The same intervals by octant and column (at `octant · cols + column`): the lower
+    /// and upper `t` of the column's interval, or `[∞, −∞]` where the octant has none.
+    /// For [`cells_by_lanes`], which checks a column found from the azimuth.
+    by_column: Vec<[f32; 2]>,
     inv_step: f32,
     cols: usize,
 }
@@ -2606,8 +2642,15 @@ impl ColumnEdges {
             }
             out
         });
+        let mut by_column = vec![[f32::INFINITY, f32::NEG_INFINITY]; 8 * cols];
+        for (o, intervals) in octants.iter().enumerate() {
+            for &(e, col) in intervals {
+                by_column[o * cols + col as usize] = e;
+            }
+        }
         Self {
             octants,
+            by_column,
             inv_step: inv_azimuth_step,
             cols,
         }
@@ -2658,6 +2701,207 @@ impl ColumnEdges {
             .min(intervals.len() - 1);
         walk_to_interval(intervals, a, b, k).map_or(fallback, |(col, k)| (col, (o, k)))
     }
+}
+
+/// Points as records of x, y, z and intensity (the layout [`lanes::Lanes::load_xyz`]
+/// reads).
+fn point_records(points: &[Point]) -> &[[f32; 4]] {
+    const _: () = assert!(
+        std::mem::size_of::<Point>() == std::mem::size_of::<[f32; 4]>()
+            && std::mem::align_of::<Point>() == std::mem::align_of::<[f32; 4]>()
+    );
+    // SAFETY: `Point` is `repr(C)` of four `f32` (size and alignment checked above), the
+    // layout of `[f32; 4]`; the records borrow the points.
+    unsafe { std::slice::from_raw_parts(points.as_ptr().cast(), points.len()) }
+}
+
+/// What [`cells_by_lanes`] reads: the ring lookup and column search of unordered clouds.
+struct LaneProjection<'a> {
+    lut: &'a RingLut,
+    columns: &'a ColumnEdges,
+    origin_z: f32,
+    rows: usize,
+}
+
+/// The cells of an unordered cloud's points found [`Lanes::N`] at a time, for the
+/// projection's loop to place: each point's cell and range to `cell_out` and
+/// `range_out`, or [`EMPTY`] where the lanes did not settle it (the scalar searches
+/// then do, from the start, as for every point before).
+///
+/// A point is settled when its range is valid (above 1 mm, finite), a ring region
+/// passes [`RingLut::walk`]'s edge tests for it, and the column found from its azimuth
+/// ([`ground::fast_atan2`] and [`column_of`], in lanes) passes the interval tests of
+/// [`ColumnEdges::column`]: the scalar searches' exact tests of the same edges, so it
+/// gets the cell they give it. The region tried first is `region`, carried from chunk to
+/// chunk (the last point's): a cloud that comes ring by ring stays in it for most
+/// chunks. Where a chunk's points are not all in it (a new ring, or a cloud in firing
+/// order, across the rings), each point's region is looked up from the bin of z / r
+/// ([`RingLut::bin_guess`]). The azimuth's column fails its test only within rounding
+/// of a column's edge. Points after the last whole chunk are left [`EMPTY`].
+///
+/// # Safety
+/// The CPU has `L`'s lanes ([`lanes::has_lanes`]).
+#[inline(always)]
+unsafe fn cells_by_lanes<L: Lanes>(
+    ctx: &LaneProjection<'_>,
+    points: &[[f32; 4]],
+    region: &mut usize,
+    cell_out: &mut [u32],
+    range_out: &mut [f32],
+) {
+    let (lut, columns, n) = (ctx.lut, ctx.columns, L::N);
+    let cols = columns.cols as u32;
+    // SAFETY: the caller guarantees the lanes.
+    unsafe {
+        let zero = L::splat(0.0);
+        let (min_range, inf) = (L::splat(1e-3), L::splat(f32::INFINITY));
+        let origin_z = L::splat(ctx.origin_z);
+        let (pi, half_pi) = (
+            L::splat(std::f32::consts::PI),
+            L::splat(std::f32::consts::FRAC_PI_2),
+        );
+        let inv_step = L::splat(columns.inv_step);
+        let c = ground::ATAN_COEFFICIENTS.map(|v| L::splat(v));
+        let (cols_u, minus_cols, none) = (
+            L::splat_u(cols),
+            L::splat_u(cols.wrapping_neg()),
+            L::splat_u(0),
+        );
+        // Offsets of the octant's bits in `by_column` (x < 0, y < 0, |y| > |x|).
+        let (x_at, y_at) = (L::splat_u(4 * cols), L::splat_u(2 * cols));
+        let empty = L::splat_u(EMPTY);
+        let (bin_lo, bin_step) = (L::splat(lut.lo), L::splat(lut.inv_step));
+        let rows_u = L::splat_u(ctx.rows as u32);
+        let all = (1u32 << n) - 1;
+        for ((p, cell_out), range_out) in points
+            .chunks_exact(n)
+            .zip(cell_out.chunks_exact_mut(n))
+            .zip(range_out.chunks_exact_mut(n))
+        {
+            let (x, y, z) = L::load_xyz(p);
+            let (xx, yy) = (L::mul(x, x), L::mul(y, y));
+            // `Point::range_m`.
+            let r = L::sqrt(L::add(L::add(xx, yy), L::mul(z, z)));
+            let valid = L::and(L::gt(r, min_range), L::lt(r, inf));
+            // The ring: `RingLut::row_searched` in `region` (its row one of ours).
+            let row = lut
+                .region_row
+                .get(*region)
+                .map_or(usize::MAX, |&r| r as usize);
+            let [lo, hi] = match lut.edges.get(*region) {
+                Some(&e) if row < ctx.rows => e,
+                _ => [f32::INFINITY, f32::NEG_INFINITY],
+            };
+            let zo = L::sub(z, origin_z);
+            let w = L::add(L::add(xx, yy), L::mul(zo, zo));
+            let q = L::mul(zo, L::abs(zo));
+            // False where `w` is 0 (then `q` is 0 too and `hi · w` not above it) or
+            // NaN, as `row_searched` has it.
+            let inside =
+                |lo: L::F, hi: L::F| L::and(L::le(L::mul(lo, w), q), L::lt(q, L::mul(hi, w)));
+            let carried = inside(L::splat(lo), L::splat(hi));
+            let (ring, row) = if L::bits(carried) == all {
+                (carried, L::splat_u(row as u32))
+            } else {
+                // Not all in `region` (the cloud changed rings, or fires across them):
+                // each point's region from the bin of z / r (`RingLut::bin_guess`).
+                let bin = L::trunc_u(L::mul(L::sub(L::div(zo, L::sqrt(w)), bin_lo), bin_step));
+                let guess = L::gather_u(&lut.bin_region, bin);
+                let (lo, hi) = L::gather2(&lut.edges, guess);
+                let guess_row = L::gather_u(&lut.region_row, guess);
+                let guessed = L::and(inside(lo, hi), L::lt_u(guess_row, rows_u));
+                (
+                    L::or(carried, guessed),
+                    L::select_u(carried, L::splat_u(row as u32), guess_row),
+                )
+            };
+            // The column: `ground::fast_atan2`, then `column_of`.
+            let (ax, ay) = (L::abs(x), L::abs(y));
+            let swap = L::gt(ay, ax);
+            let (a, b) = (L::select(swap, ax, ay), L::select(swap, ay, ax));
+            // Where `b` is 0 (on the z axis), `t` is NaN: the column's test below fails
+            // there (`a < upper · b` is `0 < 0`), as `ColumnEdges::column` needs b > 0.
+            let t = L::div(a, b);
+            let t2 = L::mul(t, t);
+            let mut poly = L::add(c[3], L::mul(t2, c[4]));
+            for &ck in c[..3].iter().rev() {
+                poly = L::add(ck, L::mul(t2, poly));
+            }
+            let poly = L::mul(t, poly);
+            let (x_neg, y_neg) = (L::lt(x, zero), L::lt(y, zero));
+            let az = L::select(swap, L::sub(half_pi, poly), poly);
+            let az = L::select(x_neg, L::sub(pi, az), az);
+            let az = L::select(y_neg, L::sub(zero, az), az);
+            let col = L::trunc_u(L::mul(L::sub(pi, az), inv_step));
+            let col = L::select_u(L::lt_u(col, cols_u), col, L::add_u(col, minus_cols));
+            // Checked as `walk_to_interval` does, against its octant's interval.
+            let at = L::add_u(
+                L::add_u(col, L::select_u(x_neg, x_at, none)),
+                L::add_u(
+                    L::select_u(y_neg, y_at, none),
+                    L::select_u(swap, cols_u, none),
+                ),
+            );
+            let (e0, e1) = L::gather2(&columns.by_column, at);
+            let column = L::and(L::le(L::mul(e0, b), a), L::lt(a, L::mul(e1, b)));
+            let ok = L::and(valid, L::and(ring, column));
+            let cells = L::select_u(ok, L::add_u(L::mul_u(row, cols_u), col), empty);
+            cell_out.copy_from_slice(&L::u32s(cells)[..n]);
+            range_out.copy_from_slice(&L::f32s(r)[..n]);
+            // Follow the ring: the last point's region, where it is not `region`.
+            if L::bits(carried) >> (n - 1) == 0 {
+                let [px, py, pz, _] = p[n - 1];
+                let zl = pz - ctx.origin_z;
+                let wl = px * px + py * py + zl * zl;
+                if wl > 0.0 && wl.is_finite() {
+                    *region = lut.region(zl, wl, *region);
+                }
+            }
+        }
+    }
+}
+
+/// [`cells_by_lanes`] with AVX2 (eight lanes).
+///
+/// # Safety
+/// The CPU must support AVX2 and POPCNT.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+unsafe fn cells_by_avx2(
+    ctx: &LaneProjection<'_>,
+    points: &[[f32; 4]],
+    region: &mut usize,
+    cell_out: &mut [u32],
+    range_out: &mut [f32],
+) {
+    // SAFETY: this function enables AVX2 and POPCNT, and its caller guarantees them.
+    unsafe { cells_by_lanes::<lanes::Avx2>(ctx, points, region, cell_out, range_out) }
+}
+
+/// [`cells_by_lanes`] with this CPU's lanes.
+///
+/// # Safety
+/// The CPU has the lanes ([`lanes::has_lanes`]).
+unsafe fn cells_with_lanes(
+    ctx: &LaneProjection<'_>,
+    points: &[Point],
+    region: &mut usize,
+    cell_out: &mut [u32],
+    range_out: &mut [f32],
+) {
+    let points = point_records(points);
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: the caller guarantees AVX2 and POPCNT.
+    unsafe {
+        cells_by_avx2(ctx, points, region, cell_out, range_out)
+    };
+    #[cfg(target_arch = "aarch64")]
+    // SAFETY: NEON is part of the aarch64 baseline.
+    unsafe {
+        cells_by_lanes::<lanes::Neon>(ctx, points, region, cell_out, range_out)
+    };
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+    let _ = (ctx, points, region, cell_out, range_out);
 }
 
 /// Centroid, axis-aligned box and eigen features of `pts`. One pass: sums of the

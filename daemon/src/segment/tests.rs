@@ -1250,3 +1250,203 @@ fn merging_by_runs_matches_every_cells_window_on_random_images() {
         "{nontrivial}, {wrapping}"
     );
 }
+
+/// The cells the projection's lanes settle (`cells_with_lanes`) are those the scalar
+/// searches give, bit for bit with their ranges: on simulated clouds in four orders (ring
+/// by ring, reversed, shuffled, and column by column as a spinning sensor fires), on
+/// points built on and beside every column's and ring region's edges, on invalid
+/// points, and (when present) on the real KITTI scans. The lanes settle most points of
+/// every order but the shuffle.
+#[test]
+fn lanes_give_the_cells_of_the_searches() {
+    if !lanes::has_lanes() {
+        eprintln!("skipped: this CPU has no lanes (the searches place every point)");
+        return;
+    }
+    /// The searches' cell and range of a point (`None` where they place it nowhere).
+    fn searched(
+        seg: &Segmenter,
+        p: &Point,
+        state: &mut (usize, (usize, usize)),
+    ) -> Option<(u32, u32)> {
+        let r = p.range_m();
+        if !(r > 1e-3 && r < f32::INFINITY) {
+            return None;
+        }
+        let row = seg
+            .lut
+            .row_searched(p, seg.cfg.ring_origin_z_m, &mut state.0);
+        if row == LUT_OUTSIDE || row == LUT_DROPPED || row as usize >= seg.rows {
+            return None;
+        }
+        let (col, s) = seg.col_edges.column(p.x, p.y, state.1);
+        state.1 = s;
+        (col < seg.cols).then_some(((row as usize * seg.cols + col) as u32, r.to_bits()))
+    }
+    /// Checks every settled point; returns how many the lanes settled and how many the
+    /// searches place.
+    fn check(seg: &Segmenter, pts: &[Point], what: &str) -> (usize, usize) {
+        let ctx = LaneProjection {
+            lut: &seg.lut,
+            columns: &seg.col_edges,
+            origin_z: seg.cfg.ring_origin_z_m,
+            rows: seg.rows,
+        };
+        let (mut cells, mut ranges) = (vec![EMPTY; pts.len()], vec![0.0f32; pts.len()]);
+        let mut region = 0;
+        for start in (0..pts.len()).step_by(PROJECTION_BLOCK) {
+            let end = (start + PROJECTION_BLOCK).min(pts.len());
+            // SAFETY: the CPU has the lanes (checked above).
+            unsafe {
+                cells_with_lanes(
+                    &ctx,
+                    &pts[start..end],
+                    &mut region,
+                    &mut cells[start..end],
+                    &mut ranges[start..end],
+                )
+            };
+        }
+        let mut state = (0, (0, 0));
+        let (mut settled, mut placed) = (0, 0);
+        for (i, p) in pts.iter().enumerate() {
+            let want = searched(seg, p, &mut state);
+            placed += usize::from(want.is_some());
+            if cells[i] != EMPTY {
+                settled += 1;
+                assert_eq!(
+                    Some((cells[i], ranges[i].to_bits())),
+                    want,
+                    "{what}: point {i} {p:?}"
+                );
+            }
+        }
+        (settled, placed)
+    }
+    let h64 = SensorModel::by_name("hdl64").expect("hdl64");
+    let h16 = SensorModel::by_name("hdl64-16").expect("hdl64-16");
+    for sensor in [vlp16(), h64.clone()] {
+        let seg = Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter");
+        let (pts, lay) = city(&sensor);
+        let n = pts.len();
+        let mut by_column: Vec<usize> = (0..n).collect();
+        by_column.sort_by_key(|&i| (lay[i].column, lay[i].ring));
+        let orders: [(&str, Vec<Point>); 4] = [
+            ("ring by ring", pts.clone()),
+            ("reversed", pts.iter().rev().copied().collect()),
+            // A fixed shuffle: every 7919th point in turn.
+            ("shuffled", (0..n).map(|i| pts[(i * 7919) % n]).collect()),
+            (
+                "column by column",
+                by_column.iter().map(|&i| pts[i]).collect(),
+            ),
+        ];
+        for (order, pts) in &orders {
+            let what = format!("{} {order}", sensor.name);
+            let (settled, placed) = check(&seg, pts, &what);
+            eprintln!("{what}: lanes settled {settled} of {placed}");
+            assert!(placed > 20_000, "{what}: {placed}");
+            assert!(
+                settled * 1000 > placed * 999,
+                "{what}: {settled} of {placed}"
+            );
+        }
+        // On and beside every column's edges (a = t·b and its neighbouring floats), in
+        // each octant, on a ring's centre; on and beside every ring region's edges; and
+        // points the projection skips.
+        let mut edge_pts = Vec::new();
+        let elev_of = |r: usize| sensor.elevations_deg[r].to_radians();
+        for (o, intervals) in seg.col_edges.octants.iter().enumerate() {
+            let swap = o & 1 != 0;
+            for (k, &([t, _], _)) in intervals.iter().enumerate().skip(1) {
+                let b = [3.7f32, 41.3][k % 2];
+                let a0 = t * b;
+                for a in [a0.next_down(), a0, a0.next_up()] {
+                    let (ax, ay) = if swap { (a, b) } else { (b, a) };
+                    let z = ax.hypot(ay) * elev_of(k % sensor.rings()).tan();
+                    let x = if o & 4 != 0 { -ax } else { ax };
+                    let y = if o & 2 != 0 { -ay } else { ay };
+                    edge_pts.push(Point {
+                        x,
+                        y,
+                        z,
+                        intensity: 0.0,
+                    });
+                }
+            }
+        }
+        let column_edges = edge_pts.len();
+        for (j, &[e2, _]) in seg.lut.edges.iter().enumerate().skip(1) {
+            let s = e2.signum() * e2.abs().sqrt();
+            for (m, range_m) in [2.3f32, 17.0, 58.0].into_iter().enumerate() {
+                let az = (j * 3 + m) as f32 * 0.37;
+                let h = range_m * (1.0 - s * s).max(0.0).sqrt();
+                let z0 = range_m * s + seg.cfg.ring_origin_z_m;
+                for z in [z0.next_down(), z0, z0.next_up()] {
+                    edge_pts.push(Point {
+                        x: h * az.cos(),
+                        y: h * az.sin(),
+                        z,
+                        intensity: 0.0,
+                    });
+                }
+            }
+        }
+        for (x, y, z) in [
+            (f32::NAN, 1.0, 0.0),
+            (1.0, f32::INFINITY, 0.0),
+            (0.0, 0.0, 0.0),
+            (1e-4, 0.0, 0.0),
+            (0.0, 0.0, 5.0),
+            (-0.0, 5.0, -0.5),
+            (5.0, -0.0, -0.5),
+            (-5.0, -0.0, -0.5),
+            (-5.0, -1e-30, -0.5),
+            (1e30, 0.0, 0.0),
+            (1e19, 1e18, 0.0),
+            (3.0, 3.0, -0.4),
+            (-3.0, 3.0, -0.4),
+        ] {
+            edge_pts.push(Point {
+                x,
+                y,
+                z,
+                intensity: 0.0,
+            });
+        }
+        let what = format!("{} edges", sensor.name);
+        let (settled, placed) = check(&seg, &edge_pts, &what);
+        eprintln!(
+            "{what}: lanes settled {settled} of {placed} ({column_edges} on column edges, {} \
+             on ring edges and invalid)",
+            edge_pts.len() - column_edges
+        );
+        assert!(placed > column_edges / 2, "{what}: {placed}");
+    }
+    let Some(dir) = crate::dataset::shared_data_dir() else {
+        eprintln!("skipped the KITTI part: ../shared/data absent");
+        return;
+    };
+    let kitti = Segmenter::with_kitti_hdl64_rings(SegmentationConfig::default());
+    let s64 = Segmenter::new(&h64, kitti.clone()).expect("segmenter");
+    let mut s16 = Segmenter::new(&h16, kitti).expect("segmenter");
+    s16.set_source_sensor(Some(&h64)).expect("source");
+    let (mut settled, mut placed) = (0, 0);
+    for seq in ["00", "05"] {
+        let Ok(s) = crate::dataset::Sequence::open(&dir.join("kitti/sequences").join(seq)) else {
+            eprintln!("skipped the KITTI part: kitti/sequences/{seq} absent");
+            return;
+        };
+        for &f in s.frames() {
+            let pts = s.read_scan(f).expect("scan");
+            for seg in [&s64, &s16] {
+                let (a, b) = check(seg, &pts, &format!("KITTI {seq}/{f} {}", seg.sensor.name));
+                settled += a;
+                placed += b;
+            }
+        }
+    }
+    eprintln!("KITTI: lanes settled {settled} of {placed}");
+    assert!(placed > 2_000_000, "{placed}");
+    assert!(settled * 1000 > placed * 995, "{settled} of {placed}");
+}

@@ -1,8 +1,23 @@
 //! The register operations of the streaming ground stage
-//! ([`super::mark_ground_streaming`]), one column per lane: [`Avx2`] (eight lanes, x86_64)
-//! and [`Neon`] (four lanes, aarch64). Each method is one or two instructions; the stage
-//! is written once over them, so both backends run the same arithmetic in the same order
-//! (the compacted form's, without fused multiply-adds).
+//! ([`super::ground::mark_ground_streaming`], one column per lane) and of the projection
+//! of unordered clouds ([`super::cells_by_lanes`], one point per lane): [`Avx2`] (eight
+//! lanes, x86_64) and [`Neon`] (four lanes, aarch64). Each method is one or two
+//! instructions (a gather a few); each stage is written once over them, so both backends
+//! run the same arithmetic in the same order (the scalar form's, without fused
+//! multiply-adds).
+
+/// Whether this CPU has the lanes: AVX2 and POPCNT on x86-64 (detected), NEON on aarch64
+/// (every aarch64 CPU has it).
+pub(super) fn has_lanes() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    let has = std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("popcnt");
+    #[cfg(target_arch = "aarch64")]
+    let has = true;
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+    let has = false;
+    has
+}
 
 /// The most lanes of any backend: the scratch rows and lists are sized for it.
 pub(super) const MAX_LANES: usize = 8;
@@ -25,12 +40,33 @@ pub(super) trait Lanes {
     unsafe fn splat_u(v: u32) -> Self::U;
     /// 0, 1, …, N − 1.
     unsafe fn iota() -> Self::U;
+    /// The x, y and z of records `p[..N]` (cells or points: x, y, z and a fourth value).
+    unsafe fn load_xyz(p: &[[f32; 4]]) -> (Self::F, Self::F, Self::F);
     /// The x, y and z of cells `p[..N]`, and where `l[..N]` is not `empty` (a return).
+    #[inline(always)]
     unsafe fn load_cells(
         p: &[[f32; 4]],
         l: &[u32],
         empty: Self::U,
-    ) -> (Self::F, Self::F, Self::F, Self::M);
+    ) -> (Self::F, Self::F, Self::F, Self::M) {
+        // SAFETY: the caller guarantees the backend's features.
+        unsafe {
+            let (x, y, z) = Self::load_xyz(p);
+            let l = Self::load_u(&l[..Self::N]);
+            (x, y, z, Self::not(Self::eq_u(l, empty)))
+        }
+    }
+    /// `u32`s `v[..N]`.
+    unsafe fn load_u(v: &[u32]) -> Self::U;
+    unsafe fn not(m: Self::M) -> Self::M;
+    /// Truncated toward zero, for values in `0..2³¹`.
+    unsafe fn trunc_u(a: Self::F) -> Self::U;
+    /// Each lane's entry `table[i]` (an index past the end reads the last entry), as its
+    /// first and second values. `table` is not empty.
+    unsafe fn gather2(table: &[[f32; 2]], i: Self::U) -> (Self::F, Self::F);
+    /// Each lane's entry `table[i]` (an index past the end reads the last entry).
+    /// `table` is not empty.
+    unsafe fn gather_u(table: &[u32], i: Self::U) -> Self::U;
     unsafe fn add(a: Self::F, b: Self::F) -> Self::F;
     unsafe fn sub(a: Self::F, b: Self::F) -> Self::F;
     unsafe fn mul(a: Self::F, b: Self::F) -> Self::F;
@@ -57,6 +93,8 @@ pub(super) trait Lanes {
     /// `a < b`, for values below 2³¹.
     unsafe fn lt_u(a: Self::U, b: Self::U) -> Self::M;
     unsafe fn add_u(a: Self::U, b: Self::U) -> Self::U;
+    /// The low 32 bits of `a · b`.
+    unsafe fn mul_u(a: Self::U, b: Self::U) -> Self::U;
     /// `n + 1` in the lanes of `m`, `n` elsewhere.
     unsafe fn inc_where(n: Self::U, m: Self::M) -> Self::U;
     /// The lanes to `out[..N]`.
@@ -127,30 +165,61 @@ impl Lanes for Avx2 {
         unsafe { std::arch::x86_64::_mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7) }
     }
     #[inline(always)]
-    unsafe fn load_cells(
-        p: &[[f32; 4]],
-        l: &[u32],
-        empty: Self::U,
-    ) -> (Self::F, Self::F, Self::F, Self::M) {
+    unsafe fn load_xyz(p: &[[f32; 4]]) -> (Self::F, Self::F, Self::F) {
         use std::arch::x86_64::*;
-        let (p, l) = (&p[..8], &l[..8]);
+        let p = &p[..8];
         unsafe {
             let q = |i: usize| _mm_loadu_ps(p[i].as_ptr());
             let v0 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(q(0)), q(4));
             let v1 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(q(1)), q(5));
             let v2 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(q(2)), q(6));
             let v3 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(q(3)), q(7));
-            let lv = _mm256_loadu_si256(l.as_ptr().cast());
-            // Lanes of x, y and z (cells 0–3 in the low half, 4–7 in the high half).
+            // Lanes of x, y and z (records 0–3 in the low half, 4–7 in the high half).
             let (t0, t1) = (_mm256_unpacklo_ps(v0, v1), _mm256_unpacklo_ps(v2, v3));
             let t2 = _mm256_unpackhi_ps(v0, v1);
             let t3 = _mm256_unpackhi_ps(v2, v3);
             let x = _mm256_shuffle_ps::<0x44>(t0, t1);
             let y = _mm256_shuffle_ps::<0xEE>(t0, t1);
             let z = _mm256_shuffle_ps::<0x44>(t2, t3);
-            let all = _mm256_set1_epi32(-1);
-            let valid = _mm256_castsi256_ps(_mm256_xor_si256(_mm256_cmpeq_epi32(lv, empty), all));
-            (x, y, z, valid)
+            (x, y, z)
+        }
+    }
+    #[inline(always)]
+    unsafe fn load_u(v: &[u32]) -> Self::U {
+        let v = &v[..8];
+        unsafe { std::arch::x86_64::_mm256_loadu_si256(v.as_ptr().cast()) }
+    }
+    #[inline(always)]
+    unsafe fn not(m: Self::M) -> Self::M {
+        use std::arch::x86_64::*;
+        unsafe { _mm256_xor_ps(m, _mm256_castsi256_ps(_mm256_set1_epi32(-1))) }
+    }
+    #[inline(always)]
+    unsafe fn trunc_u(a: Self::F) -> Self::U {
+        unsafe { std::arch::x86_64::_mm256_cvttps_epi32(a) }
+    }
+    #[inline(always)]
+    unsafe fn gather2(table: &[[f32; 2]], i: Self::U) -> (Self::F, Self::F) {
+        use std::arch::x86_64::*;
+        assert!(!table.is_empty() && table.len() <= i32::MAX as usize);
+        unsafe {
+            // In bounds: the index is clamped to the last entry (an unsigned minimum).
+            let i = _mm256_min_epu32(i, _mm256_set1_epi32((table.len() - 1) as i32));
+            let base = table.as_ptr().cast::<f32>();
+            (
+                _mm256_i32gather_ps::<8>(base, i),
+                _mm256_i32gather_ps::<8>(base.add(1), i),
+            )
+        }
+    }
+    #[inline(always)]
+    unsafe fn gather_u(table: &[u32], i: Self::U) -> Self::U {
+        use std::arch::x86_64::*;
+        assert!(!table.is_empty() && table.len() <= i32::MAX as usize);
+        unsafe {
+            // In bounds: the index is clamped to the last entry (an unsigned minimum).
+            let i = _mm256_min_epu32(i, _mm256_set1_epi32((table.len() - 1) as i32));
+            _mm256_i32gather_epi32::<4>(table.as_ptr().cast(), i)
         }
     }
     #[inline(always)]
@@ -238,6 +307,10 @@ impl Lanes for Avx2 {
     #[inline(always)]
     unsafe fn add_u(a: Self::U, b: Self::U) -> Self::U {
         unsafe { std::arch::x86_64::_mm256_add_epi32(a, b) }
+    }
+    #[inline(always)]
+    unsafe fn mul_u(a: Self::U, b: Self::U) -> Self::U {
+        unsafe { std::arch::x86_64::_mm256_mullo_epi32(a, b) }
     }
     #[inline(always)]
     unsafe fn inc_where(n: Self::U, m: Self::M) -> Self::U {
@@ -336,19 +409,45 @@ impl Lanes for Neon {
         unsafe { std::arch::aarch64::vld1q_u32([0u32, 1, 2, 3].as_ptr()) }
     }
     #[inline(always)]
-    unsafe fn load_cells(
-        p: &[[f32; 4]],
-        l: &[u32],
-        empty: Self::U,
-    ) -> (Self::F, Self::F, Self::F, Self::M) {
-        use std::arch::aarch64::*;
-        let (p, l) = (&p[..4], &l[..4]);
+    unsafe fn load_xyz(p: &[[f32; 4]]) -> (Self::F, Self::F, Self::F) {
+        let p = &p[..4];
+        // Four records of x, y, z and a fourth value, deinterleaved.
+        let v = unsafe { std::arch::aarch64::vld4q_f32(p.as_ptr().cast()) };
+        (v.0, v.1, v.2)
+    }
+    #[inline(always)]
+    unsafe fn load_u(v: &[u32]) -> Self::U {
+        let v = &v[..4];
+        unsafe { std::arch::aarch64::vld1q_u32(v.as_ptr()) }
+    }
+    #[inline(always)]
+    unsafe fn not(m: Self::M) -> Self::M {
+        unsafe { std::arch::aarch64::vmvnq_u32(m) }
+    }
+    #[inline(always)]
+    unsafe fn trunc_u(a: Self::F) -> Self::U {
+        unsafe { std::arch::aarch64::vcvtq_u32_f32(a) }
+    }
+    #[inline(always)]
+    unsafe fn gather2(table: &[[f32; 2]], i: Self::U) -> (Self::F, Self::F) {
+        // No gather instruction: four loads (bounds-checked, clamped to the last entry).
+        let i = unsafe { Self::u32s(i) };
+        let last = table.len() - 1;
+        let e = |j: usize| table[(i[j] as usize).min(last)];
+        let (e0, e1, e2, e3) = (e(0), e(1), e(2), e(3));
         unsafe {
-            // Four cells of x, y, z, range, deinterleaved.
-            let v = vld4q_f32(p.as_ptr().cast());
-            let valid = vmvnq_u32(vceqq_u32(vld1q_u32(l.as_ptr()), empty));
-            (v.0, v.1, v.2, valid)
+            (
+                std::arch::aarch64::vld1q_f32([e0[0], e1[0], e2[0], e3[0]].as_ptr()),
+                std::arch::aarch64::vld1q_f32([e0[1], e1[1], e2[1], e3[1]].as_ptr()),
+            )
         }
+    }
+    #[inline(always)]
+    unsafe fn gather_u(table: &[u32], i: Self::U) -> Self::U {
+        let i = unsafe { Self::u32s(i) };
+        let last = table.len() - 1;
+        let e = |j: usize| table[(i[j] as usize).min(last)];
+        unsafe { std::arch::aarch64::vld1q_u32([e(0), e(1), e(2), e(3)].as_ptr()) }
     }
     #[inline(always)]
     unsafe fn add(a: Self::F, b: Self::F) -> Self::F {
@@ -422,6 +521,10 @@ impl Lanes for Neon {
     #[inline(always)]
     unsafe fn add_u(a: Self::U, b: Self::U) -> Self::U {
         unsafe { std::arch::aarch64::vaddq_u32(a, b) }
+    }
+    #[inline(always)]
+    unsafe fn mul_u(a: Self::U, b: Self::U) -> Self::U {
+        unsafe { std::arch::aarch64::vmulq_u32(a, b) }
     }
     #[inline(always)]
     unsafe fn inc_where(n: Self::U, m: Self::M) -> Self::U {
