@@ -202,6 +202,26 @@ fn main() {
             Some(&layouts),
             20,
         );
+        // The same scans without a layout, in the order a spinning sensor fires (column
+        // by column, across the rings), as a driver may send them: the projection's lanes
+        // then find each point's ring from its elevation's bin instead of the last one's.
+        let firing: Vec<Vec<Point>> = real
+            .iter()
+            .zip(&layouts)
+            .map(|(pts, lay)| {
+                let mut order: Vec<usize> = (0..pts.len()).collect();
+                order.sort_by_key(|&i| (lay[i].column, lay[i].ring));
+                order.iter().map(|&i| pts[i]).collect()
+            })
+            .collect();
+        bench(
+            "kitti_hdl64_firing_order",
+            "real KITTI 00 scans, 64 beams, rings from elevation, points in firing order",
+            &mut seg64,
+            &firing,
+            None,
+            20,
+        );
         // A longer smoothing window (9 angles; the ground stage's streaming form serves the
         // windows of 5 to 11).
         let mut window9 = Segmenter::with_kitti_hdl64_rings(cfg.clone());
