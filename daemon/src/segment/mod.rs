@@ -909,8 +909,12 @@ impl Segmenter {
             }
             for i in start..end {
                 let p = &points[i];
-                let (cell, r) = if point_cell[i] != EMPTY {
+                let (cell, r) = if point_cell[i] < LANES_DROPPED {
                     (point_cell[i] as usize, point_range[i])
+                } else if point_cell[i] == LANES_DROPPED {
+                    point_cell[i] = EMPTY;
+                    c.skipped_dropped_ring += 1;
+                    continue;
                 } else {
                     let r = p.range_m();
                     // A finite range above 1 mm implies finite coordinates (a NaN or infinite
@@ -2345,6 +2349,8 @@ fn number_clusters(
 const LUT_OUTSIDE: u32 = u16::MAX as u32;
 /// Lookup value: the nearest beam is one our table drops.
 const LUT_DROPPED: u32 = u16::MAX as u32 - 1;
+/// [`cells_by_lanes`]' entry for a point on a ring our table drops (above every cell).
+const LANES_DROPPED: u32 = EMPTY - 1;
 const LUT_BINS: usize = 16_384;
 /// Points per block of the projection: their cells found in lanes, then placed (the
 /// block's cells and ranges still in the first-level cache).
@@ -2725,8 +2731,9 @@ struct LaneProjection<'a> {
 
 /// The cells of an unordered cloud's points found [`Lanes::N`] at a time, for the
 /// projection's loop to place: each point's cell and range to `cell_out` and
-/// `range_out`, or [`EMPTY`] where the lanes did not settle it (the scalar searches
-/// then do, from the start, as for every point before).
+/// `range_out`; [`LANES_DROPPED`] for a point on a ring our table drops (the searches
+/// give [`LUT_DROPPED`]); or [`EMPTY`] where the lanes did not settle it (the scalar
+/// searches then do, from the start, as for every point before).
 ///
 /// A point is settled when its range is valid (above 1 mm, finite), a ring region
 /// passes [`RingLut::walk`]'s edge tests for it, and the column found from its azimuth
@@ -2772,6 +2779,7 @@ unsafe fn cells_by_lanes<L: Lanes>(
         let empty = L::splat_u(EMPTY);
         let (bin_lo, bin_step) = (L::splat(lut.lo), L::splat(lut.inv_step));
         let rows_u = L::splat_u(ctx.rows as u32);
+        let (dropped_u, lanes_dropped) = (L::splat_u(LUT_DROPPED), L::splat_u(LANES_DROPPED));
         let all = (1u32 << n) - 1;
         for ((p, cell_out), range_out) in points
             .chunks_exact(n)
@@ -2783,15 +2791,12 @@ unsafe fn cells_by_lanes<L: Lanes>(
             // `Point::range_m`.
             let r = L::sqrt(L::add(L::add(xx, yy), L::mul(z, z)));
             let valid = L::and(L::gt(r, min_range), L::lt(r, inf));
-            // The ring: `RingLut::row_searched` in `region` (its row one of ours).
-            let row = lut
-                .region_row
+            // The ring: `RingLut::row_searched` in `region`.
+            let region_row = lut.region_row.get(*region).map_or(LUT_OUTSIDE, |&r| r);
+            let [lo, hi] = lut
+                .edges
                 .get(*region)
-                .map_or(usize::MAX, |&r| r as usize);
-            let [lo, hi] = match lut.edges.get(*region) {
-                Some(&e) if row < ctx.rows => e,
-                _ => [f32::INFINITY, f32::NEG_INFINITY],
-            };
+                .map_or([f32::INFINITY, f32::NEG_INFINITY], |&e| e);
             let zo = L::sub(z, origin_z);
             let w = L::add(L::add(xx, yy), L::mul(zo, zo));
             let q = L::mul(zo, L::abs(zo));
@@ -2801,7 +2806,7 @@ unsafe fn cells_by_lanes<L: Lanes>(
                 |lo: L::F, hi: L::F| L::and(L::le(L::mul(lo, w), q), L::lt(q, L::mul(hi, w)));
             let carried = inside(L::splat(lo), L::splat(hi));
             let (ring, row) = if L::bits(carried) == all {
-                (carried, L::splat_u(row as u32))
+                (carried, L::splat_u(region_row))
             } else {
                 // Not all in `region` (the cloud changed rings, or fires across them):
                 // each point's region from the bin of z / r (`RingLut::bin_guess`).
@@ -2809,10 +2814,9 @@ unsafe fn cells_by_lanes<L: Lanes>(
                 let guess = L::gather_u(&lut.bin_region, bin);
                 let (lo, hi) = L::gather2(&lut.edges, guess);
                 let guess_row = L::gather_u(&lut.region_row, guess);
-                let guessed = L::and(inside(lo, hi), L::lt_u(guess_row, rows_u));
                 (
-                    L::or(carried, guessed),
-                    L::select_u(carried, L::splat_u(row as u32), guess_row),
+                    L::or(carried, inside(lo, hi)),
+                    L::select_u(carried, L::splat_u(region_row), guess_row),
                 )
             };
             // The column: `ground::fast_atan2`, then `column_of`.
@@ -2844,8 +2848,14 @@ unsafe fn cells_by_lanes<L: Lanes>(
             );
             let (e0, e1) = L::gather2(&columns.by_column, at);
             let column = L::and(L::le(L::mul(e0, b), a), L::lt(a, L::mul(e1, b)));
-            let ok = L::and(valid, L::and(ring, column));
-            let cells = L::select_u(ok, L::add_u(L::mul_u(row, cols_u), col), empty);
+            // A row of ours, or one our table drops (its points are skipped).
+            let (ours, dropped) = (L::lt_u(row, rows_u), L::eq_u(row, dropped_u));
+            let known = L::and(valid, ring);
+            let cells = L::select_u(
+                L::and(known, L::and(ours, column)),
+                L::add_u(L::mul_u(row, cols_u), col),
+                L::select_u(L::and(known, dropped), lanes_dropped, empty),
+            );
             cell_out.copy_from_slice(&L::u32s(cells)[..n]);
             range_out.copy_from_slice(&L::f32s(r)[..n]);
             // Follow the ring: the last point's region, where it is not `region`.

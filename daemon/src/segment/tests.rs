@@ -1263,7 +1263,8 @@ fn lanes_give_the_cells_of_the_searches() {
         eprintln!("skipped: this CPU has no lanes (the searches place every point)");
         return;
     }
-    /// The searches' cell and range of a point (`None` where they place it nowhere).
+    /// The searches' cell and range of a point, `Some((LANES_DROPPED, 0))` where its
+    /// ring is one our table drops, `None` where they place it nowhere else.
     fn searched(
         seg: &Segmenter,
         p: &Point,
@@ -1276,7 +1277,10 @@ fn lanes_give_the_cells_of_the_searches() {
         let row = seg
             .lut
             .row_searched(p, seg.cfg.ring_origin_z_m, &mut state.0);
-        if row == LUT_OUTSIDE || row == LUT_DROPPED || row as usize >= seg.rows {
+        if row == LUT_DROPPED {
+            return Some((LANES_DROPPED, 0));
+        }
+        if row == LUT_OUTSIDE || row as usize >= seg.rows {
             return None;
         }
         let (col, s) = seg.col_edges.column(p.x, p.y, state.1);
@@ -1314,19 +1318,30 @@ fn lanes_give_the_cells_of_the_searches() {
             placed += usize::from(want.is_some());
             if cells[i] != EMPTY {
                 settled += 1;
-                assert_eq!(
-                    Some((cells[i], ranges[i].to_bits())),
-                    want,
-                    "{what}: point {i} {p:?}"
-                );
+                let range = if cells[i] == LANES_DROPPED {
+                    0
+                } else {
+                    ranges[i].to_bits()
+                };
+                assert_eq!(Some((cells[i], range)), want, "{what}: point {i} {p:?}");
             }
         }
         (settled, placed)
     }
     let h64 = SensorModel::by_name("hdl64").expect("hdl64");
     let h16 = SensorModel::by_name("hdl64-16").expect("hdl64-16");
-    for sensor in [vlp16(), h64.clone()] {
-        let seg = Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter");
+    // The third keeps 16 of an HDL-64's rings (the others' points are dropped).
+    for (sensor, ours) in [
+        (vlp16(), None),
+        (h64.clone(), None),
+        (h64.clone(), Some(&h16)),
+    ] {
+        let mut seg = Segmenter::new(ours.unwrap_or(&sensor), SegmentationConfig::default())
+            .expect("segmenter");
+        if ours.is_some() {
+            seg.set_source_sensor(Some(&sensor)).expect("source");
+        }
+        let seg = seg;
         let (pts, lay) = city(&sensor);
         let n = pts.len();
         let mut by_column: Vec<usize> = (0..n).collect();
@@ -1342,7 +1357,7 @@ fn lanes_give_the_cells_of_the_searches() {
             ),
         ];
         for (order, pts) in &orders {
-            let what = format!("{} {order}", sensor.name);
+            let what = format!("{} {order}", seg.sensor.name);
             let (settled, placed) = check(&seg, pts, &what);
             eprintln!("{what}: lanes settled {settled} of {placed}");
             assert!(placed > 20_000, "{what}: {placed}");
@@ -1414,7 +1429,7 @@ fn lanes_give_the_cells_of_the_searches() {
                 intensity: 0.0,
             });
         }
-        let what = format!("{} edges", sensor.name);
+        let what = format!("{} edges", seg.sensor.name);
         let (settled, placed) = check(&seg, &edge_pts, &what);
         eprintln!(
             "{what}: lanes settled {settled} of {placed} ({column_edges} on column edges, {} \
