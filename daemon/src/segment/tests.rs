@@ -660,8 +660,7 @@ fn ring_and_column_searches_match_the_direct_forms() {
         (rings, cols, n)
     }
     let h64 = SensorModel::by_name("hdl64").expect("hdl64");
-    let h16 = SensorModel::by_name("hdl64-16").expect("hdl64-16");
-    for sensor in [vlp16(), h64.clone()] {
+    for sensor in [vlp16(), h64] {
         let seg = Segmenter::new(&sensor, SegmentationConfig::default()).expect("segmenter");
         let (mut pts, _) = city(&sensor);
         for order in 0..3 {
@@ -677,29 +676,15 @@ fn ring_and_column_searches_match_the_direct_forms() {
             assert_eq!((rings, cols), (0, 0), "{} order {order}", sensor.name);
         }
     }
-    let Some(dir) = crate::dataset::shared_data_dir() else {
-        eprintln!("skipped the KITTI part: ../shared/data absent");
-        return;
-    };
-    let kitti = Segmenter::with_kitti_hdl64_rings(SegmentationConfig::default());
-    let s64 = Segmenter::new(&h64, kitti.clone()).expect("segmenter");
-    let mut s16 = Segmenter::new(&h16, kitti).expect("segmenter");
-    s16.set_source_sensor(Some(&h64)).expect("source");
     let (mut rings, mut cols, mut total) = (0, 0, 0);
-    for seq in ["00", "05"] {
-        let Ok(s) = crate::dataset::Sequence::open(&dir.join("kitti/sequences").join(seq)) else {
-            eprintln!("skipped the KITTI part: kitti/sequences/{seq} absent");
-            return;
-        };
-        for &f in s.frames() {
-            let pts = s.read_scan(f).expect("scan");
-            for seg in [&s64, &s16] {
-                let (r, c, n) = mismatches(seg, &pts);
-                rings += r;
-                cols += c;
-                total += n;
-            }
-        }
+    let complete = on_kitti_scans(|seg, pts, _| {
+        let (r, c, n) = mismatches(seg, pts);
+        rings += r;
+        cols += c;
+        total += n;
+    });
+    if !complete {
+        return;
     }
     eprintln!("searches vs direct forms on KITTI: {rings} rings, {cols} columns differ of {total}");
     assert!(total > 4_000_000, "{total}");
@@ -707,6 +692,39 @@ fn ring_and_column_searches_match_the_direct_forms() {
         rings * 100_000 < total && cols * 100_000 < total,
         "{rings} {cols} of {total}"
     );
+}
+
+/// Calls `f(segmenter, scan, what)` for every scan of KITTI 00 and 05 with the KITTI
+/// ring model, at 64 beams and at 16 of them (`hdl64-16` from `hdl64`). Returns false,
+/// having said so, where `../shared/data` or a sequence is absent.
+fn on_kitti_scans(mut f: impl FnMut(&Segmenter, &[Point], &str)) -> bool {
+    let Some(dir) = crate::dataset::shared_data_dir() else {
+        eprintln!("skipped the KITTI part: ../shared/data absent");
+        return false;
+    };
+    let h64 = SensorModel::by_name("hdl64").expect("hdl64");
+    let h16 = SensorModel::by_name("hdl64-16").expect("hdl64-16");
+    let kitti = Segmenter::with_kitti_hdl64_rings(SegmentationConfig::default());
+    let s64 = Segmenter::new(&h64, kitti.clone()).expect("segmenter");
+    let mut s16 = Segmenter::new(&h16, kitti).expect("segmenter");
+    s16.set_source_sensor(Some(&h64)).expect("source");
+    for seq in ["00", "05"] {
+        let Ok(s) = crate::dataset::Sequence::open(&dir.join("kitti/sequences").join(seq)) else {
+            eprintln!("skipped the KITTI part: kitti/sequences/{seq} absent");
+            return false;
+        };
+        for &frame in s.frames() {
+            let pts = s.read_scan(frame).expect("scan");
+            for seg in [&s64, &s16] {
+                f(
+                    seg,
+                    &pts,
+                    &format!("KITTI {seq}/{frame} {}", seg.sensor.name),
+                );
+            }
+        }
+    }
+    true
 }
 
 #[test]
@@ -1438,28 +1456,14 @@ fn lanes_give_the_cells_of_the_searches() {
         );
         assert!(placed > column_edges / 2, "{what}: {placed}");
     }
-    let Some(dir) = crate::dataset::shared_data_dir() else {
-        eprintln!("skipped the KITTI part: ../shared/data absent");
-        return;
-    };
-    let kitti = Segmenter::with_kitti_hdl64_rings(SegmentationConfig::default());
-    let s64 = Segmenter::new(&h64, kitti.clone()).expect("segmenter");
-    let mut s16 = Segmenter::new(&h16, kitti).expect("segmenter");
-    s16.set_source_sensor(Some(&h64)).expect("source");
     let (mut settled, mut placed) = (0, 0);
-    for seq in ["00", "05"] {
-        let Ok(s) = crate::dataset::Sequence::open(&dir.join("kitti/sequences").join(seq)) else {
-            eprintln!("skipped the KITTI part: kitti/sequences/{seq} absent");
-            return;
-        };
-        for &f in s.frames() {
-            let pts = s.read_scan(f).expect("scan");
-            for seg in [&s64, &s16] {
-                let (a, b) = check(seg, &pts, &format!("KITTI {seq}/{f} {}", seg.sensor.name));
-                settled += a;
-                placed += b;
-            }
-        }
+    let complete = on_kitti_scans(|seg, pts, what| {
+        let (a, b) = check(seg, pts, what);
+        settled += a;
+        placed += b;
+    });
+    if !complete {
+        return;
     }
     eprintln!("KITTI: lanes settled {settled} of {placed}");
     assert!(placed > 2_000_000, "{placed}");
