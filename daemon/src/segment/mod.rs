@@ -851,7 +851,6 @@ impl Segmenter {
         // `cell_label` says which cells are empty (`LABEL_EMPTY`), so `cell_point` needs
         // no clearing: it is read only for cells that got a return this frame.
         self.cell_label.fill(LABEL_EMPTY);
-        self.point_cell[..n].fill(EMPTY);
         self.infos.clear();
 
         // (1) Projection.
@@ -886,6 +885,11 @@ impl Segmenter {
         // (`cells_by_lanes`); the searches below place the rest, as they place every
         // point where the CPU has no lanes.
         let lanes_on = layout.is_none() && lanes::has_lanes();
+        // A point the projection skips keeps `EMPTY`: written here, or by the lanes,
+        // which write every point's entry.
+        if !lanes_on {
+            point_cell.fill(EMPTY);
+        }
         let lane_ctx = LaneProjection {
             lut,
             columns: col_edges,
@@ -2744,7 +2748,7 @@ struct LaneProjection<'a> {
 /// chunks. Where a chunk's points are not all in it (a new ring, or a cloud in firing
 /// order, across the rings), each point's region is looked up from the bin of z / r
 /// ([`RingLut::bin_guess`]). The azimuth's column fails its test only within rounding
-/// of a column's edge. Points after the last whole chunk are left [`EMPTY`].
+/// of a column's edge. Points after the last whole chunk get [`EMPTY`].
 ///
 /// # Safety
 /// The CPU has `L`'s lanes ([`lanes::has_lanes`]).
@@ -2869,6 +2873,8 @@ unsafe fn cells_by_lanes<L: Lanes>(
             }
         }
     }
+    let whole = points.len() / n * n;
+    cell_out[whole..].fill(EMPTY);
 }
 
 /// [`cells_by_lanes`] with AVX2 (eight lanes).

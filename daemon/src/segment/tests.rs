@@ -1314,7 +1314,8 @@ fn lanes_give_the_cells_of_the_searches() {
             origin_z: seg.cfg.ring_origin_z_m,
             rows: seg.rows,
         };
-        let (mut cells, mut ranges) = (vec![EMPTY; pts.len()], vec![0.0f32; pts.len()]);
+        // Not `EMPTY`: the lanes write every point's entry.
+        let (mut cells, mut ranges) = (vec![0xDEAD_BEEF; pts.len()], vec![0.0f32; pts.len()]);
         let mut region = 0;
         for start in (0..pts.len()).step_by(PROJECTION_BLOCK) {
             let end = (start + PROJECTION_BLOCK).min(pts.len());
