@@ -2862,14 +2862,12 @@ unsafe fn cells_by_lanes<L: Lanes>(
             );
             cell_out.copy_from_slice(&L::u32s(cells)[..n]);
             range_out.copy_from_slice(&L::f32s(r)[..n]);
-            // Follow the ring: the last point's region, where it is not `region`.
+            // Follow the ring: the last point's region, where it is not `region` (its
+            // row is not needed; an invalid point leaves `region` as it is or in range).
             if L::bits(carried) >> (n - 1) == 0 {
-                let [px, py, pz, _] = p[n - 1];
-                let zl = pz - ctx.origin_z;
-                let wl = px * px + py * py + zl * zl;
-                if wl > 0.0 && wl.is_finite() {
-                    *region = lut.region(zl, wl, *region);
-                }
+                let [x, y, z, intensity] = p[n - 1];
+                let last = Point { x, y, z, intensity };
+                lut.row_searched(&last, ctx.origin_z, region);
             }
         }
     }
